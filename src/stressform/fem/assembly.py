@@ -20,28 +20,60 @@ class AssemblyPattern:
         Global DOF index of each local DOF of each element.
     ndof : int
         Number of global DOFs.
+
+    When the DOF map is node-major (``node_dofs(elements, d)``, detected here) the pattern is built
+    on node pairs (d*d times fewer keys to sort) and values are summed block-wise; otherwise entry by
+    entry. Either way the pattern and the summation map are computed once and re-used by ``matrix``.
     """
 
     def __init__(self, element_dofs: np.ndarray, ndof: int):
         element_dofs = np.asarray(element_dofs, dtype=np.int64)
         m, k = element_dofs.shape
-        self.element_dofs = element_dofs
         self.ndof = int(ndof)
-        rows = np.repeat(element_dofs, k, axis=1).ravel()
-        cols = np.tile(element_dofs, (1, k)).ravel()
-        key = rows * self.ndof + cols
-        unique_keys, self._slot = np.unique(key, return_inverse=True)
-        self._slot = self._slot.ravel()
-        self._nnz = unique_keys.size
-        urows = unique_keys // self.ndof
-        self.indices = (unique_keys % self.ndof).astype(np.int32 if self.ndof < 2**31 else np.int64)
-        self.indptr = np.zeros(self.ndof + 1, dtype=self.indices.dtype)
-        np.cumsum(np.bincount(urows, minlength=self.ndof), out=self.indptr[1:])
+        self.shape = (m, k)
+        self.block = _node_block_size(element_dofs, ndof)
+        d = self.block
+        nodes = element_dofs[:, ::d] // d
+        nn = nodes.shape[1]
+        n_rows = self.ndof // d
+        rows = np.repeat(nodes, nn, axis=1).ravel()
+        cols = np.tile(nodes, (1, nn)).ravel()
+        keys, slot = np.unique(rows * n_rows + cols, return_inverse=True)
+        self.n_blocks = keys.size
+        idx_dtype = np.int32 if self.ndof < 2**31 - 1 else np.int64
+        self.block_indices = (keys % n_rows).astype(idx_dtype)
+        self.block_indptr = np.zeros(n_rows + 1, dtype=idx_dtype)
+        np.cumsum(np.bincount(keys // n_rows, minlength=n_rows), out=self.block_indptr[1:])
+        # summation operator: pattern slot <- element entry (one nonzero per column)
+        self._sum = sp.csr_matrix((np.ones(slot.size), (slot.ravel(), np.arange(slot.size))),
+                                  shape=(self.n_blocks, slot.size))
 
     def matrix(self, element_matrices: np.ndarray) -> sp.csr_matrix:
         """Sum ``element_matrices`` (m, k, k) into a CSR matrix (ndof, ndof) with this pattern."""
-        data = np.bincount(self._slot, weights=np.asarray(element_matrices).ravel(), minlength=self._nnz)
-        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.ndof, self.ndof))
+        m, k = self.shape
+        d = self.block
+        nn = k // d
+        Ke = np.asarray(element_matrices, dtype=np.float64)
+        if d == 1:
+            data = self._sum @ Ke.reshape(-1)
+            return sp.csr_matrix((data, self.block_indices, self.block_indptr), shape=(self.ndof, self.ndof))
+        blocks = Ke.reshape(m, nn, d, nn, d).transpose(0, 1, 3, 2, 4).reshape(m * nn * nn, d * d)
+        data = (self._sum @ blocks).reshape(self.n_blocks, d, d)
+        bsr = sp.bsr_matrix((data, self.block_indices, self.block_indptr), shape=(self.ndof, self.ndof))
+        return bsr.tocsr()
+
+
+def _node_block_size(element_dofs: np.ndarray, ndof: int) -> int:
+    """Largest d in (6, 3, 2) such that the DOF map is node-major with d DOFs per node, else 1."""
+    m, k = element_dofs.shape
+    for d in (6, 3, 2):
+        if k % d or ndof % d:
+            continue
+        first = element_dofs[:, ::d]
+        if np.all(first % d == 0) and np.array_equal(element_dofs.reshape(m, k // d, d),
+                                                     first[:, :, None] + np.arange(d)):
+            return d
+    return 1
 
 
 def assemble_matrix(element_matrices: np.ndarray, element_dofs: np.ndarray, ndof: int) -> sp.csr_matrix:

@@ -1,0 +1,405 @@
+"""Static linear analysis of a validated problem: mesh -> model -> K u = f -> stresses and metrics.
+
+Layer: between ``linalg`` and ``fields`` (it combines geometry, fem and linalg; docs/architecture.md).
+Everything here is SI: the mesh's coordinates are scaled by ``scale`` and converted from ``units``
+once, when the model is built. Selectors are evaluated on the mesh-unit coordinates they were
+written for.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import InputError, UnsolvableError
+from .fem import shell as shell_fem
+from .fem import tet as tet_fem
+from .fem.stress import principal_stresses, von_mises
+from .geometry.mesh_io import read_mesh
+from .geometry.repair import repair_mesh
+from .geometry.selectors import SelectionDomain, SelectionError, select
+from .geometry.topology import face_areas, face_normals
+from .linalg import check_supported, rigid_body_modes, solve
+from .problem import Problem
+
+log = logging.getLogger(__name__)
+
+# A point load on a solid is spread over the boundary faces within this radius of its point when the
+# problem gives no wall thickness: a true point load has unbounded stress (DESIGN.md). Fraction of
+# the bounding-box diagonal.
+SOLID_POINT_LOAD_RADIUS_FRACTION = 0.02
+
+# Mid-edge node k of a VTK tetra10 lies on the edge between corners TET10_EDGES[k - 4].
+TET10_EDGES = np.array([[0, 1], [1, 2], [0, 2], [0, 3], [1, 3], [2, 3]])
+
+
+@dataclass
+class Model:
+    """A discretized structure in SI units.
+
+    kind : "shell" (triangles, 6 DOFs per node) or "solid" (tetrahedra, 3 DOFs per node).
+    points : (n, 3) float64, metres.  elements : (m, 3) triangles or (m, 4|10) tetrahedra.
+    thickness : (m,) metres per triangle (shells) or None.
+    surface : (k, 3) corner triangles that selectors see (the shell itself, or a solid's boundary).
+    surface_full : (k, 3|6) the same faces with all their nodes (6-node for tetra10) for loads.
+    domain : the SelectionDomain in mesh units (vertex ids = node ids of ``points``).
+    """
+
+    kind: str
+    points: np.ndarray
+    elements: np.ndarray
+    thickness: np.ndarray | None
+    surface: np.ndarray
+    surface_full: np.ndarray
+    domain: SelectionDomain
+    midside_edges: np.ndarray | None = None  # (n_mid, 2) corner nodes of mid-edge nodes, tetra10
+    midside_nodes: np.ndarray | None = None  # (n_mid,) their node ids
+    repair_summary: str = ""
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def dofs_per_node(self) -> int:
+        return 6 if self.kind == "shell" else 3
+
+    @property
+    def order(self) -> int:
+        return 2 if self.elements.shape[1] == 10 else 1
+
+    @property
+    def ndof(self) -> int:
+        return self.points.shape[0] * self.dofs_per_node
+
+    def expand_vertex_mask(self, vmask: np.ndarray) -> np.ndarray:
+        """Extend a corner-vertex mask to mid-edge nodes whose two corners are both selected."""
+        if self.midside_nodes is None:
+            return vmask
+        out = vmask.copy()
+        out[self.midside_nodes] = vmask[self.midside_edges].all(axis=1)
+        return out
+
+
+def shell_model(V_mesh: np.ndarray, F: np.ndarray, thickness_mesh, to_si: float,
+                face_groups=None, group_names=()) -> Model:
+    """Shell model from a mid-surface in mesh units; ``thickness_mesh`` scalar or (m,)."""
+    t = np.broadcast_to(np.asarray(thickness_mesh, dtype=float) * to_si, (len(F),)).copy()
+    dom = SelectionDomain(V_mesh, F, face_groups=face_groups, group_names=tuple(group_names))
+    return Model("shell", V_mesh * to_si, F, t, F, F, dom)
+
+
+def solid_model(points_mesh: np.ndarray, tets: np.ndarray, to_si: float, order: int = 1) -> Model:
+    """Solid model from tetrahedra in mesh units; ``order`` 2 adds mid-edge nodes (P2)."""
+    tets = tets[:, :4]
+    vol = tet_fem.tet_volumes(points_mesh, tets)
+    if np.any(vol <= 0):
+        neg = vol < 0
+        tets = tets.copy()
+        tets[neg] = tets[neg][:, [0, 2, 1, 3]]
+        if np.any(np.abs(vol) <= 1e-300):
+            raise InputError(f"the tetrahedral mesh has {int((np.abs(vol) <= 1e-300).sum())} zero-volume tetrahedra")
+    used = np.zeros(len(points_mesh), dtype=bool)
+    used[tets.ravel()] = True
+    points, elements = points_mesh, tets
+    mid_edges = mid_nodes = None
+    if order == 2:
+        points, elements = tet_fem.p2_tets(points_mesh, tets)
+        mid = elements[:, 4:].ravel()
+        ends = elements[:, TET10_EDGES].reshape(-1, 2)
+        mid_nodes, first = np.unique(mid, return_index=True)
+        mid_edges = ends[first]
+    faces_full, _ = tet_fem.boundary_faces(elements)
+    surface = faces_full[:, :3]
+    n_corner = len(points_mesh)
+    cand = np.zeros(n_corner, dtype=bool)
+    cand[surface.ravel()] = True
+    dom = SelectionDomain(points_mesh, surface, candidates=cand)
+    model = Model("solid", points * to_si, elements, None, surface, faces_full, dom,
+                  midside_edges=mid_edges, midside_nodes=mid_nodes)
+    return model
+
+
+def build_model(problem: Problem) -> Model:
+    """Read, scale, repair and discretize the problem's mesh."""
+    t0 = time.perf_counter()
+    mesh = read_mesh(problem.mesh_path)
+    V = mesh.vertices * problem.scale
+    file = problem.path.name
+    if problem.kind == "shell":
+        if mesh.faces is None or len(mesh.faces) == 0:
+            raise InputError(f"{file}: geometry.mesh: '{mesh.source.name}' has no surface triangles")
+        try:
+            V2, F2, report = repair_mesh(V, mesh.faces, kind="shell", split_non_manifold=problem.repair,
+                                         fill=False)
+        except InputError as e:
+            raise InputError(f"{file}: geometry.mesh '{mesh.source.name}': {e}") from None
+        groups = None
+        if mesh.face_groups is not None and len(F2) == len(mesh.faces):
+            groups = mesh.face_groups
+        model = shell_model(V2, F2, problem.thickness, problem.length_to_si, groups, mesh.group_names)
+        model.repair_summary = report.summary()
+    else:
+        if mesh.tets is None:
+            raise InputError(f"{file}: geometry.mesh: '{mesh.source.name}' is a surface; `analyze` of a "
+                             "solid needs a tetrahedral mesh (MSH or VTU) until tetrahedralization lands "
+                             "(use `stressform verify` for closed surfaces)")
+        model = solid_model(V, mesh.tets, problem.length_to_si, order=problem.order)
+    model.timings["mesh"] = time.perf_counter() - t0
+    return model
+
+
+# ----------------------------------------------------------------------------------------------
+# Supports and loads
+# ----------------------------------------------------------------------------------------------
+
+def _select(problem: Problem, model: Model, sel, where: str):
+    try:
+        return select(sel, model.domain)
+    except SelectionError as e:
+        raise SelectionError(f"{problem.path.name}: {where}: {e}") from None
+
+
+def support_dofs(problem: Problem, model: Model) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Constrained-DOF mask (ndof,) and, per support, the DOF ids it owns (first support wins)."""
+    dpn = model.dofs_per_node
+    constrained = np.zeros(model.ndof, dtype=bool)
+    owned: dict[str, np.ndarray] = {}
+    n_corner = len(model.domain.V)
+    for i, s in enumerate(problem.supports):
+        vmask = _select(problem, model, s.selector, f"supports[{i}] '{s.name}'").vertices
+        full = np.zeros(len(model.points), dtype=bool)
+        full[:n_corner] = vmask
+        full = model.expand_vertex_mask(full)
+        comps = [d for d in s.dofs if d < dpn]
+        nodes = np.flatnonzero(full)
+        dofs = (nodes[:, None] * dpn + np.asarray(comps)[None, :]).ravel()
+        dofs = dofs[~constrained[dofs]]
+        constrained[dofs] = True
+        owned[s.name] = dofs
+    return constrained, owned
+
+
+def _face_load(nodal: np.ndarray, faces_full: np.ndarray, traction: np.ndarray, points: np.ndarray,
+               dpn: int) -> None:
+    """Add consistent nodal forces of a uniform traction per face (k,3) [Pa] into ``nodal``."""
+    f3 = tet_fem.surface_traction_load(points, faces_full, traction)
+    nodal.reshape(-1, dpn)[:, :3] += f3.reshape(-1, 3)
+
+
+def load_vector(problem: Problem, model: Model, notes: list[str]) -> np.ndarray:
+    """Global load vector (ndof,) in N (and N·m on shell rotations, none applied here)."""
+    dpn = model.dofs_per_node
+    f = np.zeros(model.ndof)
+    P = model.points
+    areas = face_areas(P, model.surface)
+    normals = face_normals(P, model.surface)
+    n_corner = len(model.domain.V)
+    for i, ld in enumerate(problem.loads):
+        where = f"loads[{i}] '{ld.name}'"
+        if ld.kind == "gravity":
+            g = np.asarray(ld.value, float)
+            rho = problem.material.density
+            if model.kind == "shell":
+                sel = _select(problem, model, ld.selector, where)
+                fm = sel.faces
+                w = rho * model.thickness[fm] * areas[fm]  # kg per face
+                tr = np.zeros((len(model.surface), 3))
+                tr[fm] = (w / np.maximum(areas[fm], 1e-300))[:, None] * g
+                _face_load(f, model.surface_full, tr, P, dpn)
+            else:
+                if ld.selector.kind != "all":
+                    raise InputError(f"{problem.path.name}: {where}.select: gravity on a solid acts on the "
+                                     "whole body; use select = \"all\"")
+                f.reshape(-1, 3)[:] += tet_fem.body_force_load(P, model.elements, rho * g).reshape(-1, 3)
+            continue
+        sel = _select(problem, model, ld.selector, where)
+        fm = sel.faces
+        if ld.kind == "force":
+            total = np.asarray(ld.value, float)
+            if model.kind == "solid" and not fm.any():
+                # point-like selection on a solid: spread over nearby boundary faces (DESIGN.md)
+                radius_mesh = (problem.thickness if problem.thickness is not None
+                               else SOLID_POINT_LOAD_RADIUS_FRACTION * model.domain.diagonal)
+                centre = model.domain.V[sel.vertices].mean(axis=0)
+                cent = model.domain.V[model.surface].mean(axis=1)
+                fm = np.linalg.norm(cent - centre, axis=1) <= radius_mesh
+                if not fm.any():
+                    fm = np.zeros(len(model.surface), dtype=bool)
+                    fm[np.argmin(np.linalg.norm(cent - centre, axis=1))] = True
+                notes.append(f"load '{ld.name}': point force spread over {int(fm.sum())} boundary faces "
+                             f"within {radius_mesh:.4g} {problem.units} of its point")
+            if fm.any():
+                tr = np.zeros((len(model.surface), 3))
+                tr[fm] = total / areas[fm].sum()
+                _face_load(f, model.surface_full, tr, P, dpn)
+            else:
+                nodes = np.flatnonzero(sel.vertices[:n_corner])
+                f.reshape(-1, dpn)[nodes, :3] += total / len(nodes)
+            continue
+        if not fm.any():
+            raise SelectionError(f"{problem.path.name}: {where}.select: {ld.selector.text} selects no face; "
+                                 f"a {ld.kind} acts on faces (use a force for points)")
+        tr = np.zeros((len(model.surface), 3))
+        if ld.kind == "traction":
+            tr[fm] = np.asarray(ld.value, float)
+        else:  # pressure: traction -p n
+            tr[fm] = -float(ld.value) * normals[fm]
+        _face_load(f, model.surface_full, tr, P, dpn)
+    return f
+
+
+# ----------------------------------------------------------------------------------------------
+# Solve
+# ----------------------------------------------------------------------------------------------
+
+@dataclass
+class Analysis:
+    """The solved state of a model, SI units. ``u (ndof,)``; stresses in Pa."""
+
+    model: Model
+    u: np.ndarray
+    f: np.ndarray
+    constrained: np.ndarray
+    support_dofs: dict
+    reactions: dict
+    solver: dict
+    metrics: dict
+    probes: dict
+    element_von_mises: np.ndarray      # (m,) shells: max of top/bottom; solids: max over qp
+    vertex_von_mises: np.ndarray       # (n,)
+    fields: dict                       # extra point / cell fields for the VTU
+    timings: dict
+    notes: list
+
+
+def stiffness(model: Model, problem: Problem) -> sp.csr_matrix:
+    E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
+    if model.kind == "shell":
+        return shell_fem.shell_stiffness(model.points, model.elements, model.thickness, E, nu)
+    return tet_fem.tet_stiffness(model.points, model.elements, E, nu)
+
+
+def solve_static(K: sp.csr_matrix, f: np.ndarray, constrained: np.ndarray, model: Model,
+                 solver: str) -> tuple[np.ndarray, dict]:
+    """Displacements (ndof,) with zero prescribed DOFs, and the solver report."""
+    free = np.flatnonzero(~constrained)
+    Kff = K[free][:, free].tocsr()
+    rbm = rigid_body_modes(model.points, model.dofs_per_node)[free]
+    hint = "surface" if model.kind == "shell" else "volume"
+    x, info = solve(Kff, f[free], kind=solver, near_null_space=rbm, dimension_hint=hint)
+    u = np.zeros(model.ndof)
+    u[free] = x
+    return u, {"name": info.name, "relative_residual": float(info.relative_residual),
+               "iterations": info.iterations}
+
+
+def analyze_model(problem: Problem, model: Model, progress=None) -> Analysis:
+    """Assemble, check supports, solve and post-process ``model`` under ``problem``'s set-up."""
+    timings = dict(model.timings)
+    notes: list[str] = []
+    step = progress or (lambda msg: None)
+    constrained, owned = support_dofs(problem, model)
+    f = load_vector(problem, model, notes)
+    check_supported(model.points, model.elements, model.dofs_per_node, constrained)
+    if not np.any(f):
+        raise InputError(f"{problem.path.name}: loads: the problem has no load (add a [[loads]] table)")
+
+    step(f"assembling {len(model.elements)} elements, {model.ndof} DOFs")
+    t0 = time.perf_counter()
+    K = stiffness(model, problem)
+    timings["assemble"] = time.perf_counter() - t0
+
+    step("solving")
+    t0 = time.perf_counter()
+    u, solver_info = solve_static(K, f, constrained, model, problem.solver)
+    timings["solve"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    r = K @ u - f
+    reactions = {}
+    dpn = model.dofs_per_node
+    for name, dofs in owned.items():
+        comp = np.zeros(3)
+        trans = dofs[dofs % dpn < 3]
+        np.add.at(comp, trans % dpn, r[trans])
+        reactions[name] = comp
+    E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
+    fields: dict = {"point": {}, "cell": {}}
+    n = len(model.points)
+    disp = u.reshape(n, dpn)[:, :3]
+    fields["point"]["displacement"] = disp
+    if model.kind == "shell":
+        st = shell_fem.shell_stresses(model.points, model.elements, model.thickness, u, E, nu)
+        vm2 = st["von_mises"]
+        elem_vm = vm2.max(axis=1)
+        max_vm = float(elem_vm.max())
+        fields["point"]["rotation"] = u.reshape(n, 6)[:, 3:]
+        fields["cell"]["von_mises_top"] = vm2[:, 0]
+        fields["cell"]["von_mises_bottom"] = vm2[:, 1]
+        fields["cell"]["von_mises"] = elem_vm
+        fields["cell"]["thickness"] = model.thickness
+        for side in ("top", "bottom"):
+            w, vecs = principal_stresses(st[side])
+            fields["cell"][f"principal_stress_{side}"] = w
+            for k in range(3):
+                fields["cell"][f"principal_direction_{k + 1}_{side}"] = vecs[:, :, k]
+        weights = face_areas(model.points, model.elements)
+        volume = float((weights * model.thickness).sum())
+        fields["point"]["thickness"] = _to_vertices(model.elements, model.thickness, weights, n)
+    else:
+        sig_qp, _ = tet_fem.tet_stresses(model.points, model.elements, u, E, nu)
+        vm_qp = von_mises(sig_qp)
+        elem_vm = vm_qp.max(axis=1)
+        max_vm = float(elem_vm.max())
+        nodal = tet_fem.nodal_stresses(model.points, model.elements, u, E, nu)
+        fields["point"]["stress"] = nodal
+        fields["point"]["von_mises"] = von_mises(nodal)
+        w, vecs = principal_stresses(nodal)
+        fields["point"]["principal_stress"] = w
+        for k in range(3):
+            fields["point"][f"principal_direction_{k + 1}"] = vecs[:, :, k]
+        fields["cell"]["von_mises"] = elem_vm
+        volume = float(tet_fem.tet_volumes(model.points, model.elements).sum())
+        weights = None
+    vertex_vm = (fields["point"]["von_mises"] if model.kind == "solid"
+                 else _to_vertices(model.elements, elem_vm, weights, n))
+    if model.kind == "shell":
+        fields["point"]["von_mises"] = vertex_vm
+    compliance = float(f @ u)
+    ys = problem.material.yield_strength
+    metrics = {
+        "compliance": compliance,
+        "max_displacement": float(np.linalg.norm(disp, axis=1).max()),
+        "max_von_mises": max_vm,
+        "volume": volume,
+        "mass": volume * problem.material.density,
+        "safety_factor": (float(ys / max_vm) if ys is not None and max_vm > 0 else None),
+    }
+    probes = {}
+    to_si = problem.length_to_si
+    cand = np.flatnonzero(model.domain.candidates)
+    for p in problem.probes:
+        q = np.asarray(p.point) 
+        node = int(cand[np.argmin(np.linalg.norm(model.domain.V[cand] - q, axis=1))])
+        probes[p.name] = {"point": (model.points[node]).tolist(), "node": node,
+                          "displacement": disp[node].tolist()}
+    del to_si
+    timings["postprocess"] = time.perf_counter() - t0
+    return Analysis(model, u, f, constrained, owned, reactions, solver_info, metrics, probes,
+                    elem_vm, vertex_vm, fields, timings, notes)
+
+
+def _to_vertices(F: np.ndarray, values: np.ndarray, weights: np.ndarray, n: int) -> np.ndarray:
+    """Area-weighted average of per-face values (m,) to vertices (n,)."""
+    w = np.repeat(weights, F.shape[1])
+    num = np.bincount(F.ravel(), weights=np.repeat(values, F.shape[1]) * w, minlength=n)
+    den = np.bincount(F.ravel(), weights=w, minlength=n)
+    return num / np.maximum(den, 1e-300)
+
+
+def analyze(problem: Problem, progress=None) -> Analysis:
+    """Build the model of ``problem`` and analyse it."""
+    model = build_model(problem)
+    return analyze_model(problem, model, progress)

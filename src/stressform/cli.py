@@ -1,0 +1,186 @@
+"""Command line: ``stressform run|analyze|demo|examples``. Thin: parse, call the layers, print.
+
+Exit codes (DESIGN.md): 0 done; 2 bad input; 3 a problem that cannot be solved as posed; 1 a bug.
+Errors are one line, ``error: ...``. Progress goes to stderr; ``--json`` prints result.json on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from . import __version__
+from .errors import InputError, StressformError
+
+EXAMPLES_DIR = Path(__file__).parent / "examples"
+DEMO_EXAMPLE = "scordelis-lo"
+
+
+class Console:
+    """Progress and summary printing on stderr (silent with --quiet)."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.t0 = time.perf_counter()
+
+    def step(self, msg: str) -> None:
+        if not self.quiet:
+            print(f"[{time.perf_counter() - self.t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    def out(self, msg: str = "") -> None:
+        if not self.quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+
+def _out_dir(args, problem_name: str) -> Path:
+    return Path(args.out) if args.out else Path("out") / problem_name
+
+
+def _fmt(v, unit: str = "") -> str:
+    if v is None:
+        return "-"
+    return f"{v:.4g}{(' ' + unit) if unit else ''}"
+
+
+def cmd_analyze(args, command: str = "analyze") -> int:
+    from .analysis import analyze
+    from .problem import load_problem
+    from .report.result import analysis_result, write_result
+    from .report.vtu import write_analysis_vtu
+
+    con = Console(args.quiet)
+    t_start = time.perf_counter()
+    problem = load_problem(args.problem)
+    if problem.optimize is not None and command == "run":
+        raise InputError(f"{problem.path.name}: optimize.method: method '{problem.optimize['method']}' is "
+                         "not available in this version yet; remove [optimize] to analyse only")
+    con.step(f"problem {problem.path.name}: {problem.kind}, mesh {problem.mesh_path.name}")
+    analysis = analyze(problem, progress=con.step)
+    out = _out_dir(args, problem.name)
+    con.step(f"writing {out}/")
+    t0 = time.perf_counter()
+    write_analysis_vtu(out / "analysis.vtu", analysis)
+    analysis.timings["write"] = time.perf_counter() - t0
+    analysis.timings["total"] = time.perf_counter() - t_start
+    result = analysis_result(command, problem.path, analysis, {"vtu": "analysis.vtu"})
+    write_result(out / "result.json", result)
+    m = result["metrics"]
+    con.out(f"  model      {result['model']['kind']}, {result['model']['vertices']} nodes, "
+            f"{result['model']['elements']} elements, {result['model']['dofs']} DOFs")
+    con.out(f"  solver     {result['solver']['name']} (relative residual {result['solver']['relative_residual']:.1e})")
+    con.out(f"  compliance {_fmt(m['compliance'], 'J')}   max displacement {_fmt(m['max_displacement'], 'm')}")
+    con.out(f"  max von Mises {_fmt(m['max_von_mises'], 'Pa')}   safety factor {_fmt(m['safety_factor'])}")
+    con.out(f"  volume {_fmt(m['volume'], 'm^3')}   mass {_fmt(m['mass'], 'kg')}")
+    for name, p in result["probes"].items():
+        d = p["displacement"]
+        con.out(f"  probe {name}: displacement [{d[0]:.4g}, {d[1]:.4g}, {d[2]:.4g}] m")
+    con.out(f"  outputs    {out / 'result.json'}, {out / 'analysis.vtu'}")
+    if args.json:
+        print(json.dumps(result, indent=2))
+    return 0
+
+
+def cmd_run(args) -> int:
+    return cmd_analyze(args, command="run")
+
+
+def list_examples() -> list[str]:
+    return sorted(p.stem for p in EXAMPLES_DIR.glob("*.toml"))
+
+
+def copy_example(name: str, dest: Path) -> Path:
+    """Copy the example problem ``name`` and the mesh it names into ``dest``; returns the TOML path."""
+    from .problem import tomllib
+
+    src = EXAMPLES_DIR / f"{name}.toml"
+    if not src.is_file():
+        raise InputError(f"no example named {name!r}; examples: {', '.join(list_examples())}")
+    dest.mkdir(parents=True, exist_ok=True)
+    with open(src, "rb") as fh:
+        mesh = tomllib.load(fh)["geometry"]["mesh"]
+    shutil.copy2(src, dest / src.name)
+    shutil.copy2(EXAMPLES_DIR / mesh, dest / mesh)
+    return dest / src.name
+
+
+def cmd_examples(args) -> int:
+    if not args.name:
+        from .problem import tomllib
+        for name in list_examples():
+            with open(EXAMPLES_DIR / f"{name}.toml", "rb") as fh:
+                first = fh.readline().decode().lstrip("# ").strip()
+            print(f"{name:24s} {first}")
+        print("\ncopy one with: stressform examples NAME [DIR]")
+        return 0
+    path = copy_example(args.name, Path(args.dir or "."))
+    print(f"copied {path} (run it with: stressform run {path})")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    out = Path(args.out) if args.out else Path("out") / "demo"
+    problem = copy_example(DEMO_EXAMPLE, out / "problem")
+    args.problem = str(problem)
+    args.out = str(out)
+    con = Console(args.quiet)
+    con.out(f"stressform demo: the Scordelis-Lo roof (MacNeal & Harder 1985 shell benchmark)")
+    rc = cmd_analyze(args, command="run")
+    with open(out / "result.json") as fh:
+        result = json.load(fh)
+    w = result["probes"]["free-edge-mid"]["displacement"][2]
+    con.out(f"  free-edge midpoint deflection {abs(w):.4f} (reference 0.3024, ratio {abs(w) / 0.3024:.3f})")
+    print(f"demo outputs are in {out.resolve()}/ (result.json, analysis.vtu: open it in ParaView)")
+    return rc
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-o", "--out", help="output folder (default: out/<problem-name>/)")
+    common.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    common.add_argument("--json", action="store_true", help="print result.json on stdout")
+    p = argparse.ArgumentParser(prog="stressform", description="Lighter printable parts that still carry the load.")
+    p.add_argument("--version", action="version", version=f"stressform {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    a = sub.add_parser("run", parents=[common], help="analyse (and, with [optimize], optimize) a problem")
+    a.add_argument("problem", help="problem file (TOML)")
+    a.set_defaults(func=cmd_run)
+    a = sub.add_parser("analyze", parents=[common], help="static analysis of a problem")
+    a.add_argument("problem", help="problem file (TOML)")
+    a.set_defaults(func=cmd_analyze)
+    a = sub.add_parser("demo", parents=[common], help="run an embedded example")
+    a.set_defaults(func=cmd_demo)
+    a = sub.add_parser("examples", help="list the shipped problems, or copy one")
+    a.add_argument("name", nargs="?", help="example to copy")
+    a.add_argument("dir", nargs="?", help="destination folder (default: here)")
+    a.set_defaults(func=cmd_examples)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
+    try:
+        return args.func(args)
+    except StressformError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # a bug: one line, the traceback only on request
+        if os.environ.get("STRESSFORM_DEBUG"):
+            raise
+        print(f"error: internal error ({type(e).__name__}: {e}); this is a bug, please report it "
+              "(set STRESSFORM_DEBUG=1 for the traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,459 @@
+"""Linear (P1, 4-node) and quadratic (P2, 10-node) tetrahedra for isotropic linear elasticity.
+
+Conventions
+-----------
+- DOFs: 3 per node, node-major ``[ux, uy, uz]``; the element DOF map is ``node_dofs(tets, 3)``.
+- P2 node order is VTK / meshio ``tetra10``: corners 0..3, then mid-edge nodes on the edges
+  ``(0,1), (1,2), (0,2), (0,3), (1,3), (2,3)``. Only straight-edged P2 tets are supported (every
+  mid-edge node at its edge midpoint); then the map from barycentric coordinates is affine and all
+  element integrals below are exact.
+- Tets are positively oriented: ``(x1-x0) x (x2-x0) . (x3-x0) > 0`` (as ``box_tet_mesh`` makes
+  them). ``boundary_faces`` relies on it for outward normals; the stiffness rejects any other tet.
+- Voigt order ``[xx, yy, zz, yz, xz, xy]`` with engineering shear strains (``gamma = 2 eps``), the
+  convention of ``stressform.fem.stress``.
+- Units are consistent: with lengths in m and Young's modulus in Pa, stiffness is N/m, stresses Pa,
+  loads N.
+
+Shape functions are written in the barycentric coordinates ``L0..L3`` of each tet: P1 ``N_i = L_i``;
+P2 corners ``N_i = L_i (2 L_i - 1)`` and mid-edge ``N_ij = 4 L_i L_j``. Their Cartesian gradients
+are ``dN/dL @ grad L`` with the (element-constant) barycentric gradients ``grad L``.
+
+The element stiffness uses the isotropic form of ``B^T C B`` per node pair ``(a, b)``::
+
+    K_ab[i, j] = int( lam g_ai g_bj + mu g_aj g_bi + mu (g_a . g_b) delta_ij ) dV,
+
+with ``g_a = grad N_a``; it equals ``int B^T C B dV`` with ``C = elasticity_matrix(E, nu)`` (checked
+in tests/test_tet.py) but never forms ``B``. ``K_e`` is linear in the element's Young's modulus, so
+``dK_e / dE_e = tet_element_stiffness(..., youngs_modulus=1.0, ...)`` (the SIMP derivative).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from stressform.errors import InputError
+from stressform.fem.assembly import AssemblyPattern, assemble_vector, node_dofs
+
+DOFS_PER_NODE = 3
+
+#: Local corner pairs of the six tetra10 mid-edge nodes (local nodes 4..9), VTK/meshio order.
+TET10_EDGES = np.array([[0, 1], [1, 2], [0, 2], [0, 3], [1, 3], [2, 3]], dtype=np.int64)
+
+#: Local corners of the four faces of a positively oriented tet, ordered so that the right-hand
+#: rule gives the outward normal. Face f is opposite corner f.
+TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]], dtype=np.int64)
+
+#: Barycentric points and weights (summing to 1, multiply by the volume) of the quadrature rules.
+#: P1: the centroid (degree 1; the P1 integrand is constant). P2: the symmetric 4-point rule of
+#: degree 2, exact for the P2 stiffness integrand (products of linear gradients) on straight tets.
+_A4 = (5.0 + 3.0 * np.sqrt(5.0)) / 20.0
+_B4 = (5.0 - np.sqrt(5.0)) / 20.0
+QUADRATURE = {
+    4: (np.full((1, 4), 0.25), np.array([1.0])),
+    10: (np.full((4, 4), _B4) + (_A4 - _B4) * np.eye(4), np.full(4, 0.25)),
+}
+
+#: Exact consistent-load weights int(N_i) dV / V of a uniform body force (moments of barycentric
+#: coordinates: int L dV = V/4, int L^2 dV = V/10, int L_i L_j dV = V/20). Using them is the same as
+#: any quadrature of degree >= 1 (P1) or >= 2 (P2), e.g. the 4-point rule, without rounding.
+BODY_FORCE_WEIGHTS = {
+    4: np.full(4, 0.25),
+    10: np.concatenate([np.full(4, -1.0 / 20.0), np.full(6, 1.0 / 5.0)]),
+}
+
+#: Consistent-load weights int(N_i) dA / A of a uniform traction on a 3- or 6-node triangle
+#: (int L dA = A/3, int L^2 dA = A/6, int L_a L_b dA = A/12): P2 corners get exactly 0.
+TRACTION_WEIGHTS = {
+    3: np.full(3, 1.0 / 3.0),
+    6: np.concatenate([np.zeros(3), np.full(3, 1.0 / 3.0)]),
+}
+
+#: Local (corner, corner) pairs of the 6-node triangle's mid-edge nodes 3, 4, 5.
+TRI6_EDGES = np.array([[0, 1], [1, 2], [2, 0]], dtype=np.int64)
+
+#: A tet whose volume is below this fraction of (longest edge)^3 is degenerate (a regular tet has
+#: about 0.118; sliver tets of practical meshes stay above 1e-6).
+DEGENERATE_VOLUME_RTOL = 1e-12
+
+#: A mid-edge node may sit this fraction of its edge length off the edge midpoint (round-off of
+#: meshes written with ~16 digits); anything more is a curved edge, which is not supported.
+MIDPOINT_RTOL = 1e-8
+
+
+# --------------------------------------------------------------------------------------------
+# meshes
+
+
+def p2_tets(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Quadratic tets from linear ones: one new node at the midpoint of every unique edge.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+        Vertex coordinates.
+    tets : (m, 4) int64
+        Linear tets.
+
+    Returns
+    -------
+    points10 : (n + ne, 3) float64
+        The input points followed by the ``ne`` edge midpoints (sorted by edge).
+    tets10 : (m, 10) int64
+        ``tetra10`` connectivity; a mid-edge node is shared by every tet around its edge.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    tets = _as_tets(tets, allowed=(4,))
+    n, m = points.shape[0], tets.shape[0]
+    edges = np.sort(tets[:, TET10_EDGES].reshape(-1, 2), axis=1)
+    unique_keys, edge_of = np.unique(edges[:, 0] * n + edges[:, 1], return_inverse=True)
+    a, b = unique_keys // n, unique_keys % n
+    points10 = np.concatenate([points, 0.5 * (points[a] + points[b])], axis=0)
+    tets10 = np.concatenate([tets, n + edge_of.reshape(m, 6)], axis=1)
+    return points10, tets10
+
+
+def tet_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Signed volumes (m,) of 4- or 10-node tets from their corners; positive when positively
+    oriented. Units: length^3."""
+    points = np.asarray(points, dtype=np.float64)
+    tets = _as_tets(tets)
+    return np.linalg.det(_jacobians(points, tets)) / 6.0
+
+
+def boundary_faces(tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Faces used by exactly one tet, oriented with outward normals (right-hand rule).
+
+    Parameters
+    ----------
+    tets : (m, 4) or (m, 10) int64
+        Positively oriented tets (orientation is what makes the normals outward).
+
+    Returns
+    -------
+    faces : (k, 3) or (k, 6) int64
+        Triangles ``a, b, c`` (and, for ``tetra10``, the mid-edge nodes of ``(a,b), (b,c), (c,a)``),
+        in order of owner then local face.
+    owner : (k,) int64
+        Index of the tet each face belongs to.
+
+    Raises
+    ------
+    InputError
+        If a face is shared by more than two tets (non-manifold mesh).
+    """
+    tets = _as_tets(tets)
+    m = tets.shape[0]
+    corners = tets[:, TET_FACES].reshape(-1, 3)                       # (4m, 3), face f of tet t at 4t+f
+    key = np.sort(corners, axis=1)
+    order = np.lexsort(key.T[::-1])
+    sorted_key = key[order]
+    new_group = np.concatenate([[True], np.any(sorted_key[1:] != sorted_key[:-1], axis=1)])
+    group_start = np.flatnonzero(new_group)
+    group_size = np.diff(np.append(group_start, key.shape[0]))
+    if np.any(group_size > 2):
+        raise InputError(f"tet mesh is non-manifold: {int(np.sum(group_size > 2))} faces are shared by "
+                         "more than two tets; repair the mesh (analysis.repair = true)")
+    single = np.sort(order[group_start[group_size == 1]])
+    owner, local_face = single // 4, single % 4
+    faces = corners[single]
+    if tets.shape[1] == 10:
+        mid = _tet10_mid_node_table()                                  # (4, 4) local corner pair -> node
+        face_local = TET_FACES[local_face]                              # (k, 3)
+        mids = mid[face_local[:, TRI6_EDGES[:, 0]], face_local[:, TRI6_EDGES[:, 1]]]
+        faces = np.concatenate([faces, tets[owner[:, None], mids]], axis=1)
+    return faces, owner.astype(np.int64)
+
+
+# --------------------------------------------------------------------------------------------
+# material and element matrices
+
+
+def elasticity_matrix(youngs_modulus: float, poisson_ratio: float) -> np.ndarray:
+    """Isotropic elasticity matrix (6, 6), Voigt ``[xx, yy, zz, yz, xz, xy]``, engineering shear.
+
+    ``sigma = C @ [e_xx, e_yy, e_zz, 2 e_yz, 2 e_xz, 2 e_xy]``; units of ``youngs_modulus`` (Pa).
+    """
+    lam, mu = _lame(youngs_modulus, poisson_ratio)
+    C = np.zeros((6, 6))
+    C[:3, :3] = lam
+    C[np.arange(3), np.arange(3)] = lam + 2.0 * mu
+    C[np.arange(3, 6), np.arange(3, 6)] = mu
+    return C
+
+
+def tet_element_stiffness(points: np.ndarray, tets: np.ndarray, youngs_modulus, poisson_ratio: float) -> np.ndarray:
+    """Element stiffness matrices of P1 or P2 tets (chosen by ``tets.shape[1]``).
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+        Node coordinates (length).
+    tets : (m, 4) or (m, 10) int64
+        Positively oriented, straight-edged tets.
+    youngs_modulus : float or (m,) float64
+        Young's modulus (Pa), per element if an array.
+    poisson_ratio : float
+        Poisson's ratio, in (-1, 0.5).
+
+    Returns
+    -------
+    (m, 3k, 3k) float64
+        Symmetric element matrices (N/length), DOFs ordered as ``node_dofs(tets, 3)``, k = 4 or 10.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    tets = _as_tets(tets)
+    m, k = tets.shape
+    lam, mu = _lame(1.0, poisson_ratio)
+    E = _per_element(youngs_modulus, m, "youngs_modulus")
+    G, volumes = _shape_gradients(points, tets, QUADRATURE[k][0])     # (m, q, k, 3), (m,)
+    wG = G * (QUADRATURE[k][1][None, :, None, None] * volumes[:, None, None, None])
+    outer = np.matmul(wG.reshape(m, -1, 3 * k).transpose(0, 2, 1),     # int g_ai g_bj dV
+                      G.reshape(m, -1, 3 * k)).reshape(m, k, 3, k, 3)
+    dots = np.einsum("maibi->mab", outer)                               # int g_a . g_b dV
+    K = mu * outer.transpose(0, 1, 4, 3, 2)                            # int g_aj g_bi dV
+    outer *= lam
+    K += outer
+    del outer
+    diagonal = np.arange(3)
+    K[:, :, diagonal, :, diagonal] += mu * dots[None]                  # mu (g_a . g_b) delta_ij
+    K *= E[:, None, None, None, None]
+    return K.reshape(m, 3 * k, 3 * k)
+
+
+def tet_stiffness(points: np.ndarray, tets: np.ndarray, youngs_modulus, poisson_ratio: float) -> sp.csr_matrix:
+    """Global stiffness (3n, 3n) CSR of P1 or P2 tets; arguments as ``tet_element_stiffness``.
+
+    ``n = points.shape[0]``; nodes used by no tet have empty rows. Symmetric positive
+    semi-definite, with the 6 rigid-body modes of each connected part in its null space.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    tets = _as_tets(tets)
+    Ke = tet_element_stiffness(points, tets, youngs_modulus, poisson_ratio)
+    return AssemblyPattern(node_dofs(tets, DOFS_PER_NODE), DOFS_PER_NODE * points.shape[0]).matrix(Ke)
+
+
+# --------------------------------------------------------------------------------------------
+# stress recovery
+
+
+def tet_stresses(points: np.ndarray, tets: np.ndarray, u: np.ndarray, youngs_modulus,
+                 poisson_ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """Stresses at the stiffness quadrature points of each tet.
+
+    Parameters
+    ----------
+    points, tets, youngs_modulus, poisson_ratio
+        As ``tet_element_stiffness``.
+    u : (3n,) float64
+        Nodal displacements, node-major (length).
+
+    Returns
+    -------
+    sigma : (m, q, 6) float64
+        Voigt stresses ``[xx, yy, zz, yz, xz, xy]`` (Pa); q = 1 (centroid) for P1, 4 for P2.
+    positions : (m, q, 3) float64
+        Coordinates of those points.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    tets = _as_tets(tets)
+    bary = QUADRATURE[tets.shape[1]][0]
+    sigma = _stresses_at(points, tets, u, youngs_modulus, poisson_ratio, bary)
+    positions = np.einsum("qc,mci->mqi", bary, points[tets[:, :4]])
+    return sigma, positions
+
+
+def nodal_stresses(points: np.ndarray, tets: np.ndarray, u: np.ndarray, youngs_modulus,
+                   poisson_ratio: float) -> np.ndarray:
+    """Nodal stresses (n, 6), Voigt (Pa): volume-weighted average over the tets around each node.
+
+    Each tet contributes its own stress *at the node*: P1 the constant element stress; P2 the
+    element's linear stress field evaluated exactly at its 10 nodes (the gradient of a quadratic on
+    a straight tet is linear, so this is evaluation, not extrapolation from quadrature points).
+    Nodes used by no tet get 0. Arguments as ``tet_stresses``.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    tets = _as_tets(tets)
+    m, k = tets.shape
+    sigma = _stresses_at(points, tets, u, youngs_modulus, poisson_ratio, _node_barycentric(k))  # (m, k, 6)
+    weight = np.abs(tet_volumes(points, tets))
+    n = points.shape[0]
+    total = np.bincount(tets.ravel(), weights=np.repeat(weight, k), minlength=n)
+    out = np.stack([np.bincount(tets.ravel(), weights=(sigma[..., c] * weight[:, None]).ravel(), minlength=n)
+                    for c in range(6)], axis=1)
+    used = total > 0
+    out[used] /= total[used, None]
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# loads
+
+
+def body_force_load(points: np.ndarray, tets: np.ndarray, body_force) -> np.ndarray:
+    """Consistent nodal forces (3n,) (N) of a body force density uniform over each tet.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    tets : (m, 4) or (m, 10) int64
+        Straight-edged tets.
+    body_force : (3,) or (m, 3) float64
+        Force per unit volume (N/length^3), the same everywhere or per element (e.g. rho * g).
+
+    Notes
+    -----
+    ``F_i = b int N_i dV`` in closed form (``BODY_FORCE_WEIGHTS``): P1 corners V/4; P2 corners
+    -V/20 and mid-edge nodes V/5. Summed over nodes it is exactly ``V b``.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    tets = _as_tets(tets)
+    m, k = tets.shape
+    _check_midpoints(points, tets[:, :4], tets[:, 4:], TET10_EDGES)
+    b = np.broadcast_to(np.asarray(body_force, dtype=np.float64), (m, 3))
+    volumes = np.abs(tet_volumes(points, tets))
+    fe = volumes[:, None, None] * BODY_FORCE_WEIGHTS[k][None, :, None] * b[:, None, :]  # (m, k, 3)
+    return assemble_vector(fe.reshape(m, -1), node_dofs(tets, DOFS_PER_NODE), DOFS_PER_NODE * points.shape[0])
+
+
+def surface_traction_load(points: np.ndarray, faces: np.ndarray, traction) -> np.ndarray:
+    """Consistent nodal forces (3n,) (N) of a traction uniform over each triangle.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    faces : (k, 3) or (k, 6) int64
+        Flat 3-node or straight-edged 6-node triangles (as ``boundary_faces`` returns).
+    traction : (3,) or (k, 3) float64
+        Force per unit area (Pa), the same on every face or per face.
+
+    Notes
+    -----
+    ``F_i = t int N_i dA`` in closed form (``TRACTION_WEIGHTS``): 3-node corners A/3; 6-node
+    corners 0 and mid-edge nodes A/3. Summed over nodes it is exactly ``A t``.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if faces.ndim != 2 or faces.shape[1] not in TRACTION_WEIGHTS:
+        raise InputError(f"faces must be (k, 3) or (k, 6) node indices, got shape {faces.shape}")
+    k, nn = faces.shape
+    _check_midpoints(points, faces[:, :3], faces[:, 3:], TRI6_EDGES)
+    x = points[faces[:, :3]]
+    areas = 0.5 * np.linalg.norm(np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), axis=1)
+    t = np.broadcast_to(np.asarray(traction, dtype=np.float64), (k, 3))
+    fe = areas[:, None, None] * TRACTION_WEIGHTS[nn][None, :, None] * t[:, None, :]  # (k, nn, 3)
+    return assemble_vector(fe.reshape(k, -1), node_dofs(faces, DOFS_PER_NODE), DOFS_PER_NODE * points.shape[0])
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+
+
+def _as_tets(tets, allowed=(4, 10)) -> np.ndarray:
+    tets = np.asarray(tets, dtype=np.int64)
+    if tets.ndim != 2 or tets.shape[1] not in allowed:
+        raise InputError(f"tets must be (m, k) node indices with k in {allowed}, got shape {tets.shape}")
+    return tets
+
+
+def _lame(youngs_modulus, poisson_ratio: float) -> tuple:
+    nu = float(poisson_ratio)
+    if not -1.0 < nu < 0.5:
+        raise InputError(f"poisson_ratio must lie in (-1, 0.5), got {nu}")
+    lam = youngs_modulus * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+    mu = youngs_modulus / (2.0 * (1.0 + nu))
+    return lam, mu
+
+
+def _per_element(value, m: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        return np.full(m, float(arr))
+    if arr.shape != (m,):
+        raise InputError(f"{name} must be a scalar or one value per element ({m},), got shape {arr.shape}")
+    return arr
+
+
+def _jacobians(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """(m, 3, 3) with column c = x_{c+1} - x_0: d x / d (L1, L2, L3)."""
+    x = points[tets[:, :4]]
+    return np.transpose(x[:, 1:] - x[:, :1], (0, 2, 1))
+
+
+def _tet10_mid_node_table() -> np.ndarray:
+    """(4, 4) symmetric: local node of the mid-edge node between local corners i and j."""
+    table = np.full((4, 4), -1, dtype=np.int64)
+    table[TET10_EDGES[:, 0], TET10_EDGES[:, 1]] = np.arange(4, 10)
+    table[TET10_EDGES[:, 1], TET10_EDGES[:, 0]] = np.arange(4, 10)
+    return table
+
+
+def _node_barycentric(k: int) -> np.ndarray:
+    """(k, 4) barycentric coordinates of the k local nodes."""
+    corners = np.eye(4)
+    if k == 4:
+        return corners
+    return np.concatenate([corners, 0.5 * (corners[TET10_EDGES[:, 0]] + corners[TET10_EDGES[:, 1]])])
+
+
+def _shape_derivatives(k: int, bary: np.ndarray) -> np.ndarray:
+    """dN_a / dL_c (q, k, 4) at barycentric points ``bary`` (q, 4)."""
+    q = bary.shape[0]
+    if k == 4:
+        return np.broadcast_to(np.eye(4), (q, 4, 4)).copy()
+    dN = np.zeros((q, 10, 4))
+    dN[:, np.arange(4), np.arange(4)] = 4.0 * bary - 1.0
+    i, j = TET10_EDGES[:, 0], TET10_EDGES[:, 1]
+    dN[:, 4 + np.arange(6), i] = 4.0 * bary[:, j]
+    dN[:, 4 + np.arange(6), j] = 4.0 * bary[:, i]
+    return dN
+
+
+def _check_midpoints(points: np.ndarray, corners: np.ndarray, mids: np.ndarray, edges: np.ndarray) -> None:
+    """Raise InputError unless every mid-edge node sits at its edge midpoint (straight edges)."""
+    if mids.shape[1] == 0:
+        return
+    a, b = points[corners[:, edges[:, 0]]], points[corners[:, edges[:, 1]]]
+    off = np.linalg.norm(points[mids] - 0.5 * (a + b), axis=-1)
+    if np.any(off > MIDPOINT_RTOL * np.linalg.norm(b - a, axis=-1)):
+        raise InputError("quadratic elements must be straight-edged (mid-edge nodes at edge midpoints); "
+                         "curved elements are not supported")
+
+
+def _shape_gradients(points: np.ndarray, tets: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cartesian shape-function gradients (m, q, k, 3) at ``bary`` (q, 4) and volumes (m,).
+
+    Raises InputError for inverted or degenerate tets and for curved P2 tets.
+    """
+    k = tets.shape[1]
+    _check_midpoints(points, tets[:, :4], tets[:, 4:], TET10_EDGES)
+    J = _jacobians(points, tets)
+    volumes = np.linalg.det(J) / 6.0
+    longest = np.max(np.linalg.norm(points[tets[:, TET10_EDGES[:, 1]]] - points[tets[:, TET10_EDGES[:, 0]]],
+                                    axis=-1), axis=1)
+    bad = volumes <= DEGENERATE_VOLUME_RTOL * longest**3
+    if np.any(bad):
+        raise InputError(f"{int(bad.sum())} tets are inverted or degenerate (first: tet {int(np.argmax(bad))}); "
+                         "tets must be positively oriented with non-zero volume")
+    grad_L = np.empty((tets.shape[0], 4, 3))
+    grad_L[:, 1:] = np.linalg.inv(J)                                   # row c-1: grad L_c, c = 1..3
+    grad_L[:, 0] = -grad_L[:, 1:].sum(axis=1)
+    G = np.einsum("qac,mci->mqai", _shape_derivatives(k, bary), grad_L)
+    return G, volumes
+
+
+def _stresses_at(points, tets, u, youngs_modulus, poisson_ratio, bary) -> np.ndarray:
+    """Voigt stresses (m, q, 6) at barycentric points ``bary`` (q, 4) of every tet."""
+    m, k = tets.shape
+    u = np.asarray(u, dtype=np.float64)
+    if u.shape != (DOFS_PER_NODE * points.shape[0],):
+        raise InputError(f"u must have shape ({DOFS_PER_NODE * points.shape[0]},), got {u.shape}")
+    G, _ = _shape_gradients(points, tets, bary)
+    ue = u.reshape(-1, DOFS_PER_NODE)[tets]                              # (m, k, 3)
+    grad_u = np.einsum("mqai,maj->mqji", G, ue)                        # du_j / dx_i
+    strain = np.stack([grad_u[..., 0, 0], grad_u[..., 1, 1], grad_u[..., 2, 2],
+                       grad_u[..., 1, 2] + grad_u[..., 2, 1],
+                       grad_u[..., 0, 2] + grad_u[..., 2, 0],
+                       grad_u[..., 0, 1] + grad_u[..., 1, 0]], axis=-1)
+    E = _per_element(youngs_modulus, m, "youngs_modulus")
+    return np.einsum("ij,mqj->mqi", elasticity_matrix(1.0, poisson_ratio), strain) * E[:, None, None]

@@ -1,0 +1,508 @@
+"""Problem files (TOML, contract version 1 of DESIGN.md) -> one validated ``Problem``.
+
+This is the only place that reads raw problem dictionaries: everything downstream receives typed,
+defaulted objects. Unknown keys are errors. Every error is an ``InputError`` whose one-line
+message names the file and the key path, e.g. ``roof.toml: supports[0].fix: unknown component 'q'``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Optional, Union
+
+from pydantic import BaseModel, ConfigDict, ValidationError, conlist, field_validator, model_validator
+
+from .errors import InputError
+from .materials import PRESETS, Material, preset
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+UNITS_TO_METRES = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "in": 0.0254}
+SURFACE_EXTENSIONS = (".stl", ".obj", ".ply", ".off", ".3mf")
+VOLUME_EXTENSIONS = (".msh", ".vtu")
+DOF_NAMES = ("x", "y", "z", "rx", "ry", "rz")
+METHODS = ("thickness", "reinforce", "engrave", "truss")
+
+Vec3 = tuple[float, float, float]
+
+
+Vec3Field = conlist(float, min_length=3, max_length=3)
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# Selectors
+# ----------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Selector:
+    """A parsed selector. ``kind`` is one of SELECTOR_KINDS; ``params`` holds its validated values
+    (positions and lengths in mesh units, or bounding-box fractions when ``relative``);
+    ``children`` holds the operands of all_of / any_of / not. ``text`` is a short description used
+    in error messages."""
+
+    kind: str
+    params: dict = field(default_factory=dict)
+    relative: bool = False
+    tol: Optional[float] = None
+    children: tuple = ()
+    text: str = ""
+
+
+def _vec(value: Any, where: str, n: int = 3) -> tuple:
+    if (not isinstance(value, (list, tuple)) or len(value) != n
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
+        raise _SelErr(f"{where}: expected a list of {n} numbers, got {value!r}")
+    out = tuple(float(x) for x in value)
+    if not all(math.isfinite(x) for x in out):
+        raise _SelErr(f"{where}: numbers must be finite, got {value!r}")
+    return out
+
+
+def _num(value: Any, where: str, positive: bool = False, nonneg: bool = False) -> float:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise _SelErr(f"{where}: expected a number, got {value!r}")
+    if positive and value <= 0:
+        raise _SelErr(f"{where}: must be > 0, got {value!r}")
+    if nonneg and value < 0:
+        raise _SelErr(f"{where}: must be >= 0, got {value!r}")
+    return float(value)
+
+
+def _table(value: Any, where: str, required: set, optional: set = frozenset()) -> dict:
+    if not isinstance(value, dict):
+        raise _SelErr(f"{where}: expected a table {{ {', '.join(sorted(required))} = ... }}, got {value!r}")
+    unknown = set(value) - required - set(optional)
+    if unknown:
+        raise _SelErr(f"{where}: unknown key '{sorted(unknown)[0]}' (allowed: {', '.join(sorted(required | set(optional)))})")
+    missing = required - set(value)
+    if missing:
+        raise _SelErr(f"{where}: missing key '{sorted(missing)[0]}'")
+    return value
+
+
+class _SelErr(ValueError):
+    pass
+
+
+SELECTOR_KINDS = ("all", "box", "plane", "sphere", "point", "vertices", "faces", "group", "facing",
+                  "extreme", "all_of", "any_of", "not")
+
+
+def parse_selector(raw: Any, where: str = "select") -> Selector:
+    """Validate one selector of DESIGN.md into a ``Selector``. Raises ValueError naming ``where``."""
+    if raw == "all":
+        return Selector("all", text="all")
+    if isinstance(raw, str):
+        raise _SelErr(f"{where}: unknown selector {raw!r} (use \"all\" or a table such as {{ box = {{ min = [..], max = [..] }} }})")
+    if not isinstance(raw, dict):
+        raise _SelErr(f"{where}: expected \"all\" or a selector table, got {raw!r}")
+    kinds = [k for k in raw if k in SELECTOR_KINDS]
+    modifiers = {"relative", "tol"}
+    unknown = set(raw) - set(SELECTOR_KINDS) - modifiers
+    if unknown:
+        raise _SelErr(f"{where}: unknown selector key '{sorted(unknown)[0]}' (selectors: {', '.join(SELECTOR_KINDS)})")
+    if len(kinds) != 1:
+        raise _SelErr(f"{where}: give exactly one selector kind, got {kinds or 'none'}")
+    kind = kinds[0]
+    value = raw[kind]
+    w = f"{where}.{kind}"
+    relative = raw.get("relative", False)
+    if not isinstance(relative, bool):
+        raise _SelErr(f"{where}.relative: expected true or false, got {relative!r}")
+    tol = None
+    if "tol" in raw:
+        tol = _num(raw["tol"], f"{where}.tol", nonneg=True)
+    params: dict = {}
+    children: tuple = ()
+    if kind == "all":
+        if value is not True:
+            raise _SelErr(f"{w}: write select = \"all\"")
+    elif kind == "box":
+        _table(value, w, {"min", "max"})
+        lo, hi = _vec(value["min"], f"{w}.min"), _vec(value["max"], f"{w}.max")
+        if any(a > b for a, b in zip(lo, hi)):
+            raise _SelErr(f"{w}: min must not exceed max in any axis, got min={list(lo)} max={list(hi)}")
+        params = {"min": lo, "max": hi}
+    elif kind == "plane":
+        _table(value, w, {"point", "normal"})
+        params = {"point": _vec(value["point"], f"{w}.point"), "normal": _vec(value["normal"], f"{w}.normal")}
+        if math.hypot(*params["normal"]) == 0:
+            raise _SelErr(f"{w}.normal: must not be zero")
+    elif kind == "sphere":
+        _table(value, w, {"center", "radius"})
+        params = {"center": _vec(value["center"], f"{w}.center"),
+                  "radius": _num(value["radius"], f"{w}.radius", positive=True)}
+    elif kind == "point":
+        params = {"point": _vec(value, w)}
+    elif kind in ("vertices", "faces"):
+        if (not isinstance(value, list) or not value
+                or not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in value)):
+            raise _SelErr(f"{w}: expected a non-empty list of non-negative integer ids, got {value!r}")
+        params = {"ids": tuple(value)}
+    elif kind == "group":
+        if not isinstance(value, str) or not value:
+            raise _SelErr(f"{w}: expected a group name (OBJ 'g' or 'o' line), got {value!r}")
+        params = {"name": value}
+    elif kind == "facing":
+        _table(value, w, {"direction"}, {"angle"})
+        params = {"direction": _vec(value["direction"], f"{w}.direction"),
+                  "angle": _num(value.get("angle", 30.0), f"{w}.angle", nonneg=True)}
+        if math.hypot(*params["direction"]) == 0:
+            raise _SelErr(f"{w}.direction: must not be zero")
+        if params["angle"] > 180:
+            raise _SelErr(f"{w}.angle: must be in [0, 180] degrees, got {params['angle']}")
+    elif kind == "extreme":
+        _table(value, w, {"axis"}, {"side", "tol"})
+        axis = value["axis"]
+        if axis not in ("x", "y", "z"):
+            raise _SelErr(f"{w}.axis: expected \"x\", \"y\" or \"z\", got {axis!r}")
+        side = value.get("side", "min")
+        if side not in ("min", "max"):
+            raise _SelErr(f"{w}.side: expected \"min\" or \"max\", got {side!r}")
+        params = {"axis": "xyz".index(axis), "side": side}
+        if "tol" in value:
+            tol = _num(value["tol"], f"{w}.tol", nonneg=True)
+    elif kind in ("all_of", "any_of"):
+        if not isinstance(value, list) or not value:
+            raise _SelErr(f"{w}: expected a non-empty list of selectors")
+        children = tuple(parse_selector(v, f"{w}[{i}]") for i, v in enumerate(value))
+    elif kind == "not":
+        children = (parse_selector(value, w),)
+    text = _describe(kind, params, children)
+    return Selector(kind, params, relative, tol, children, text)
+
+
+def _describe(kind: str, params: dict, children: tuple) -> str:
+    if kind in ("all_of", "any_of"):
+        return f"{kind}[{', '.join(c.text for c in children)}]"
+    if kind == "not":
+        return f"not {children[0].text}"
+    if kind == "point":
+        return f"point {list(params['point'])}"
+    if kind in ("vertices", "faces"):
+        ids = list(params["ids"])
+        return f"{kind} {ids[:5]}{'...' if len(ids) > 5 else ''}"
+    if kind == "group":
+        return f"group '{params['name']}'"
+    if kind == "extreme":
+        return f"extreme {params['side']} {'xyz'[params['axis']]}"
+    return kind
+
+
+# ----------------------------------------------------------------------------------------------
+# Sections
+# ----------------------------------------------------------------------------------------------
+
+class GeometrySpec(_Strict):
+    mesh: str
+    kind: Literal["shell", "solid"]
+    units: Literal["m", "cm", "mm", "in"] = "m"
+    thickness: Optional[float] = None
+    scale: float = 1.0
+
+    @field_validator("thickness")
+    @classmethod
+    def _positive_thickness(cls, v):
+        if v is not None and not (v > 0 and math.isfinite(v)):
+            raise ValueError("must be a positive number (in the mesh's units)")
+        return v
+
+    @field_validator("scale")
+    @classmethod
+    def _positive_scale(cls, v):
+        if not (v > 0 and math.isfinite(v)):
+            raise ValueError("must be a positive number")
+        return v
+
+
+class MaterialSpec(_Strict):
+    preset: Optional[str] = None
+    E: Optional[float] = None
+    nu: Optional[float] = None
+    density: Optional[float] = None
+    yield_strength: Optional[float] = None
+
+
+class SupportSpec(_Strict):
+    name: Optional[str] = None
+    select: Any
+    fix: Union[str, list[str]]
+
+
+class LoadSpec(_Strict):
+    name: Optional[str] = None
+    select: Any = "all"
+    force: Optional[Vec3Field] = None
+    traction: Optional[Vec3Field] = None
+    pressure: Optional[float] = None
+    gravity: Optional[Vec3Field] = None
+    case: Optional[str] = None
+
+    @model_validator(mode="after")
+    def _one_kind(self):
+        given = [k for k in ("force", "traction", "pressure", "gravity") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of force, traction, pressure, gravity"
+                             + (f" (got {', '.join(given)})" if given else ""))
+        return self
+
+
+class ProbeSpec(_Strict):
+    name: str
+    point: Vec3Field
+
+
+class AnalysisSpec(_Strict):
+    solver: Literal["auto", "direct", "amg", "superlu"] = "auto"
+    order: Literal[1, 2] = 1
+    repair: bool = False
+
+
+class ProblemFile(_Strict):
+    geometry: GeometrySpec
+    material: MaterialSpec = MaterialSpec()
+    supports: list[SupportSpec] = []
+    loads: list[LoadSpec] = []
+    probes: list[ProbeSpec] = []
+    analysis: AnalysisSpec = AnalysisSpec()
+    optimize: Optional[dict] = None
+    check: Optional[dict] = None  # expected values for the examples' regression tests
+
+
+# ----------------------------------------------------------------------------------------------
+# The validated problem
+# ----------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Support:
+    name: str
+    selector: Selector
+    dofs: tuple[int, ...]  # indices into DOF_NAMES (0..5)
+
+
+@dataclass(frozen=True)
+class Load:
+    """One load. ``kind`` in force | traction | pressure | gravity; ``value`` a 3-vector (N, Pa,
+    m/s^2) or a scalar (pressure, Pa)."""
+
+    name: str
+    selector: Selector
+    kind: str
+    value: Any
+    case: str = "default"
+
+
+@dataclass(frozen=True)
+class Probe:
+    name: str
+    point: Vec3  # mesh units
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A validated problem. Lengths in the mesh's own units unless named ``*_si``."""
+
+    path: Path
+    name: str
+    mesh_path: Path
+    kind: str
+    units: str
+    scale: float
+    thickness: Optional[float]
+    material: Material
+    supports: tuple[Support, ...]
+    loads: tuple[Load, ...]
+    probes: tuple[Probe, ...]
+    solver: str
+    order: int
+    repair: bool
+    optimize: Optional[dict]
+    check: Optional[dict]
+
+    @property
+    def length_to_si(self) -> float:
+        """Factor from the mesh's coordinates (after ``scale``) to metres."""
+        return UNITS_TO_METRES[self.units]
+
+    @property
+    def thickness_si(self) -> Optional[float]:
+        return None if self.thickness is None else self.thickness * self.length_to_si
+
+
+def _fmt_loc(loc: tuple) -> str:
+    out = ""
+    for p in loc:
+        if isinstance(p, int):
+            out += f"[{p}]"
+        elif p in ("function-after", "function-before", "function-plain", "function-wrap"):
+            continue
+        elif str(p).startswith(("tuple[", "list[", "union[", "literal[", "str", "float", "int")) and out:
+            continue
+        else:
+            out += ("." if out else "") + str(p)
+    return out
+
+
+def _pydantic_message(err: ValidationError) -> str:
+    errors = err.errors()
+    # an unknown key explains the 'missing' error that often comes with it (a misspelt key)
+    e = next((x for x in errors if x["type"] == "extra_forbidden"), errors[0])
+    loc = _fmt_loc(e["loc"])
+    typ, msg = e["type"], e["msg"]
+    if typ == "extra_forbidden":
+        return f"{loc}: unknown key (check the spelling; see docs/problem-file.md)"
+    if typ == "missing":
+        return f"{loc}: missing required key"
+    inp = e.get("input")
+    if typ in ("too_short", "too_long"):
+        return f"{loc}: expected a list of 3 numbers (got {inp!r})"
+    if typ.endswith("_type") or typ == "literal_error":
+        return f"{loc}: {msg.lower()} (got {inp!r})"
+    return f"{loc}: {msg.replace('Value error, ', '')}"
+
+
+def _parse_fix(fix: Union[str, list[str]], where: str) -> tuple[int, ...]:
+    items = [fix] if isinstance(fix, str) else list(fix)
+    if not items:
+        raise InputError(f"{where}: empty list; name components among x y z rx ry rz, \"all\" or \"pin\"")
+    dofs: set[int] = set()
+    for it in items:
+        if it == "all":
+            dofs.update(range(6))
+        elif it == "pin":
+            dofs.update(range(3))
+        elif it in DOF_NAMES:
+            dofs.add(DOF_NAMES.index(it))
+        else:
+            raise InputError(f"{where}: unknown component {it!r}; use x y z rx ry rz, \"all\" or \"pin\"")
+    return tuple(sorted(dofs))
+
+
+def _resolve_material(spec: MaterialSpec, file: str) -> Material:
+    base = None
+    if spec.preset is not None:
+        base = preset(spec.preset)
+        if base is None:
+            raise InputError(f"{file}: material.preset: unknown preset {spec.preset!r}; presets: "
+                             + ", ".join(PRESETS))
+    E = spec.E if spec.E is not None else (base.youngs_modulus if base else None)
+    nu = spec.nu if spec.nu is not None else (base.poisson_ratio if base else None)
+    rho = spec.density if spec.density is not None else (base.density if base else None)
+    ys = spec.yield_strength if spec.yield_strength is not None else (base.yield_strength if base else None)
+    if E is None:
+        raise InputError(f"{file}: material.E: missing; give E (Pa) or a preset ({', '.join(PRESETS)})")
+    if nu is None:
+        raise InputError(f"{file}: material.nu: missing; give nu or a preset")
+    if not (E > 0 and math.isfinite(E)):
+        raise InputError(f"{file}: material.E: Young's modulus must be positive (Pa), got {E!r}")
+    if not (-1.0 < nu < 0.5):
+        raise InputError(f"{file}: material.nu: Poisson's ratio must lie in (-1, 0.5), got {nu!r}")
+    if rho is None:
+        rho = 0.0
+    if rho < 0 or not math.isfinite(rho):
+        raise InputError(f"{file}: material.density: must be >= 0 (kg/m^3), got {rho!r}")
+    if ys is not None and not (ys > 0 and math.isfinite(ys)):
+        raise InputError(f"{file}: material.yield_strength: must be positive (Pa), got {ys!r}")
+    name = base.name if base and spec.E is None and spec.nu is None else (spec.preset or "custom")
+    return Material(name, float(E), float(nu), float(rho), None if ys is None else float(ys))
+
+
+def parse_problem(data: dict, path: Path) -> Problem:
+    """Validate a problem dictionary read from ``path`` into a ``Problem`` (raises InputError)."""
+    file = path.name
+    try:
+        raw = ProblemFile.model_validate(data)
+    except ValidationError as err:
+        raise InputError(f"{file}: {_pydantic_message(err)}") from None
+
+    g = raw.geometry
+    mesh_path = (path.parent / g.mesh).resolve()
+    ext = mesh_path.suffix.lower()
+    if ext not in SURFACE_EXTENSIONS + VOLUME_EXTENSIONS:
+        raise InputError(f"{file}: geometry.mesh: unsupported format '{ext or g.mesh}'; use one of "
+                         + " ".join(e[1:].upper() for e in SURFACE_EXTENSIONS + VOLUME_EXTENSIONS))
+    if not mesh_path.is_file():
+        raise InputError(f"{file}: geometry.mesh: file '{g.mesh}' not found (paths are relative to the problem file)")
+    if g.kind == "shell" and g.thickness is None:
+        raise InputError(f"{file}: geometry.thickness: a shell needs a wall thickness (in {g.units})")
+    if g.kind == "shell" and ext in VOLUME_EXTENSIONS:
+        raise InputError(f"{file}: geometry.kind: a shell needs a surface mesh (mid-surface), got a {ext[1:].upper()} file")
+
+    material = _resolve_material(raw.material, file)
+
+    try:
+        supports, names = [], set()
+        for i, s in enumerate(raw.supports):
+            name = s.name or f"support-{i + 1}"
+            if name in names:
+                raise InputError(f"{file}: supports[{i}].name: duplicate name {name!r}")
+            names.add(name)
+            dofs = _parse_fix(s.fix, f"{file}: supports[{i}].fix")
+            if g.kind == "solid" and any(d >= 3 for d in dofs) and not (
+                    isinstance(s.fix, str) and s.fix == "all"):
+                raise InputError(f"{file}: supports[{i}].fix: a solid has no rotational DOFs; use x y z, \"pin\" or \"all\"")
+            supports.append(Support(name, parse_selector(s.select, f"supports[{i}].select"), dofs))
+        loads, lnames = [], set()
+        for i, ld in enumerate(raw.loads):
+            name = ld.name or f"load-{i + 1}"
+            if name in lnames:
+                raise InputError(f"{file}: loads[{i}].name: duplicate name {name!r}")
+            lnames.add(name)
+            kind = next(k for k in ("force", "traction", "pressure", "gravity") if getattr(ld, k) is not None)
+            value = getattr(ld, kind)
+            value = float(value) if kind == "pressure" else tuple(float(v) for v in value)
+            vals = [value] if kind == "pressure" else list(value)
+            if not all(math.isfinite(v) for v in vals):
+                raise InputError(f"{file}: loads[{i}].{kind}: values must be finite")
+            if kind == "gravity" and material.density <= 0:
+                raise InputError(f"{file}: loads[{i}].gravity: needs material.density > 0")
+            loads.append(Load(name, parse_selector(ld.select, f"loads[{i}].select"), kind, value,
+                              ld.case or "default"))
+        probes = []
+        for i, p in enumerate(raw.probes):
+            if not all(math.isfinite(v) for v in p.point):
+                raise InputError(f"{file}: probes[{i}].point: values must be finite")
+            probes.append(Probe(p.name, tuple(float(v) for v in p.point)))
+    except _SelErr as e:
+        raise InputError(f"{file}: {e}") from None
+
+    if len({ld.case for ld in loads}) > 1:
+        raise InputError(f"{file}: loads.case: several load cases are reserved for a later version; "
+                         "remove 'case' or give all loads the same case")
+
+    optimize = raw.optimize
+    if optimize is not None:
+        method = optimize.get("method")
+        if method not in METHODS:
+            raise InputError(f"{file}: optimize.method: expected one of {', '.join(METHODS)}, got {method!r}")
+
+    return Problem(path=path.resolve(), name=path.stem, mesh_path=mesh_path, kind=g.kind, units=g.units,
+                   scale=g.scale, thickness=g.thickness, material=material, supports=tuple(supports),
+                   loads=tuple(loads), probes=tuple(probes), solver=raw.analysis.solver,
+                   order=raw.analysis.order, repair=raw.analysis.repair, optimize=optimize,
+                   check=raw.check)
+
+
+def load_problem(path: str | Path) -> Problem:
+    """Read and validate a problem file (TOML). Raises InputError (exit 2) on any bad input."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"problem file '{path}' not found")
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{path.name}: not valid TOML: {e}") from None
+    except OSError as e:
+        raise InputError(f"{path.name}: cannot be read: {e.strerror}") from None
+    return parse_problem(data, path)

@@ -1,0 +1,60 @@
+"""result.json (public contract version 1 of DESIGN.md) from an analysis."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..files import write_text_atomic
+
+METRIC_KEYS = ("compliance", "max_displacement", "max_von_mises", "volume", "mass", "safety_factor")
+
+
+def _clean(x):
+    """JSON-safe copy: numpy scalars and arrays to Python, non-finite floats to None."""
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def analysis_result(command: str, problem_path: Path, analysis, outputs: dict) -> dict:
+    """The result.json dictionary of an analysis (SI units)."""
+    model = analysis.model
+    loads_total = analysis.f.reshape(-1, model.dofs_per_node)[:, :3].sum(axis=0)
+    result = {
+        "stressform_version": __version__,
+        "command": command,
+        "problem": problem_path.name,
+        "model": {"kind": model.kind, "vertices": int(len(model.points)),
+                  "elements": int(len(model.elements)), "dofs": int(model.ndof), "order": model.order},
+        "metrics": {k: analysis.metrics[k] for k in METRIC_KEYS},
+        "probes": analysis.probes,
+        "reactions": {k: v for k, v in analysis.reactions.items()},
+        "loads_total": loads_total,
+        "solver": analysis.solver,
+        "timings": analysis.timings,
+        "outputs": outputs,
+    }
+    if analysis.notes:
+        result["notes"] = list(analysis.notes)
+    return _clean(result)
+
+
+def write_result(path: Path, result: dict) -> None:
+    """Write result.json atomically, indented for people."""
+    write_text_atomic(path, json.dumps(result, indent=2) + "\n")

@@ -1,0 +1,42 @@
+"""Every shipped example runs and meets the expected values of its [check] table (each entry names
+its source). Examples are regression tests (STYLE.md, after scikit-fem's docs/examples)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from stressform.cli import EXAMPLES_DIR, list_examples, main
+from stressform.problem import tomllib
+
+
+def lookup(result: dict, dotted: str):
+    """Value at a dotted path of result.json; integer parts index lists."""
+    x = result
+    for part in dotted.split("."):
+        x = x[int(part)] if isinstance(x, list) else x[part]
+    return x
+
+
+@pytest.mark.parametrize("name", list_examples())
+def test_example_checks(name, tmp_path):
+    with open(EXAMPLES_DIR / f"{name}.toml", "rb") as fh:
+        checks = tomllib.load(fh).get("check", {})
+    assert checks, f"example {name} has no [check] table"
+    rc = main(["run", str(EXAMPLES_DIR / f"{name}.toml"), "-o", str(tmp_path), "--quiet"])
+    assert rc == 0
+    result = json.loads((tmp_path / "result.json").read_text())
+    for key, spec in checks.items():
+        assert spec.get("source"), f"{name}: check {key} must name its source"
+        got = lookup(result, key)
+        assert got == pytest.approx(spec["expected"], rel=spec.get("rel_tol", 1e-6),
+                                    abs=spec.get("abs_tol", 0.0)), (key, got)
+
+
+def test_demo_runs(tmp_path, capsys):
+    rc = main(["demo", "-o", str(tmp_path / "demo")])
+    assert rc == 0
+    out = capsys.readouterr()
+    assert "demo outputs are in" in out.out
+    assert (tmp_path / "demo" / "result.json").is_file() and (tmp_path / "demo" / "analysis.vtu").is_file()
