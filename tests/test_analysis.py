@@ -166,7 +166,9 @@ def test_result_json_contract(tmp_path, capsys):
     assert set(result["reactions"]) == {"crown-symmetry", "midspan-symmetry", "diaphragm"}
     assert result["solver"]["relative_residual"] < 1e-8
     assert {"mesh", "assemble", "solve", "total"} <= set(result["timings"])
-    assert result["outputs"] == {"vtu": "analysis.vtu"}
+    assert result["outputs"] == {"vtu": "analysis.vtu", "ply": "part.ply", "report": "report.html"}
+    for name in result["outputs"].values():
+        assert (out / name).is_file(), name
     vtu = meshio.read(out / "analysis.vtu")
     for name in ("displacement", "von_mises", "thickness"):
         assert name in vtu.point_data, name

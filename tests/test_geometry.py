@@ -689,18 +689,11 @@ def test_bad_obj_indices_and_coordinates(tmp_path):
         read_mesh(path)
 
 
-def test_3mf_needs_networkx_or_reads(tmp_path):
-    """3MF goes through trimesh, which needs networkx for it: either the file reads (two placed
-    boxes -> two groups), or the error says which package to install."""
+def test_3mf_reads(tmp_path):
+    """3MF goes through trimesh (with networkx and lxml, project dependencies): two placed boxes
+    read as 24 triangles in two groups."""
     scene = trimesh.Scene([trimesh.creation.box(), trimesh.creation.box().apply_translation([3, 0, 0])])
     path = tmp_path / "parts.3mf"
-    try:
-        path.write_bytes(scene.export(file_type="3mf"))
-    except ImportError:
-        path.write_bytes(b"PK\x03\x04 not really a zip")
-        with pytest.raises(InputError) as info:
-            read_mesh(path)
-        assert one_line_naming(info.value, "parts.3mf")
-        return
+    path.write_bytes(scene.export(file_type="3mf"))
     mesh = read_mesh(path)
     assert mesh.faces.shape == (24, 3) and len(mesh.group_names) == 2

@@ -117,6 +117,9 @@ def test_three_solvers_agree(size, divisions):
         assert info.relative_residual < 1e-9
         assert _relative_difference(xi, reference) < 1e-8, name
     assert x["pardiso"][1].iterations is None and x["amg-cg"][1].iterations > 0
+    hint = "surface" if size[2] < 0.5 else "volume"
+    x_auto, info = solve(A, b, kind="auto", near_null_space=modes, dimension_hint=hint)
+    assert info.name == "pardiso" and _relative_difference(x_auto, reference) < 1e-12
 
 
 def test_amg_iterations_with_and_without_rigid_modes():
@@ -275,6 +278,19 @@ def test_connected_components_ignore_unused_nodes():
     labels, used = connected_components(len(points), tets)
     assert used.sum() == 16 and not used[8]
     assert np.all(labels[:8] == 0) and np.all(labels[9:] == 1) and labels[8] >= 2
+
+
+def test_connected_components_of_mixed_element_blocks():
+    """Element blocks of different sizes (a triangle and a bar) join through their shared node."""
+    labels, used = connected_components(6, [np.array([[0, 1, 2]]), np.array([[2, 3]])])
+    assert labels.tolist()[:4] == [0, 0, 0, 0] and used.tolist() == [True] * 4 + [False] * 2
+    assert len(set(labels[4:].tolist()) - {0}) == 2
+
+
+def test_empty_system():
+    """Zero free DOFs (everything fixed) is a valid, trivial solve."""
+    x, info = solve(sp.csr_matrix((0, 0)), np.zeros(0), kind="direct")
+    assert x.shape == (0,) and info.relative_residual == 0.0
 
 
 def _box():

@@ -16,6 +16,7 @@ import scipy.sparse.linalg as spla
 from scipy.spatial.transform import Rotation
 
 from stressform.errors import InputError
+from stressform.fem import shell
 from stressform.fem.assembly import node_dofs
 from stressform.fem.shell import (
     OPT_ALPHA_B,
@@ -471,3 +472,270 @@ def test_strain_operators_rigid_motion_and_shapes():
         if Bk_ref is not None:
             np.testing.assert_allclose(Bk, Bk_ref)
         Bk_ref = Bk
+
+
+# ------------------------------------------------------- 8. kernels against the numpy reference
+# The element formulas of shell.py run as per-element numba kernels. Below is the vectorized numpy
+# derivation they replaced (same equations, written as array algebra over all elements at once);
+# it is an independent implementation, so agreement to round-off checks the kernels' indexing,
+# frames, drilling/higher-order terms, DKT constraints and the transform to global axes.
+KERNEL_RTOL = 1e-12   # kernels vs reference, relative to each element's largest entry
+
+_REF_EDGES = ((0, 1), (1, 2), (2, 0))
+_REF_MEMBRANE_DOFS = np.array([6 * a + k for a in range(3) for k in (0, 1, 5)])
+_REF_BENDING_DOFS = np.array([6 * a + k for a in range(3) for k in (2, 3, 4)])
+
+
+def _reference_frames(V, F):
+    X = np.asarray(V, dtype=np.float64)[np.asarray(F, dtype=np.int64)]
+    d1, d2 = X[:, 1] - X[:, 0], X[:, 2] - X[:, 0]
+    normal = np.cross(d1, d2)
+    twice_area = np.linalg.norm(normal, axis=1)
+    e1 = d1 / np.linalg.norm(d1, axis=1)[:, None]
+    e3 = normal / twice_area[:, None]
+    R = np.stack([e1, np.cross(e3, e1), e3], axis=1)
+    xy = np.einsum("mij,maj->mai", R[:, :2], X - X[:, :1])
+    return R, xy, 0.5 * twice_area
+
+
+def _reference_plane_stress(E, nu):
+    D = np.zeros(E.shape + (3, 3))
+    D[:, 0, 0] = D[:, 1, 1] = 1.0
+    D[:, 0, 1] = D[:, 1, 0] = nu
+    D[:, 2, 2] = 0.5 * (1.0 - nu)
+    return D * (E / (1.0 - nu**2))[:, None, None]
+
+
+def _reference_gradients(xy, area):
+    x, y = xy[..., 0], xy[..., 1]
+    j, k = [1, 2, 0], [2, 0, 1]
+    return np.stack([y[:, j] - y[:, k], x[:, k] - x[:, j]], axis=-1) / (2.0 * area)[:, None, None]
+
+
+def _reference_cst_strain(grad):
+    B = np.zeros((grad.shape[0], 3, 3, 3))
+    B[:, 0, :, 0] = grad[..., 0]
+    B[:, 1, :, 1] = grad[..., 1]
+    B[:, 2, :, 0] = grad[..., 1]
+    B[:, 2, :, 1] = grad[..., 0]
+    return B.reshape(-1, 3, 9)
+
+
+def _reference_deviatoric(grad):
+    """(m, 3, 9): drilling rotation rz_c minus omega = (dv/dx - du/dy)/2."""
+    w = np.zeros((grad.shape[0], 3, 3))
+    w[..., 0] = -0.5 * grad[..., 1]
+    w[..., 1] = 0.5 * grad[..., 0]
+    T = -np.repeat(w.reshape(-1, 1, 9), 3, axis=1)
+    T[:, [0, 1, 2], [2, 5, 8]] += 1.0
+    return T
+
+
+def _reference_edges(xy):
+    d = np.stack([xy[:, j] - xy[:, i] for i, j in _REF_EDGES], axis=1)
+    length = np.linalg.norm(d, axis=-1)
+    return d / length[..., None], length
+
+
+def _reference_lumping(xy, area, grad):
+    L = area[:, None, None] * np.swapaxes(_reference_cst_strain(grad), 1, 2)
+    tangent, length = _reference_edges(xy)
+    n = np.stack([tangent[..., 1], -tangent[..., 0]], axis=-1)
+    nn = np.stack([n[..., 0] ** 2, n[..., 1] ** 2, 2 * n[..., 0] * n[..., 1]], -1)
+    row = (shell.OPT_ALPHA_B / 12.0) * length[..., None] ** 2 * nn
+    for k, (i, j) in enumerate(_REF_EDGES):
+        L[:, 3 * i + 2] -= row[:, k]
+        L[:, 3 * j + 2] += row[:, k]
+    return L
+
+
+def _reference_higher_order(xy, area, grad, D, nu):
+    tangent, length = _reference_edges(xy)
+    b1, b2, b3, b4, b5, b6, b7, b8, b9 = shell.OPT_BETAS
+    patterns = np.array([[[b1, b2, b3], [b4, b5, b6], [b7, b8, b9]],
+                         [[b9, b7, b8], [b3, b1, b2], [b6, b4, b5]],
+                         [[b5, b6, b4], [b8, b9, b7], [b2, b3, b1]]])
+    Q = patterns[None] * ((2.0 / 3.0) * area[:, None] / length**2)[:, None, :, None]
+    tx, ty = tangent[..., 0], tangent[..., 1]
+    Te = np.linalg.inv(np.stack([tx**2, ty**2, tx * ty], axis=-1))
+    Enat = np.einsum("mki,mkl,mlj->mij", Te, D, Te)
+    Q_mid = 0.5 * (Q + Q[:, [1, 2, 0]])
+    K_theta = (area / 3.0)[:, None, None] * np.einsum("mpki,mkl,mplj->mij", Q_mid, Enat, Q_mid)
+    T = _reference_deviatoric(grad)
+    beta0 = np.maximum(0.5 * (1.0 - 4.0 * nu**2), shell.OPT_BETA0_MIN)
+    return (shell.OPT_HIGHER_ORDER_WEIGHT * beta0)[:, None, None] * np.einsum("mki,mkl,mlj->mij", T, K_theta, T)
+
+
+def _reference_membrane(xy, area, D, E, nu, membrane):
+    grad = _reference_gradients(xy, area)
+    if membrane == "cst":
+        B = _reference_cst_strain(grad)
+        K = area[:, None, None] * np.einsum("mki,mkl,mlj->mij", B, D, B)
+        g = _reference_deviatoric(grad)
+        G = E / (2.0 * (1.0 + nu))
+        K = K + (shell.CST_DRILL_PENALTY * G * area)[:, None, None] * np.einsum("mki,mkj->mij", g, g)
+        return K, B
+    L = _reference_lumping(xy, area, grad)
+    K = np.einsum("mik,mkl,mjl->mij", L, D, L) / area[:, None, None]
+    return K + _reference_higher_order(xy, area, grad, D, nu), np.swapaxes(L, 1, 2) / area[:, None, None]
+
+
+def _reference_curvature(xy, area, point):
+    m = xy.shape[0]
+    tangent, length = _reference_edges(xy)
+    beta = np.zeros((m, 6, 2, 9))
+    for a in range(3):
+        beta[:, a, 0, 3 * a + 2] = 1.0
+        beta[:, a, 1, 3 * a + 1] = -1.0
+    H = 0.5 * np.eye(2) - 0.75 * np.einsum("mki,mkj->mkij", tangent, tangent)
+    for k, (i, j) in enumerate(_REF_EDGES):
+        mid = np.einsum("mij,mjq->miq", H[:, k], beta[:, i] + beta[:, j])
+        dw = (-1.5 / length[:, k])[:, None] * tangent[:, k]
+        mid[:, :, 3 * j] += dw
+        mid[:, :, 3 * i] -= dw
+        beta[:, 3 + k] = mid
+    grad = _reference_gradients(xy, area)
+    Lb = np.asarray(point, dtype=np.float64)
+    gN = np.empty((m, 6, 2))
+    gN[:, :3] = (4.0 * Lb - 1.0)[None, :, None] * grad
+    for k, (i, j) in enumerate(_REF_EDGES):
+        gN[:, 3 + k] = 4.0 * (Lb[i] * grad[:, j] + Lb[j] * grad[:, i])
+    dbeta = np.einsum("mnd,mncq->mcdq", gN, beta)
+    return np.stack([dbeta[:, 0, 0], dbeta[:, 1, 1], dbeta[:, 0, 1] + dbeta[:, 1, 0]], axis=1)
+
+
+def _reference_to_global(K9, dofs, R):
+    m = K9.shape[0]
+    K = np.zeros((m, 18, 18))
+    K[:, dofs[:, None], dofs[None, :]] = K9
+    return np.einsum("mki,makbl,mlj->maibj", R, K.reshape(m, 6, 3, 6, 3), R, optimize=True).reshape(m, 18, 18)
+
+
+def _reference_rotate_operator(B9, dofs, R):
+    m = B9.shape[0]
+    B = np.zeros((m, 3, 18))
+    B[:, :, dofs] = B9
+    return np.einsum("mcak,mkj->mcaj", B.reshape(m, 3, 6, 3), R).reshape(m, 3, 18)
+
+
+def _reference_parts(V, F, E, nu, membrane):
+    R, xy, area = _reference_frames(V, F)
+    m = len(area)
+    E, nu = np.broadcast_to(E, (m,)).astype(float), np.broadcast_to(nu, (m,)).astype(float)
+    D = _reference_plane_stress(E, nu)
+    Km9, _ = _reference_membrane(xy, area, D, E, nu, membrane)
+    Kb9 = np.zeros((m, 9, 9))
+    for point, weight in zip(shell.QUAD_POINTS, shell.QUAD_WEIGHTS):
+        Bk = _reference_curvature(xy, area, point)
+        Kb9 += (weight * area)[:, None, None] * np.einsum("mki,mkl,mlj->mij", Bk, D / 12.0, Bk)
+    return _reference_to_global(Km9, _REF_MEMBRANE_DOFS, R), _reference_to_global(Kb9, _REF_BENDING_DOFS, R)
+
+
+def _reference_strain_operators(V, F, membrane):
+    R, xy, area = _reference_frames(V, F)
+    ones = np.ones(len(area))
+    _, Bm9 = _reference_membrane(xy, area, _reference_plane_stress(ones, 0 * ones), ones, 0 * ones, membrane)
+    Bk9 = _reference_curvature(xy, area, np.full(3, 1 / 3))
+    return (_reference_rotate_operator(Bm9, _REF_MEMBRANE_DOFS, R),
+            _reference_rotate_operator(Bk9, _REF_BENDING_DOFS, R), R)
+
+
+def _reference_stresses(V, F, t, u, E, nu, membrane):
+    Bm, Bk, R = _reference_strain_operators(V, F, membrane)
+    D = _reference_plane_stress(E, nu)
+    ue = u[node_dofs(F, 6)]
+    s_mem = np.einsum("mij,mj->mi", D, np.einsum("mij,mj->mi", Bm, ue))
+    s_bend = np.einsum("mij,mj->mi", D, np.einsum("mij,mj->mi", Bk, ue))
+    out = {"local_top": s_mem + 0.5 * t[:, None] * s_bend, "local_bottom": s_mem - 0.5 * t[:, None] * s_bend,
+           "membrane_force": t[:, None] * s_mem, "bending_moment": (t**3 / 12.0)[:, None] * s_bend, "frames": R}
+    for key in ("top", "bottom"):
+        s = out["local_" + key]
+        S = np.zeros((len(F), 3, 3))
+        S[:, 0, 0], S[:, 1, 1] = s[:, 0], s[:, 1]
+        S[:, 0, 1] = S[:, 1, 0] = s[:, 2]
+        G = np.einsum("mki,mkl,mlj->mij", R, S, R)
+        out[key] = np.stack([G[:, 0, 0], G[:, 1, 1], G[:, 2, 2], G[:, 1, 2], G[:, 0, 2], G[:, 0, 1]], axis=1)
+    return out
+
+
+def _random_curved_mesh(seed):
+    """A doubly curved, randomly perturbed and rotated patch of 2 * 13 * 11 = 286 triangles (more
+    than one kernel chunk), with random per-element material and thickness."""
+    rng = np.random.default_rng(seed)
+    V, F = cylinder_patch_mesh(3.0, 2.0, 50.0, 13, 11)
+    V = V + 0.02 * rng.normal(size=V.shape)
+    V[:, 1] += 0.1 * V[:, 0] ** 2
+    V = V @ Rotation.from_rotvec(rng.normal(size=3)).as_matrix().T
+    m = len(F)
+    return V, F, rng.uniform(0.005, 0.05, m), rng.uniform(1e9, 2e11, m), rng.uniform(0.0, 0.49, m)
+
+
+def _assert_rel_close(actual, reference, rtol=KERNEL_RTOL):
+    """Per element: max |actual - reference| <= rtol * max |reference|."""
+    a = np.asarray(actual).reshape(len(reference), -1)
+    r = np.asarray(reference).reshape(len(reference), -1)
+    err = np.abs(a - r).max(axis=1) / np.abs(r).max(axis=1)
+    assert err.max() <= rtol, f"relative error {err.max():.3g} at element {err.argmax()}"
+
+
+@pytest.mark.parametrize("membrane", MEMBRANES)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_kernels_match_numpy_reference(membrane, seed):
+    """Numba kernels equal the vectorized numpy derivation to 1e-12 relative on random curved
+    meshes with per-element t, E, nu: Km, Kb, K_e = t Km + t^3 Kb, dK_e/dt, strain operators,
+    stresses, frames. The kernel matrices are exactly symmetric."""
+    V, F, t, E, nu = _random_curved_mesh(seed)
+    Km_ref, Kb_ref = _reference_parts(V, F, E, nu, membrane)
+    Km, Kb = shell_element_stiffness_parts(V, F, E, nu, membrane=membrane)
+    _assert_rel_close(Km, Km_ref)
+    _assert_rel_close(Kb, Kb_ref)
+    tt = t[:, None, None]
+    _assert_rel_close(shell_element_stiffness(V, F, t, E, nu, membrane=membrane), tt * Km_ref + tt**3 * Kb_ref)
+    _assert_rel_close(shell_element_stiffness_dt(V, F, t, E, nu, membrane=membrane), Km_ref + 3 * tt**2 * Kb_ref)
+    for K in (Km, Kb):
+        assert np.array_equal(K, np.swapaxes(K, 1, 2))
+    for actual, reference in zip(shell_strain_operators(V, F, membrane), _reference_strain_operators(V, F, membrane)):
+        _assert_rel_close(actual, reference)
+    u = np.random.default_rng(seed + 10).normal(size=6 * len(V)) * 1e-3
+    s = shell_stresses(V, F, t, u, E, nu, membrane=membrane)
+    s_ref = _reference_stresses(V, F, t, u, E, nu, membrane)
+    for key, reference in s_ref.items():
+        _assert_rel_close(s[key], reference)
+    R, xy, area = element_frames(V, F)
+    for actual, reference in zip((R, xy, area[:, None]), _reference_frames(V, F)):
+        _assert_rel_close(actual, np.reshape(reference, actual.shape))
+
+
+def test_scalar_and_per_element_parameters_agree():
+    """Scalar thickness / material broadcast to every element, the same as (m,) arrays; an empty
+    mesh gives empty stacks."""
+    V, F, _, _, _ = _random_curved_mesh(3)
+    m = len(F)
+    K_scalar = shell_element_stiffness(V, F, 0.02, 7e10, 0.3)
+    K_array = shell_element_stiffness(V, F, np.full(m, 0.02), np.full(m, 7e10), np.full(m, 0.3))
+    assert np.array_equal(K_scalar, K_array)
+    assert shell_element_stiffness(V, F[:0], 0.02, 7e10, 0.3).shape == (0, 18, 18)
+    Km, Kb = shell_element_stiffness_parts(V, F[:0], 7e10, 0.3)
+    assert Km.shape == Kb.shape == (0, 18, 18)
+
+
+def test_degenerate_and_invalid_meshes_rejected_by_every_kernel():
+    """A collinear triangle raises InputError (naming the element) from the stiffness, the strain
+    operators and the stresses, as from element_frames; so do out-of-range vertex indices; an
+    unknown membrane name is a ValueError."""
+    V, F = rectangle_mesh(1.0, 1.0, 2, 2)
+    V = np.vstack([V, [[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [2.0, 2.0, 2.0]]])
+    F = np.vstack([F, [[len(V) - 3, len(V) - 2, len(V) - 1]]])
+    u = np.zeros(6 * len(V))
+    calls = [lambda: shell_element_stiffness(V, F, 0.01, 1e9, 0.3),
+             lambda: shell_element_stiffness_parts(V, F, 1e9, 0.3, membrane="cst"),
+             lambda: shell_element_stiffness_dt(V, F, 0.01, 1e9, 0.3),
+             lambda: shell_strain_operators(V, F),
+             lambda: shell_stresses(V, F, 0.01, u, 1e9, 0.3)]
+    for call in calls:
+        with pytest.raises(InputError, match=f"1 degenerate triangle.*element {len(F) - 1}"):
+            call()
+    with pytest.raises(InputError, match="indices"):
+        shell_element_stiffness(V, np.array([[0, 1, len(V)]]), 0.01, 1e9, 0.3)
+    with pytest.raises(ValueError, match="unknown membrane"):
+        shell_element_stiffness(V, F[:1], 0.01, 1e9, 0.3, membrane="dkq")

@@ -10,6 +10,7 @@ from stressform.errors import InputError
 from stressform.fem.assembly import node_dofs
 from stressform.fem.stress import voigt_to_tensor
 from stressform.fem.tet import (
+    QUADRATURE,
     TET10_EDGES,
     body_force_load,
     boundary_faces,
@@ -362,3 +363,126 @@ def test_bad_input_raises_input_error():
         elasticity_matrix(YOUNGS, 0.5)
     with pytest.raises(InputError, match="shape"):
         tet_stiffness(points, tets[:, :3], YOUNGS, NU)
+
+
+# --------------------------------------------------------------------------------------------
+# 7. kernels against the numpy reference
+# tet.py computes element matrices and stresses in per-element numba kernels (the stiffness via
+# the quadrature factored through the barycentric gradients). Below is the vectorized numpy
+# formulation they replaced: 4-point quadrature of the shape-function gradients, K from the
+# outer products. Agreement to round-off checks the kernels independently.
+KERNEL_RTOL = 1e-12   # kernels vs reference, relative to each element's largest entry
+
+
+def _reference_gradients(points, tets, bary):
+    """(m, q, k, 3) shape-function gradients at ``bary`` and volumes (m,), numpy."""
+    k = tets.shape[1]
+    x = points[tets[:, :4]]
+    J = np.transpose(x[:, 1:] - x[:, :1], (0, 2, 1))
+    grad_L = np.empty((len(tets), 4, 3))
+    grad_L[:, 1:] = np.linalg.inv(J)
+    grad_L[:, 0] = -grad_L[:, 1:].sum(axis=1)
+    q = bary.shape[0]
+    dN = np.zeros((q, k, 4))
+    if k == 4:
+        dN[:] = np.eye(4)
+    else:
+        dN[:, np.arange(4), np.arange(4)] = 4.0 * bary - 1.0
+        i, j = TET10_EDGES[:, 0], TET10_EDGES[:, 1]
+        dN[:, 4 + np.arange(6), i] = 4.0 * bary[:, j]
+        dN[:, 4 + np.arange(6), j] = 4.0 * bary[:, i]
+    return np.einsum("qac,mci->mqai", dN, grad_L), np.linalg.det(J) / 6.0
+
+
+def _reference_stiffness(points, tets, E, nu):
+    m, k = tets.shape
+    lam = nu / ((1 + nu) * (1 - 2 * nu))
+    mu = 1.0 / (2 * (1 + nu))
+    bary, weights = QUADRATURE[k]
+    G, volumes = _reference_gradients(points, tets, bary)
+    wG = G * (weights[None, :, None, None] * volumes[:, None, None, None])
+    outer = np.matmul(wG.reshape(m, -1, 3 * k).transpose(0, 2, 1), G.reshape(m, -1, 3 * k)).reshape(m, k, 3, k, 3)
+    dots = np.einsum("maibi->mab", outer)
+    K = mu * outer.transpose(0, 1, 4, 3, 2) + lam * outer
+    K[:, :, np.arange(3), :, np.arange(3)] += mu * dots[None]
+    return (K * E[:, None, None, None, None]).reshape(m, 3 * k, 3 * k)
+
+
+def _reference_stresses(points, tets, u, E, nu, bary):
+    G, volumes = _reference_gradients(points, tets, bary)
+    grad_u = np.einsum("mqai,maj->mqji", G, u.reshape(-1, 3)[tets])
+    strain = np.stack([grad_u[..., 0, 0], grad_u[..., 1, 1], grad_u[..., 2, 2],
+                       grad_u[..., 1, 2] + grad_u[..., 2, 1], grad_u[..., 0, 2] + grad_u[..., 2, 0],
+                       grad_u[..., 0, 1] + grad_u[..., 1, 0]], axis=-1)
+    return np.einsum("ij,mqj->mqi", elasticity_matrix(1.0, nu), strain) * E[:, None, None], volumes
+
+
+def _reference_nodal(points, tets, u, E, nu):
+    k = tets.shape[1]
+    corners = np.eye(4)
+    bary = corners if k == 4 else np.concatenate([corners, 0.5 * (corners[TET10_EDGES[:, 0]] + corners[TET10_EDGES[:, 1]])])
+    sigma, volumes = _reference_stresses(points, tets, u, E, nu, bary)
+    n = len(points)
+    total = np.bincount(tets.ravel(), weights=np.repeat(volumes, k), minlength=n)
+    out = np.stack([np.bincount(tets.ravel(), weights=(sigma[..., c] * volumes[:, None]).ravel(), minlength=n)
+                    for c in range(6)], axis=1)
+    used = total > 0
+    out[used] /= total[used, None]
+    return out
+
+
+def _assert_rel_close(actual, reference, rtol=KERNEL_RTOL):
+    """Per element: max |actual - reference| <= rtol * max |reference|."""
+    a = np.asarray(actual).reshape(len(reference), -1)
+    r = np.asarray(reference).reshape(len(reference), -1)
+    err = np.abs(a - r).max(axis=1) / np.abs(r).max(axis=1)
+    assert err.max() <= rtol, f"relative error {err.max():.3g} at element {err.argmax()}"
+
+
+@pytest.mark.parametrize("order", ORDERS)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_kernels_match_numpy_reference(order, seed):
+    """Element matrices, quadrature-point stresses and nodal stresses of the kernels equal the
+    numpy reference to 1e-12 relative on a randomly perturbed, rotated mesh of 270 tets (more
+    than one kernel chunk) with per-element Young's modulus; the matrices are exactly symmetric."""
+    rng = np.random.default_rng(seed)
+    points, tets = mesh(1, size=(2.0, 1.0, 1.5), divisions=(5, 3, 3), perturb=0.3, seed=seed)
+    Q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    Q[:, 0] *= np.sign(np.linalg.det(Q))                                # a rotation keeps orientation
+    points = 3.0 * points @ Q.T
+    if order == 2:
+        points, tets = p2_tets(points, tets)
+    E = rng.uniform(1.0, 5.0, len(tets)) * YOUNGS
+    nu = 0.27
+    K = tet_element_stiffness(points, tets, E, nu)
+    _assert_rel_close(K, _reference_stiffness(points, tets, E, nu))
+    assert np.array_equal(K, np.swapaxes(K, 1, 2))
+    u = rng.normal(size=3 * len(points)) * 1e-3
+    sigma, positions = tet_stresses(points, tets, u, E, nu)
+    bary = QUADRATURE[tets.shape[1]][0]
+    _assert_rel_close(sigma, _reference_stresses(points, tets, u, E, nu, bary)[0])
+    _assert_rel_close(positions, np.einsum("qc,mci->mqi", bary, points[tets[:, :4]]))
+    nodal = nodal_stresses(points, tets, u, E, nu)
+    reference = _reference_nodal(points, tets, u, E, nu)
+    assert np.abs(nodal - reference).max() <= KERNEL_RTOL * np.abs(reference).max()
+
+
+def test_stresses_reject_invalid_tets_and_indices():
+    """The stress kernels apply the stiffness checks: inverted tets and curved P2 edges raise
+    InputError; so do node indices outside the point array."""
+    points, tets = box_tet_mesh((1.0, 1.0, 1.0), (1, 1, 1))
+    u = np.zeros(3 * len(points))
+    with pytest.raises(InputError, match="inverted.*first: tet 0"):
+        tet_stresses(points, tets[:, [0, 2, 1, 3]], u, YOUNGS, NU)
+    with pytest.raises(InputError, match="inverted"):
+        nodal_stresses(points, tets[:, [0, 2, 1, 3]], u, YOUNGS, NU)
+    points10, tets10 = p2_tets(points, tets)
+    bent = points10.copy()
+    bent[tets10[0, 4]] += 0.1
+    with pytest.raises(InputError, match="straight"):
+        tet_stresses(bent, tets10, np.zeros(3 * len(bent)), YOUNGS, NU)
+    with pytest.raises(InputError, match="straight"):
+        body_force_load(bent, tets10, [0.0, 0.0, -1.0])
+    with pytest.raises(InputError, match="indices"):
+        tet_element_stiffness(points, tets + len(points), YOUNGS, NU)
+    assert tet_element_stiffness(points10, tets10[:0], YOUNGS, NU).shape == (0, 30, 30)

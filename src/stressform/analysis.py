@@ -188,25 +188,33 @@ def _face_load(nodal: np.ndarray, faces_full: np.ndarray, traction: np.ndarray, 
     nodal.reshape(-1, dpn)[:, :3] += f3.reshape(-1, 3)
 
 
-def load_vector(problem: Problem, model: Model, notes: list[str]) -> np.ndarray:
-    """Global load vector (ndof,) in N (and N·m on shell rotations, none applied here)."""
+def load_vectors(problem: Problem, model: Model, notes: list[str], face_side: np.ndarray | None = None,
+                 totals: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """Global load vector (ndof,) of each load, by name, in N (translations only).
+
+    ``face_side`` and ``totals`` serve the solid check of a shell problem (verify): with
+    ``face_side (k,) bool`` a traction or pressure acts only on the solid's boundary faces on the
+    side the mid-surface's normals point to (the shell's load acts on one face of the wall, not on
+    both), and ``totals[name] (3,)`` rescales that load to the total it had on the mid-surface, so
+    loads keep their total.
+    """
     dpn = model.dofs_per_node
-    f = np.zeros(model.ndof)
     P = model.points
     areas = face_areas(P, model.surface)
     normals = face_normals(P, model.surface)
     n_corner = len(model.domain.V)
+    out: dict[str, np.ndarray] = {}
     for i, ld in enumerate(problem.loads):
+        f = np.zeros(model.ndof)
+        out[ld.name] = f
         where = f"loads[{i}] '{ld.name}'"
         if ld.kind == "gravity":
             g = np.asarray(ld.value, float)
             rho = problem.material.density
             if model.kind == "shell":
-                sel = _select(problem, model, ld.selector, where)
-                fm = sel.faces
-                w = rho * model.thickness[fm] * areas[fm]  # kg per face
+                fm = _select(problem, model, ld.selector, where).faces
                 tr = np.zeros((len(model.surface), 3))
-                tr[fm] = (w / np.maximum(areas[fm], 1e-300))[:, None] * g
+                tr[fm] = rho * model.thickness[fm, None] * g  # weight per unit area of mid-surface
                 _face_load(f, model.surface_full, tr, P, dpn)
             else:
                 if ld.selector.kind != "all":
@@ -224,10 +232,10 @@ def load_vector(problem: Problem, model: Model, notes: list[str]) -> np.ndarray:
                                else SOLID_POINT_LOAD_RADIUS_FRACTION * model.domain.diagonal)
                 centre = model.domain.V[sel.vertices].mean(axis=0)
                 cent = model.domain.V[model.surface].mean(axis=1)
-                fm = np.linalg.norm(cent - centre, axis=1) <= radius_mesh
+                dist = np.linalg.norm(cent - centre, axis=1)
+                fm = dist <= radius_mesh
                 if not fm.any():
-                    fm = np.zeros(len(model.surface), dtype=bool)
-                    fm[np.argmin(np.linalg.norm(cent - centre, axis=1))] = True
+                    fm = dist == dist.min()
                 notes.append(f"load '{ld.name}': point force spread over {int(fm.sum())} boundary faces "
                              f"within {radius_mesh:.4g} {problem.units} of its point")
             if fm.any():
@@ -238,6 +246,8 @@ def load_vector(problem: Problem, model: Model, notes: list[str]) -> np.ndarray:
                 nodes = np.flatnonzero(sel.vertices[:n_corner])
                 f.reshape(-1, dpn)[nodes, :3] += total / len(nodes)
             continue
+        if face_side is not None:
+            fm = fm & face_side
         if not fm.any():
             raise SelectionError(f"{problem.path.name}: {where}.select: {ld.selector.text} selects no face; "
                                  f"a {ld.kind} acts on faces (use a force for points)")
@@ -247,7 +257,28 @@ def load_vector(problem: Problem, model: Model, notes: list[str]) -> np.ndarray:
         else:  # pressure: traction -p n
             tr[fm] = -float(ld.value) * normals[fm]
         _face_load(f, model.surface_full, tr, P, dpn)
-    return f
+        if totals is not None and ld.name in totals:
+            _rescale_to_total(f, dpn, totals[ld.name])
+    return out
+
+
+def _rescale_to_total(f: np.ndarray, dpn: int, target: np.ndarray) -> None:
+    """Scale ``f`` (in place) by one factor so its total force best matches ``target`` (3,).
+
+    The solid's loaded face has slightly more or less area than the mid-surface (by about t times
+    the mean curvature); one factor keeps the directions. A self-balanced load (a closed pressure
+    vessel, total ~ 0) is left as it is.
+    """
+    fx = f.reshape(-1, dpn)[:, :3]
+    now = fx.sum(axis=0)
+    if np.linalg.norm(now) > 1e-9 * np.abs(fx).sum():
+        fx *= float(target @ now) / float(now @ now)
+
+
+def load_vector(problem: Problem, model: Model, notes: list[str], **kwargs) -> np.ndarray:
+    """Global load vector (ndof,): the sum of ``load_vectors``."""
+    vecs = load_vectors(problem, model, notes, **kwargs)
+    return np.sum(list(vecs.values()), axis=0) if vecs else np.zeros(model.ndof)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -295,13 +326,16 @@ def solve_static(K: sp.csr_matrix, f: np.ndarray, constrained: np.ndarray, model
                "iterations": info.iterations}
 
 
-def analyze_model(problem: Problem, model: Model, progress=None) -> Analysis:
-    """Assemble, check supports, solve and post-process ``model`` under ``problem``'s set-up."""
+def analyze_model(problem: Problem, model: Model, progress=None, load_options: dict | None = None) -> Analysis:
+    """Assemble, check supports, solve and post-process ``model`` under ``problem``'s set-up.
+
+    ``load_options`` are passed to ``load_vectors`` (``face_side``, ``totals``: see there).
+    """
     timings = dict(model.timings)
     notes: list[str] = []
     step = progress or (lambda msg: None)
     constrained, owned = support_dofs(problem, model)
-    f = load_vector(problem, model, notes)
+    f = load_vector(problem, model, notes, **(load_options or {}))
     check_supported(model.points, model.elements, model.dofs_per_node, constrained)
     if not np.any(f):
         raise InputError(f"{problem.path.name}: loads: the problem has no load (add a [[loads]] table)")

@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from . import __version__
 from .errors import InputError, StressformError
 
@@ -51,6 +53,7 @@ def _fmt(v, unit: str = "") -> str:
 def cmd_analyze(args, command: str = "analyze") -> int:
     from .analysis import analyze
     from .problem import load_problem
+    from .report.html import analysis_report
     from .report.result import analysis_result, write_result
     from .report.vtu import write_analysis_vtu
 
@@ -66,9 +69,13 @@ def cmd_analyze(args, command: str = "analyze") -> int:
     con.step(f"writing {out}/")
     t0 = time.perf_counter()
     write_analysis_vtu(out / "analysis.vtu", analysis)
+    write_surface_ply(out / "part.ply", analysis)
     analysis.timings["write"] = time.perf_counter() - t0
+    outputs = {"vtu": "analysis.vtu", "ply": "part.ply", "report": "report.html"}
     analysis.timings["total"] = time.perf_counter() - t_start
-    result = analysis_result(command, problem.path, analysis, {"vtu": "analysis.vtu"})
+    result = analysis_result(command, problem.path, analysis, outputs)
+    con.step("rendering the report")
+    analysis_report(out / "report.html", problem, analysis, result)
     write_result(out / "result.json", result)
     m = result["metrics"]
     con.out(f"  model      {result['model']['kind']}, {result['model']['vertices']} nodes, "
@@ -80,7 +87,82 @@ def cmd_analyze(args, command: str = "analyze") -> int:
     for name, p in result["probes"].items():
         d = p["displacement"]
         con.out(f"  probe {name}: displacement [{d[0]:.4g}, {d[1]:.4g}, {d[2]:.4g}] m")
-    con.out(f"  outputs    {out / 'result.json'}, {out / 'analysis.vtu'}")
+    con.out(f"  outputs    {out}/: result.json, analysis.vtu (ParaView), report.html, part.ply")
+    if args.json:
+        print(json.dumps(result, indent=2))
+    return 0
+
+
+def write_surface_ply(path: Path, analysis) -> None:
+    """The analysed surface (a shell's mid-surface, a solid's boundary) with von Mises stress as
+    vertex colours and the vertex fields as PLY properties (SI units)."""
+    from .report.ply import write_part_ply
+
+    m = analysis.model
+    pf = analysis.fields["point"]
+    fields = {"von_mises": analysis.vertex_von_mises,
+              "displacement_magnitude": np.linalg.norm(pf["displacement"], axis=1)}
+    if "thickness" in pf:
+        fields["thickness"] = pf["thickness"]
+    n = int(m.surface.max()) + 1
+    write_part_ply(path, m.points[:n], m.surface, {k: v[:n] for k, v in fields.items()}, "von_mises")
+
+
+def _print_metrics(con: Console, label: str, m: dict) -> None:
+    con.out(f"  {label:10s} compliance {_fmt(m['compliance'], 'J')}, max displacement "
+            f"{_fmt(m['max_displacement'], 'm')}, max von Mises {_fmt(m['max_von_mises'], 'Pa')}, "
+            f"volume {_fmt(m['volume'], 'm^3')}")
+
+
+def cmd_verify(args) -> int:
+    from .geometry.mesh_io import read_mesh
+    from .geometry.repair import repair_mesh
+    from .problem import load_problem
+    from .report.result import analysis_result, json_safe, write_result
+    from .report.vtu import write_analysis_vtu
+    from .verify import baseline_entry, uniform_shell_thickness, verify_mesh, verify_uniform_shell
+
+    con = Console(args.quiet)
+    t_start = time.perf_counter()
+    problem = load_problem(args.problem)
+    mesh = read_mesh(args.mesh)
+    name = Path(args.mesh).name
+    if mesh.faces is None or len(mesh.faces) == 0:
+        raise InputError(f"{name}: verify needs a closed triangle mesh of the part, got no surface triangles")
+    try:
+        V, F, _ = repair_mesh(mesh.vertices, mesh.faces, kind="solid", split_non_manifold=False, fill=False)
+        con.step(f"verifying {name} ({len(F)} triangles) under {problem.path.name}")
+        ver = verify_mesh(problem, V, F, refine=args.refine, convergence=args.convergence, progress=con.step)
+    except InputError as e:
+        if str(e).startswith(name):
+            raise
+        raise InputError(f"{name}: {e}") from None
+    out = _out_dir(args, problem.name)
+    write_analysis_vtu(out / "verification.vtu", ver.analysis)
+    ver.analysis.timings["total"] = time.perf_counter() - t_start
+    result = analysis_result("verify", problem.path, ver.analysis, {"vtu": "verification.vtu"})
+    result["verification"] = json_safe({"metrics": result["metrics"], "mesh": ver.mesh,
+                                         "convergence": ver.convergence, "order": 2})
+    _print_metrics(con, "solid", result["metrics"])
+    if ver.convergence:
+        c = ver.convergence
+        con.out(f"  one refinement finer ({c['tetrahedra']} tets): compliance changes "
+                f"{100 * c['compliance_change']:.2f}%, max von Mises {100 * c['max_von_mises_change']:.2f}%")
+    if args.baseline:
+        if problem.kind != "shell":
+            raise InputError(f"{problem.path.name}: --baseline uniform-shell needs a shell problem")
+        from .analysis import build_model
+
+        shell = build_model(problem)
+        t_b = uniform_shell_thickness(ver.metrics["volume"], shell)
+        con.step(f"baseline: uniform shell of the same volume, t = {t_b:.4g} m")
+        base = verify_uniform_shell(problem, t_b / problem.length_to_si, shell, progress=con.step)
+        result["baseline"] = json_safe(baseline_entry("uniform-shell", t_b, base, ver))
+        _print_metrics(con, "baseline", result["baseline"]["metrics"])
+        con.out(f"  compliance ratio baseline/part {result['baseline']['compliance_ratio']:.3f}, "
+                f"max stress ratio {result['baseline']['max_stress_ratio']:.3f}")
+    write_result(out / "result.json", result)
+    con.out(f"  outputs    {out / 'result.json'}, {out / 'verification.vtu'}")
     if args.json:
         print(json.dumps(result, indent=2))
     return 0
@@ -135,7 +217,8 @@ def cmd_demo(args) -> int:
         result = json.load(fh)
     w = result["probes"]["free-edge-mid"]["displacement"][2]
     con.out(f"  free-edge midpoint deflection {abs(w):.4f} (reference 0.3024, ratio {abs(w) / 0.3024:.3f})")
-    print(f"demo outputs are in {out.resolve()}/ (result.json, analysis.vtu: open it in ParaView)")
+    print(f"demo outputs are in {out.resolve()}/: report.html (open it in a browser), analysis.vtu "
+          "(ParaView), result.json, part.ply")
     return rc
 
 
@@ -153,6 +236,13 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("analyze", parents=[common], help="static analysis of a problem")
     a.add_argument("problem", help="problem file (TOML)")
     a.set_defaults(func=cmd_analyze)
+    a = sub.add_parser("verify", parents=[common], help="independent P2 solid check of a part's closed mesh")
+    a.add_argument("problem", help="problem file (TOML) whose supports and loads apply")
+    a.add_argument("mesh", help="closed triangle mesh of the part, in the problem's units")
+    a.add_argument("--refine", type=int, default=0, metavar="N", help="refine the check mesh N times")
+    a.add_argument("--convergence", action="store_true", help="also solve one refinement finer and report the change")
+    a.add_argument("--baseline", choices=["uniform-shell"], help="also check a same-volume baseline")
+    a.set_defaults(func=cmd_verify)
     a = sub.add_parser("demo", parents=[common], help="run an embedded example")
     a.set_defaults(func=cmd_demo)
     a = sub.add_parser("examples", help="list the shipped problems, or copy one")

@@ -25,12 +25,21 @@ The element stiffness uses the isotropic form of ``B^T C B`` per node pair ``(a,
 with ``g_a = grad N_a``; it equals ``int B^T C B dV`` with ``C = elasticity_matrix(E, nu)`` (checked
 in tests/test_tet.py) but never forms ``B``. ``K_e`` is linear in the element's Young's modulus, so
 ``dK_e / dE_e = tet_element_stiffness(..., youngs_modulus=1.0, ...)`` (the SIMP derivative).
+
+Implementation: element matrices and stresses are computed by numba kernels, a parallel loop over
+chunks of ``KERNEL_CHUNK`` tets in scalar code writing straight into the preallocated output,
+with the validity checks (straight edges, orientation) fused into the same pass. The vectorized
+numpy formulation they replaced is kept in tests/test_tet.py as the independent reference they
+are checked against (1e-12 relative). Kernels compile on first use and are cached on disk.
 """
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.sparse as sp
+from numba import njit, prange
 
 from stressform.errors import InputError
 from stressform.fem.assembly import AssemblyPattern, assemble_vector, node_dofs
@@ -79,6 +88,15 @@ DEGENERATE_VOLUME_RTOL = 1e-12
 #: A mid-edge node may sit this fraction of its edge length off the edge midpoint (round-off of
 #: meshes written with ~16 digits); anything more is a curved edge, which is not supported.
 MIDPOINT_RTOL = 1e-8
+
+#: Tets per parallel work item of the kernels: scratch arrays are allocated once per chunk.
+KERNEL_CHUNK = 256
+
+# status bits the kernels set per element
+_CURVED, _DEGENERATE = 1, 2
+
+_jit = njit(cache=True, fastmath=False, error_model="numpy")
+_jit_parallel = njit(parallel=True, cache=True, fastmath=False, error_model="numpy")
 
 
 # --------------------------------------------------------------------------------------------
@@ -201,24 +219,15 @@ def tet_element_stiffness(points: np.ndarray, tets: np.ndarray, youngs_modulus, 
     (m, 3k, 3k) float64
         Symmetric element matrices (N/length), DOFs ordered as ``node_dofs(tets, 3)``, k = 4 or 10.
     """
-    points = np.asarray(points, dtype=np.float64)
-    tets = _as_tets(tets)
+    points, tets = _mesh_arrays(points, tets)
     m, k = tets.shape
     lam, mu = _lame(1.0, poisson_ratio)
     E = _per_element(youngs_modulus, m, "youngs_modulus")
-    G, volumes = _shape_gradients(points, tets, QUADRATURE[k][0])     # (m, q, k, 3), (m,)
-    wG = G * (QUADRATURE[k][1][None, :, None, None] * volumes[:, None, None, None])
-    outer = np.matmul(wG.reshape(m, -1, 3 * k).transpose(0, 2, 1),     # int g_ai g_bj dV
-                      G.reshape(m, -1, 3 * k)).reshape(m, k, 3, k, 3)
-    dots = np.einsum("maibi->mab", outer)                               # int g_a . g_b dV
-    K = mu * outer.transpose(0, 1, 4, 3, 2)                            # int g_aj g_bi dV
-    outer *= lam
-    K += outer
-    del outer
-    diagonal = np.arange(3)
-    K[:, :, diagonal, :, diagonal] += mu * dots[None]                  # mu (g_a . g_b) delta_ij
-    K *= E[:, None, None, None, None]
-    return K.reshape(m, 3 * k, 3 * k)
+    K = np.empty((m, 3 * k, 3 * k))
+    status = np.empty(m, np.uint8)
+    _stiffness_kernel(points, tets, E, lam, mu, *_stiffness_terms(k), K, status)
+    _raise_invalid(status)
+    return K
 
 
 def tet_stiffness(points: np.ndarray, tets: np.ndarray, youngs_modulus, poisson_ratio: float) -> sp.csr_matrix:
@@ -255,11 +264,9 @@ def tet_stresses(points: np.ndarray, tets: np.ndarray, u: np.ndarray, youngs_mod
     positions : (m, q, 3) float64
         Coordinates of those points.
     """
-    points = np.asarray(points, dtype=np.float64)
-    tets = _as_tets(tets)
-    bary = QUADRATURE[tets.shape[1]][0]
-    sigma = _stresses_at(points, tets, u, youngs_modulus, poisson_ratio, bary)
-    positions = np.einsum("qc,mci->mqi", bary, points[tets[:, :4]])
+    points, tets = _mesh_arrays(points, tets)
+    sigma, positions, _ = _stresses_at(points, tets, u, youngs_modulus, poisson_ratio,
+                                       QUADRATURE[tets.shape[1]][0], with_positions=True)
     return sigma, positions
 
 
@@ -272,15 +279,12 @@ def nodal_stresses(points: np.ndarray, tets: np.ndarray, u: np.ndarray, youngs_m
     a straight tet is linear, so this is evaluation, not extrapolation from quadrature points).
     Nodes used by no tet get 0. Arguments as ``tet_stresses``.
     """
-    points = np.asarray(points, dtype=np.float64)
-    tets = _as_tets(tets)
-    m, k = tets.shape
-    sigma = _stresses_at(points, tets, u, youngs_modulus, poisson_ratio, _node_barycentric(k))  # (m, k, 6)
-    weight = np.abs(tet_volumes(points, tets))
+    points, tets = _mesh_arrays(points, tets)
+    k = tets.shape[1]
+    sigma, _, weight = _stresses_at(points, tets, u, youngs_modulus, poisson_ratio, _node_barycentric(k))
     n = points.shape[0]
-    total = np.bincount(tets.ravel(), weights=np.repeat(weight, k), minlength=n)
-    out = np.stack([np.bincount(tets.ravel(), weights=(sigma[..., c] * weight[:, None]).ravel(), minlength=n)
-                    for c in range(6)], axis=1)
+    total, out = np.zeros(n), np.zeros((n, 6))
+    _volume_weighted_sum(tets, sigma, weight, out, total)              # weight = volume > 0
     used = total > 0
     out[used] /= total[used, None]
     return out
@@ -413,47 +417,255 @@ def _check_midpoints(points: np.ndarray, corners: np.ndarray, mids: np.ndarray, 
     """Raise InputError unless every mid-edge node sits at its edge midpoint (straight edges)."""
     if mids.shape[1] == 0:
         return
-    a, b = points[corners[:, edges[:, 0]]], points[corners[:, edges[:, 1]]]
-    off = np.linalg.norm(points[mids] - 0.5 * (a + b), axis=-1)
-    if np.any(off > MIDPOINT_RTOL * np.linalg.norm(b - a, axis=-1)):
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    corners = np.ascontiguousarray(corners, dtype=np.int64)
+    mids = np.ascontiguousarray(mids, dtype=np.int64)
+    _check_node_indices(corners, points.shape[0])
+    _check_node_indices(mids, points.shape[0])
+    status = np.empty(corners.shape[0], np.uint8)
+    _curved_kernel(points, corners, mids, np.ascontiguousarray(edges, dtype=np.int64), status)
+    _raise_invalid(status)
+
+
+def _raise_invalid(status: np.ndarray) -> None:
+    """InputError for the first kind of invalid element flagged in the kernels' ``status``."""
+    if not status.any():
+        return
+    if np.any(status & _CURVED):
         raise InputError("quadratic elements must be straight-edged (mid-edge nodes at edge midpoints); "
                          "curved elements are not supported")
+    bad = (status & _DEGENERATE) != 0
+    raise InputError(f"{int(bad.sum())} tets are inverted or degenerate (first: tet {int(np.argmax(bad))}); "
+                     "tets must be positively oriented with non-zero volume")
 
 
-def _shape_gradients(points: np.ndarray, tets: np.ndarray, bary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Cartesian shape-function gradients (m, q, k, 3) at ``bary`` (q, 4) and volumes (m,).
+def _check_node_indices(elements: np.ndarray, n: int) -> None:
+    if elements.size and (elements.min() < 0 or elements.max() >= n):
+        raise InputError(f"element node indices must lie in [0, {n}), got [{elements.min()}, {elements.max()}]")
 
-    Raises InputError for inverted or degenerate tets and for curved P2 tets.
+
+def _mesh_arrays(points, tets) -> tuple[np.ndarray, np.ndarray]:
+    """Contiguous float64 points (n, 3) and int64 tets (m, 4|10) for the kernels, indices checked."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    tets = np.ascontiguousarray(_as_tets(tets))
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(f"points must be (n, 3) coordinates, got shape {points.shape}")
+    _check_node_indices(tets, points.shape[0])
+    return points, tets
+
+
+@functools.lru_cache(maxsize=None)
+def _stiffness_terms(k: int) -> tuple[np.ndarray, ...]:
+    """The quadrature of ``int g_a g_b^T dV`` factored through the barycentric gradients.
+
+    With ``g_a = sum_c dN_a/dL_c grad L_c`` (grad L constant on a straight tet),
+    ``int g_a g_b^T dV = V sum_{c,d} M[a,c,b,d] grad L_c grad L_d^T`` where
+    ``M[a,c,b,d] = sum_q w_q dN_a/dL_c(x_q) dN_b/dL_d(x_q)`` is the rule of ``QUADRATURE[k]``
+    applied to the (element-independent) shape-function derivatives. Returns, for the node pairs
+    a <= b in row-major order, ``pair_a, pair_b (k(k+1)/2,)``, the offsets ``start`` into the
+    nonzero terms and the terms' ``c, d, M`` (1 term per P1 pair; 1, 2 or 4 for P2).
     """
-    k = tets.shape[1]
-    _check_midpoints(points, tets[:, :4], tets[:, 4:], TET10_EDGES)
-    J = _jacobians(points, tets)
-    volumes = np.linalg.det(J) / 6.0
-    longest = np.max(np.linalg.norm(points[tets[:, TET10_EDGES[:, 1]]] - points[tets[:, TET10_EDGES[:, 0]]],
-                                    axis=-1), axis=1)
-    bad = volumes <= DEGENERATE_VOLUME_RTOL * longest**3
-    if np.any(bad):
-        raise InputError(f"{int(bad.sum())} tets are inverted or degenerate (first: tet {int(np.argmax(bad))}); "
-                         "tets must be positively oriented with non-zero volume")
-    grad_L = np.empty((tets.shape[0], 4, 3))
-    grad_L[:, 1:] = np.linalg.inv(J)                                   # row c-1: grad L_c, c = 1..3
-    grad_L[:, 0] = -grad_L[:, 1:].sum(axis=1)
-    G = np.einsum("qac,mci->mqai", _shape_derivatives(k, bary), grad_L)
-    return G, volumes
+    bary, weights = QUADRATURE[k]
+    M = np.einsum("q,qac,qbd->acbd", weights, _shape_derivatives(k, bary), _shape_derivatives(k, bary))
+    pair_a, pair_b, start, tc, td, tw = [], [], [0], [], [], []
+    for a in range(k):
+        for b in range(a, k):
+            c, d = np.nonzero(M[a, :, b, :])
+            pair_a.append(a)
+            pair_b.append(b)
+            tc.extend(c)
+            td.extend(d)
+            tw.extend(M[a, c, b, d])
+            start.append(len(tc))
+    ints = [np.array(v, dtype=np.int64) for v in (pair_a, pair_b, start, tc, td)]
+    return (*ints, np.array(tw, dtype=np.float64))
 
 
-def _stresses_at(points, tets, u, youngs_modulus, poisson_ratio, bary) -> np.ndarray:
-    """Voigt stresses (m, q, 6) at barycentric points ``bary`` (q, 4) of every tet."""
+def _stresses_at(points, tets, u, youngs_modulus, poisson_ratio, bary, with_positions=False):
+    """Voigt stresses (m, q, 6) at barycentric points ``bary`` (q, 4) of every tet, their
+    positions (m, q, 3) (or (0, q, 3) unless ``with_positions``) and the volumes (m,)."""
     m, k = tets.shape
-    u = np.asarray(u, dtype=np.float64)
+    u = np.ascontiguousarray(u, dtype=np.float64)
     if u.shape != (DOFS_PER_NODE * points.shape[0],):
         raise InputError(f"u must have shape ({DOFS_PER_NODE * points.shape[0]},), got {u.shape}")
-    G, _ = _shape_gradients(points, tets, bary)
-    ue = u.reshape(-1, DOFS_PER_NODE)[tets]                              # (m, k, 3)
-    grad_u = np.einsum("mqai,maj->mqji", G, ue)                        # du_j / dx_i
-    strain = np.stack([grad_u[..., 0, 0], grad_u[..., 1, 1], grad_u[..., 2, 2],
-                       grad_u[..., 1, 2] + grad_u[..., 2, 1],
-                       grad_u[..., 0, 2] + grad_u[..., 2, 0],
-                       grad_u[..., 0, 1] + grad_u[..., 1, 0]], axis=-1)
     E = _per_element(youngs_modulus, m, "youngs_modulus")
-    return np.einsum("ij,mqj->mqi", elasticity_matrix(1.0, poisson_ratio), strain) * E[:, None, None]
+    C = elasticity_matrix(1.0, poisson_ratio)
+    q = bary.shape[0]
+    sigma, volumes, status = np.empty((m, q, 6)), np.empty(m), np.empty(m, np.uint8)
+    positions = np.empty((m if with_positions else 0, q, 3))
+    _stress_kernel(points, tets, u, E, C, _shape_derivatives(k, bary), np.ascontiguousarray(bary),
+                   sigma, positions, volumes, status)
+    _raise_invalid(status)
+    return sigma, positions, volumes
+
+
+# --------------------------------------------------------------------------------------------
+# kernels (numba): per-element formulas
+
+
+@_jit
+def _edge_is_curved(points, a, b, mid) -> bool:
+    """Whether node ``mid`` sits more than MIDPOINT_RTOL * |b - a| off the midpoint of a-b."""
+    off = 0.0
+    span = 0.0
+    for i in range(3):
+        d = points[mid, i] - 0.5 * (points[a, i] + points[b, i])
+        off += d * d
+        span += (points[b, i] - points[a, i]) ** 2
+    return np.sqrt(off) > MIDPOINT_RTOL * np.sqrt(span)
+
+
+@_jit
+def _tet_geometry(points, tets, e, grad_L):
+    """Barycentric gradients grad_L (4, 3) (row c = grad L_c) and volume of tet e, and its status:
+    _CURVED if a P2 mid-edge node is off its edge midpoint, _DEGENERATE if the volume is below
+    DEGENERATE_VOLUME_RTOL * (longest edge)^3 (inverted or flat)."""
+    status = 0
+    if tets.shape[1] == 10:
+        for s in range(6):
+            if _edge_is_curved(points, tets[e, TET10_EDGES[s, 0]], tets[e, TET10_EDGES[s, 1]], tets[e, 4 + s]):
+                status |= _CURVED
+    i0 = tets[e, 0]
+    # J columns x_c - x_0 (c = 1..3): j1, j2, j3
+    j1x, j1y, j1z = points[tets[e, 1], 0] - points[i0, 0], points[tets[e, 1], 1] - points[i0, 1], points[tets[e, 1], 2] - points[i0, 2]
+    j2x, j2y, j2z = points[tets[e, 2], 0] - points[i0, 0], points[tets[e, 2], 1] - points[i0, 1], points[tets[e, 2], 2] - points[i0, 2]
+    j3x, j3y, j3z = points[tets[e, 3], 0] - points[i0, 0], points[tets[e, 3], 1] - points[i0, 1], points[tets[e, 3], 2] - points[i0, 2]
+    # rows of J^-1 are (j2 x j3, j3 x j1, j1 x j2) / det
+    c1x, c1y, c1z = j2y * j3z - j2z * j3y, j2z * j3x - j2x * j3z, j2x * j3y - j2y * j3x
+    c2x, c2y, c2z = j3y * j1z - j3z * j1y, j3z * j1x - j3x * j1z, j3x * j1y - j3y * j1x
+    c3x, c3y, c3z = j1y * j2z - j1z * j2y, j1z * j2x - j1x * j2z, j1x * j2y - j1y * j2x
+    det = j1x * c1x + j1y * c1y + j1z * c1z
+    volume = det / 6.0
+    longest = 0.0
+    for s in range(6):
+        a, b = tets[e, TET10_EDGES[s, 0]], tets[e, TET10_EDGES[s, 1]]
+        d2 = 0.0
+        for i in range(3):
+            d2 += (points[b, i] - points[a, i]) ** 2
+        longest = max(longest, np.sqrt(d2))
+    if volume <= DEGENERATE_VOLUME_RTOL * longest**3:
+        status |= _DEGENERATE
+        return volume, status
+    grad_L[1, 0], grad_L[1, 1], grad_L[1, 2] = c1x / det, c1y / det, c1z / det
+    grad_L[2, 0], grad_L[2, 1], grad_L[2, 2] = c2x / det, c2y / det, c2z / det
+    grad_L[3, 0], grad_L[3, 1], grad_L[3, 2] = c3x / det, c3y / det, c3z / det
+    for i in range(3):
+        grad_L[0, i] = -(grad_L[1, i] + grad_L[2, i] + grad_L[3, i])
+    return volume, status
+
+
+@_jit
+def _shape_gradients(dN, grad_L, G):
+    """Cartesian shape-function gradients G (q, k, 3) = dN (q, k, 4) @ grad_L (4, 3)."""
+    for q in range(dN.shape[0]):
+        for a in range(dN.shape[1]):
+            for i in range(3):
+                G[q, a, i] = (dN[q, a, 0] * grad_L[0, i] + dN[q, a, 1] * grad_L[1, i]
+                              + dN[q, a, 2] * grad_L[2, i] + dN[q, a, 3] * grad_L[3, i])
+
+
+@_jit_parallel
+def _curved_kernel(points, corners, mids, edges, status):
+    for e in prange(corners.shape[0]):
+        st = 0
+        for s in range(edges.shape[0]):
+            if _edge_is_curved(points, corners[e, edges[s, 0]], corners[e, edges[s, 1]], mids[e, s]):
+                st = _CURVED
+        status[e] = st
+
+
+@_jit_parallel
+def _stiffness_kernel(points, tets, youngs_modulus, lam, mu, pair_a, pair_b, start, term_c, term_d,
+                      term_m, out, status):
+    """K_e (3k, 3k) by the isotropic closed form (module docstring), ``int g_a g_b^T dV`` from
+    the factored quadrature of :func:`_stiffness_terms`; status per tet as in _tet_geometry."""
+    m = tets.shape[0]
+    n_chunks = (m + KERNEL_CHUNK - 1) // KERNEL_CHUNK
+    for chunk in prange(n_chunks):
+        grad_L, P, H = np.empty((4, 3)), np.empty((4, 4, 3, 3)), np.empty((3, 3))
+        for e in range(chunk * KERNEL_CHUNK, min(m, (chunk + 1) * KERNEL_CHUNK)):
+            volume, st = _tet_geometry(points, tets, e, grad_L)
+            status[e] = st
+            if st:
+                continue
+            for c in range(4):                                      # grad L_c grad L_d^T
+                for d in range(4):
+                    for i in range(3):
+                        for j in range(3):
+                            P[c, d, i, j] = grad_L[c, i] * grad_L[d, j]
+            E = youngs_modulus[e]
+            for pair in range(pair_a.shape[0]):
+                a, b = pair_a[pair], pair_b[pair]
+                for i in range(3):
+                    for j in range(3):
+                        H[i, j] = 0.0
+                for t in range(start[pair], start[pair + 1]):       # H = int g_a g_b^T dV
+                    c, d, w = term_c[t], term_d[t], term_m[t] * volume
+                    for i in range(3):
+                        for j in range(3):
+                            H[i, j] += w * P[c, d, i, j]
+                mu_dots = mu * (H[0, 0] + H[1, 1] + H[2, 2])
+                for i in range(3):
+                    for j in range(i if a == b else 0, 3):
+                        v = mu * H[j, i] + lam * H[i, j]
+                        if i == j:
+                            v += mu_dots
+                        v *= E
+                        out[e, 3 * a + i, 3 * b + j] = v
+                        out[e, 3 * b + j, 3 * a + i] = v
+
+
+@_jit_parallel
+def _stress_kernel(points, tets, u, youngs_modulus, C, dN, bary, sigma, positions, volumes, status):
+    """Voigt stresses sigma (m, q, 6) = E C eps at the q points (dN, bary); positions (if it has
+    m rows) and volumes per tet; status per tet as in _tet_geometry."""
+    m, k = tets.shape
+    nq = dN.shape[0]
+    want_positions = positions.shape[0] == m
+    n_chunks = (m + KERNEL_CHUNK - 1) // KERNEL_CHUNK
+    for chunk in prange(n_chunks):
+        grad_L, G = np.empty((4, 3)), np.empty((nq, k, 3))
+        grad_u, strain = np.empty((3, 3)), np.empty(6)
+        for e in range(chunk * KERNEL_CHUNK, min(m, (chunk + 1) * KERNEL_CHUNK)):
+            volume, st = _tet_geometry(points, tets, e, grad_L)
+            status[e] = st
+            volumes[e] = volume
+            if st:
+                continue
+            _shape_gradients(dN, grad_L, G)
+            E = youngs_modulus[e]
+            for q in range(nq):
+                for j in range(3):                                  # du_j / dx_i
+                    for i in range(3):
+                        g = 0.0
+                        for a in range(k):
+                            g += G[q, a, i] * u[3 * tets[e, a] + j]
+                        grad_u[j, i] = g
+                strain[0], strain[1], strain[2] = grad_u[0, 0], grad_u[1, 1], grad_u[2, 2]
+                strain[3] = grad_u[1, 2] + grad_u[2, 1]
+                strain[4] = grad_u[0, 2] + grad_u[2, 0]
+                strain[5] = grad_u[0, 1] + grad_u[1, 0]
+                for r in range(6):
+                    s = 0.0
+                    for c in range(6):
+                        s += C[r, c] * strain[c]
+                    sigma[e, q, r] = s * E
+                if want_positions:
+                    for i in range(3):
+                        x = 0.0
+                        for c in range(4):
+                            x += bary[q, c] * points[tets[e, c], i]
+                        positions[e, q, i] = x
+
+
+@_jit
+def _volume_weighted_sum(tets, sigma, weight, out, total):
+    """out[node] += weight * sigma at the node, total[node] += weight, over all tets (serial)."""
+    m, k = tets.shape
+    for e in range(m):
+        w = weight[e]
+        for a in range(k):
+            node = tets[e, a]
+            total[node] += w
+            for c in range(6):
+                out[node, c] += sigma[e, a, c] * w

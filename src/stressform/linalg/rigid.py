@@ -150,7 +150,7 @@ def connected_components(n_nodes: int, elements) -> tuple[np.ndarray, np.ndarray
             cols.append(block[:, 1:].ravel())
     rows = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
     cols = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
-    graph = sp.csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n_nodes, n_nodes))
+    graph = sp.coo_matrix((np.ones(rows.size, dtype=np.int32), (rows, cols)), shape=(n_nodes, n_nodes)).tocsr()
     _, raw = _graph_components(graph, directed=False)
     raw_labels, first_node = np.unique(raw, return_index=True)
     # used components first, by lowest node; then the unused single nodes
@@ -256,7 +256,7 @@ def _component_motions(label: int, points: np.ndarray, constrained: np.ndarray) 
         return []
     t_part, w_part = null[:3], null[3:]
     # Split the null space into pure translations (w = 0) and the rest.
-    u, s, vt = np.linalg.svd(w_part, full_matrices=True)
+    _, s, vt = np.linalg.svd(w_part, full_matrices=True)
     rank_w = int(np.sum(s > RIGID_NULL_RTOL))
     translation_coeffs = vt[rank_w:].T                 # (r, r - rank_w)
     rotation_coeffs = vt[:rank_w].T                    # (r, rank_w)

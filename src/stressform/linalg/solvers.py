@@ -35,9 +35,9 @@ from stressform.errors import InputError, UnsolvableError
 
 logger = logging.getLogger(__name__)
 
-#: Largest accepted relative residual ``||A x - b|| / ||b||`` of a solve. A supported stiffness
-#: solved by Cholesky gives ~1e-12 even at condition numbers ~1e10 (thin shells); a singular one
-#: gives O(1). Anything above 1e-6 is not a displacement field worth reporting.
+#: Largest accepted relative residual ``||A x - b|| / ||b||`` of a solve. Supported P1 stiffness
+#: matrices gave 1e-12..1e-11 (boxes) and up to 7e-8 (PARDISO on a solid slab with L/t = 1000);
+#: a singular one gives O(1). Anything above 1e-6 is not a displacement field worth reporting.
 MAX_RELATIVE_RESIDUAL = 1e-6
 
 #: PARDISO matrix type 2, real symmetric positive definite (Cholesky ``L L^T``). A supported stiffness
@@ -56,7 +56,8 @@ PARDISO_NOT_POSITIVE_DEFINITE = -4
 
 #: Default relative tolerance of AMG-preconditioned CG on ``||r|| / ||b||``: four orders below
 #: MAX_RELATIVE_RESIDUAL so that the solution agrees with a direct solve to ~1e-8 on well-posed
-#: problems, and costs only ~30% more iterations than 1e-8 (CG converges linearly with SA-AMG).
+#: problems; CG converges linearly with SA-AMG, so the two digits beyond 1e-8 cost ~20% more
+#: iterations (15 -> 18 on a 15k-DOF P1 tet cantilever).
 AMG_RTOL = 1e-10
 
 #: Most CG iterations before AMG-CG gives up. SA-AMG with rigid-body modes needs 15-50 iterations on
@@ -68,21 +69,25 @@ AMG_MAX_ITERATIONS = 500
 #: (cantilever boxes, 1.2k / 15k / 95k DOFs, CG to 1e-10): 'symmetric' strength with energy-
 #: minimizing prolongation smoothing took 14 / 18 / 30 iterations against 19 / 29 / 50 for pyamg's
 #: default Jacobi smoothing, for ~2x the setup time and ~35% less time in all at 95k DOFs.
-#: 'evolution' strength saved a few more iterations at 2.5x the operator complexity; block Gauss-
-#: Seidel (3x3) smoothing and BSR input did not reduce iterations and were slower. The default
-#: smoother (symmetric Gauss-Seidel) keeps the V-cycle symmetric, as CG requires.
+#: 'evolution' strength took 30% fewer iterations at 95k DOFs but 2.4x the operator complexity and
+#: twice the time; block Gauss-Seidel (3x3) smoothing and BSR input did not reduce iterations and
+#: were slower. The default smoother (symmetric Gauss-Seidel) keeps the V-cycle symmetric, as CG
+#: requires.
 AMG_OPTIONS = {"strength": "symmetric", "smooth": "energy"}
 
 #: SuperLU column ordering: minimum degree on the structure of A^T + A suits a symmetric matrix
 #: (33% less fill and 2.4x faster than COLAMD on a 15k-DOF P1 tet problem).
 SUPERLU_ORDERING = "MMD_AT_PLUS_A"
 
-#: Largest system for which ``kind="auto"`` uses PARDISO, by ``dimension_hint``. Volumes (3D fill,
-#: factor ~ n^(4/3) entries, time ~ n^2): PARDISO and SA-AMG-CG tie at 1e5..2e5 DOFs on this class
-#: of machine (measured: 209k-DOF hex 10 s each; bench/results/solvers.md for P1 tets), beyond it AMG
-#: wins by a growing factor, so 150k. Surfaces (2D-like fill, factor ~ n log n entries): PARDISO
-#: factorized 540k shell-like DOFs in 3.6 s / 1.2 GB while AMG-CG converges slowly on bending-
-#: dominated thin shells (condition ~ (L/t)^2), so the direct solver is kept up to 2M DOFs.
+#: Largest system for which ``kind="auto"`` uses PARDISO, by ``dimension_hint`` (a speed crossover;
+#: memory is checked separately). Volumes (3D fill: factor ~ n^(4/3) entries, time ~ n^2): on the
+#: 2-core reference machine PARDISO and SA-AMG-CG tie at ~110k DOFs for P1 tets (bench: 4.3 vs 5.1 s
+#: at 95k, 20.4 vs 8.5 s at 202k) and at ~209k for trilinear hexes (10 s each); 150k sits between,
+#: keeping the direct solver -- insensitive to conditioning (stiffness contrast, thin walls) and
+#: cheap to re-solve for more load cases -- where it costs at most ~1.5x. Surfaces (2D-like fill:
+#: factor ~ n log n entries): PARDISO factorized 540k DOFs of a thin slab in 3.6 s / 1.2 GB, while
+#: AMG-CG converges slowly on bending-dominated thin shells (condition ~ (L/t)^2), so the direct
+#: solver is kept up to 2M DOFs (~8 GB by the fill model below at 42 entries per row).
 DIRECT_MAX_DOFS = {"volume": 150_000, "surface": 2_000_000}
 
 #: Fill model ``nnz(L) ~ coefficient * (nnz(A)/n) * f(n)`` with ``f = n^(4/3)`` (volume, nested
@@ -198,7 +203,7 @@ class LinearSolver(ABC):
             raise ValueError(f"right-hand side of shape {b.shape} does not fit a matrix of shape {A.shape}")
         if not np.all(np.isfinite(b)):
             raise ValueError("the right-hand side has non-finite entries")
-        B = b.reshape(b.shape[0], -1)
+        B = b[:, None] if b.ndim == 1 else b
         bnorm = np.linalg.norm(B, axis=0)
         X = np.zeros_like(B)
         nonzero = bnorm > 0

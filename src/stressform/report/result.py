@@ -14,14 +14,14 @@ from ..files import write_text_atomic
 METRIC_KEYS = ("compliance", "max_displacement", "max_von_mises", "volume", "mass", "safety_factor")
 
 
-def _clean(x):
+def json_safe(x):
     """JSON-safe copy: numpy scalars and arrays to Python, non-finite floats to None."""
     if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
+        return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
+        return [json_safe(v) for v in x]
     if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
+        return json_safe(x.tolist())
     if isinstance(x, (np.floating, float)):
         x = float(x)
         return x if math.isfinite(x) else None
@@ -52,7 +52,7 @@ def analysis_result(command: str, problem_path: Path, analysis, outputs: dict) -
     }
     if analysis.notes:
         result["notes"] = list(analysis.notes)
-    return _clean(result)
+    return json_safe(result)
 
 
 def write_result(path: Path, result: dict) -> None:

@@ -1,0 +1,291 @@
+"""Independent check of a part: tetrahedralize the solid that will be printed, analyse it with
+quadratic (P2) tetrahedra under the problem's own supports and loads, and compare it with a
+same-weight baseline.
+
+The methods each have a simplified mechanical model (flat shells, beams, voxels); this check shares
+only the problem file with them. Selectors are geometric, so the same supports and loads apply to
+the solid's boundary. A shell problem's tractions and pressures act on one face of the wall (the
+side the mid-surface normals point to) and keep the total they have on the mid-surface; forces keep
+their total by construction; gravity acts on the solid's real volume.
+
+Two meshers: an extruded shell (a closed mesh whose two sheets pair up with the problem's
+mid-surface, as ``extrude_shell`` writes it) is filled exactly with layered prisms split into tets
+(fast, conforming, ``layers`` quadratic elements through every wall); any other closed mesh goes to
+fTetWild with a target edge length equal to the measured wall thickness.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .analysis import Analysis, analyze_model, build_model, load_vectors, solid_model
+from .errors import InputError
+from .geometry.shell_tets import layered_prism_tets
+from .geometry.topology import edges, face_areas, face_normals
+from .problem import Problem
+
+log = logging.getLogger(__name__)
+
+# Quadratic elements through the wall of an extruded shell. One P2 layer represents the linear
+# bending strain through the thickness exactly; the second resolves transverse shear near supports.
+DEFAULT_LAYERS = 2
+# A solid boundary face is on the loaded side of a shell wall when its normal is within 60 degrees
+# of the nearest mid-surface face's normal (walls at the shell's free edges are ~90 degrees off).
+LOADED_SIDE_COS = 0.5
+# Relative tolerance (of the wall thickness) for pairing a solid's vertices with the mid-surface.
+EXTRUSION_MATCH_RTOL = 1e-6
+
+
+@dataclass
+class Verification:
+    """The result of a solid check: its analysis, mesh statistics and convergence figures."""
+
+    analysis: Analysis
+    mesh: dict
+    convergence: dict | None = None
+    notes: list = field(default_factory=list)
+
+    @property
+    def metrics(self) -> dict:
+        return self.analysis.metrics
+
+
+def subdivide_sheets(F: np.ndarray, sheets: list[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Split every triangle into four at its edge midpoints, on each sheet (n,3) alike.
+
+    The new vertices are the midpoints of each sheet's own edges, so flat facets stay the same
+    surface: the refined mesh describes exactly the same solid.
+    """
+    E, face_edge = edges(F)
+    n = sheets[0].shape[0]
+    mids = [np.vstack([S, 0.5 * (S[E[:, 0]] + S[E[:, 1]])]) for S in sheets]
+    a, b, c = F[:, 0], F[:, 1], F[:, 2]
+    ab, bc, ca = (n + face_edge[:, k] for k in range(3))
+    F2 = np.concatenate([np.column_stack([a, ab, ca]), np.column_stack([ab, b, bc]),
+                         np.column_stack([ca, bc, c]), np.column_stack([ab, bc, ca])])
+    return F2, mids
+
+
+def match_extrusion(V_solid: np.ndarray, F_solid: np.ndarray, V_mid: np.ndarray, F_mid: np.ndarray,
+                    thickness_scale: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """If the closed mesh is an extrusion of the mid-surface, its (top, bottom) sheets (n,3) each.
+
+    An extrusion has exactly two vertices per mid-surface vertex, placed symmetrically about it, and
+    its faces include the mid-surface's triangles on each sheet. Returns None otherwise.
+    """
+    n = len(V_mid)
+    if len(V_solid) != 2 * n:
+        return None
+    tree = cKDTree(V_mid)
+    dist, owner = tree.query(V_solid)
+    counts = np.bincount(owner, minlength=n)
+    if np.any(counts != 2):
+        return None
+    order = np.argsort(owner, kind="stable")
+    first, second = order[0::2], order[1::2]
+    tol = EXTRUSION_MATCH_RTOL * max(thickness_scale, 1e-300) + 1e-12 * np.abs(V_mid).max()
+    if np.any(np.linalg.norm(0.5 * (V_solid[first] + V_solid[second]) - V_mid, axis=1) > tol):
+        return None
+    # orient: "top" is the vertex on the side of the mid-surface vertex normal
+    from .geometry.topology import vertex_normals
+
+    nrm = vertex_normals(V_mid, F_mid)
+    swap = np.einsum("ij,ij->i", V_solid[first] - V_mid, nrm) < 0
+    top_idx = np.where(swap, second, first)
+    bot_idx = np.where(swap, first, second)
+    # the solid's faces must contain the mid-surface triangles on each sheet
+    mid_of = np.empty(2 * n, dtype=np.int64)
+    mid_of[top_idx] = np.arange(n)
+    mid_of[bot_idx] = np.arange(n)
+    is_top = np.zeros(2 * n, dtype=bool)
+    is_top[top_idx] = True
+    sheet_faces = F_solid[is_top[F_solid].all(axis=1) | (~is_top[F_solid]).all(axis=1)]
+    def code(T):
+        T = np.sort(T, axis=1).astype(np.int64)
+        return (T[:, 0] * n + T[:, 1]) * n + T[:, 2]
+
+    if len(sheet_faces) != 2 * len(F_mid) or not np.all(np.isin(code(F_mid), code(mid_of[sheet_faces]))):
+        return None
+    return V_solid[top_idx], V_solid[bot_idx]
+
+
+def _loaded_side(problem: Problem, solid, V_mid: np.ndarray, F_mid: np.ndarray) -> np.ndarray:
+    """(k,) bool: the solid's boundary faces on the side the mid-surface normals point to."""
+    cent_mid = V_mid[F_mid].mean(axis=1)
+    n_mid = face_normals(V_mid, F_mid)
+    dom = solid.domain
+    cent = dom.V[solid.surface].mean(axis=1)
+    _, near = cKDTree(cent_mid).query(cent)
+    n_solid = face_normals(dom.V, solid.surface)
+    return np.einsum("ij,ij->i", n_solid, n_mid[near]) > LOADED_SIDE_COS
+
+
+def analyze_solid(problem: Problem, points_mesh: np.ndarray, tets: np.ndarray, shell_model=None,
+                  progress=None) -> Analysis:
+    """P2 analysis of a solid (tets in mesh units) under the problem's supports and loads.
+
+    For a shell problem, ``shell_model`` (the analysed mid-surface model) sets the loaded side of
+    the wall and the load totals.
+    """
+    step = progress or (lambda msg: None)
+    t0 = time.perf_counter()
+    solid = solid_model(points_mesh, tets, problem.length_to_si, order=2)
+    solid.timings["mesh"] = time.perf_counter() - t0
+    load_options = None
+    if problem.kind == "shell":
+        if shell_model is None:
+            shell_model = build_model(problem)
+        totals = {name: v.reshape(-1, 6)[:, :3].sum(axis=0)
+                  for name, v in load_vectors(problem, shell_model, []).items()}
+        side = _loaded_side(problem, solid, shell_model.domain.V, shell_model.elements)
+        load_options = {"face_side": side, "totals": totals}
+    step(f"solid check: {len(tets)} P2 tetrahedra, {solid.ndof} DOFs")
+    return analyze_model(problem, solid, progress, load_options=load_options)
+
+
+def _through_thickness(points: np.ndarray, tets: np.ndarray, n: int, layers: int) -> int:
+    """Fewest elements through the wall, read off a layered prism mesh: the number of distinct
+    levels crossed by tets along every mid-surface vertex's line (1 tet level = 1 element)."""
+    level = np.arange(len(points)) // n
+    vert = np.arange(len(points)) % n
+    # for each vertex line, the set of levels touched by tets containing that line's points
+    lv = level[tets]
+    spans = lv.max(axis=1) - lv.min(axis=1)
+    if np.any(spans != 1):
+        raise AssertionError("a prism tet spans more than one layer")
+    touched = np.zeros((n, layers), dtype=bool)
+    touched[vert[tets].ravel(), np.repeat(lv.min(axis=1), 4)] = True
+    return int(touched.sum(axis=1).min())
+
+
+def verify_extruded(problem: Problem, F_mid: np.ndarray, top: np.ndarray, bottom: np.ndarray,
+                    shell_model=None, layers: int = DEFAULT_LAYERS, refine: int = 0,
+                    convergence: bool = False, progress=None) -> Verification:
+    """Solid check of an extruded shell given its two sheets (n,3) in mesh units over ``F_mid``.
+
+    ``refine`` doubles the layers and splits each triangle in four that many times;
+    ``convergence`` also solves one refinement finer and reports the relative changes.
+    """
+    def mesh_at(level: int):
+        F, sheets = F_mid, [top, bottom]
+        for _ in range(level):
+            F, sheets = subdivide_sheets(F, sheets)
+        L = layers * 2**level
+        pts, tets = layered_prism_tets(sheets[1], sheets[0], F, L)
+        return pts, tets, L, len(sheets[0])
+
+    pts, tets, L, n = mesh_at(refine)
+    a = analyze_solid(problem, pts, tets, shell_model, progress)
+    wall = np.linalg.norm(top - bottom, axis=1)
+    mesh = {"mesher": "layered-prisms", "tetrahedra": int(len(tets)), "nodes": int(len(a.model.points)),
+            "dofs": int(a.model.ndof), "order": 2, "layers": L,
+            "elements_through_thickness": _through_thickness(pts, tets, n, L),
+            "wall_thickness_min": float(wall.min() * problem.length_to_si),
+            "refine": refine}
+    ver = Verification(a, mesh)
+    if convergence:
+        pts2, tets2, L2, n2 = mesh_at(refine + 1)
+        b = analyze_solid(problem, pts2, tets2, shell_model, progress)
+        ver.convergence = _convergence(a, b, len(tets2), L2)
+    return ver
+
+
+def _convergence(a: Analysis, b: Analysis, tets_fine: int, layers_fine: int | None = None) -> dict:
+    rel = lambda k: abs(b.metrics[k] - a.metrics[k]) / max(abs(b.metrics[k]), 1e-300)  # noqa: E731
+    out = {"tetrahedra": tets_fine, "dofs": int(b.model.ndof),
+           "compliance": b.metrics["compliance"], "max_von_mises": b.metrics["max_von_mises"],
+           "compliance_change": rel("compliance"), "max_von_mises_change": rel("max_von_mises")}
+    if layers_fine is not None:
+        out["layers"] = layers_fine
+    return out
+
+
+def measured_wall_thickness(V: np.ndarray, F: np.ndarray) -> float:
+    """A robust wall thickness of a closed mesh (its units): the 5th percentile over faces of the
+    distance from each face centroid, inward along the normal, to the first other face."""
+    from .geometry.extrude import inward_ray_distances
+
+    d = inward_ray_distances(V, F)
+    d = d[np.isfinite(d) & (d > 0)]
+    if d.size == 0:
+        raise InputError("cannot measure the wall thickness of the mesh (no inward ray hits the mesh: is it closed?)")
+    return float(np.percentile(d, 5.0))
+
+
+def verify_mesh(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, refine: int = 0,
+                convergence: bool = False, progress=None) -> Verification:
+    """Solid check of a closed triangle mesh (mesh units) under ``problem``."""
+    from .geometry.intersect import is_watertight, self_intersections
+
+    if not is_watertight(F_solid):
+        raise InputError("the mesh is not closed (some edges do not have exactly two faces); "
+                         "verify needs a watertight solid")
+    pairs = self_intersections(V_solid, F_solid)
+    if len(pairs):
+        p = V_solid[F_solid[pairs[0, 0]]].mean(axis=0)
+        raise InputError(f"the mesh self-intersects at {len(pairs)} face pairs (first near "
+                         f"({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g})); repair it before verifying")
+    shell_model = build_model(problem) if problem.kind == "shell" else None
+    if shell_model is not None:
+        sheets = match_extrusion(V_solid, F_solid, shell_model.domain.V, shell_model.elements,
+                                 problem.thickness or 1.0)
+        if sheets is not None:
+            return verify_extruded(problem, shell_model.elements, sheets[0], sheets[1], shell_model,
+                                   refine=refine, convergence=convergence, progress=progress)
+    from .geometry.tetrahedralize import tetrahedralize
+
+    wall = measured_wall_thickness(V_solid, F_solid)
+
+    def mesh_at(level: int):
+        return tetrahedralize(V_solid, F_solid, wall / 2**level)
+
+    step = progress or (lambda msg: None)
+    step(f"tetrahedralizing (fTetWild, edge length {wall / 2**refine:.4g} {problem.units} = measured wall)")
+    pts, tets = mesh_at(refine)
+    a = analyze_solid(problem, pts, tets, shell_model, progress)
+    mesh = {"mesher": "ftetwild", "tetrahedra": int(len(tets)), "nodes": int(len(a.model.points)),
+            "dofs": int(a.model.ndof), "order": 2, "edge_length": wall / 2**refine * problem.length_to_si,
+            "wall_thickness_min": wall * problem.length_to_si, "refine": refine}
+    ver = Verification(a, mesh)
+    if convergence:
+        pts2, tets2 = mesh_at(refine + 1)
+        ver.convergence = _convergence(a, analyze_solid(problem, pts2, tets2, shell_model, progress), len(tets2))
+    return ver
+
+
+def uniform_shell_thickness(volume_si: float, shell_model) -> float:
+    """Thickness (m) of the constant-thickness shell with the given volume: t = V / A_mid."""
+    area = float(face_areas(shell_model.points, shell_model.elements).sum())
+    return volume_si / area
+
+
+def verify_uniform_shell(problem: Problem, thickness_mesh: float, shell_model=None, layers: int = DEFAULT_LAYERS,
+                         refine: int = 0, progress=None) -> Verification:
+    """Extrude the problem's mid-surface at a constant thickness (mesh units) and check it."""
+    from .geometry.extrude import extrude_shell
+
+    shell_model = shell_model or build_model(problem)
+    V, F = shell_model.domain.V, shell_model.elements
+    Vs, Fs, info = extrude_shell(V, F, thickness_mesh)
+    sheets = match_extrusion(Vs, Fs, V, F, thickness_mesh)
+    if sheets is None:  # pragma: no cover - extrude_shell writes sheets that pair up by design
+        raise AssertionError("extrude_shell output does not pair with its mid-surface")
+    return verify_extruded(problem, F, sheets[0], sheets[1], shell_model, layers=layers, refine=refine,
+                           progress=progress)
+
+
+def baseline_entry(kind: str, thickness_si: float | None, base: Verification, part: Verification) -> dict:
+    """The result.json "baseline" entry: its metrics and the ratios baseline / part."""
+    bm, pm = base.metrics, part.metrics
+    out = {"kind": kind, "metrics": dict(bm),
+           "compliance_ratio": bm["compliance"] / pm["compliance"],
+           "max_stress_ratio": bm["max_von_mises"] / pm["max_von_mises"],
+           "mesh": base.mesh}
+    if thickness_si is not None:
+        out["thickness"] = thickness_si
+    return out
