@@ -122,6 +122,11 @@ def test_vertex_neighbours_that_cross_elsewhere():
     assert len(self_intersections(V, F)) == 0
     crossing = np.array([[0, 1, 2], [0, 5, 6]])          # its edge (1,1,+-1) pierces face 0
     assert self_intersections(V, crossing).tolist() == [[0, 1]]
+    # In one plane: wedges at the shared vertex that overlap, and ones that only touch there.
+    W = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [2, 1, 0], [1, 2, 0], [-2, 0.5, 0],
+                  [-0.5, -2, 0]], dtype=float)
+    assert self_intersections(W, np.array([[0, 1, 2], [0, 3, 4]])).tolist() == [[0, 1]]
+    assert len(self_intersections(W, np.array([[0, 1, 2], [0, 5, 6]]))) == 0
 
 
 def test_closed_surfaces_have_none_and_are_watertight():
@@ -388,6 +393,17 @@ def test_max_thickness_sphere():
     assert np.all(t_max > 1.7 * R)
     capped = max_thickness(V, F, cap=0.5)
     assert np.allclose(capped, 0.5)
+
+
+def test_max_thickness_cylinder_patch_boundary_is_not_special():
+    """Open cylindrical panel of radius R = 25 (40 degrees: the inward rays leave through the
+    open side): only the fold at the axis bounds the thickness, t/2 <= R, so t_max ~ 2R at every
+    vertex, the boundary and its one-face corners included (within the face-collapse margin)."""
+    R = 25.0
+    V, F = cylinder_patch_mesh(R, 25.0, 40.0, 24, 24)
+    t_max = max_thickness(V, F)
+    assert np.all(t_max <= 2 * R * (1 + 1e-9))
+    assert np.allclose(t_max, 2 * R, rtol=3e-3)
 
 
 def test_max_thickness_flat_plate_is_unbounded():

@@ -95,11 +95,11 @@ def test_verify_cli_with_baseline(tmp_path, capsys):
     """`stressform verify PROBLEM MESH --baseline uniform-shell --convergence`: result.json has the
     solid model (order 2), the verification block and the baseline with its ratios; a uniform
     part against its own same-volume baseline gives ratios of 1."""
-    data = plate_problem(tmp_path, 1.0, 0.02, n=8)
+    data = plate_problem(tmp_path, 1.0, 0.05, n=8)
     (tmp_path / "plate.toml").write_text(_toml(data))
     problem = parse_problem(data, tmp_path / "plate.toml")
     model = build_model(problem)
-    Vs, Fs, _ = extrude_shell(model.domain.V, model.elements, 0.02)
+    Vs, Fs, _ = extrude_shell(model.domain.V, model.elements, 0.05)
     write_mesh(tmp_path / "part.stl", Vs, Fs)
     out = tmp_path / "out"
     rc = main(["verify", str(tmp_path / "plate.toml"), str(tmp_path / "part.stl"), "-o", str(out), "--quiet",
@@ -110,7 +110,7 @@ def test_verify_cli_with_baseline(tmp_path, capsys):
     assert res["verification"]["mesh"]["mesher"] == "layered-prisms"
     assert res["verification"]["convergence"]["compliance_change"] < 0.05
     b = res["baseline"]
-    assert b["kind"] == "uniform-shell" and b["thickness"] == pytest.approx(0.02, rel=1e-6)
+    assert b["kind"] == "uniform-shell" and b["thickness"] == pytest.approx(0.05, rel=1e-6)
     assert b["compliance_ratio"] == pytest.approx(1.0, rel=1e-6)
     assert (out / "verification.vtu").is_file()
 

@@ -60,6 +60,7 @@ class Model:
     midside_nodes: np.ndarray | None = None  # (n_mid,) their node ids
     repair_summary: str = ""
     timings: dict = field(default_factory=dict)
+    thin_walled: bool = False  # a solid wall (extruded shell): sparse factors fill like a surface
 
     @property
     def dofs_per_node(self) -> int:
@@ -90,8 +91,13 @@ def shell_model(V_mesh: np.ndarray, F: np.ndarray, thickness_mesh, to_si: float,
     return Model("shell", V_mesh * to_si, F, t, F, F, dom)
 
 
-def solid_model(points_mesh: np.ndarray, tets: np.ndarray, to_si: float, order: int = 1) -> Model:
-    """Solid model from tetrahedra in mesh units; ``order`` 2 adds mid-edge nodes (P2)."""
+def solid_model(points_mesh: np.ndarray, tets: np.ndarray, to_si: float, order: int = 1,
+                source_domain: SelectionDomain | None = None, source: np.ndarray | None = None) -> Model:
+    """Solid model from tetrahedra in mesh units; ``order`` 2 adds mid-edge nodes (P2).
+
+    ``source_domain`` and ``source (n,)`` make selectors act through the mid-surface a solid was
+    extruded from (see SelectionDomain).
+    """
     tets = tets[:, :4]
     vol = tet_fem.tet_volumes(points_mesh, tets)
     if np.any(vol <= 0):
@@ -115,7 +121,7 @@ def solid_model(points_mesh: np.ndarray, tets: np.ndarray, to_si: float, order: 
     n_corner = len(points_mesh)
     cand = np.zeros(n_corner, dtype=bool)
     cand[surface.ravel()] = True
-    dom = SelectionDomain(points_mesh, surface, candidates=cand)
+    dom = SelectionDomain(points_mesh, surface, candidates=cand, source_domain=source_domain, source=source)
     model = Model("solid", points * to_si, elements, None, surface, faces_full, dom,
                   midside_edges=mid_edges, midside_nodes=mid_nodes)
     return model
@@ -318,7 +324,7 @@ def solve_static(K: sp.csr_matrix, f: np.ndarray, constrained: np.ndarray, model
     free = np.flatnonzero(~constrained)
     Kff = K[free][:, free].tocsr()
     rbm = rigid_body_modes(model.points, model.dofs_per_node)[free]
-    hint = "surface" if model.kind == "shell" else "volume"
+    hint = "surface" if model.kind == "shell" or model.thin_walled else "volume"
     x, info = solve(Kff, f[free], kind=solver, near_null_space=rbm, dimension_hint=hint)
     u = np.zeros(model.ndof)
     u[free] = x

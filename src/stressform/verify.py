@@ -32,8 +32,19 @@ from .problem import Problem
 log = logging.getLogger(__name__)
 
 # Quadratic elements through the wall of an extruded shell. One P2 layer represents the linear
-# bending strain through the thickness exactly; the second resolves transverse shear near supports.
-DEFAULT_LAYERS = 2
+# bending strain through the thickness exactly; measured on a clamped plate (t/a = 1/50) a second
+# layer changes the compliance by 0.7% while in-plane size matters far more (below).
+DEFAULT_LAYERS = 1
+# In-plane edge length of the check mesh per local wall thickness. Flat P2 tets stiffen in bending
+# as they get wider than thick; measured on a clamped plate (t/a = 1/50, one layer), solid/shell
+# compliance is 0.77 at h/t = 6.3, 0.95 at 3.1 and 0.987 at 1.6.
+IN_PLANE_EDGE_PER_THICKNESS = 1.5
+# The in-plane sizing uses this percentile of edge length / thickness over the mesh, so a handful of
+# long edges do not refine the whole part.
+SIZING_PERCENTILE = 95.0
+# Accept edges up to this factor over the target before splitting all triangles once more (each
+# split quadruples the mesh).
+SIZING_SLACK = 1.25
 # A solid boundary face is on the loaded side of a shell wall when its normal is within 60 degrees
 # of the nearest mid-surface face's normal (walls at the shell's free edges are ~90 degrees off).
 LOADED_SIDE_COS = 0.5
@@ -126,15 +137,19 @@ def _loaded_side(problem: Problem, solid, V_mid: np.ndarray, F_mid: np.ndarray) 
 
 
 def analyze_solid(problem: Problem, points_mesh: np.ndarray, tets: np.ndarray, shell_model=None,
-                  progress=None) -> Analysis:
+                  progress=None, source: np.ndarray | None = None) -> Analysis:
     """P2 analysis of a solid (tets in mesh units) under the problem's supports and loads.
 
     For a shell problem, ``shell_model`` (the analysed mid-surface model) sets the loaded side of
-    the wall and the load totals.
+    the wall and the load totals; with ``source (n,)`` (the mid-surface vertex of each solid
+    vertex, known for extruded shells) selectors act through the mid-surface.
     """
     step = progress or (lambda msg: None)
     t0 = time.perf_counter()
-    solid = solid_model(points_mesh, tets, problem.length_to_si, order=2)
+    solid = solid_model(points_mesh, tets, problem.length_to_si, order=2,
+                        source_domain=shell_model.domain if source is not None else None, source=source)
+    if problem.kind == "shell":
+        solid.thin_walled = True  # a shell's solid factorizes with 2-D-like fill
     solid.timings["mesh"] = time.perf_counter() - t0
     load_options = None
     if problem.kind == "shell":
@@ -168,29 +183,43 @@ def verify_extruded(problem: Problem, F_mid: np.ndarray, top: np.ndarray, bottom
                     convergence: bool = False, progress=None) -> Verification:
     """Solid check of an extruded shell given its two sheets (n,3) in mesh units over ``F_mid``.
 
-    ``refine`` doubles the layers and splits each triangle in four that many times;
+    The mid-surface triangles are split in four until edges are at most
+    IN_PLANE_EDGE_PER_THICKNESS local wall thicknesses long (the sizing from the measured wall);
+    ``refine`` then doubles the layers and splits each triangle in four that many more times;
     ``convergence`` also solves one refinement finer and reports the relative changes.
     """
-    def mesh_at(level: int):
+    def mesh_at(level: int, finer: int):
         F, sheets = F_mid, [top, bottom]
+        ancestors = np.arange(len(top))[:, None]  # mid-surface vertices each sheet vertex comes from
         for _ in range(level):
+            E, _ = edges(F)
             F, sheets = subdivide_sheets(F, sheets)
-        L = layers * 2**level
+            ancestors = np.vstack([np.hstack([ancestors, ancestors]),
+                                   np.hstack([ancestors[E[:, 0]], ancestors[E[:, 1]]])])
+        L = layers * 2**finer
         pts, tets = layered_prism_tets(sheets[1], sheets[0], F, L)
-        return pts, tets, L, len(sheets[0])
+        return pts, tets, L, len(sheets[0]), np.tile(ancestors, (L + 1, 1))
 
-    pts, tets, L, n = mesh_at(refine)
-    a = analyze_solid(problem, pts, tets, shell_model, progress)
+    shell_model = shell_model or build_model(problem)
     wall = np.linalg.norm(top - bottom, axis=1)
+    E, _ = edges(F_mid)
+    mid = 0.5 * (top + bottom)
+    ratio = np.linalg.norm(mid[E[:, 0]] - mid[E[:, 1]], axis=1) / np.minimum(wall[E[:, 0]], wall[E[:, 1]])
+    sizing = int(max(0, np.ceil(np.log2(np.percentile(ratio, SIZING_PERCENTILE)
+                                                / (IN_PLANE_EDGE_PER_THICKNESS * SIZING_SLACK)))))
+    level = sizing + refine
+    pts, tets, L, n, source = mesh_at(level, refine)
+    a = analyze_solid(problem, pts, tets, shell_model, progress, source=source)
     mesh = {"mesher": "layered-prisms", "tetrahedra": int(len(tets)), "nodes": int(len(a.model.points)),
             "dofs": int(a.model.ndof), "order": 2, "layers": L,
             "elements_through_thickness": _through_thickness(pts, tets, n, L),
             "wall_thickness_min": float(wall.min() * problem.length_to_si),
-            "refine": refine}
+            "in_plane_edge_per_thickness": float(np.percentile(ratio, SIZING_PERCENTILE) / 2**level),
+            "subdivisions": level, "refine": refine}
     ver = Verification(a, mesh)
     if convergence:
-        pts2, tets2, L2, n2 = mesh_at(refine + 1)
-        b = analyze_solid(problem, pts2, tets2, shell_model, progress)
+        pts2, tets2, L2, n2, source2 = mesh_at(level + 1, refine + 1)
+        b = analyze_solid(problem, pts2, tets2, shell_model, progress, source=source2)
         ver.convergence = _convergence(a, b, len(tets2), L2)
     return ver
 
@@ -207,10 +236,14 @@ def _convergence(a: Analysis, b: Analysis, tets_fine: int, layers_fine: int | No
 
 def measured_wall_thickness(V: np.ndarray, F: np.ndarray) -> float:
     """A robust wall thickness of a closed mesh (its units): the 5th percentile over faces of the
-    distance from each face centroid, inward along the normal, to the first other face."""
-    from .geometry.extrude import inward_ray_distances
+    distance from each face centroid, inward along the normal, to the next face (a shape-diameter
+    measure; thin walls are what the check mesh must resolve)."""
+    from .geometry.intersect import ray_hits
 
-    d = inward_ray_distances(V, F)
+    cent = V[F].mean(axis=1)
+    nrm = face_normals(V, F)
+    diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    d, _ = ray_hits(V, F, cent, -nrm, min_distance=1e-9 * diag)
     d = d[np.isfinite(d) & (d > 0)]
     if d.size == 0:
         raise InputError("cannot measure the wall thickness of the mesh (no inward ray hits the mesh: is it closed?)")

@@ -89,10 +89,9 @@ QUAD_WEIGHTS = np.full(3, 1 / 3)
 #: Elements per parallel work item of the kernels: scratch arrays are allocated once per chunk.
 KERNEL_CHUNK = 256
 
-# Local element DOF indices (18 per element, node-major [u, v, w, rx, ry, rz] in the element frame).
-_MEMBRANE_DOFS = np.array([6 * a + k for a in range(3) for k in (0, 1, 5)])  # u, v, drilling rz
-_BENDING_DOFS = np.array([6 * a + k for a in range(3) for k in (2, 3, 4)])   # w, rx, ry
-_EDGES = ((0, 1), (1, 2), (2, 0))  # edge k joins corners _EDGES[k]; midside node 3 + k
+# Kernel conventions. The 18 local element DOFs are node-major [u, v, w, rx, ry, rz] in the element
+# frame; the membrane matrices (9, 9) act on [u, v, rz] per node, the bending ones on [w, rx, ry].
+# Edge k joins corners k and (k + 1) % 3 (edges (0,1), (1,2), (2,0)); its DKT midside node is 3 + k.
 
 _MEMBRANE_CODES = {"andes": 0, "cst": 1}
 _b1, _b2, _b3, _b4, _b5, _b6, _b7, _b8, _b9 = OPT_BETAS
@@ -552,6 +551,7 @@ def _strain_operators(membrane, area, grad, tangent, length, R, Bm, Bk, Lt, beta
 # ------------------------------------------------------------------------------------ kernels
 @_jit_parallel
 def _frames_kernel(V, F, R, xy, area, status):
+    """Frames R, local coordinates xy and areas of all triangles; status[e] = 1 if degenerate."""
     m = F.shape[0]
     for e in prange(m):
         a = _frame(V, F, e, R[e], xy[e])
@@ -594,6 +594,7 @@ def _stiffness_kernel(V, F, youngs_modulus, poisson_ratio, membrane, cm, cb, out
 
 @_jit_parallel
 def _strain_kernel(V, F, membrane, Bm, Bk, R, status):
+    """Centroid strain operators Bm, Bk (m, 3, 18) and frames R; status[e] = 1 if degenerate."""
     m = F.shape[0]
     n_chunks = (m + KERNEL_CHUNK - 1) // KERNEL_CHUNK
     for chunk in prange(n_chunks):
@@ -612,6 +613,8 @@ def _strain_kernel(V, F, membrane, Bm, Bk, R, status):
 @_jit_parallel
 def _stress_kernel(V, F, u, membrane, thickness, youngs_modulus, poisson_ratio,
                    local_top, local_bottom, top, bottom, membrane_force, bending_moment, R, status):
+    """Centroid stresses of u (see shell_stresses), fused with the strain operators so that no
+    (m, 3, 18) operator is stored; status[e] = 1 if degenerate."""
     m = F.shape[0]
     n_chunks = (m + KERNEL_CHUNK - 1) // KERNEL_CHUNK
     for chunk in prange(n_chunks):

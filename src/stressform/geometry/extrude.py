@@ -235,7 +235,8 @@ def offset_stretch(V: np.ndarray, F: np.ndarray, normals: np.ndarray | None = No
 
 
 def _curvature(V: np.ndarray, F: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """Largest normal turning rate over each vertex's edges, ``|n_i - n_j| / |x_i - x_j|``: (n,).
+    """Largest normal turning rate ``|n_i - n_j| / |x_i - x_j|`` on the edges of each vertex's
+    one-ring (its own edges and its neighbours'): ``(n,)``.
 
     On a smooth surface this is ``|dn/ds|`` along the edge, at most the largest principal
     curvature and equal to it along its direction (1 / radius, mesh units^-1); at a crease of
@@ -250,7 +251,12 @@ def _curvature(V: np.ndarray, F: np.ndarray, normals: np.ndarray) -> np.ndarray:
     kappa = np.zeros(len(V))
     np.maximum.at(kappa, E[:, 0], rate)
     np.maximum.at(kappa, E[:, 1], rate)
-    return kappa
+    # Over the one-ring: a boundary corner with one face sees only half the turning on its own
+    # edges (its normal is that face's), its neighbours the full rate.
+    ring = kappa.copy()
+    np.maximum.at(ring, E[:, 0], kappa[E[:, 1]])
+    np.maximum.at(ring, E[:, 1], kappa[E[:, 0]])
+    return ring
 
 
 def _collapse_offset(V: np.ndarray, F: np.ndarray, offset_dir: np.ndarray) -> np.ndarray:
@@ -299,8 +305,8 @@ def max_thickness(V: np.ndarray, F: np.ndarray, cap: float | None = None) -> np.
       for two parallel facing walls. The same bound is applied to the vertices of the face hit,
       so both walls of a gap honour it and their half-thicknesses sum to at most ``d``;
     * **curvature**: an offset towards the centre of curvature folds beyond the radius, so
-      ``t/2 <= 1 / kappa`` with kappa the largest normal turning rate on the vertex's edges
-      (``t <= 2 R`` on a sphere of radius R);
+      ``t/2 <= 1 / kappa`` with kappa the largest normal turning rate on the edges of the
+      vertex's one-ring (``t <= 2 R`` on a sphere of radius R);
     * **face collapse**: the smallest offset at which an incident face of either sheet shrinks
       to :data:`FACE_COLLAPSE_RATIO` of its area or inverts (the discrete form of the curvature
       bound, which also catches short edges at creases).
@@ -470,8 +476,13 @@ def _build_solid(V: np.ndarray, F: np.ndarray, normals: np.ndarray, stretch: np.
     # Boundary edge a -> b runs with the surface on its left seen from +n; the top face uses
     # a_t -> b_t and the reversed bottom face b_b -> a_b, so the wall quad is
     # b_t -> a_t -> a_b -> b_b (outward, away from the surface).
-    walls = np.vstack([np.column_stack([b, a, a + k]), np.column_stack([b, a + k, b + k])])
-    walls = walls.reshape(2, -1, 3).transpose(1, 0, 2).reshape(-1, 3)   # the two of an edge together
+    # Each wall quad is split along the diagonal from the lower-index vertex of the bottom sheet to
+    # the higher-index vertex of the top sheet: the rule of geometry.shell_tets, so the check's
+    # layered prisms have exactly these wall triangles on their boundary.
+    lo_first = (a < b)[:, None]
+    walls = np.vstack([np.where(lo_first, np.column_stack([b, a, a + k]), np.column_stack([b, a, b + k])),
+                       np.where(lo_first, np.column_stack([b, a + k, b + k]), np.column_stack([a, a + k, b + k]))])
+    walls = walls.reshape(2, -1, 3).transpose(1, 0, 2).reshape(-1, 3)   # an edge's two together
     Fs = np.vstack([F, F[:, ::-1] + k, walls])
     return Vs, Fs
 

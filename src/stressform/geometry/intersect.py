@@ -112,7 +112,7 @@ def is_watertight(F: np.ndarray) -> bool:
 
 def _overlapping_boxes(lo: np.ndarray, hi: np.ndarray, subset: np.ndarray | None = None
                        ) -> np.ndarray:
-    """Pairs ``(i, j)``, ``i < j``, of boxes ``[lo, hi]`` (each ``(m, 3)``) that overlap: ``(p, 2)``.
+    """Pairs ``(i, j)``, ``i < j``, of boxes ``[lo, hi]`` (each ``(m, 3)``) that overlap: (p, 2).
 
     Each box's bounding sphere (centre of the box, half its diagonal) contains it, so
     overlapping boxes have overlapping spheres. Spheres are grouped in levels of radius (factor
@@ -191,7 +191,7 @@ def _max_gap(axes: np.ndarray, valid: np.ndarray, A: np.ndarray, B: np.ndarray) 
 
 
 def _triangles_touch(P: np.ndarray, Q: np.ndarray, tol: float) -> np.ndarray:
-    """Whether triangles ``P[k]`` and ``Q[k]`` (each ``(k, 3, 3)``) come within ``tol``: ``(k,) bool``.
+    """Whether triangles ``P[k]``, ``Q[k]`` (each ``(k, 3, 3)``) come within ``tol``: ``(k,) bool``.
 
     Separating-axis theorem for two triangles: they are disjoint exactly when their projections
     onto one of the two normals, the nine cross products of an edge of each, or (for coplanar
@@ -259,8 +259,8 @@ def _segments_touch_triangles(S: np.ndarray, T: np.ndarray, tol: float) -> np.nd
     return touch
 
 
-def _folded(P: np.ndarray, Q: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray,
-            d: np.ndarray, tol: float) -> np.ndarray:
+def _folded(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, tol: float
+            ) -> np.ndarray:
     """Edge-adjacent triangles ``(a, b, c)`` and ``(a, b, d)`` (each ``(k, 3)``) that fold onto
     each other: ``(k,) bool``.
 
@@ -384,7 +384,7 @@ def _narrow_phase(P: np.ndarray, F: np.ndarray, pairs: np.ndarray, tol: float) -
         rows = np.arange(k.size)
         a = Pi[rows, (apex_i + 1) % 3]
         b = Pi[rows, (apex_i + 2) % 3]
-        hit[k] = _folded(Pi, Pj, a, b, Pi[rows, apex_i], Pj[rows, apex_j], tol)
+        hit[k] = _folded(a, b, Pi[rows, apex_i], Pj[rows, apex_j], tol)
     return hit
 
 

@@ -26,13 +26,23 @@ DEFAULT_TOL_FRACTION = 1e-6
 class SelectionDomain:
     """What selectors act on. ``V (n,3)`` mesh-unit coordinates; ``F (m,3)`` surface triangles;
     ``candidates (n,) bool`` the vertices that may be selected (a solid's boundary vertices);
-    ``face_groups (m,)`` group index per face or None; ``group_names`` their names."""
+    ``face_groups (m,)`` group index per face or None; ``group_names`` their names.
+
+    A solid made from a shell (an extrusion of a mid-surface) carries ``source_domain`` (the
+    mid-surface's domain) and ``source (n,)`` or ``(n, k)``, the mid-surface vertices each of its
+    vertices comes from (k > 1 after subdivision: an edge midpoint comes from the edge's ends):
+    selectors are then evaluated on the mid-surface they were written for, and a solid vertex is
+    selected when all its sources are. The wall of a selected free edge is selected whole even where
+    the discrete offset tilts it off a symmetry plane.
+    """
 
     V: np.ndarray
     F: np.ndarray
     candidates: np.ndarray | None = None
     face_groups: np.ndarray | None = None
     group_names: tuple[str, ...] = ()
+    source_domain: "SelectionDomain | None" = None
+    source: np.ndarray | None = None
 
     def __post_init__(self):
         if self.candidates is None:
@@ -109,6 +119,10 @@ def select(sel: Selector, dom: SelectionDomain, strict: bool = True) -> Selectio
     """Evaluate ``sel`` on ``dom``. With ``strict`` an empty vertex set raises InputError
     whose message says how far the nearest vertex was (the caller prefixes file and key)."""
     n, m = len(dom.V), len(dom.F)
+    if dom.source_domain is not None:
+        src = select(sel, dom.source_domain, strict)
+        v = src.vertices[dom.source].reshape(n, -1).all(axis=1) & dom.candidates
+        return Selection(v, _faces_of(v, dom.F))
     k = sel.kind
     if k == "all":
         v = dom.candidates.copy()

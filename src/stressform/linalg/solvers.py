@@ -81,8 +81,9 @@ SUPERLU_ORDERING = "MMD_AT_PLUS_A"
 
 #: Largest system for which ``kind="auto"`` uses PARDISO, by ``dimension_hint`` (a speed crossover;
 #: memory is checked separately). Volumes (3D fill: factor ~ n^(4/3) entries, time ~ n^2): on the
-#: 2-core reference machine PARDISO and SA-AMG-CG tie at ~110k DOFs for P1 tets (bench: 4.3 vs 5.1 s
-#: at 95k, 20.4 vs 8.5 s at 202k) and at ~209k for trilinear hexes (10 s each); 150k sits between,
+#: 2-core reference machine PARDISO and SA-AMG-CG tie at ~100k DOFs for P1 tets (bench, best runs of
+#: a shared VM: 4.3-8.1 s vs 3.9-9.3 s at 95k, 16-24 s vs 7.5-9.6 s at 202k) and at ~209k for
+#: trilinear hexes (10 s each, more fill per DOF but also more CG work); 150k sits between,
 #: keeping the direct solver -- insensitive to conditioning (stiffness contrast, thin walls) and
 #: cheap to re-solve for more load cases -- where it costs at most ~1.5x. Surfaces (2D-like fill:
 #: factor ~ n log n entries): PARDISO factorized 540k DOFs of a thin slab in 3.6 s / 1.2 GB, while
