@@ -39,6 +39,11 @@ def run_case(spec: dict) -> dict:
     from stressform.linalg import make_solver, rigid_body_modes
 
     out: dict = {"case": spec["name"]}
+    # load the compiled (numba) kernels once, so the timings below are warm
+    Vw, Fw = cylinder_patch_mesh(1.0, 1.0, 30.0, 2, 2)
+    shell_fem.shell_element_stiffness(Vw, Fw, 0.01, 2e9, 0.35)
+    pw, tw = box_tet_mesh((1.0, 1.0, 1.0), (1, 1, 1))
+    tet_fem.tet_element_stiffness(*tet_fem.p2_tets(pw, tw), 2e9, 0.35)
     t0 = time.perf_counter()
     if spec["kind"] == "shell":
         n = spec["n"]
@@ -141,6 +146,7 @@ def child_main(spec_json: str) -> None:
 
 
 def run_child(spec: dict, timeout: float | None = None) -> dict | None:
+    print(f"running {spec.get('name', spec['kind'])} ...", file=sys.stderr, flush=True)
     try:
         p = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)], capture_output=True,
                            text=True, timeout=timeout)
@@ -148,6 +154,7 @@ def run_child(spec: dict, timeout: float | None = None) -> dict | None:
         return None
     for line in p.stdout.splitlines():
         if line.startswith("RESULT "):
+            print(line, file=sys.stderr, flush=True)  # partial results survive an interrupted run
             return json.loads(line[7:])
     print(p.stderr[-2000:], file=sys.stderr)
     return None
@@ -157,14 +164,17 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--child")
     ap.add_argument("--quick", action="store_true", help="small sizes only")
+    ap.add_argument("--skip-1m-shell", action="store_true", help="leave out the 1M-triangle shell")
     args = ap.parse_args()
     if args.child:
         child_main(args.child)
         return
     shells = [("shell 10k tri", 71), ("shell 100k tri", 224), ("shell 1M tri", 707)]
-    solids = [("P2 tet 100k DOF", 8), ("P2 tet 1M DOF", 18)]
+    solids = [("P2 tet 100k DOF", 10), ("P2 tet 1M DOF", 22)]
     if args.quick:
         shells, solids = shells[:1], solids[:1]
+    if args.skip_1m_shell:
+        shells = shells[:2]
     rows = []
     for name, n in shells:
         rows.append(run_child({"name": name, "kind": "shell", "n": n, "solver": "auto"}))
@@ -172,12 +182,13 @@ def main() -> None:
         rows.append(run_child({"name": name, "kind": "solid", "n": n, "solver": "auto"}))
     # SuperLU on the same systems, smallest first, until one does not finish in the limit
     slu = {}
-    for name, n, kind in [(s[0], s[1], "shell") for s in shells] + [(s[0], s[1], "solid") for s in solids]:
-        r = run_child({"name": name + " superlu", "kind": kind, "n": n, "solver": "superlu"}, timeout=SUPERLU_LIMIT_S)
-        if r is None:
-            slu[name] = None
-            continue
-        slu[name] = r
+    for kind, cases in (("shell", shells), ("solid", solids)):
+        for name, n in cases:
+            r = run_child({"name": name + " superlu", "kind": kind, "n": n, "solver": "superlu"},
+                          timeout=SUPERLU_LIMIT_S)
+            slu[name] = r
+            if r is None:  # larger systems of the same kind will not finish either
+                break
     e2e = None if args.quick else run_child({"kind": "e2e", "n": 224})
 
     head = ("| case | elements | DOFs | assemble s | (elements / patterns / sum) | elements/s | solver | solve s "

@@ -1,4 +1,5 @@
-"""Shared test fixtures: paths to ../shared/meshes and small problem-file writers."""
+"""Shared test fixtures: paths to ../shared/meshes, small problem-file writers, and the
+comparison of numba kernels with their numpy references."""
 
 from __future__ import annotations
 
@@ -24,3 +25,15 @@ def write_obj(path: Path, V: np.ndarray, F: np.ndarray) -> Path:
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in F]
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+#: Numba kernels vs their numpy reference, relative to each element's largest entry.
+KERNEL_RTOL = 1e-12
+
+
+def assert_rel_close(actual, reference, rtol=KERNEL_RTOL):
+    """Per element: max |actual - reference| <= rtol * max |reference|."""
+    a = np.asarray(actual).reshape(len(reference), -1)
+    r = np.asarray(reference).reshape(len(reference), -1)
+    err = np.abs(a - r).max(axis=1) / np.abs(r).max(axis=1)
+    assert err.max() <= rtol, f"relative error {err.max():.3g} at element {err.argmax()}"

@@ -7,6 +7,7 @@ from __future__ import annotations
 import base64
 import io
 import os
+import json
 import re
 import shutil
 import subprocess
@@ -325,6 +326,18 @@ def scordelis_report(tmp_path_factory):
     return out, info, result
 
 
+@pytest.fixture(scope="module")
+def demo_report(tmp_path_factory):
+    """The report that `stressform demo` writes (the issue's acceptance: a demo run's report)."""
+    from stressform.cli import main
+
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "-o", str(out), "--quiet"]) == 0
+    result = json.loads((out / "result.json").read_text())
+    assert result["outputs"]["report"] == "report.html"
+    return out / "report.html", None, result
+
+
 def _images(text: str) -> list[str]:
     return re.findall(r"<img\b[^>]*>", text)
 
@@ -419,11 +432,13 @@ CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic
                   "--enable-logging=stderr", "--v=0"]
 
 
-def test_report_in_headless_chromium(scordelis_report, tmp_path):
+@pytest.mark.parametrize("which", ["scordelis_report", "demo_report"])
+def test_report_in_headless_chromium(which, request, tmp_path):
     """The browser decodes every picture (the page's own check sets data-images-ok), renders a
-    non-blank page, and logs no failed resource load."""
+    non-blank page, and logs no failed resource load; for the unit-test report and for the report
+    a `stressform demo` run writes."""
     exe = _chromium()
-    path, info, _ = scordelis_report
+    path, info, _ = request.getfixturevalue(which)
     url = path.resolve().as_uri()
     base = [exe, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}"]
     dom = subprocess.run(base + ["--virtual-time-budget=5000", "--dump-dom", url], capture_output=True,

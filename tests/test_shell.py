@@ -30,6 +30,8 @@ from stressform.fem.shell import (
 )
 from stressform.geometry.primitives import cylinder_patch_mesh, rectangle_mesh
 
+from conftest import assert_rel_close
+
 MEMBRANES = ("andes", "cst")
 
 #: Round-off level of assembled stiffness algebra (sums of ~1e2 terms of size ||K||): 1e-10.
@@ -82,6 +84,16 @@ def _rigid_modes(V, point):
     return modes.reshape(6 * n, 6)
 
 
+def _assert_six_rigid_modes(K, V, point):
+    """The rigid-body motions about ``point`` are in the null space of the dense ``K`` to
+    round-off, and ``K`` has exactly six zero eigenvalues (no other zero-energy mode)."""
+    r = _rigid_modes(V, point=point)
+    residual = np.linalg.norm(K @ r, axis=0) / (np.linalg.norm(K, 2) * np.linalg.norm(r, axis=0))
+    assert residual.max() < RIGID_TOL
+    eig = np.linalg.eigvalsh(K)
+    assert np.sum(eig < ZERO_EIG * eig.max()) == 6
+
+
 def _area_load(V, F, traction):
     """Consistent nodal load (6n,) of a uniform traction (3,) per unit area: area/3 per node."""
     _, _, area = element_frames(V, F)
@@ -125,11 +137,7 @@ def test_element_symmetric_with_exactly_six_rigid_modes(membrane):
     V, F = _tilted_triangle()
     K = shell_element_stiffness(V, F, 0.1, 2.0e11, 0.3, membrane=membrane)[0]
     assert np.abs(K - K.T).max() <= IDENTITY_TOL * np.abs(K).max()
-    r = _rigid_modes(V, point=np.array([2.0, -1.0, 0.7]))
-    residual = np.linalg.norm(K @ r, axis=0) / (np.linalg.norm(K, 2) * np.linalg.norm(r, axis=0))
-    assert residual.max() < RIGID_TOL
-    eig = np.linalg.eigvalsh(K)
-    assert np.sum(eig < ZERO_EIG * eig.max()) == 6
+    _assert_six_rigid_modes(K, V, point=np.array([2.0, -1.0, 0.7]))
 
 
 @pytest.mark.parametrize("membrane", MEMBRANES)
@@ -138,11 +146,7 @@ def test_curved_mesh_rigid_modes_and_no_mechanism(membrane):
     space to round-off and exactly six zero eigenvalues (no spurious mechanism)."""
     V, F = cylinder_patch_mesh(25.0, 25.0, 40.0, 3, 3)
     K = shell_stiffness(V, F, 0.25, 4.32e8, 0.3, membrane=membrane).toarray()
-    r = _rigid_modes(V, point=np.array([1.0, 3.0, -2.0]))
-    residual = np.linalg.norm(K @ r, axis=0) / (np.linalg.norm(K, 2) * np.linalg.norm(r, axis=0))
-    assert residual.max() < RIGID_TOL
-    eig = np.linalg.eigvalsh(K)
-    assert np.sum(eig < ZERO_EIG * eig.max()) == 6
+    _assert_six_rigid_modes(K, V, point=np.array([1.0, 3.0, -2.0]))
 
 
 @pytest.mark.parametrize("membrane", MEMBRANES)
@@ -479,7 +483,7 @@ def test_strain_operators_rigid_motion_and_shapes():
 # derivation they replaced (same equations, written as array algebra over all elements at once);
 # it is an independent implementation, so agreement to round-off checks the kernels' indexing,
 # frames, drilling/higher-order terms, DKT constraints and the transform to global axes.
-KERNEL_RTOL = 1e-12   # kernels vs reference, relative to each element's largest entry
+# The comparison is conftest.assert_rel_close, to KERNEL_RTOL per element.
 
 _REF_EDGES = ((0, 1), (1, 2), (2, 0))
 _REF_MEMBRANE_DOFS = np.array([6 * a + k for a in range(3) for k in (0, 1, 5)])
@@ -670,14 +674,6 @@ def _random_curved_mesh(seed):
     return V, F, rng.uniform(0.005, 0.05, m), rng.uniform(1e9, 2e11, m), rng.uniform(0.0, 0.49, m)
 
 
-def _assert_rel_close(actual, reference, rtol=KERNEL_RTOL):
-    """Per element: max |actual - reference| <= rtol * max |reference|."""
-    a = np.asarray(actual).reshape(len(reference), -1)
-    r = np.asarray(reference).reshape(len(reference), -1)
-    err = np.abs(a - r).max(axis=1) / np.abs(r).max(axis=1)
-    assert err.max() <= rtol, f"relative error {err.max():.3g} at element {err.argmax()}"
-
-
 @pytest.mark.parametrize("membrane", MEMBRANES)
 @pytest.mark.parametrize("seed", [0, 1])
 def test_kernels_match_numpy_reference(membrane, seed):
@@ -687,23 +683,23 @@ def test_kernels_match_numpy_reference(membrane, seed):
     V, F, t, E, nu = _random_curved_mesh(seed)
     Km_ref, Kb_ref = _reference_parts(V, F, E, nu, membrane)
     Km, Kb = shell_element_stiffness_parts(V, F, E, nu, membrane=membrane)
-    _assert_rel_close(Km, Km_ref)
-    _assert_rel_close(Kb, Kb_ref)
+    assert_rel_close(Km, Km_ref)
+    assert_rel_close(Kb, Kb_ref)
     tt = t[:, None, None]
-    _assert_rel_close(shell_element_stiffness(V, F, t, E, nu, membrane=membrane), tt * Km_ref + tt**3 * Kb_ref)
-    _assert_rel_close(shell_element_stiffness_dt(V, F, t, E, nu, membrane=membrane), Km_ref + 3 * tt**2 * Kb_ref)
+    assert_rel_close(shell_element_stiffness(V, F, t, E, nu, membrane=membrane), tt * Km_ref + tt**3 * Kb_ref)
+    assert_rel_close(shell_element_stiffness_dt(V, F, t, E, nu, membrane=membrane), Km_ref + 3 * tt**2 * Kb_ref)
     for K in (Km, Kb):
         assert np.array_equal(K, np.swapaxes(K, 1, 2))
     for actual, reference in zip(shell_strain_operators(V, F, membrane), _reference_strain_operators(V, F, membrane)):
-        _assert_rel_close(actual, reference)
+        assert_rel_close(actual, reference)
     u = np.random.default_rng(seed + 10).normal(size=6 * len(V)) * 1e-3
     s = shell_stresses(V, F, t, u, E, nu, membrane=membrane)
     s_ref = _reference_stresses(V, F, t, u, E, nu, membrane)
     for key, reference in s_ref.items():
-        _assert_rel_close(s[key], reference)
+        assert_rel_close(s[key], reference)
     R, xy, area = element_frames(V, F)
     for actual, reference in zip((R, xy, area[:, None]), _reference_frames(V, F)):
-        _assert_rel_close(actual, np.reshape(reference, actual.shape))
+        assert_rel_close(actual, np.reshape(reference, actual.shape))
 
 
 def test_scalar_and_per_element_parameters_agree():

@@ -25,6 +25,8 @@ from stressform.fem.tet import (
 )
 from stressform.geometry.primitives import box_tet_mesh
 
+from conftest import KERNEL_RTOL, assert_rel_close
+
 try:
     from pypardiso import spsolve
 except ImportError:  # pragma: no cover - pypardiso is x86-64 only
@@ -371,7 +373,7 @@ def test_bad_input_raises_input_error():
 # the quadrature factored through the barycentric gradients). Below is the vectorized numpy
 # formulation they replaced: 4-point quadrature of the shape-function gradients, K from the
 # outer products. Agreement to round-off checks the kernels independently.
-KERNEL_RTOL = 1e-12   # kernels vs reference, relative to each element's largest entry
+# The comparison is conftest.assert_rel_close, to KERNEL_RTOL per element.
 
 
 def _reference_gradients(points, tets, bary):
@@ -431,14 +433,6 @@ def _reference_nodal(points, tets, u, E, nu):
     return out
 
 
-def _assert_rel_close(actual, reference, rtol=KERNEL_RTOL):
-    """Per element: max |actual - reference| <= rtol * max |reference|."""
-    a = np.asarray(actual).reshape(len(reference), -1)
-    r = np.asarray(reference).reshape(len(reference), -1)
-    err = np.abs(a - r).max(axis=1) / np.abs(r).max(axis=1)
-    assert err.max() <= rtol, f"relative error {err.max():.3g} at element {err.argmax()}"
-
-
 @pytest.mark.parametrize("order", ORDERS)
 @pytest.mark.parametrize("seed", [0, 1])
 def test_kernels_match_numpy_reference(order, seed):
@@ -455,13 +449,13 @@ def test_kernels_match_numpy_reference(order, seed):
     E = rng.uniform(1.0, 5.0, len(tets)) * YOUNGS
     nu = 0.27
     K = tet_element_stiffness(points, tets, E, nu)
-    _assert_rel_close(K, _reference_stiffness(points, tets, E, nu))
+    assert_rel_close(K, _reference_stiffness(points, tets, E, nu))
     assert np.array_equal(K, np.swapaxes(K, 1, 2))
     u = rng.normal(size=3 * len(points)) * 1e-3
     sigma, positions = tet_stresses(points, tets, u, E, nu)
     bary = QUADRATURE[tets.shape[1]][0]
-    _assert_rel_close(sigma, _reference_stresses(points, tets, u, E, nu, bary)[0])
-    _assert_rel_close(positions, np.einsum("qc,mci->mqi", bary, points[tets[:, :4]]))
+    assert_rel_close(sigma, _reference_stresses(points, tets, u, E, nu, bary)[0])
+    assert_rel_close(positions, np.einsum("qc,mci->mqi", bary, points[tets[:, :4]]))
     nodal = nodal_stresses(points, tets, u, E, nu)
     reference = _reference_nodal(points, tets, u, E, nu)
     assert np.abs(nodal - reference).max() <= KERNEL_RTOL * np.abs(reference).max()

@@ -360,11 +360,9 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
     r = K @ u - f
     reactions = {}
     dpn = model.dofs_per_node
-    for name, dofs in owned.items():
-        comp = np.zeros(3)
+    for name, dofs in owned.items():  # force components (x, y, z) each support carries
         trans = dofs[dofs % dpn < 3]
-        np.add.at(comp, trans % dpn, r[trans])
-        reactions[name] = comp
+        reactions[name] = np.bincount(trans % dpn, weights=r[trans], minlength=3)
     E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
     fields: dict = {"point": {}, "cell": {}}
     n = len(model.points)
@@ -418,14 +416,11 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
         "safety_factor": (float(ys / max_vm) if ys is not None and max_vm > 0 else None),
     }
     probes = {}
-    to_si = problem.length_to_si
     cand = np.flatnonzero(model.domain.candidates)
-    for p in problem.probes:
-        q = np.asarray(p.point) 
-        node = int(cand[np.argmin(np.linalg.norm(model.domain.V[cand] - q, axis=1))])
-        probes[p.name] = {"point": (model.points[node]).tolist(), "node": node,
+    for p in problem.probes:  # nearest selectable node to the probe point (mesh units)
+        node = int(cand[np.argmin(np.linalg.norm(model.domain.V[cand] - np.asarray(p.point), axis=1))])
+        probes[p.name] = {"point": model.points[node].tolist(), "node": node,
                           "displacement": disp[node].tolist()}
-    del to_si
     timings["postprocess"] = time.perf_counter() - t0
     return Analysis(model, u, f, constrained, owned, reactions, solver_info, metrics, probes,
                     elem_vm, vertex_vm, fields, timings, notes)

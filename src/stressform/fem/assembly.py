@@ -7,6 +7,7 @@ the values (thickness, densities) call ``AssemblyPattern.matrix`` again without 
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -22,8 +23,9 @@ class AssemblyPattern:
         Number of global DOFs.
 
     When the DOF map is node-major (``node_dofs(elements, d)``, detected here) the pattern is built
-    on node pairs (d*d times fewer keys to sort) and values are summed block-wise; otherwise entry by
-    entry. Either way the pattern and the summation map are computed once and re-used by ``matrix``.
+    on node pairs (d*d times fewer keys to sort); otherwise entry by entry (d = 1). The pattern and
+    each element entry's place in the CSR data are computed once; ``matrix`` only scatters values
+    (a compiled loop, no sorting).
     """
 
     def __init__(self, element_dofs: np.ndarray, ndof: int):
@@ -33,34 +35,130 @@ class AssemblyPattern:
         self.shape = (m, k)
         self.block = _node_block_size(element_dofs, ndof)
         d = self.block
-        nodes = element_dofs[:, ::d] // d
+        nodes = np.ascontiguousarray(element_dofs[:, ::d] // d)
         nn = nodes.shape[1]
         n_rows = self.ndof // d
-        rows = np.repeat(nodes, nn, axis=1).ravel()
-        cols = np.tile(nodes, (1, nn)).ravel()
-        keys, slot = np.unique(rows * n_rows + cols, return_inverse=True)
-        self.n_blocks = keys.size
         idx_dtype = np.int32 if self.ndof < 2**31 - 1 else np.int64
-        self.block_indices = (keys % n_rows).astype(idx_dtype)
-        self.block_indptr = np.zeros(n_rows + 1, dtype=idx_dtype)
-        np.cumsum(np.bincount(keys // n_rows, minlength=n_rows), out=self.block_indptr[1:])
-        # summation operator: pattern slot <- element entry (one nonzero per column)
-        self._sum = sp.csr_matrix((np.ones(slot.size), (slot.ravel(), np.arange(slot.size))),
-                                  shape=(self.n_blocks, slot.size))
+        # node -> elements incidence (CSR), then each node's sorted neighbours and each element
+        # node pair's slot, in compiled loops (the classic FE sparsity build, O(m nn^2))
+        order = np.argsort(nodes.ravel(), kind="stable")
+        inc_ptr = np.zeros(n_rows + 1, dtype=np.int64)
+        np.cumsum(np.bincount(nodes.ravel(), minlength=n_rows), out=inc_ptr[1:])
+        block_indptr, block_indices = _node_graph(nodes, order // nn, inc_ptr, n_rows)
+        self._slot = _element_slots(nodes, block_indptr, block_indices)
+        self.n_blocks = int(block_indptr[-1])
+        self.block_indices = block_indices.astype(idx_dtype)
+        self.block_indptr = block_indptr.astype(idx_dtype)
+        self._block_indptr = block_indptr
+        self._row_of_slot = np.repeat(np.arange(n_rows, dtype=np.int64), np.diff(block_indptr))
+        # the DOF-level CSR structure, once: each d x d block expands row-major (as bsr.tocsr does)
+        self.indptr, self.indices = _expand_blocks(block_indptr, block_indices, d, idx_dtype(0))
+        self.nnz = int(self.indptr[-1])
 
     def matrix(self, element_matrices: np.ndarray) -> sp.csr_matrix:
         """Sum ``element_matrices`` (m, k, k) into a CSR matrix (ndof, ndof) with this pattern."""
         m, k = self.shape
-        d = self.block
-        nn = k // d
-        Ke = np.asarray(element_matrices, dtype=np.float64)
-        if d == 1:
-            data = self._sum @ Ke.reshape(-1)
-            return sp.csr_matrix((data, self.block_indices, self.block_indptr), shape=(self.ndof, self.ndof))
-        blocks = Ke.reshape(m, nn, d, nn, d).transpose(0, 1, 3, 2, 4).reshape(m * nn * nn, d * d)
-        data = (self._sum @ blocks).reshape(self.n_blocks, d, d)
-        bsr = sp.bsr_matrix((data, self.block_indices, self.block_indptr), shape=(self.ndof, self.ndof))
-        return bsr.tocsr()
+        Ke = np.ascontiguousarray(element_matrices, dtype=np.float64).reshape(m, k, k)
+        data = np.zeros(self.nnz)
+        _scatter_blocks(Ke, self._slot, self._block_indptr, self._row_of_slot, self.block, data)
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.ndof, self.ndof))
+
+
+@numba.njit(cache=True)
+def _node_graph(nodes, elem_of, inc_ptr, n_rows):
+    """Sorted neighbour lists of every node (CSR indptr, indices) from element connectivity."""
+    nn = nodes.shape[1]
+    marker = np.full(n_rows, -1, dtype=np.int64)
+    counts = np.zeros(n_rows + 1, dtype=np.int64)
+    for i in range(n_rows):
+        for t in range(inc_ptr[i], inc_ptr[i + 1]):
+            e = elem_of[t]
+            for q in range(nn):
+                j = nodes[e, q]
+                if marker[j] != i:
+                    marker[j] = i
+                    counts[i + 1] += 1
+    indptr = np.cumsum(counts)
+    indices = np.empty(indptr[-1], dtype=np.int64)
+    marker[:] = -1
+    for i in range(n_rows):
+        k = indptr[i]
+        for t in range(inc_ptr[i], inc_ptr[i + 1]):
+            e = elem_of[t]
+            for q in range(nn):
+                j = nodes[e, q]
+                if marker[j] != i:
+                    marker[j] = i
+                    indices[k] = j
+                    k += 1
+        indices[indptr[i]:indptr[i + 1]].sort()
+    return indptr, indices
+
+
+@numba.njit(cache=True)
+def _expand_blocks(block_indptr, block_indices, d, like):
+    """DOF-level CSR (indptr, indices) of a block pattern with d x d blocks, rows block-row-major."""
+    n_rows = block_indptr.shape[0] - 1
+    indptr = np.zeros(n_rows * d + 1, dtype=type(like))
+    indices = np.empty(block_indptr[-1] * d * d, dtype=type(like))
+    for i in range(n_rows):
+        start, stop = block_indptr[i], block_indptr[i + 1]
+        width = stop - start
+        for a in range(d):
+            r = i * d + a
+            base = start * d * d + a * width * d
+            indptr[r + 1] = base + width * d
+            for jj in range(width):
+                col = block_indices[start + jj] * d
+                for b in range(d):
+                    indices[base + jj * d + b] = col + b
+    return indptr, indices
+
+
+@numba.njit(cache=True)
+def _element_slots(nodes, indptr, indices):
+    """Slot (position in the block CSR) of every element node pair, (m, nn*nn), by bisection."""
+    m, nn = nodes.shape
+    slot = np.empty((m, nn * nn), dtype=np.int64)
+    for e in range(m):
+        for p in range(nn):
+            i = nodes[e, p]
+            lo0 = indptr[i]
+            hi0 = indptr[i + 1]
+            for q in range(nn):
+                j = nodes[e, q]
+                lo, hi = lo0, hi0
+                while lo < hi:
+                    mid = (lo + hi) // 2
+                    if indices[mid] < j:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                slot[e, p * nn + q] = lo
+    return slot
+
+
+@numba.njit(cache=True)
+def _scatter_blocks(Ke, slot, block_indptr, row_of_slot, d, data):
+    """data[CSR position of (e, i, j)] += Ke[e, i, j] for node-major element DOFs.
+
+    Block slot s of node pair (p, q) lies in block row r = row_of_slot[s]; its entry (a, b) sits at
+    block_indptr[r] d^2 + a (blocks in row r) d + (s - block_indptr[r]) d + b of the CSR data.
+    """
+    m, k, _ = Ke.shape
+    nn = k // d
+    for e in range(m):
+        for p in range(nn):
+            for q in range(nn):
+                s = slot[e, p * nn + q]
+                r = row_of_slot[s]
+                start = block_indptr[r]
+                width = block_indptr[r + 1] - start
+                base = start * d * d + (s - start) * d
+                for a in range(d):
+                    row = base + a * width * d
+                    for b in range(d):
+                        data[row + b] += Ke[e, p * d + a, q * d + b]
 
 
 def _node_block_size(element_dofs: np.ndarray, ndof: int) -> int:

@@ -23,8 +23,13 @@ from scipy.sparse.linalg import spsolve
 
 from stressform.errors import InputError
 from stressform.geometry.intersect import is_watertight, ray_hits, self_intersections
-from stressform.geometry.repair import split_non_manifold_vertices
+from stressform.geometry.repair import _fmt_point, split_non_manifold_vertices
 from stressform.geometry.topology import (
+    _bbox_diagonal,
+    _boundary_half_edges,
+    _face_cross,
+    _repeated_half_edges,
+    _used_vertices,
     edges,
     face_normals,
     half_edges,
@@ -89,10 +94,6 @@ __all__ = [
     "max_thickness",
     "offset_stretch",
 ]
-
-
-def _fmt_point(p) -> str:
-    return "(" + ", ".join(f"{float(x):.6g}" for x in p) + ")"
 
 
 class ExtrusionError(InputError):
@@ -223,7 +224,7 @@ def offset_stretch(V: np.ndarray, F: np.ndarray, normals: np.ndarray | None = No
     n = len(V)
     if normals is None:
         normals = vertex_normals(V, F)
-    cross = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])   # 2 * area * n_f
+    cross = _face_cross(V, F)                                          # 2 * area * n_f
     area = np.linalg.norm(cross, axis=1)
     cos_area = np.einsum("fi,fki->fk", cross, normals[F])              # area * cos per corner
     num = np.bincount(F.ravel(), weights=cos_area.ravel(), minlength=n)
@@ -334,11 +335,10 @@ def max_thickness(V: np.ndarray, F: np.ndarray, cap: float | None = None) -> np.
     normals = vertex_normals(V, F)
     stretch = offset_stretch(V, F, normals)
     t_max = np.full(n, np.inf)
-    used = np.zeros(n, dtype=bool)
-    used[F.ravel()] = True
+    used = _used_vertices(F, n)
     if not np.any(used):
         return t_max if cap is None else np.minimum(t_max, float(cap))
-    diag = float(np.linalg.norm(V[used].max(axis=0) - V[used].min(axis=0)))
+    diag = _bbox_diagonal(V[used])
     # Walls across, both directions at once.
     src = np.flatnonzero(used & (np.linalg.norm(normals, axis=1) > 0))
     origins = np.vstack([V[src], V[src]])
@@ -383,13 +383,10 @@ def _check_mid_surface(V: np.ndarray, F: np.ndarray) -> None:
         raise InputError(f"shell mid-surface has {len(nm)} non-manifold edges (first at "
                          f"{_fmt_point(V[nm[0]].mean(axis=0))}); split them with "
                          "repair_mesh(..., split_non_manifold=True) before extruding")
-    he = half_edges(F)
-    keys = he[:, 0] * np.int64(len(V)) + he[:, 1]
-    uniq, counts = np.unique(keys, return_counts=True)
-    if np.any(counts > 1):
-        bad = uniq[counts > 1]
-        a, b = bad[0] // len(V), bad[0] % len(V)
-        raise InputError(f"shell mid-surface is inconsistently oriented at {bad.size} edges "
+    bad = _repeated_half_edges(F)
+    if len(bad):
+        a, b = bad[0]
+        raise InputError(f"shell mid-surface is inconsistently oriented at {len(bad)} edges "
                          f"(first at {_fmt_point(0.5 * (V[a] + V[b]))}); orient it with "
                          "repair_mesh before extruding")
 
@@ -577,8 +574,7 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
     F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
     _check_mid_surface(V, F)
     n, m = len(V), len(F)
-    used = np.zeros(n, dtype=bool)
-    used[F.ravel()] = True
+    used = _used_vertices(F, n)
     t_in = _thickness_array(thickness, n, used)
 
     # Pinched vertices: one copy per fan (copies are appended; faces keep their order).
@@ -592,8 +588,7 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
         source[Fk.ravel()] = F.ravel()
         n_split = len(Vk) - n
     normals = vertex_normals(Vk, Fk)
-    usedk = np.zeros(len(Vk), dtype=bool)
-    usedk[Fk.ravel()] = True
+    usedk = _used_vertices(Fk, len(Vk))
     no_normal = usedk & (np.linalg.norm(normals, axis=1) == 0)
     if np.any(no_normal):
         v = int(np.flatnonzero(no_normal)[0])
@@ -603,9 +598,7 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
     stretch = offset_stretch(Vk, Fk, normals)
 
     # Boundary half-edges (each closes one wall quad) and their faces.
-    _, face_edge = edges(Fk)
-    counts = np.bincount(face_edge.ravel())
-    on_bnd = np.flatnonzero(counts[face_edge.ravel()] == 1)
+    on_bnd = _boundary_half_edges(Fk)
     bnd = half_edges(Fk)[on_bnd]
     bnd_face = on_bnd // 3
 

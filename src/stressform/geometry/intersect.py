@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from stressform.geometry.topology import edge_face_counts, half_edges
+from stressform.geometry.topology import _bbox_diagonal, _repeated_half_edges, edge_face_counts
 
 #: Two triangles closer than this fraction of the bounding-box diagonal count as touching, i.e.
 #: intersecting. Separating-axis gaps carry the round-off of a few products of float64
@@ -59,12 +59,6 @@ _GRID_PAD = 1e-9
 __all__ = ["INTERSECT_RTOL", "self_intersections", "is_watertight", "ray_hits"]
 
 
-def _bbox_diagonal(V: np.ndarray) -> float:
-    if len(V) == 0:
-        return 0.0
-    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-
-
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("...i,...i->...", a, b)
 
@@ -76,6 +70,18 @@ def _unit(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     out = np.zeros_like(a)
     out[ok] = a[ok] / norm[ok][..., None]
     return out, ok
+
+
+def _unit_normals(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals of triangles ``T (k, 3, 3)`` by the right-hand rule, and a mask of the
+    triangles that have one (non-zero cross product): ``(k, 3)``, ``(k,)``."""
+    return _unit(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]))
+
+
+def _one_side(ok: np.ndarray, heights: np.ndarray, tol: float) -> np.ndarray:
+    """Whether all ``heights (k, v)`` above a plane lie beyond ``tol`` on one side of it, for
+    planes that exist (``ok (k,)``): ``(k,) bool``."""
+    return ok & ((heights.min(axis=1) > tol) | (heights.max(axis=1) < -tol))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -101,9 +107,7 @@ def is_watertight(F: np.ndarray) -> bool:
         return False
     if not np.all(edge_face_counts(F) == 2):
         return False
-    he = half_edges(F)
-    keys = he[:, 0] * np.int64(he.max() + 1) + he[:, 1]
-    return bool(np.unique(keys).size == keys.size)
+    return bool(len(_repeated_half_edges(F)) == 0)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -202,12 +206,11 @@ def _triangles_touch(P: np.ndarray, Q: np.ndarray, tol: float) -> np.ndarray:
     touch = np.zeros(len(P), dtype=bool)
     if len(P) == 0:
         return touch
-    nP, okP = _unit(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]))
-    nQ, okQ = _unit(np.cross(Q[:, 1] - Q[:, 0], Q[:, 2] - Q[:, 0]))
+    nP, okP = _unit_normals(P)
+    nQ, okQ = _unit_normals(Q)
     dQ = np.einsum("ki,kvi->kv", nP, Q - P[:, :1])      # Q's vertices above P's plane
     dP = np.einsum("ki,kvi->kv", nQ, P - Q[:, :1])
-    apart = ((okP & ((dQ.min(axis=1) > tol) | (dQ.max(axis=1) < -tol)))
-             | (okQ & ((dP.min(axis=1) > tol) | (dP.max(axis=1) < -tol))))
+    apart = _one_side(okP, dQ, tol) | _one_side(okQ, dP, tol)
     k = np.flatnonzero(~apart)
     if k.size == 0:
         return touch
@@ -233,9 +236,9 @@ def _segments_touch_triangles(S: np.ndarray, T: np.ndarray, tol: float) -> np.nd
     touch = np.zeros(len(S), dtype=bool)
     if len(S) == 0:
         return touch
-    n, ok = _unit(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]))
+    n, ok = _unit_normals(T)
     d = np.einsum("ki,kvi->kv", n, S - T[:, :1])        # (k, 2) heights above the plane
-    apart = ok & ((d.min(axis=1) > tol) | (d.max(axis=1) < -tol))
+    apart = _one_side(ok, d, tol)
     coplanar = ~ok | (np.abs(d).max(axis=1) <= tol)
     # Crossing segments: where they pierce the plane, inside all three edges?
     k = np.flatnonzero(~apart & ~coplanar)
@@ -365,12 +368,11 @@ def _narrow_phase(P: np.ndarray, F: np.ndarray, pairs: np.ndarray, tol: float) -
         Pj = np.take_along_axis(P[fj[k]], rot[:, :, None], axis=1)
         # A face whose far vertices lie strictly on one side of the other's plane touches that
         # plane only at the shared vertex: most fan neighbours end here.
-        ni, oki = _unit(np.cross(Pi[:, 1] - Pi[:, 0], Pi[:, 2] - Pi[:, 0]))
-        nj, okj = _unit(np.cross(Pj[:, 1] - Pj[:, 0], Pj[:, 2] - Pj[:, 0]))
+        ni, oki = _unit_normals(Pi)
+        nj, okj = _unit_normals(Pj)
         hj = np.einsum("ki,kvi->kv", ni, Pj[:, 1:] - Pi[:, :1])
         hi = np.einsum("ki,kvi->kv", nj, Pi[:, 1:] - Pj[:, :1])
-        clear = ((oki & ((hj.min(axis=1) > tol) | (hj.max(axis=1) < -tol)))
-                 | (okj & ((hi.min(axis=1) > tol) | (hi.max(axis=1) < -tol))))
+        clear = _one_side(oki, hj, tol) | _one_side(okj, hi, tol)
         r = np.flatnonzero(~clear)
         hit[k[r]] = (_segments_touch_triangles(Pi[r, 1:], Pj[r], tol)
                      | _segments_touch_triangles(Pj[r, 1:], Pi[r], tol))

@@ -20,10 +20,15 @@ from scipy.spatial import cKDTree
 
 from stressform.errors import InputError
 from stressform.geometry.topology import (
+    _bbox_diagonal,
     _corner_fans,
     _corner_joins,
+    _edges_with_counts,
     _face_cross,
     _manifold_links,
+    _signed_volumes6,
+    _used_vertices,
+    _vertex_fans,
     _zero_area_mask,
     boundary_loops,
     edges,
@@ -133,12 +138,6 @@ class OpenSolidError(InputError):
 # ----------------------------------------------------------------------------------------------
 # Merging and cleaning
 # ----------------------------------------------------------------------------------------------
-
-def _bbox_diagonal(V: np.ndarray) -> float:
-    if len(V) == 0:
-        return 0.0
-    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-
 
 def merge_duplicate_vertices(V: np.ndarray, F: np.ndarray, tol: float = MERGE_RTOL
                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -284,8 +283,7 @@ def remove_unreferenced_vertices(V: np.ndarray, F: np.ndarray
     """
     V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
     F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
-    used = np.zeros(len(V), dtype=bool)
-    used[F.ravel()] = True
+    used = _used_vertices(F, len(V))
     old_to_new = np.full(len(V), -1, dtype=np.int64)
     old_to_new[used] = np.arange(np.count_nonzero(used))
     return V[used], old_to_new[F], old_to_new
@@ -396,7 +394,7 @@ def orient_consistently(F: np.ndarray, V: np.ndarray | None = None
     m = len(F)
     if m == 0:
         return F.copy(), np.zeros(0, dtype=bool)
-    unique_edges, face_edge = edges(F)
+    _, face_edge, counts = _edges_with_counts(F)
     faces, local, _ = _manifold_links(F, face_edge)
     fa, fb = faces[:, 0], faces[:, 1]
     disagree = F[fa, local[:, 0]] == F[fb, local[:, 1]]  # same direction on the shared edge
@@ -421,14 +419,12 @@ def orient_consistently(F: np.ndarray, V: np.ndarray | None = None
     invert = n_flipped > size - n_flipped
     if V is not None:
         V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
-        counts = np.bincount(face_edge.ravel(), minlength=len(unique_edges))
         open_face = np.any(counts[face_edge] != 2, axis=1)
         closed = np.bincount(comp, weights=open_face, minlength=n_comp) == 0
         if np.any(closed):
             F_now = np.where(flipped[:, None], F[:, [0, 2, 1]], F)
             o = 0.5 * (V.min(axis=0) + V.max(axis=0))
-            a, b, c = V[F_now[:, 0]] - o, V[F_now[:, 1]] - o, V[F_now[:, 2]] - o
-            vol6 = np.einsum("ij,ij->i", a, np.cross(b, c))
+            vol6 = _signed_volumes6(V, F_now, o)
             volume = np.bincount(comp, weights=vol6, minlength=n_comp)
             cavity = _cavity_mask(V, F, comp, closed)
             want_positive = ~cavity
@@ -452,9 +448,8 @@ def _edge_fans(V: np.ndarray, F: np.ndarray):
     0 for the edge's first half-edge), ``forward`` (the face runs ``lo -> hi``), ``start`` and
     ``size`` (of the edge's group, per entry), plus ``n_edges``.
     """
-    unique_edges, face_edge = edges(F)
+    unique_edges, face_edge, counts = _edges_with_counts(F)
     eid = face_edge.ravel()
-    counts = np.bincount(eid, minlength=len(unique_edges))
     h = np.flatnonzero(counts[eid] > 2)                 # half-edges on non-manifold edges
     if h.size == 0:
         return None
@@ -669,9 +664,7 @@ def split_non_manifold_vertices(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarra
     F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
     if len(F) == 0:
         return V.copy(), F.copy()
-    faces, local, _ = _manifold_links(F)
-    fan = _corner_fans(3 * len(F), *_corner_joins(F, faces, local))
-    F2, new_to_old = _split_by_fans(F, len(V), fan, np.ones(len(V), dtype=bool))
+    F2, new_to_old = _split_by_fans(F, len(V), _vertex_fans(F), np.ones(len(V), dtype=bool))
     return V[new_to_old], F2
 
 

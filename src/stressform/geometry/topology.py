@@ -45,6 +45,20 @@ __all__ = [
 # Geometry of faces and vertices
 # ----------------------------------------------------------------------------------------------
 
+def _bbox_diagonal(V: np.ndarray) -> float:
+    """Length of the bounding-box diagonal of the points ``V (n, 3)``; 0 when there are none."""
+    if len(V) == 0:
+        return 0.0
+    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+
+
+def _used_vertices(F: np.ndarray, n: int) -> np.ndarray:
+    """``(n,) bool``: the vertices that some face of ``F`` uses."""
+    used = np.zeros(n, dtype=bool)
+    used[F.ravel()] = True
+    return used
+
+
 def _face_cross(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """``(b - a) x (c - a)`` per face, ``(m, 3)``: along the normal, length twice the area."""
     V = np.asarray(V, dtype=np.float64)
@@ -142,6 +156,12 @@ def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return acc
 
 
+def _signed_volumes6(V: np.ndarray, F: np.ndarray, o: np.ndarray) -> np.ndarray:
+    """Six times the signed volume of the tetrahedron ``(o, a, b, c)`` of each face: ``(m,)``."""
+    a, b, c = V[F[:, 0]] - o, V[F[:, 1]] - o, V[F[:, 2]] - o
+    return np.einsum("ij,ij->i", a, np.cross(b, c))
+
+
 def signed_volume(V: np.ndarray, F: np.ndarray) -> float:
     """Volume enclosed by a closed triangle mesh, positive when its normals point outward.
 
@@ -167,8 +187,7 @@ def signed_volume(V: np.ndarray, F: np.ndarray) -> float:
     if len(F) == 0:
         return 0.0
     o = 0.5 * (V[F].reshape(-1, 3).min(axis=0) + V[F].reshape(-1, 3).max(axis=0))
-    a, b, c = V[F[:, 0]] - o, V[F[:, 1]] - o, V[F[:, 2]] - o
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+    return float(_signed_volumes6(V, F, o).sum() / 6.0)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -228,6 +247,35 @@ def edges(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return unique_edges, inverse.reshape(-1, 3).astype(np.int64)
 
 
+def _edges_with_counts(F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`edges` plus the number of face sides on each unique edge.
+
+    Returns ``unique_edges (e, 2)``, ``face_edge (m, 3)`` and ``counts (e,)``.
+    """
+    unique_edges, face_edge = edges(F)
+    counts = np.bincount(face_edge.ravel(), minlength=len(unique_edges))
+    return unique_edges, face_edge, counts
+
+
+def _boundary_half_edges(F: np.ndarray) -> np.ndarray:
+    """Indices ``3*f + k`` of the half-edges whose edge has one face side only, ascending: ``(b,)``."""
+    _, face_edge, counts = _edges_with_counts(F)
+    return np.flatnonzero(counts[face_edge.ravel()] == 1)
+
+
+def _repeated_half_edges(F: np.ndarray) -> np.ndarray:
+    """Directed edges ``(from, to)`` that more than one face side runs along: ``(k, 2)`` int64,
+    each once, rows in lexicographic order (none for a consistently oriented manifold)."""
+    he = half_edges(F)
+    if len(he) == 0:
+        return np.zeros((0, 2), np.int64)
+    base = np.int64(he.max() + 1)
+    keys = he[:, 0] * base + he[:, 1]
+    uniq, counts = np.unique(keys, return_counts=True)
+    repeated = uniq[counts > 1]
+    return np.column_stack([repeated // base, repeated % base])
+
+
 def edge_face_counts(F: np.ndarray) -> np.ndarray:
     """Number of face sides on each unique edge.
 
@@ -242,8 +290,7 @@ def edge_face_counts(F: np.ndarray) -> np.ndarray:
         Aligned with ``edges(F)[0]``: 1 on the boundary, 2 inside a manifold, more on
         non-manifold edges.
     """
-    unique_edges, face_edge = edges(F)
-    return np.bincount(face_edge.ravel(), minlength=len(unique_edges)).astype(np.int64)
+    return _edges_with_counts(F)[2].astype(np.int64)
 
 
 def boundary_edges(F: np.ndarray) -> np.ndarray:
@@ -261,9 +308,7 @@ def boundary_edges(F: np.ndarray) -> np.ndarray:
         run counter-clockwise around the surface seen from its normal side, i.e. a hole's
         boundary is walked with the surface on the left.
     """
-    unique_edges, face_edge = edges(F)
-    counts = np.bincount(face_edge.ravel(), minlength=len(unique_edges))
-    return half_edges(F)[counts[face_edge.ravel()] == 1]
+    return half_edges(F)[_boundary_half_edges(F)]
 
 
 def _list_ranks(succ: np.ndarray) -> np.ndarray:
@@ -352,8 +397,7 @@ def non_manifold_edges(F: np.ndarray) -> np.ndarray:
     edges : (k, 2) int64
         ``(low, high)`` vertex pairs in lexicographic order.
     """
-    unique_edges, face_edge = edges(F)
-    counts = np.bincount(face_edge.ravel(), minlength=len(unique_edges))
+    unique_edges, _, counts = _edges_with_counts(F)
     return unique_edges[counts > 2]
 
 
@@ -402,6 +446,13 @@ def _manifold_links(F: np.ndarray, face_edge: np.ndarray | None = None
     return sel // 3, sel % 3, eid[sel[:, 0]]
 
 
+def _vertex_fans(F: np.ndarray) -> np.ndarray:
+    """Label corners by fan: corners at one vertex joined through edges with exactly two faces
+    share a label. ``(3m,)`` int64, corner ``3*f + k`` at vertex ``F[f, k]``."""
+    faces, local, _ = _manifold_links(F)
+    return _corner_fans(3 * len(F), *_corner_joins(F, faces, local))
+
+
 def non_manifold_vertices(F: np.ndarray, n: int | None = None) -> np.ndarray:
     """Vertices whose faces do not form a single fan (bowties) or that lie on non-manifold edges.
 
@@ -423,8 +474,7 @@ def non_manifold_vertices(F: np.ndarray, n: int | None = None) -> np.ndarray:
     if len(F) == 0:
         return np.zeros(0, dtype=np.int64)
     n = int(F.max() + 1) if n is None else int(n)
-    faces, local, _ = _manifold_links(F)
-    fan = _corner_fans(3 * len(F), *_corner_joins(F, faces, local))
+    fan = _vertex_fans(F)
     vert = F.ravel()
     # Number of distinct fans per vertex.
     pairs = np.unique(np.column_stack([vert, fan]), axis=0)

@@ -88,8 +88,9 @@ SUPERLU_ORDERING = "MMD_AT_PLUS_A"
 #: cheap to re-solve for more load cases -- where it costs at most ~1.5x. Surfaces (2D-like fill:
 #: factor ~ n log n entries): PARDISO factorized 540k DOFs of a thin slab in 3.6 s / 1.2 GB, while
 #: AMG-CG converges slowly on bending-dominated thin shells (condition ~ (L/t)^2), so the direct
-#: solver is kept up to 2M DOFs (~8 GB by the fill model below at 42 entries per row).
-DIRECT_MAX_DOFS = {"volume": 150_000, "surface": 2_000_000}
+#: solver is kept for surfaces as long as its factor fits in memory (no DOF limit): on a 1M-triangle
+#: shell (3M DOFs) AMG-CG stalled at relative residual 0.4 after 500 iterations (bench_core.py).
+DIRECT_MAX_DOFS = {"volume": 150_000, "surface": math.inf}
 
 #: Fill model ``nnz(L) ~ coefficient * (nnz(A)/n) * f(n)`` with ``f = n^(4/3)`` (volume, nested
 #: dissection in 3D) or ``n log2 n`` (surface). Measured nnz(L) over (nnz/n) f(n) with PARDISO/METIS
@@ -106,8 +107,10 @@ BYTES_PER_FACTOR_ENTRY = 9.0
 BYTES_PER_MATRIX_ENTRY = 16.0
 
 #: Share of physical memory the estimated factorization may use under ``kind="auto"``; the rest is
-#: left to the mesh, the assembled matrix, element arrays and whatever else runs.
-DIRECT_MEMORY_FRACTION = 0.5
+#: left to the mesh, the assembled matrix, element arrays and whatever else runs. Surfaces (shells,
+#: thin walls) get more: AMG-CG is unreliable on them (it stalled on a 3M-DOF shell) and the fill
+#: estimate is ~1.5x the real factor; a PARDISO that still runs out of memory falls back to AMG.
+DIRECT_MEMORY_FRACTION = {"volume": 0.5, "surface": 0.8}
 
 #: Physical memory assumed when the OS does not tell (bytes).
 DEFAULT_PHYSICAL_MEMORY = 8 * 2**30
@@ -513,7 +516,7 @@ def make_solver(kind: str, n: int, nnz: int, near_null_space: np.ndarray | None 
             logger.warning("PARDISO unavailable (%s); using SuperLU, which is much slower in 3D", exc)
             return SuperLUSolver()
     estimate = direct_memory_estimate(n, nnz, dimension_hint)
-    budget = DIRECT_MEMORY_FRACTION * _physical_memory()
+    budget = DIRECT_MEMORY_FRACTION[dimension_hint] * _physical_memory()
     dof_limit = DIRECT_MAX_DOFS[dimension_hint] if near_null_space is not None else math.inf
     if n <= dof_limit and estimate <= budget:
         try:
