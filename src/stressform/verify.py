@@ -48,8 +48,11 @@ SIZING_SLACK = 1.25
 # A solid boundary face is on the loaded side of a shell wall when its normal is within 60 degrees
 # of the nearest mid-surface face's normal (walls at the shell's free edges are ~90 degrees off).
 LOADED_SIDE_COS = 0.5
-# Relative tolerance (of the wall thickness) for pairing a solid's vertices with the mid-surface.
+# Tolerances for pairing a solid's vertices with the mid-surface: relative to the wall thickness,
+# plus relative to the coordinates' size for meshes stored in float32 (binary STL: ~6e-8 relative
+# rounding per coordinate; 1e-6 allows for a few ulps after the offset).
 EXTRUSION_MATCH_RTOL = 1e-6
+FLOAT32_STORAGE_RTOL = 1e-6
 
 
 @dataclass
@@ -99,7 +102,7 @@ def match_extrusion(V_solid: np.ndarray, F_solid: np.ndarray, V_mid: np.ndarray,
         return None
     order = np.argsort(owner, kind="stable")
     first, second = order[0::2], order[1::2]
-    tol = EXTRUSION_MATCH_RTOL * max(thickness_scale, 1e-300) + 1e-12 * np.abs(V_mid).max()
+    tol = EXTRUSION_MATCH_RTOL * max(thickness_scale, 1e-300) + FLOAT32_STORAGE_RTOL * np.abs(V_mid).max()
     if np.any(np.linalg.norm(0.5 * (V_solid[first] + V_solid[second]) - V_mid, axis=1) > tol):
         return None
     # orient: "top" is the vertex on the side of the mid-surface vertex normal
