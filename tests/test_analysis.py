@@ -174,3 +174,23 @@ def test_result_json_contract(tmp_path, capsys):
         assert name in vtu.point_data, name
     assert "principal_stress_top" in vtu.cell_data and "principal_direction_1_top" in vtu.cell_data
     assert not list(out.glob(".*")), "temporary files left behind"
+
+
+def test_closed_surface_solid_is_tetrahedralized(tmp_path):
+    """A solid given as a closed surface (a 10 x 1 x 1 box, OBJ) is tetrahedralized (fTetWild,
+    edge from the measured wall) and analysed with P2 tets: tip deflection within 3% of Timoshenko
+    beam theory (as test_solid_cantilever_p2_timoshenko, coarser and unstructured)."""
+    import trimesh
+
+    box = trimesh.creation.box(extents=(10.0, 1.0, 1.0))
+    box.apply_translation([5.0, 0.5, 0.5])
+    write_obj(tmp_path / "bar.obj", box.vertices, box.faces)
+    (tmp_path / "bar.toml").write_text(CANTILEVER.replace("bar.vtu", "bar.obj"))
+    a = analyze(load_problem(tmp_path / "bar.toml"))
+    L, h, P, E, nu = 10.0, 1.0, 1000.0, 2.0e11, 0.3
+    I, A, G = h**4 / 12, h * h, E / (2 * (1 + nu))
+    theory = P * L**3 / (3 * E * I) + P * L / (10 * (1 + nu) / (12 + 11 * nu) * G * A)
+    end = np.isclose(a.model.points[:, 0], L, atol=1e-6)
+    tip = -a.u.reshape(-1, 3)[end, 2].mean()
+    assert abs(tip / theory - 1) < 0.03, (tip, theory)
+    assert _equilibrium_error(a) < 1e-8

@@ -147,13 +147,33 @@ def build_model(problem: Problem) -> Model:
         model = shell_model(V2, F2, problem.thickness, problem.length_to_si, groups, mesh.group_names)
         model.repair_summary = report.summary()
     else:
-        if mesh.tets is None:
-            raise InputError(f"{file}: geometry.mesh: '{mesh.source.name}' is a surface; `analyze` of a "
-                             "solid needs a tetrahedral mesh (MSH or VTU) until tetrahedralization lands "
-                             "(use `stressform verify` for closed surfaces)")
-        model = solid_model(V, mesh.tets, problem.length_to_si, order=problem.order)
+        tets = mesh.tets
+        if tets is None:
+            V, tets = _tetrahedralize_surface(problem, mesh, V)
+        model = solid_model(V, tets, problem.length_to_si, order=problem.order)
     model.timings["mesh"] = time.perf_counter() - t0
     return model
+
+
+# Target tet edge length of an analysed closed surface: its measured wall thickness, but no coarser
+# than this fraction of the bounding-box diagonal (chunky parts still get ~20 elements across).
+SURFACE_TET_EDGE_FRACTION = 0.05
+
+
+def _tetrahedralize_surface(problem: Problem, mesh, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tetrahedra of a closed surface solid (mesh units): repaired, then fTetWild with an edge
+    length from the measured wall thickness."""
+    from .geometry.tetrahedralize import measured_wall_thickness, tetrahedralize
+
+    file = problem.path.name
+    try:
+        Vr, Fr, _ = repair_mesh(V, mesh.faces, kind="solid", split_non_manifold=problem.repair,
+                                fill=problem.repair)
+        diag = float(np.linalg.norm(Vr.max(axis=0) - Vr.min(axis=0)))
+        edge = min(measured_wall_thickness(Vr, Fr), SURFACE_TET_EDGE_FRACTION * diag)
+        return tetrahedralize(Vr, Fr, edge)
+    except InputError as e:
+        raise InputError(f"{file}: geometry.mesh '{mesh.source.name}': {e}") from None
 
 
 # ----------------------------------------------------------------------------------------------

@@ -417,6 +417,17 @@ def _resolve_material(spec: MaterialSpec, file: str) -> Material:
     return Material(name, float(E), float(nu), float(rho), None if ys is None else float(ys))
 
 
+def _names(items: list, what: str, file: str) -> list[str]:
+    """Each support's or load's name (default ``what-N``); duplicates are an InputError."""
+    names: list[str] = []
+    for i, it in enumerate(items):
+        name = it.name or f"{what}-{i + 1}"
+        if name in names:
+            raise InputError(f"{file}: {what}s[{i}].name: duplicate name {name!r}")
+        names.append(name)
+    return names
+
+
 def parse_problem(data: dict, path: Path) -> Problem:
     """Validate a problem dictionary read from ``path`` into a ``Problem`` (raises InputError)."""
     file = path.name
@@ -441,23 +452,15 @@ def parse_problem(data: dict, path: Path) -> Problem:
     material = _resolve_material(raw.material, file)
 
     try:
-        supports, names = [], set()
-        for i, s in enumerate(raw.supports):
-            name = s.name or f"support-{i + 1}"
-            if name in names:
-                raise InputError(f"{file}: supports[{i}].name: duplicate name {name!r}")
-            names.add(name)
+        supports = []
+        for i, (s, name) in enumerate(zip(raw.supports, _names(raw.supports, "support", file))):
             dofs = _parse_fix(s.fix, f"{file}: supports[{i}].fix")
             if g.kind == "solid" and any(d >= 3 for d in dofs) and not (
                     isinstance(s.fix, str) and s.fix == "all"):
                 raise InputError(f"{file}: supports[{i}].fix: a solid has no rotational DOFs; use x y z, \"pin\" or \"all\"")
             supports.append(Support(name, parse_selector(s.select, f"supports[{i}].select"), dofs))
-        loads, lnames = [], set()
-        for i, ld in enumerate(raw.loads):
-            name = ld.name or f"load-{i + 1}"
-            if name in lnames:
-                raise InputError(f"{file}: loads[{i}].name: duplicate name {name!r}")
-            lnames.add(name)
+        loads = []
+        for i, (ld, name) in enumerate(zip(raw.loads, _names(raw.loads, "load", file))):
             kind = next(k for k in ("force", "traction", "pressure", "gravity") if getattr(ld, k) is not None)
             value = getattr(ld, kind)
             value = float(value) if kind == "pressure" else tuple(float(v) for v in value)

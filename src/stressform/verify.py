@@ -237,22 +237,6 @@ def _convergence(a: Analysis, b: Analysis, tets_fine: int, layers_fine: int | No
     return out
 
 
-def measured_wall_thickness(V: np.ndarray, F: np.ndarray) -> float:
-    """A robust wall thickness of a closed mesh (its units): the 5th percentile over faces of the
-    distance from each face centroid, inward along the normal, to the next face (a shape-diameter
-    measure; thin walls are what the check mesh must resolve)."""
-    from .geometry.intersect import ray_hits
-
-    cent = V[F].mean(axis=1)
-    nrm = face_normals(V, F)
-    diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-    d, _ = ray_hits(V, F, cent, -nrm, min_distance=1e-9 * diag)
-    d = d[np.isfinite(d) & (d > 0)]
-    if d.size == 0:
-        raise InputError("cannot measure the wall thickness of the mesh (no inward ray hits the mesh: is it closed?)")
-    return float(np.percentile(d, 5.0))
-
-
 def verify_mesh(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, refine: int = 0,
                 convergence: bool = False, progress=None) -> Verification:
     """Solid check of a closed triangle mesh (mesh units) under ``problem``."""
@@ -273,7 +257,7 @@ def verify_mesh(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, refi
         if sheets is not None:
             return verify_extruded(problem, shell_model.elements, sheets[0], sheets[1], shell_model,
                                    refine=refine, convergence=convergence, progress=progress)
-    from .geometry.tetrahedralize import tetrahedralize
+    from .geometry.tetrahedralize import measured_wall_thickness, tetrahedralize
 
     wall = measured_wall_thickness(V_solid, F_solid)
 

@@ -115,6 +115,16 @@ def _geometric_distance(sel: Selector, dom: SelectionDomain) -> np.ndarray:
     raise AssertionError(k)
 
 
+def _id_mask(sel: Selector, size: int, one: str, many: str) -> np.ndarray:
+    """(size,) bool mask of the ids a vertices / faces selector lists; out-of-range ids are errors."""
+    ids = np.asarray(sel.params["ids"])
+    if ids.max() >= size:
+        raise SelectionError(f"{sel.text}: {one} id {int(ids.max())} out of range (the mesh has {size} {many})")
+    mask = np.zeros(size, dtype=bool)
+    mask[ids] = True
+    return mask
+
+
 def select(sel: Selector, dom: SelectionDomain, strict: bool = True) -> Selection:
     """Evaluate ``sel`` on ``dom``. With ``strict`` an empty vertex set raises InputError
     whose message says how far the nearest vertex was (the caller prefixes file and key)."""
@@ -143,19 +153,10 @@ def select(sel: Selector, dom: SelectionDomain, strict: bool = True) -> Selectio
         v[i] = True
         f = np.zeros(m, dtype=bool)
     elif k == "vertices":
-        ids = np.asarray(sel.params["ids"])
-        if ids.max() >= n:
-            raise SelectionError(f"{sel.text}: vertex id {int(ids.max())} out of range (the mesh has {n} vertices)")
-        v = np.zeros(n, dtype=bool)
-        v[ids] = True
-        v &= dom.candidates
+        v = _id_mask(sel, n, "vertex", "vertices") & dom.candidates
         f = _faces_of(v, dom.F)
     elif k == "faces":
-        ids = np.asarray(sel.params["ids"])
-        if ids.max() >= m:
-            raise SelectionError(f"{sel.text}: face id {int(ids.max())} out of range (the mesh has {m} faces)")
-        f = np.zeros(m, dtype=bool)
-        f[ids] = True
+        f = _id_mask(sel, m, "face", "faces")
         v = _vertices_of(f, dom.F, n)
     elif k == "group":
         name = sel.params["name"]

@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
+from .intersect import ray_hits
+from .topology import face_normals
 
 # fTetWild envelope (allowed distance of the tet boundary from the input), as a fraction of the
 # target edge length: a tenth keeps the surface within 10% of a wall that is one element thick.
@@ -36,3 +38,22 @@ def tetrahedralize(V: np.ndarray, F: np.ndarray, edge_length: float) -> tuple[np
     vol = np.einsum("ij,ij->i", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0])
     tets[vol < 0] = tets[vol < 0][:, [0, 2, 1, 3]]
     return np.asarray(points, dtype=np.float64), tets
+
+
+# Percentile of the inward ray distances taken as a closed mesh's wall thickness: low enough that
+# the thin walls set the mesh size, high enough that a few grazing rays do not.
+WALL_PERCENTILE = 5.0
+
+
+def measured_wall_thickness(V: np.ndarray, F: np.ndarray) -> float:
+    """A robust wall thickness of a closed mesh (its units): the WALL_PERCENTILE-th percentile over
+    faces of the distance from each face centroid, inward along the normal, to the next face (a
+    shape-diameter measure; thin walls are what a check mesh must resolve)."""
+    cent = V[F].mean(axis=1)
+    nrm = face_normals(V, F)
+    diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    d, _ = ray_hits(V, F, cent, -nrm, min_distance=1e-9 * diag)
+    d = d[np.isfinite(d) & (d > 0)]
+    if d.size == 0:
+        raise InputError("cannot measure the wall thickness of the mesh (no inward ray hits the mesh: is it closed?)")
+    return float(np.percentile(d, WALL_PERCENTILE))
