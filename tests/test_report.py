@@ -342,15 +342,17 @@ def _images(text: str) -> list[str]:
     return re.findall(r"<img\b[^>]*>", text)
 
 
-def test_report_is_self_contained(scordelis_report):
-    path, _, _ = scordelis_report
+@pytest.mark.parametrize("which,min_images", [("scordelis_report", 7), ("demo_report", 6)])
+def test_report_is_self_contained(which, min_images, request):
+    path, _, _ = request.getfixturevalue(which)
     text = path.read_text(encoding="utf-8")
     low = text.lower()
     for bad in ("http://", "https://", "//cdn", 'src="http', "src='http", "url(", "@import", "<link rel=\"stylesheet",
                 "<script src", "<iframe", "ftp://"):
         assert bad not in low, bad
     imgs = _images(text)
-    assert len(imgs) >= 7  # 2 stress + 1 thickness pictures with legends, and the convergence plot
+    # 2 stress + 1 thickness pictures with legends (+ the convergence plot where a history is given)
+    assert len(imgs) >= min_images
     for tag in imgs:
         src = re.search(r'\bsrc="([^"]*)"', tag).group(1)
         assert src.startswith("data:image/png;base64,"), src[:40]
@@ -403,6 +405,21 @@ def test_report_pictures_show_the_stress_range(scordelis_report):
             # red load arrows and dark support triangles are drawn
             assert np.all(np.abs(img.astype(int) - [215, 35, 45]) < 3, axis=2).sum() > 100
             assert np.all(img == [25, 25, 25], axis=2).sum() > 100
+
+
+def test_demo_report_pictures_span_their_legends(demo_report):
+    """The report `stressform demo` writes: every picture is non-blank, and each stress picture
+    holds colours near both ends of the colour map, i.e. it shows its legend's full range."""
+    path, _, _ = demo_report
+    figures = re.findall(r"<figure>(.*?)</figure>", path.read_text(encoding="utf-8"), flags=re.S)
+    assert len(figures) == 3
+    for fig in figures:
+        srcs = re.findall(r'src="data:image/png;base64,([^"]+)"', fig)
+        img = decode_png(base64.b64decode(srcs[0]))
+        assert 0.1 < 1 - np.all(img == WHITE, axis=2).mean() < 0.95
+        if "von Mises" in fig:
+            pos = lut_positions(img, "viridis")
+            assert pos.min() <= 12 and pos.max() >= 243, (pos.min(), pos.max())
 
 
 def test_write_report_escapes_strings(tmp_path):
