@@ -125,6 +125,10 @@ def cmd_verify(args) -> int:
     con = Console(args.quiet)
     t_start = time.perf_counter()
     problem = load_problem(args.problem)
+    if args.baseline and problem.kind != "shell":
+        raise InputError(f"{problem.path.name}: --baseline uniform-shell needs a shell problem (geometry.kind = \"shell\")")
+    if not Path(args.mesh).is_file():
+        raise InputError(f"mesh file '{args.mesh}' not found (give the part's closed mesh: STL OBJ PLY OFF 3MF)")
     mesh = read_mesh(args.mesh)
     name = Path(args.mesh).name
     if mesh.faces is None or len(mesh.faces) == 0:
@@ -149,8 +153,6 @@ def cmd_verify(args) -> int:
         con.out(f"  one refinement finer ({c['tetrahedra']} tets): compliance changes "
                 f"{100 * c['compliance_change']:.2f}%, max von Mises {100 * c['max_von_mises_change']:.2f}%")
     if args.baseline:
-        if problem.kind != "shell":
-            raise InputError(f"{problem.path.name}: --baseline uniform-shell needs a shell problem")
         from .analysis import build_model
 
         shell = build_model(problem)
@@ -238,7 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.set_defaults(func=cmd_analyze)
     a = sub.add_parser("verify", parents=[common], help="independent P2 solid check of a part's closed mesh")
     a.add_argument("problem", help="problem file (TOML) whose supports and loads apply")
-    a.add_argument("mesh", help="closed triangle mesh of the part, in the problem's units")
+    a.add_argument("mesh", help="closed triangle mesh of the part, in the problem's units (geometry.scale is not applied)")
     a.add_argument("--refine", type=int, default=0, metavar="N", help="refine the check mesh N times")
     a.add_argument("--convergence", action="store_true", help="also solve one refinement finer and report the change")
     a.add_argument("--baseline", choices=["uniform-shell"], help="also check a same-volume baseline")

@@ -25,7 +25,7 @@ class AssemblyPattern:
     When the DOF map is node-major (``node_dofs(elements, d)``, detected here) the pattern is built
     on node pairs (d*d times fewer keys to sort); otherwise entry by entry (d = 1). The pattern and
     each element entry's place in the CSR data are computed once; ``matrix`` only scatters values
-    (a compiled loop, no sorting).
+    (compiled, node rows in parallel, no sorting).
     """
 
     def __init__(self, element_dofs: np.ndarray, ndof: int):
@@ -45,12 +45,12 @@ class AssemblyPattern:
         inc_ptr = np.zeros(n_rows + 1, dtype=np.int64)
         np.cumsum(np.bincount(nodes.ravel(), minlength=n_rows), out=inc_ptr[1:])
         block_indptr, block_indices = _node_graph(nodes, order // nn, inc_ptr, n_rows)
+        self._inc_ptr, self._inc = inc_ptr, order.astype(np.int64)
         self._slot = _element_slots(nodes, block_indptr, block_indices)
         self.n_blocks = int(block_indptr[-1])
         self.block_indices = block_indices.astype(idx_dtype)
         self.block_indptr = block_indptr.astype(idx_dtype)
         self._block_indptr = block_indptr
-        self._row_of_slot = np.repeat(np.arange(n_rows, dtype=np.int64), np.diff(block_indptr))
         # the DOF-level CSR structure, once: each d x d block expands row-major (as bsr.tocsr does)
         self.indptr, self.indices = _expand_blocks(block_indptr, block_indices, d, idx_dtype(0))
         self.nnz = int(self.indptr[-1])
@@ -60,7 +60,7 @@ class AssemblyPattern:
         m, k = self.shape
         Ke = np.ascontiguousarray(element_matrices, dtype=np.float64).reshape(m, k, k)
         data = np.zeros(self.nnz)
-        _scatter_blocks(Ke, self._slot, self._block_indptr, self._row_of_slot, self.block, data)
+        _gather_rows(Ke, self._inc_ptr, self._inc, self._slot, self._block_indptr, self.block, data)
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.ndof, self.ndof))
 
 
@@ -138,23 +138,26 @@ def _element_slots(nodes, indptr, indices):
     return slot
 
 
-@numba.njit(cache=True)
-def _scatter_blocks(Ke, slot, block_indptr, row_of_slot, d, data):
-    """data[CSR position of (e, i, j)] += Ke[e, i, j] for node-major element DOFs.
+@numba.njit(cache=True, parallel=True)
+def _gather_rows(Ke, inc_ptr, inc, slot, block_indptr, d, data):
+    """CSR data of the summed element matrices, one node's block row at a time (rows in parallel:
+    each row is written only by its own node's elements, so there are no races).
 
-    Block slot s of node pair (p, q) lies in block row r = row_of_slot[s]; its entry (a, b) sits at
-    block_indptr[r] d^2 + a (blocks in row r) d + (s - block_indptr[r]) d + b of the CSR data.
+    ``inc[inc_ptr[i]:inc_ptr[i+1]]`` lists ``e * nn + p`` for every element e whose local node p is
+    node i; block slot s of row i holds entry (a, b) at
+    block_indptr[i] d^2 + a (blocks in row i) d + (s - block_indptr[i]) d + b.
     """
     m, k, _ = Ke.shape
     nn = k // d
-    for e in range(m):
-        for p in range(nn):
+    n_rows = block_indptr.shape[0] - 1
+    for i in numba.prange(n_rows):
+        start = block_indptr[i]
+        width = block_indptr[i + 1] - start
+        for t in range(inc_ptr[i], inc_ptr[i + 1]):
+            e = inc[t] // nn
+            p = inc[t] - e * nn
             for q in range(nn):
-                s = slot[e, p * nn + q]
-                r = row_of_slot[s]
-                start = block_indptr[r]
-                width = block_indptr[r + 1] - start
-                base = start * d * d + (s - start) * d
+                base = start * d * d + (slot[e, p * nn + q] - start) * d
                 for a in range(d):
                     row = base + a * width * d
                     for b in range(d):
