@@ -185,12 +185,16 @@ def test_closed_surface_solid_is_tetrahedralized(tmp_path):
     box = trimesh.creation.box(extents=(10.0, 1.0, 1.0))
     box.apply_translation([5.0, 0.5, 0.5])
     write_obj(tmp_path / "bar.obj", box.vertices, box.faces)
-    (tmp_path / "bar.toml").write_text(CANTILEVER.replace("bar.vtu", "bar.obj"))
+    # fTetWild keeps the surface within an envelope, not exactly on the end planes: select the end
+    # faces with a tolerance (mesh units) instead of the default round-off one
+    text = CANTILEVER.replace("bar.vtu", "bar.obj").replace('side = "min" }', 'side = "min", tol = 0.02 }')
+    text = text.replace('side = "max" }', 'side = "max", tol = 0.02 }')
+    (tmp_path / "bar.toml").write_text(text)
     a = analyze(load_problem(tmp_path / "bar.toml"))
     L, h, P, E, nu = 10.0, 1.0, 1000.0, 2.0e11, 0.3
     I, A, G = h**4 / 12, h * h, E / (2 * (1 + nu))
     theory = P * L**3 / (3 * E * I) + P * L / (10 * (1 + nu) / (12 + 11 * nu) * G * A)
-    end = np.isclose(a.model.points[:, 0], L, atol=1e-6)
+    end = a.model.points[:, 0] > L - 0.02
     tip = -a.u.reshape(-1, 3)[end, 2].mean()
     assert abs(tip / theory - 1) < 0.03, (tip, theory)
     assert _equilibrium_error(a) < 1e-8
