@@ -416,3 +416,35 @@ def test_rigid_check_predicts_the_solver():
         else:
             with pytest.raises(UnsolvableError):
                 solve(A, b, kind="direct")
+
+
+
+def test_direct_solve_refines_an_inexact_factor(monkeypatch):
+    """Iterative refinement with the kept factor: a direct solver whose back-substitution is off by
+    1e-7 relative (an inexact factor, as after pivot perturbation) reaches a residual orders of
+    magnitude lower with two refinement steps than without (each step multiplies the error by ~1e-7)."""
+    import scipy.sparse as sp_
+
+    from stressform.linalg import solvers
+
+    class Inexact(solvers.SuperLUSolver):
+        def _solve(self, B):
+            x, it = super()._solve(B)
+            return x * (1 + 1e-7), it
+
+    n = 500
+    A = sp_.csr_matrix(sp_.diags([-np.ones(n - 1), 2.5 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1]))
+    b = np.random.default_rng(3).standard_normal(n)
+
+    def residual(steps: int) -> float:
+        monkeypatch.setattr(solvers, "REFINEMENT_STEPS", steps)
+        s = Inexact()
+        s.factorize(A)
+        x = s.solve(b)
+        r = np.linalg.norm(A @ x - b) / np.linalg.norm(b)
+        assert s.info.relative_residual == pytest.approx(r, rel=1e-6)
+        return r
+
+    plain, refined = residual(0), residual(2)
+    assert plain == pytest.approx(1e-7, rel=1e-2)
+    assert refined < 1e-12

@@ -40,6 +40,14 @@ logger = logging.getLogger(__name__)
 #: a singular one gives O(1). Anything above 1e-6 is not a displacement field worth reporting.
 MAX_RELATIVE_RESIDUAL = 1e-6
 
+#: Direct solves whose relative residual is above this get up to REFINEMENT_STEPS steps of
+#: iterative refinement (x += A^-1 (b - A x) with the kept factor; each costs one back-substitution),
+#: continued only while a step at least halves the residual. It repairs an inexact factor; it cannot
+#: beat the conditioning: a 3M-DOF thin shell went from 7.0e-7 to 5.4e-7 only.
+REFINE_ABOVE_RESIDUAL = 1e-8
+REFINEMENT_STEPS = 2
+REFINEMENT_MIN_GAIN = 2.0
+
 #: PARDISO matrix type 2, real symmetric positive definite (Cholesky ``L L^T``). A supported stiffness
 #: is SPD, so no pivoting is needed; a mechanism shows as a non-positive pivot and PARDISO stops with
 #: error -4 instead of perturbing the pivot (type -2, symmetric indefinite ``L D L^T``, perturbs
@@ -215,8 +223,22 @@ class LinearSolver(ABC):
         iterations = None
         if np.any(nonzero):
             X[:, nonzero], iterations = self._solve(np.asfortranarray(B[:, nonzero]))
-        solve_time = time.perf_counter() - start
         residual = _relative_residual(A, X[:, nonzero], B[:, nonzero], bnorm[nonzero])
+        if iterations is None and np.any(nonzero):  # a direct solve: refine while it helps
+            for _ in range(REFINEMENT_STEPS):
+                if not (residual > REFINE_ABOVE_RESIDUAL) or not np.isfinite(residual):
+                    break
+                Xn = X[:, nonzero]
+                R = np.asfortranarray(B[:, nonzero] - A @ Xn)
+                trial = Xn + self._solve(R)[0]
+                refined = _relative_residual(A, trial, B[:, nonzero], bnorm[nonzero])
+                if not refined < residual:
+                    break
+                gain = residual / refined
+                X[:, nonzero], residual = trial, refined
+                if gain < REFINEMENT_MIN_GAIN:
+                    break
+        solve_time = time.perf_counter() - start
         self.info = SolveInfo(self.name, residual, iterations, self._factor_time, solve_time)
         logger.debug("%s: solved %d rhs in %.3f s, relative residual %.2e, iterations %s",
                      self.name, B.shape[1], solve_time, residual, iterations)
