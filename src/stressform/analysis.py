@@ -106,8 +106,6 @@ def solid_model(points_mesh: np.ndarray, tets: np.ndarray, to_si: float, order: 
         tets[neg] = tets[neg][:, [0, 2, 1, 3]]
         if np.any(np.abs(vol) <= 1e-300):
             raise InputError(f"the tetrahedral mesh has {int((np.abs(vol) <= 1e-300).sum())} zero-volume tetrahedra")
-    used = np.zeros(len(points_mesh), dtype=bool)
-    used[tets.ravel()] = True
     points, elements = points_mesh, tets
     mid_edges = mid_nodes = None
     if order == 2:
@@ -392,7 +390,6 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
         st = shell_fem.shell_stresses(model.points, model.elements, model.thickness, u, E, nu)
         vm2 = st["von_mises"]
         elem_vm = vm2.max(axis=1)
-        max_vm = float(elem_vm.max())
         fields["point"]["rotation"] = u.reshape(n, 6)[:, 3:]
         fields["cell"]["von_mises_top"] = vm2[:, 0]
         fields["cell"]["von_mises_bottom"] = vm2[:, 1]
@@ -406,25 +403,21 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
         weights = face_areas(model.points, model.elements)
         volume = float((weights * model.thickness).sum())
         fields["point"]["thickness"] = _to_vertices(model.elements, model.thickness, weights, n)
+        vertex_vm = _to_vertices(model.elements, elem_vm, weights, n)
     else:
         sig_qp, _ = tet_fem.tet_stresses(model.points, model.elements, u, E, nu)
-        vm_qp = von_mises(sig_qp)
-        elem_vm = vm_qp.max(axis=1)
-        max_vm = float(elem_vm.max())
+        elem_vm = von_mises(sig_qp).max(axis=1)
         nodal = tet_fem.nodal_stresses(model.points, model.elements, u, E, nu)
         fields["point"]["stress"] = nodal
-        fields["point"]["von_mises"] = von_mises(nodal)
+        vertex_vm = von_mises(nodal)
         w, vecs = principal_stresses(nodal)
         fields["point"]["principal_stress"] = w
         for k in range(3):
             fields["point"][f"principal_direction_{k + 1}"] = vecs[:, :, k]
         fields["cell"]["von_mises"] = elem_vm
         volume = float(tet_fem.tet_volumes(model.points, model.elements).sum())
-        weights = None
-    vertex_vm = (fields["point"]["von_mises"] if model.kind == "solid"
-                 else _to_vertices(model.elements, elem_vm, weights, n))
-    if model.kind == "shell":
-        fields["point"]["von_mises"] = vertex_vm
+    fields["point"]["von_mises"] = vertex_vm
+    max_vm = float(elem_vm.max())
     compliance = float(f @ u)
     ys = problem.material.yield_strength
     metrics = {

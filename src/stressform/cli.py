@@ -115,6 +115,7 @@ def _print_metrics(con: Console, label: str, m: dict) -> None:
 
 
 def cmd_verify(args) -> int:
+    from .analysis import build_model
     from .geometry.mesh_io import read_mesh
     from .geometry.repair import repair_mesh
     from .problem import load_problem
@@ -133,10 +134,12 @@ def cmd_verify(args) -> int:
     name = Path(args.mesh).name
     if mesh.faces is None or len(mesh.faces) == 0:
         raise InputError(f"{name}: verify needs a closed triangle mesh of the part, got no surface triangles")
+    shell = build_model(problem) if problem.kind == "shell" else None  # the problem's mid-surface
     try:
         V, F, _ = repair_mesh(mesh.vertices, mesh.faces, kind="solid", split_non_manifold=False, fill=False)
         con.step(f"verifying {name} ({len(F)} triangles) under {problem.path.name}")
-        ver = verify_mesh(problem, V, F, refine=args.refine, convergence=args.convergence, progress=con.step)
+        ver = verify_mesh(problem, V, F, refine=args.refine, convergence=args.convergence, progress=con.step,
+                          shell_model=shell)
     except InputError as e:
         if str(e).startswith(name):
             raise
@@ -153,9 +156,6 @@ def cmd_verify(args) -> int:
         con.out(f"  one refinement finer ({c['tetrahedra']} tets): compliance changes "
                 f"{100 * c['compliance_change']:.2f}%, max von Mises {100 * c['max_von_mises_change']:.2f}%")
     if args.baseline:
-        from .analysis import build_model
-
-        shell = build_model(problem)
         t_b = uniform_shell_thickness(ver.metrics["volume"], shell)
         con.step(f"baseline: uniform shell of the same volume, t = {t_b:.4g} m")
         base = verify_uniform_shell(problem, t_b / problem.length_to_si, shell, progress=con.step)

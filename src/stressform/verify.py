@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from .analysis import Analysis, analyze_model, build_model, load_vectors, solid_model
 from .errors import InputError
 from .geometry.shell_tets import layered_prism_tets
-from .geometry.topology import edges, face_areas, face_normals
+from .geometry.topology import edges, face_areas, face_normals, vertex_normals
 from .problem import Problem
 
 log = logging.getLogger(__name__)
@@ -95,8 +95,7 @@ def match_extrusion(V_solid: np.ndarray, F_solid: np.ndarray, V_mid: np.ndarray,
     n = len(V_mid)
     if len(V_solid) != 2 * n:
         return None
-    tree = cKDTree(V_mid)
-    dist, owner = tree.query(V_solid)
+    _, owner = cKDTree(V_mid).query(V_solid)
     counts = np.bincount(owner, minlength=n)
     if np.any(counts != 2):
         return None
@@ -106,8 +105,6 @@ def match_extrusion(V_solid: np.ndarray, F_solid: np.ndarray, V_mid: np.ndarray,
     if np.any(np.linalg.norm(0.5 * (V_solid[first] + V_solid[second]) - V_mid, axis=1) > tol):
         return None
     # orient: "top" is the vertex on the side of the mid-surface vertex normal
-    from .geometry.topology import vertex_normals
-
     nrm = vertex_normals(V_mid, F_mid)
     swap = np.einsum("ij,ij->i", V_solid[first] - V_mid, nrm) < 0
     top_idx = np.where(swap, second, first)
@@ -119,6 +116,7 @@ def match_extrusion(V_solid: np.ndarray, F_solid: np.ndarray, V_mid: np.ndarray,
     is_top = np.zeros(2 * n, dtype=bool)
     is_top[top_idx] = True
     sheet_faces = F_solid[is_top[F_solid].all(axis=1) | (~is_top[F_solid]).all(axis=1)]
+
     def code(T):
         T = np.sort(T, axis=1).astype(np.int64)
         return (T[:, 0] * n + T[:, 1]) * n + T[:, 2]
@@ -128,7 +126,7 @@ def match_extrusion(V_solid: np.ndarray, F_solid: np.ndarray, V_mid: np.ndarray,
     return V_solid[top_idx], V_solid[bot_idx]
 
 
-def _loaded_side(problem: Problem, solid, V_mid: np.ndarray, F_mid: np.ndarray) -> np.ndarray:
+def _loaded_side(solid, V_mid: np.ndarray, F_mid: np.ndarray) -> np.ndarray:
     """(k,) bool: the solid's boundary faces on the side the mid-surface normals point to."""
     cent_mid = V_mid[F_mid].mean(axis=1)
     n_mid = face_normals(V_mid, F_mid)
@@ -149,18 +147,17 @@ def analyze_solid(problem: Problem, points_mesh: np.ndarray, tets: np.ndarray, s
     """
     step = progress or (lambda msg: None)
     t0 = time.perf_counter()
+    if problem.kind == "shell" and shell_model is None:
+        shell_model = build_model(problem)
     solid = solid_model(points_mesh, tets, problem.length_to_si, order=2,
                         source_domain=shell_model.domain if source is not None else None, source=source)
-    if problem.kind == "shell":
-        solid.thin_walled = True  # a shell's solid factorizes with 2-D-like fill
     solid.timings["mesh"] = time.perf_counter() - t0
     load_options = None
     if problem.kind == "shell":
-        if shell_model is None:
-            shell_model = build_model(problem)
+        solid.thin_walled = True  # a shell's solid factorizes with 2-D-like fill
         totals = {name: v.reshape(-1, 6)[:, :3].sum(axis=0)
                   for name, v in load_vectors(problem, shell_model, []).items()}
-        side = _loaded_side(problem, solid, shell_model.domain.V, shell_model.elements)
+        side = _loaded_side(solid, shell_model.domain.V, shell_model.elements)
         load_options = {"face_side": side, "totals": totals}
     step(f"solid check: {len(tets)} P2 tetrahedra, {solid.ndof} DOFs")
     return analyze_model(problem, solid, progress, load_options=load_options)
@@ -238,8 +235,9 @@ def _convergence(a: Analysis, b: Analysis, tets_fine: int, layers_fine: int | No
 
 
 def verify_mesh(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, refine: int = 0,
-                convergence: bool = False, progress=None) -> Verification:
-    """Solid check of a closed triangle mesh (mesh units) under ``problem``."""
+                convergence: bool = False, progress=None, shell_model=None) -> Verification:
+    """Solid check of a closed triangle mesh (mesh units) under ``problem``; for a shell problem
+    ``shell_model`` (its analysed mid-surface, built here when not given)."""
     from .geometry.intersect import is_watertight, self_intersections
 
     if not is_watertight(F_solid):
@@ -250,7 +248,8 @@ def verify_mesh(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, refi
         p = V_solid[F_solid[pairs[0, 0]]].mean(axis=0)
         raise InputError(f"the mesh self-intersects at {len(pairs)} face pairs (first near "
                          f"({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g})); repair it before verifying")
-    shell_model = build_model(problem) if problem.kind == "shell" else None
+    if problem.kind == "shell" and shell_model is None:
+        shell_model = build_model(problem)
     if shell_model is not None:
         sheets = match_extrusion(V_solid, F_solid, shell_model.domain.V, shell_model.elements,
                                  problem.thickness or 1.0)
