@@ -164,6 +164,7 @@ def test_result_json_contract(tmp_path, capsys):
                                       "mass", "safety_factor"}
     assert set(result["probes"]["free-edge-mid"]) == {"point", "node", "displacement"}
     assert set(result["reactions"]) == {"crown-symmetry", "midspan-symmetry", "diaphragm"}
+    assert "cases" not in result  # one load case: no per-case results (tests/test_load_cases.py)
     assert result["solver"]["relative_residual"] < 1e-8
     assert {"mesh", "assemble", "solve", "total"} <= set(result["timings"])
     assert result["outputs"] == {"vtu": "analysis.vtu", "ply": "part.ply", "report": "report.html"}

@@ -22,9 +22,15 @@ def lookup(result: dict, dotted: str):
 @pytest.mark.parametrize("name", list_examples())
 def test_example_checks(name, tmp_path):
     with open(EXAMPLES_DIR / f"{name}.toml", "rb") as fh:
-        checks = tomllib.load(fh).get("check", {})
+        data = tomllib.load(fh)
+    checks = data.get("check", {})
     assert checks, f"example {name} has no [check] table"
-    rc = main(["run", str(EXAMPLES_DIR / f"{name}.toml"), "-o", str(tmp_path), "--quiet"])
+    if (EXAMPLES_DIR / data["geometry"]["mesh"]).resolve().parent != EXAMPLES_DIR.resolve():
+        pytest.skip(f"example {name} reads a shared mesh and takes minutes: bench/bench_thickness.py runs it "
+                    "and checks the same table")
+    # --no-verify: the solid checks of the optimized examples take minutes (bench/bench_thickness.py
+    # and tests/test_thickness.py verify optimized parts); analysis-only examples ignore it
+    rc = main(["run", str(EXAMPLES_DIR / f"{name}.toml"), "-o", str(tmp_path), "--quiet", "--no-verify"])
     assert rc == 0
     result = json.loads((tmp_path / "result.json").read_text())
     for key, spec in checks.items():

@@ -62,6 +62,19 @@ def test_valid_problem_defaults(plate_dir):
     assert p.solver == "auto" and p.order == 1 and p.repair is False
     assert p.supports[0].dofs == (0, 1, 2, 3, 4, 5)
     assert p.thickness_si == pytest.approx(2e-3)
+    assert p.loads[0].case == "default" and p.load_cases == ("default",)
+
+
+def test_several_load_cases_are_accepted(plate_dir):
+    """Loads with different ``case`` keys are separate load cases, in order of first appearance;
+    a load without ``case`` is in "default" (several cases were rejected before they existed)."""
+    extra = '\n[[loads]]\nname = "{0}"\ncase = "{1}"\nforce = [1.0, 0, 0]\n'
+    text = PLATE.replace("force = [0, 0, -10.0]", 'force = [0, 0, -10.0]\ncase = "wind"')
+    text += extra.format("a", "snow") + extra.format("b", "wind") + '\n[[loads]]\nname = "c"\nforce = [0, 1.0, 0]\n'
+    (plate_dir / "p.toml").write_text(text)
+    p = load_problem(plate_dir / "p.toml")
+    assert [ld.case for ld in p.loads] == ["wind", "snow", "wind", "default"]
+    assert p.load_cases == ("wind", "snow", "default")
 
 
 def test_presets_of_paper_003_table_1():
@@ -101,6 +114,10 @@ BAD_INPUTS = [
     (lambda s: s.replace('preset = "PLA"', 'preset = "unobtainium"'), "p.toml: material.preset: unknown preset 'unobtainium'"),
     (lambda s: s + "\n[geometry2]\n", "p.toml: geometry2: unknown key"),
     (lambda s: s.replace("[geometry]", "[geometry"), "p.toml: not valid TOML"),
+    (lambda s: s.replace("force = [0, 0, -10.0]", 'force = [0, 0, -10.0]\ncase = ""'),
+     "p.toml: loads[0].case: expected a non-empty case name"),
+    (lambda s: s.replace("force = [0, 0, -10.0]", "force = [0, 0, -10.0]\ncase = 2"),
+     "p.toml: loads[0].case: input should be a valid string"),
 ]
 
 

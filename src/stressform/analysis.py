@@ -36,6 +36,10 @@ SOLID_POINT_LOAD_RADIUS_FRACTION = 0.02
 # Mid-edge node k of a VTK tetra10 lies on the edge between corners TET10_EDGES[k - 4].
 TET10_EDGES = np.array([[0, 1], [1, 2], [0, 2], [0, 3], [1, 3], [2, 3]])
 
+# The two faces of a shell, whose von Mises stresses are the cell fields von_mises_<side> (so they
+# cannot also be load-case names when several cases add von_mises_<case> fields).
+SHELL_SIDES = ("top", "bottom")
+
 
 @dataclass
 class Model:
@@ -300,9 +304,29 @@ def _rescale_to_total(f: np.ndarray, dpn: int, target: np.ndarray) -> None:
 
 
 def load_vector(problem: Problem, model: Model, notes: list[str], **kwargs) -> np.ndarray:
-    """Global load vector (ndof,): the sum of ``load_vectors``."""
+    """Global load vector (ndof,): the sum of ``load_vectors`` (all load cases together)."""
     vecs = load_vectors(problem, model, notes, **kwargs)
     return np.sum(list(vecs.values()), axis=0) if vecs else np.zeros(model.ndof)
+
+
+def load_cases(problem: Problem, model: Model, notes: list[str], **kwargs) -> dict[str, np.ndarray]:
+    """Global load vector (ndof,) of each load case, by case name in ``problem.load_cases`` order:
+    the sum of the ``load_vectors`` of the case's loads. Keyword arguments as ``load_vectors``.
+    Empty when the problem has no loads."""
+    vecs = load_vectors(problem, model, notes, **kwargs)
+    return {case: np.sum([vecs[ld.name] for ld in problem.loads if ld.case == case], axis=0)
+            for case in problem.load_cases}
+
+
+def _check_loaded(problem: Problem, cases: dict[str, np.ndarray]) -> None:
+    """InputError unless every load case has a non-zero load vector."""
+    file = problem.path.name
+    if not cases or (len(cases) == 1 and not np.any(next(iter(cases.values())))):
+        raise InputError(f"{file}: loads: the problem has no load (add a [[loads]] table)")
+    for name, f in cases.items():
+        if not np.any(f):
+            raise InputError(f"{file}: loads: load case {name!r} has no load (all its loads are zero); "
+                             "give it a non-zero load or remove the case")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -311,7 +335,24 @@ def load_vector(problem: Problem, model: Model, notes: list[str], **kwargs) -> n
 
 @dataclass
 class Analysis:
-    """The solved state of a model, SI units. ``u (ndof,)``; stresses in Pa."""
+    """The solved state of a model, SI units. ``u (ndof,)``; stresses in Pa.
+
+    ``cases`` holds every load case (``Problem.load_cases`` order; one entry, "default" unless the
+    file names it, for a problem without ``case`` keys): per case ``"u"``, ``"f"`` (ndof,),
+    ``"metrics"``, ``"reactions"``, ``"probes"``, ``"element_von_mises"`` (m,) and
+    ``"vertex_von_mises"`` (n,). The top-level fields are the same with a single case. With several
+    cases they are:
+
+    - ``metrics``: the envelope -- ``max_von_mises`` and ``max_displacement`` the largest over the
+      cases, ``compliance`` the sum of each case's f_c . u_c, ``volume`` and ``mass`` the part's,
+      ``safety_factor`` yield strength over the envelope's ``max_von_mises``;
+    - ``element_von_mises``, ``vertex_von_mises`` and every von Mises field in ``fields``
+      (``von_mises``, shells' ``von_mises_top`` / ``von_mises_bottom``): the largest over the cases;
+    - ``u``, ``f``, ``reactions``, ``probes`` and the other ``fields`` (displacement, rotation,
+      stresses, principal directions): those of the first case, a state that really occurs (an
+      envelope of vectors is not one); ``fields`` also holds ``displacement_<case>`` and
+      ``von_mises_<case>`` (point) and ``von_mises_<case>`` (cell) for every case.
+    """
 
     model: Model
     u: np.ndarray
@@ -327,6 +368,7 @@ class Analysis:
     fields: dict                       # extra point / cell fields for the VTU
     timings: dict
     notes: list
+    cases: dict = field(default_factory=dict)  # case name -> per-case results (see above)
 
 
 def stiffness(model: Model, problem: Problem) -> sp.csr_matrix:
@@ -338,13 +380,17 @@ def stiffness(model: Model, problem: Problem) -> sp.csr_matrix:
 
 def solve_static(K: sp.csr_matrix, f: np.ndarray, constrained: np.ndarray, model: Model,
                  solver: str) -> tuple[np.ndarray, dict]:
-    """Displacements (ndof,) with zero prescribed DOFs, and the solver report."""
+    """Displacements with zero prescribed DOFs, and the solver report.
+
+    ``f`` is one load vector (ndof,) or several as columns (ndof, k): K is factorized once and
+    ``u`` has the shape of ``f``; the reported residual is the largest over the columns.
+    """
     free = np.flatnonzero(~constrained)
     Kff = K[free][:, free].tocsr()
     rbm = rigid_body_modes(model.points, model.dofs_per_node)[free]
     hint = "surface" if model.kind == "shell" or model.thin_walled else "volume"
     x, info = solve(Kff, f[free], kind=solver, near_null_space=rbm, dimension_hint=hint)
-    u = np.zeros(model.ndof)
+    u = np.zeros((model.ndof,) + f.shape[1:])
     u[free] = x
     return u, {"name": info.name, "relative_residual": float(info.relative_residual),
                "iterations": info.iterations}
@@ -353,28 +399,81 @@ def solve_static(K: sp.csr_matrix, f: np.ndarray, constrained: np.ndarray, model
 def analyze_model(problem: Problem, model: Model, progress=None, load_options: dict | None = None) -> Analysis:
     """Assemble, check supports, solve and post-process ``model`` under ``problem``'s set-up.
 
-    ``load_options`` are passed to ``load_vectors`` (``face_side``, ``totals``: see there).
+    Every load case is solved with one factorization of K; with several cases the top-level
+    results are an envelope (see Analysis). ``load_options`` are passed to ``load_vectors``
+    (``face_side``, ``totals``: see there).
     """
     timings = dict(model.timings)
     notes: list[str] = []
     step = progress or (lambda msg: None)
     constrained, owned = support_dofs(problem, model)
-    f = load_vector(problem, model, notes, **(load_options or {}))
+    loads = load_cases(problem, model, notes, **(load_options or {}))
     check_supported(model.points, model.elements, model.dofs_per_node, constrained)
-    if not np.any(f):
-        raise InputError(f"{problem.path.name}: loads: the problem has no load (add a [[loads]] table)")
+    _check_loaded(problem, loads)
+    several = len(loads) > 1
+    if several and model.kind == "shell":
+        clash = [c for c in loads if c in SHELL_SIDES]
+        if clash:
+            raise InputError(f"{problem.path.name}: loads.case: case name {clash[0]!r} clashes with the "
+                             f"shell's von_mises_{clash[0]} field; rename the case")
 
     step(f"assembling {len(model.elements)} elements, {model.ndof} DOFs")
     t0 = time.perf_counter()
     K = stiffness(model, problem)
     timings["assemble"] = time.perf_counter() - t0
 
-    step("solving")
+    step(f"solving {len(loads)} load cases" if several else "solving")
     t0 = time.perf_counter()
-    u, solver_info = solve_static(K, f, constrained, model, problem.solver)
+    U, solver_info = solve_static(K, np.stack(list(loads.values()), axis=1), constrained, model,
+                                  problem.solver)
     timings["solve"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    cases: dict[str, dict] = {}
+    case_fields: dict[str, dict] = {}
+    for j, (name, f) in enumerate(loads.items()):
+        cases[name], case_fields[name] = _case_state(problem, model, K, np.ascontiguousarray(U[:, j]),
+                                                     f, owned)
+    first, fields = next(iter(cases.values())), next(iter(case_fields.values()))
+    elem_vm = np.max([c["element_von_mises"] for c in cases.values()], axis=0)
+    vertex_vm = np.max([c["vertex_von_mises"] for c in cases.values()], axis=0)
+    metrics = _metrics(problem, compliance=sum(c["metrics"]["compliance"] for c in cases.values()),
+                       max_displacement=max(c["metrics"]["max_displacement"] for c in cases.values()),
+                       max_von_mises=float(elem_vm.max()), volume=first["metrics"]["volume"])
+    if several:
+        fields = {"point": dict(fields["point"]), "cell": dict(fields["cell"])}
+        for kind in ("point", "cell"):
+            for key in [k for k in fields[kind] if k.startswith("von_mises")]:
+                fields[kind][key] = np.max([cf[kind][key] for cf in case_fields.values()], axis=0)
+        for name, cf in case_fields.items():
+            fields["point"][f"displacement_{name}"] = cf["point"]["displacement"]
+            fields["point"][f"von_mises_{name}"] = cf["point"]["von_mises"]
+            fields["cell"][f"von_mises_{name}"] = cf["cell"]["von_mises"]
+    timings["postprocess"] = time.perf_counter() - t0
+    return Analysis(model, first["u"], first["f"], constrained, owned, first["reactions"], solver_info,
+                    metrics, first["probes"], elem_vm, vertex_vm, fields, timings, notes, cases)
+
+
+def _metrics(problem: Problem, compliance: float, max_displacement: float, max_von_mises: float,
+             volume: float) -> dict:
+    """The metrics dict of result.json (SI) from its four measured figures."""
+    ys = problem.material.yield_strength
+    return {
+        "compliance": compliance,
+        "max_displacement": max_displacement,
+        "max_von_mises": max_von_mises,
+        "volume": volume,
+        "mass": volume * problem.material.density,
+        "safety_factor": (float(ys / max_von_mises) if ys is not None and max_von_mises > 0 else None),
+    }
+
+
+def _case_state(problem: Problem, model: Model, K: sp.csr_matrix, u: np.ndarray, f: np.ndarray,
+                owned: dict) -> tuple[dict, dict]:
+    """Post-processing of one load case: displacements ``u`` (ndof,) under loads ``f`` (ndof,).
+
+    Returns the case's entry of ``Analysis.cases`` and its VTU fields ``{"point": .., "cell": ..}``.
+    """
     r = K @ u - f
     reactions = {}
     dpn = model.dofs_per_node
@@ -391,11 +490,11 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
         vm2 = st["von_mises"]
         elem_vm = vm2.max(axis=1)
         fields["point"]["rotation"] = u.reshape(n, 6)[:, 3:]
-        fields["cell"]["von_mises_top"] = vm2[:, 0]
-        fields["cell"]["von_mises_bottom"] = vm2[:, 1]
+        for k, side in enumerate(SHELL_SIDES):
+            fields["cell"][f"von_mises_{side}"] = vm2[:, k]
         fields["cell"]["von_mises"] = elem_vm
         fields["cell"]["thickness"] = model.thickness
-        for side in ("top", "bottom"):
+        for side in SHELL_SIDES:
             w, vecs = principal_stresses(st[side])
             fields["cell"][f"principal_stress_{side}"] = w
             for k in range(3):
@@ -417,26 +516,18 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
         fields["cell"]["von_mises"] = elem_vm
         volume = float(tet_fem.tet_volumes(model.points, model.elements).sum())
     fields["point"]["von_mises"] = vertex_vm
-    max_vm = float(elem_vm.max())
-    compliance = float(f @ u)
-    ys = problem.material.yield_strength
-    metrics = {
-        "compliance": compliance,
-        "max_displacement": float(np.linalg.norm(disp, axis=1).max()),
-        "max_von_mises": max_vm,
-        "volume": volume,
-        "mass": volume * problem.material.density,
-        "safety_factor": (float(ys / max_vm) if ys is not None and max_vm > 0 else None),
-    }
+    metrics = _metrics(problem, compliance=float(f @ u),
+                       max_displacement=float(np.linalg.norm(disp, axis=1).max()),
+                       max_von_mises=float(elem_vm.max()), volume=volume)
     probes = {}
     cand = np.flatnonzero(model.domain.candidates)
     for p in problem.probes:  # nearest selectable node to the probe point (mesh units)
         node = int(cand[np.argmin(np.linalg.norm(model.domain.V[cand] - np.asarray(p.point), axis=1))])
         probes[p.name] = {"point": model.points[node].tolist(), "node": node,
                           "displacement": disp[node].tolist()}
-    timings["postprocess"] = time.perf_counter() - t0
-    return Analysis(model, u, f, constrained, owned, reactions, solver_info, metrics, probes,
-                    elem_vm, vertex_vm, fields, timings, notes)
+    case = {"u": u, "f": f, "metrics": metrics, "reactions": reactions, "probes": probes,
+            "element_von_mises": elem_vm, "vertex_von_mises": vertex_vm}
+    return case, fields
 
 
 def _to_vertices(F: np.ndarray, values: np.ndarray, weights: np.ndarray, n: int) -> np.ndarray:

@@ -61,8 +61,7 @@ def cmd_analyze(args, command: str = "analyze") -> int:
     t_start = time.perf_counter()
     problem = load_problem(args.problem)
     if problem.optimize is not None and command == "run":
-        raise InputError(f"{problem.path.name}: optimize.method: method '{problem.optimize['method']}' is "
-                         "not available in this version yet; remove [optimize] to analyse only")
+        return cmd_optimize(args, problem, con, t_start)
     con.step(f"problem {problem.path.name}: {problem.kind}, mesh {problem.mesh_path.name}")
     analysis = analyze(problem, progress=con.step)
     out = _out_dir(args, problem.name)
@@ -174,6 +173,99 @@ def cmd_run(args) -> int:
     return cmd_analyze(args, command="run")
 
 
+def cmd_optimize(args, problem, con: Console, t_start: float) -> int:
+    """``run`` with ``[optimize]``: optimize, export, verify the part, build the baseline, report."""
+    method = problem.optimize["method"]
+    if method != "thickness":
+        raise InputError(f"{problem.path.name}: optimize.method: method '{method}' is not available in this "
+                         "version yet (available: thickness); remove [optimize] to analyse only")
+    from .methods.thickness.pipeline import CHECKPOINT_NAME, InfeasibleDesign, optimize
+
+    out = _out_dir(args, problem.name)
+    out.mkdir(parents=True, exist_ok=True)
+    checkpoint = out / CHECKPOINT_NAME
+    con.step(f"problem {problem.path.name}: thickness optimization of {problem.mesh_path.name}")
+    try:
+        res = optimize(problem, progress=con.step, checkpoint=checkpoint, resume=getattr(args, "resume", False))
+    except InfeasibleDesign as e:
+        _write_thickness_outputs(args, problem, e.result, out, con, t_start, verify=False, error=str(e))
+        raise
+    _write_thickness_outputs(args, problem, res, out, con, t_start,
+                             verify=bool(problem.optimize.get("verify", True)) and not getattr(args, "no_verify", False))
+    if checkpoint.exists():
+        checkpoint.unlink()
+    return 0
+
+
+def _write_thickness_outputs(args, problem, res, out: Path, con: Console, t_start: float, verify: bool,
+                             error: str | None = None) -> dict:
+    """thickened.stl, thickness.vtu, part.ply, (verification.vtu), result.json and report.html."""
+    from .geometry.mesh_io import write_mesh
+    from .report.html import analysis_report
+    from .report.ply import write_part_ply
+    from .report.result import METRIC_KEYS, analysis_result, json_safe, write_result
+    from .report.vtu import write_analysis_vtu
+    from .verify import (baseline_entry, extruded_sheets, uniform_shell_thickness, verify_extruded,
+                         verify_uniform_shell)
+
+    final = res.final
+    write_mesh(out / "thickened.stl", res.solid_vertices, res.solid_faces)
+    write_analysis_vtu(out / "thickness.vtu", final)
+    # the printed part, coloured by the shell model's stress, with thickness per vertex
+    n = len(res.t_vertex)
+    src = np.r_[np.arange(n), np.arange(n), np.zeros(len(res.solid_vertices) - 2 * n, dtype=int)]
+    pf = final.fields["point"]
+    write_part_ply(out / "part.ply", res.solid_vertices * problem.length_to_si, res.solid_faces,
+                   {"von_mises": pf["von_mises"][src], "thickness": res.t_vertex[src]}, "von_mises")
+    outputs = {"mesh": "thickened.stl", "vtu": "thickness.vtu", "ply": "part.ply", "report": "report.html"}
+    ver = None
+    if verify:
+        con.step("verifying the thickened part (P2 solid)")
+        top, bottom = extruded_sheets(res.solid_vertices, res.extrusion, len(res.t_vertex))
+        ver = verify_extruded(problem, res.model.elements, top, bottom, shell_model=res.model, progress=con.step)
+        write_analysis_vtu(out / "verification.vtu", ver.analysis)
+        outputs["verification_vtu"] = "verification.vtu"
+    final.timings.update({f"method_{k}": v for k, v in res.timings.items()})
+    final.timings["total"] = time.perf_counter() - t_start
+    result = analysis_result("run", problem.path, final, outputs)
+    result["initial"] = json_safe({k: res.initial.metrics[k] for k in METRIC_KEYS})
+    result["final"] = json_safe({k: final.metrics[k] for k in METRIC_KEYS})
+    result["history"] = json_safe(res.history)
+    result["method"] = json_safe(dict(res.method, name="thickness"))
+    if res.notes:
+        result["notes"] = list(dict.fromkeys(result.get("notes", []) + res.notes))
+    if error:
+        result["error"] = error
+    if ver is not None:
+        vm = ver.metrics
+        result["verification"] = json_safe({"metrics": vm, "mesh": ver.mesh, "order": 2,
+                                             "shell_prediction_max_von_mises": final.metrics["max_von_mises"],
+                                             "solid_over_shell_max_von_mises":
+                                                 vm["max_von_mises"] / final.metrics["max_von_mises"]})
+        t_b = uniform_shell_thickness(vm["volume"], res.model)
+        con.step(f"baseline: uniform shell of the same volume, t = {t_b * 1e3:.4g} mm")
+        base = verify_uniform_shell(problem, t_b / problem.length_to_si, res.model, progress=con.step)
+        result["baseline"] = json_safe(baseline_entry("uniform-shell", t_b, base, ver))
+    result["timings"]["total"] = time.perf_counter() - t_start
+    con.step("rendering the report")
+    analysis_report(out / "report.html", problem, final, result, history=res.history)
+    write_result(out / "result.json", result)
+    m0, m1, me = result["initial"], result["final"], result["method"]
+    con.out(f"  thickness  {me['patches']} patches + {me['transitional_vertices']} own-thickness vertices, "
+            f"{me['iterations']} iterations ({me['status']})")
+    con.out(f"  volume     {_fmt(m0['volume'], 'm^3')} initial -> {_fmt(m1['volume'], 'm^3')} "
+            f"({100 * me['volume_saved_fraction']:.1f}% saved)")
+    con.out(f"  max von Mises {_fmt(m1['max_von_mises'], 'Pa')} (shell), limit {_fmt(me['max_stress_limit'], 'Pa')}")
+    if ver is not None:
+        con.out(f"  verified   solid max von Mises {_fmt(ver.metrics['max_von_mises'], 'Pa')}, compliance "
+                f"{_fmt(ver.metrics['compliance'], 'J')}; uniform shell of the same volume: compliance ratio "
+                f"{result['baseline']['compliance_ratio']:.3f}, max stress ratio {result['baseline']['max_stress_ratio']:.3f}")
+    con.out(f"  outputs    {out}/: thickened.stl, thickness.vtu, part.ply, report.html, result.json")
+    if args.json:
+        print(json.dumps(result, indent=2))
+    return result
+
+
 def list_examples() -> list[str]:
     return sorted(p.stem for p in EXAMPLES_DIR.glob("*.toml"))
 
@@ -188,8 +280,16 @@ def copy_example(name: str, dest: Path) -> Path:
     dest.mkdir(parents=True, exist_ok=True)
     with open(src, "rb") as fh:
         mesh = tomllib.load(fh)["geometry"]["mesh"]
-    shutil.copy2(src, dest / src.name)
-    shutil.copy2(EXAMPLES_DIR / mesh, dest / mesh)
+    mesh_path = (EXAMPLES_DIR / mesh).resolve()
+    if mesh_path.parent == EXAMPLES_DIR.resolve():
+        shutil.copy2(src, dest / src.name)
+        shutil.copy2(mesh_path, dest / mesh)
+    else:  # a shared test mesh outside the package (e.g. the Stanford bunny): point at it
+        if not mesh_path.is_file():
+            raise InputError(f"example {name!r} reads the shared mesh {mesh_path}, which is not here; "
+                             "it needs the project's ../shared/meshes folder")
+        text = src.read_text().replace(f'mesh = "{mesh}"', f'mesh = "{mesh_path.as_posix()}"')
+        (dest / src.name).write_text(text)
     return dest / src.name
 
 
@@ -234,6 +334,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     a = sub.add_parser("run", parents=[common], help="analyse (and, with [optimize], optimize) a problem")
     a.add_argument("problem", help="problem file (TOML)")
+    a.add_argument("--resume", action="store_true",
+                   help="continue an interrupted optimization from the checkpoint in the output folder")
+    a.add_argument("--no-verify", action="store_true",
+                   help="skip the solid check and the baseline after optimizing (faster; result.json has no "
+                        "\"verification\" then)")
     a.set_defaults(func=cmd_run)
     a = sub.add_parser("analyze", parents=[common], help="static analysis of a problem")
     a.add_argument("problem", help="problem file (TOML)")

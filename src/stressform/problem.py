@@ -28,6 +28,8 @@ SURFACE_EXTENSIONS = (".stl", ".obj", ".ply", ".off", ".3mf")
 VOLUME_EXTENSIONS = (".msh", ".vtu")
 DOF_NAMES = ("x", "y", "z", "rx", "ry", "rz")
 METHODS = ("thickness", "reinforce", "engrave", "truss")
+#: The load case of a load without ``case``.
+DEFAULT_CASE = "default"
 
 Vec3 = tuple[float, float, float]
 
@@ -293,13 +295,14 @@ class Support:
 @dataclass(frozen=True)
 class Load:
     """One load. ``kind`` in force | traction | pressure | gravity; ``value`` a 3-vector (N, Pa,
-    m/s^2) or a scalar (pressure, Pa)."""
+    m/s^2) or a scalar (pressure, Pa). ``case`` names the load case it belongs to: loads of one
+    case act together (DEFAULT_CASE when the file gives none)."""
 
     name: str
     selector: Selector
     kind: str
     value: Any
-    case: str = "default"
+    case: str = DEFAULT_CASE
 
 
 @dataclass(frozen=True)
@@ -337,6 +340,11 @@ class Problem:
     @property
     def thickness_si(self) -> Optional[float]:
         return None if self.thickness is None else self.thickness * self.length_to_si
+
+    @property
+    def load_cases(self) -> tuple[str, ...]:
+        """The load cases' names, in the order of their first load (empty without loads)."""
+        return tuple(dict.fromkeys(ld.case for ld in self.loads))
 
 
 def _fmt_loc(loc: tuple) -> str:
@@ -469,8 +477,10 @@ def parse_problem(data: dict, path: Path) -> Problem:
                 raise InputError(f"{file}: loads[{i}].{kind}: values must be finite")
             if kind == "gravity" and material.density <= 0:
                 raise InputError(f"{file}: loads[{i}].gravity: needs material.density > 0")
+            if ld.case is not None and not ld.case.strip():
+                raise InputError(f"{file}: loads[{i}].case: expected a non-empty case name, got {ld.case!r}")
             loads.append(Load(name, parse_selector(ld.select, f"loads[{i}].select"), kind, value,
-                              ld.case or "default"))
+                              DEFAULT_CASE if ld.case is None else ld.case))
         probes = []
         for i, p in enumerate(raw.probes):
             if not all(math.isfinite(v) for v in p.point):
@@ -478,10 +488,6 @@ def parse_problem(data: dict, path: Path) -> Problem:
             probes.append(Probe(p.name, tuple(float(v) for v in p.point)))
     except _SelErr as e:
         raise InputError(f"{file}: {e}") from None
-
-    if len({ld.case for ld in loads}) > 1:
-        raise InputError(f"{file}: loads.case: several load cases are reserved for a later version; "
-                         "remove 'case' or give all loads the same case")
 
     optimize = raw.optimize
     if optimize is not None:

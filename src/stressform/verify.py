@@ -45,6 +45,10 @@ SIZING_PERCENTILE = 95.0
 # Accept edges up to this factor over the target before splitting all triangles once more (each
 # split quadruples the mesh).
 SIZING_SLACK = 1.25
+#: Largest check mesh the automatic sizing builds (tetrahedra, before ``refine``): ~1.3M P2 DOFs,
+#: a few GB with PARDISO. Thinner walls then get longer in-plane edges than the sizing rule asks
+#: (reported as ``in_plane_edge_per_thickness`` and ``capped_by_size``).
+MAX_CHECK_TETRAHEDRA = 250_000
 # A solid boundary face is on the loaded side of a shell wall when its normal is within 60 degrees
 # of the nearest mid-surface face's normal (walls at the shell's free edges are ~90 degrees off).
 LOADED_SIDE_COS = 0.5
@@ -207,6 +211,12 @@ def verify_extruded(problem: Problem, F_mid: np.ndarray, top: np.ndarray, bottom
     ratio = np.linalg.norm(mid[E[:, 0]] - mid[E[:, 1]], axis=1) / np.minimum(wall[E[:, 0]], wall[E[:, 1]])
     sizing = int(max(0, np.ceil(np.log2(np.percentile(ratio, SIZING_PERCENTILE)
                                                 / (IN_PLANE_EDGE_PER_THICKNESS * SIZING_SLACK)))))
+    # each level splits triangles in four; a part with very thin walls on coarse triangles would ask
+    # for millions of tetrahedra: keep the check within MAX_CHECK_TETRAHEDRA (and say so)
+    capped = False
+    while sizing > 0 and 3 * layers * len(F_mid) * 4**sizing > MAX_CHECK_TETRAHEDRA:
+        sizing -= 1
+        capped = True
     level = sizing + refine
     pts, tets, L, n, source = mesh_at(level, refine)
     a = analyze_solid(problem, pts, tets, shell_model, progress, source=source)
@@ -215,7 +225,7 @@ def verify_extruded(problem: Problem, F_mid: np.ndarray, top: np.ndarray, bottom
             "elements_through_thickness": _through_thickness(pts, tets, n, L),
             "wall_thickness_min": float(wall.min() * problem.length_to_si),
             "in_plane_edge_per_thickness": float(np.percentile(ratio, SIZING_PERCENTILE) / 2**level),
-            "subdivisions": level, "refine": refine}
+            "subdivisions": level, "refine": refine, "capped_by_size": capped}
     ver = Verification(a, mesh)
     if convergence:
         pts2, tets2, L2, n2, source2 = mesh_at(level + 1, refine + 1)
@@ -291,11 +301,21 @@ def verify_uniform_shell(problem: Problem, thickness_mesh: float, shell_model=No
     shell_model = shell_model or build_model(problem)
     V, F = shell_model.domain.V, shell_model.elements
     Vs, Fs, info = extrude_shell(V, F, thickness_mesh)
-    sheets = match_extrusion(Vs, Fs, V, F, thickness_mesh)
-    if sheets is None:  # pragma: no cover - extrude_shell writes sheets that pair up by design
-        raise AssertionError("extrude_shell output does not pair with its mid-surface")
-    return verify_extruded(problem, F, sheets[0], sheets[1], shell_model, layers=layers, refine=refine,
+    top, bottom = extruded_sheets(Vs, info, len(V))
+    return verify_extruded(problem, F, top, bottom, shell_model, layers=layers, refine=refine,
                            progress=progress)
+
+
+def extruded_sheets(V_solid: np.ndarray, info, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The (top, bottom) sheets (n, 3) of an ``extrude_shell`` solid over its n-vertex mid-surface,
+    read off its known layout (no geometric matching, which fails when the wall is thicker than
+    the mid-surface's edges)."""
+    k = len(V_solid) // 2
+    if k != n:
+        # a pinched mid-surface vertex got one copy per fan: use the first copy of each
+        first = np.unique(info.vertex_source[:k], return_index=True)[1]
+        return V_solid[:k][first], V_solid[k:][first]
+    return V_solid[:k], V_solid[k:]
 
 
 def baseline_entry(kind: str, thickness_si: float | None, base: Verification, part: Verification) -> dict:

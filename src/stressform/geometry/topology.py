@@ -38,6 +38,7 @@ __all__ = [
     "connected_components_faces",
     "vertex_face_adjacency",
     "euler_characteristic",
+    "cotangent_weights",
 ]
 
 
@@ -592,3 +593,40 @@ def euler_characteristic(F: np.ndarray) -> int:
         return 0
     unique_edges, _ = edges(F)
     return int(np.unique(F).size - len(unique_edges) + len(F))
+
+
+def cotangent_weights(V: np.ndarray, F: np.ndarray, clamp: bool = True) -> sp.csr_matrix:
+    """Symmetric cotangent edge weights ``W[i, j] = (cot a_ij + cot b_ij) / 2`` (Desbrun et al.
+    1999, the weights paper 003 eq. 5 uses for its thickness smoothness).
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    F : (m, 3) int64
+    clamp : bool
+        Replace negative weights (edges opposite obtuse angles) by zero, so that row-normalised
+        weights are a convex combination (a discrete maximum principle).
+
+    Returns
+    -------
+    W : (n, n) scipy.sparse.csr_matrix of float64, zero diagonal.
+    """
+    V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
+    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+    n = len(V)
+    rows, cols, vals = [], [], []
+    for k in range(3):  # the angle at corner k is opposite the side (k+1, k+2)
+        a, b, c = F[:, k], F[:, (k + 1) % 3], F[:, (k + 2) % 3]
+        u, w = V[b] - V[a], V[c] - V[a]
+        cross = np.linalg.norm(np.cross(u, w), axis=1)
+        cot = np.einsum("ij,ij->i", u, w) / np.maximum(cross, 1e-300)
+        rows += [b, c]
+        cols += [c, b]
+        vals += [0.5 * cot, 0.5 * cot]
+    W = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(n, n)).tocsr()
+    W.sum_duplicates()
+    if clamp:
+        W.data = np.maximum(W.data, 0.0)
+        W.eliminate_zeros()
+    return W

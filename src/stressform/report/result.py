@@ -32,10 +32,31 @@ def json_safe(x):
     return x
 
 
+def _loads_total(f: np.ndarray, dofs_per_node: int) -> np.ndarray:
+    """Total applied force (3,) of a load vector (ndof,)."""
+    return f.reshape(-1, dofs_per_node)[:, :3].sum(axis=0)
+
+
+def _cases(analysis) -> dict:
+    """``{"cases": {name: {...}}}`` of an analysis with several load cases, else ``{}``."""
+    if len(analysis.cases) < 2:
+        return {}
+    dpn = analysis.model.dofs_per_node
+    return {"cases": {name: {"metrics": {k: c["metrics"][k] for k in METRIC_KEYS},
+                             "reactions": dict(c["reactions"]), "probes": c["probes"],
+                             "loads_total": _loads_total(c["f"], dpn)}
+                      for name, c in analysis.cases.items()}}
+
+
 def analysis_result(command: str, problem_path: Path, analysis, outputs: dict) -> dict:
-    """The result.json dictionary of an analysis (SI units)."""
+    """The result.json dictionary of an analysis (SI units).
+
+    With several load cases, ``metrics`` is their envelope and ``probes``, ``reactions`` and
+    ``loads_total`` are the first case's (see ``Analysis``), and ``"cases"`` gives each case's own
+    ``metrics``, ``reactions``, ``probes`` and ``loads_total``; with one case there is no ``"cases"``.
+    """
     model = analysis.model
-    loads_total = analysis.f.reshape(-1, model.dofs_per_node)[:, :3].sum(axis=0)
+    loads_total = _loads_total(analysis.f, model.dofs_per_node)
     result = {
         "stressform_version": __version__,
         "command": command,
@@ -46,6 +67,7 @@ def analysis_result(command: str, problem_path: Path, analysis, outputs: dict) -
         "probes": analysis.probes,
         "reactions": {k: v for k, v in analysis.reactions.items()},
         "loads_total": loads_total,
+        **_cases(analysis),
         "solver": analysis.solver,
         "timings": analysis.timings,
         "outputs": outputs,

@@ -29,6 +29,11 @@ def write_vtu(path: Path, points: np.ndarray, elements: np.ndarray, point_data: 
 
 
 def write_analysis_vtu(path: Path, analysis) -> None:
-    """VTU of an Analysis: displacement, von Mises, principal stresses and directions, thickness."""
+    """VTU of an Analysis: displacement, von Mises, principal stresses and directions, thickness.
+
+    With several load cases the von Mises fields are the envelope (largest over the cases), the
+    other fields the first case's, and ``displacement_<case>`` / ``von_mises_<case>`` (point) and
+    ``von_mises_<case>`` (cell) give each case (``Analysis.fields`` holds them all).
+    """
     m = analysis.model
     write_vtu(path, m.points, m.elements, analysis.fields["point"], analysis.fields["cell"])

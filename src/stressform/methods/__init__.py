@@ -1,0 +1,1 @@
+"""Implementations of the published methods stressform reproduces, one subpackage per paper."""

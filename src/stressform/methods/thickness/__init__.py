@@ -1,0 +1,1 @@
+"""Paper 003 (Zhao et al.): stress-constrained thickness optimization of shell objects."""

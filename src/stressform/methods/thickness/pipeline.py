@@ -1,0 +1,314 @@
+"""The ``thickness`` method end to end: bounds, regions, SLP, the thickened solid (paper 003).
+
+``optimize(problem)`` returns a :class:`ThicknessResult` (the design, the shell analyses before and
+after, the history and the extruded solid). The command line verifies the solid, builds the
+same-volume baseline and writes the outputs (methods sit above ``verify`` and ``report``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ...analysis import Analysis, analyze_model, build_model, load_vector, shell_model, support_dofs
+from ...errors import InputError, UnsolvableError
+from ...files import atomic_path
+from ...geometry.extrude import ExtrusionError, extrude_shell, max_thickness
+from ...geometry.topology import cotangent_weights
+from ...linalg import check_supported
+from .optimizer import SLPOptimizer, design_space
+from .options import (DEFAULT_MIN_THICKNESS_M, MAX_THICKNESS_DIAGONAL_FRACTION, START_FRACTION,
+                      ThicknessOptions, parse_options)
+from .segmentation import thickness_regions
+from .sensitivity import ShellThicknessModel
+
+CHECKPOINT_NAME = "thickness-checkpoint.npz"
+
+
+class InfeasibleDesign(UnsolvableError):
+    """The stress limit cannot be met even at the largest thickness (exit 3); ``result`` holds the
+    best design found so that it can still be written."""
+
+    def __init__(self, message: str, result: "ThicknessResult"):
+        super().__init__(message)
+        self.result = result
+
+
+@dataclass
+class ThicknessResult:
+    """Outcome of the thickness optimization (SI units unless said).
+
+    t_vertex : (n,) optimized wall thickness per mid-surface vertex (m).
+    initial, final : shell analyses of the problem's own thickness and of the optimized design.
+    solid_vertices, solid_faces : the thickened part in mesh units (top sheet, bottom sheet, walls).
+    method : the result.json "method" entry; history : one dict per SLP iteration.
+    """
+
+    t_vertex: np.ndarray
+    initial: Analysis
+    final: Analysis
+    start: dict
+    history: list
+    method: dict
+    solid_vertices: np.ndarray
+    solid_faces: np.ndarray
+    extrusion: object
+    model: object
+    labels: np.ndarray
+    vertex_patch: np.ndarray
+    timings: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+
+def _load_matrix(problem, model, notes) -> tuple[np.ndarray, list[str]]:
+    """(ndof, n_cases) load vectors, and the case names (one "default" case without cases)."""
+    if any(ld.kind == "gravity" for ld in problem.loads):
+        raise InputError(f"{problem.path.name}: loads: gravity depends on the wall thickness, which the "
+                         "thickness method does not differentiate yet; use a force or traction instead")
+    try:
+        from ...analysis import load_cases
+    except ImportError:  # pragma: no cover - older core
+        return load_vector(problem, model, notes)[:, None], ["default"]
+    cases = load_cases(problem, model, notes)
+    return np.column_stack(list(cases.values())), list(cases)
+
+
+def _region_text(points_mesh: np.ndarray, F: np.ndarray, mask: np.ndarray, units: str) -> str:
+    P = points_mesh[F[mask]].reshape(-1, 3)
+    lo, hi = P.min(axis=0), P.max(axis=0)
+    fmt = lambda v: "(" + ", ".join(f"{x:.4g}" for x in v) + ")"  # noqa: E731
+    return f"{int(mask.sum())} triangles within {fmt(lo)}-{fmt(hi)} {units}"
+
+
+def thickness_bounds(problem, model, opts: ThicknessOptions, notes: list[str]) -> tuple[float, np.ndarray]:
+    """t_min (m) and t_max (n,) (m) per vertex (paper 003 §4.2): min(0.05 diagonal, the
+    self-intersection-free thickness), the latter from the ray-cast bound and an extrusion check
+    that thins where the solid would still intersect itself."""
+    V, F = model.domain.V, model.elements
+    to_si = problem.length_to_si
+    cap = opts.max_thickness if opts.max_thickness is not None else MAX_THICKNESS_DIAGONAL_FRACTION * model.domain.diagonal
+    t_max = np.minimum(max_thickness(V, F, cap=cap), cap)
+    try:
+        _, _, info = extrude_shell(V, F, t_max, clamp=True)
+    except ExtrusionError:
+        try:   # a scan that folds back on itself (flipped slivers): relax the fold's walls
+            _, _, info = extrude_shell(V, F, t_max, clamp=True, relax_folds=True)
+        except ExtrusionError as e:
+            raise InputError(f"{problem.path.name}: geometry.mesh: the mid-surface cannot be thickened without "
+                             f"self-intersection even at its smallest allowed thickness ({e})") from None
+        notes.append(f"the mid-surface folds back on itself at {info.n_relaxed} vertices; the walls there "
+                     "are placed by harmonic interpolation (extrude_shell relax_folds)")
+    t_max = np.minimum(t_max, info.thickness)
+    t_min = opts.min_thickness * to_si if opts.min_thickness is not None else DEFAULT_MIN_THICKNESS_M
+    t_max = t_max * to_si
+    thin = t_max < t_min
+    if np.any(thin):
+        notes.append(f"{int(thin.sum())} vertices allow less than min_thickness before the walls would "
+                     f"meet; they get min_thickness ({t_min:.4g} m)")
+        t_max = np.maximum(t_max, t_min)
+    return t_min, t_max
+
+
+def _with_surface(model, V_mesh: np.ndarray, thickness_si, to_si: float):
+    """A shell model like ``model`` on the vertices ``V_mesh`` (mesh units) with element thickness
+    ``thickness_si`` (m, scalar or (m,))."""
+    dom = model.domain
+    out = shell_model(V_mesh, model.elements, np.asarray(thickness_si) / to_si, to_si,
+                      face_groups=dom.face_groups, group_names=dom.group_names)
+    out.repair_summary, out.timings = model.repair_summary, dict(model.timings)
+    return out
+
+
+def _save_checkpoint(path: Path, state: dict, fingerprint: str) -> None:
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, alpha=state["alpha"], beta=state["beta"],
+                     meta=np.array(json.dumps({k: v for k, v in state.items() if k not in ("alpha", "beta")}
+                                              | {"fingerprint": fingerprint}, default=float)))
+
+
+def _load_checkpoint(path: Path, fingerprint: str) -> dict | None:
+    if not path.is_file():
+        return None
+    with np.load(path) as data:
+        meta = json.loads(str(data["meta"]))
+        if meta.get("fingerprint") != fingerprint:
+            return None
+        meta["alpha"], meta["beta"] = data["alpha"], data["beta"]
+    return meta
+
+
+def _fingerprint(problem) -> str:
+    """Hash of what a checkpoint depends on: the mesh, the physics and the method options except
+    ``max_iterations`` (so that an interrupted run can be resumed with more iterations)."""
+    import hashlib
+
+    h = hashlib.sha256(problem.mesh_path.read_bytes())
+    opts = {k: v for k, v in (problem.optimize or {}).items() if k != "max_iterations"}
+    h.update(repr((problem.scale, problem.units, problem.thickness, problem.material, problem.supports,
+                   problem.loads, sorted(opts.items()))).encode())
+    return h.hexdigest()[:16]
+
+
+def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False) -> ThicknessResult:
+    """Minimum-volume wall thickness of a shell under a von Mises limit (paper 003).
+
+    ``checkpoint``: file written after every iteration; with ``resume`` the run continues from it
+    when it belongs to the same problem and mesh. Raises InfeasibleDesign (exit 3) when the limit
+    is not met even at the largest thickness.
+    """
+    step = progress or (lambda msg: None)
+    t_start = time.perf_counter()
+    file = problem.path.name
+    if problem.kind != "shell":
+        raise InputError(f"{file}: optimize.method: 'thickness' optimizes shell walls; set geometry.kind = \"shell\"")
+    opts = parse_options(problem.optimize, file)
+    limit = opts.max_stress
+    if limit is None:
+        if problem.material.yield_strength is None:
+            raise InputError(f"{file}: optimize.max_stress: give the stress limit (Pa) or material.yield_strength")
+        limit = problem.material.yield_strength / opts.safety_factor
+    notes: list[str] = []
+    timings: dict = {}
+
+    t0 = time.perf_counter()
+    model = build_model(problem)
+    t_min, t_max = thickness_bounds(problem, model, opts, notes)
+    E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
+    constrained, _ = support_dofs(problem, model)
+    loads, cases = _load_matrix(problem, model, notes)
+    check_supported(model.points, model.elements, 6, constrained)
+    if not np.any(loads):
+        raise InputError(f"{file}: loads: the problem has no load (add a [[loads]] table)")
+    step("initial design: the problem's own thickness")
+    initial = analyze_model(problem, model)
+    timings["setup"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    V_mesh, F = model.domain.V, model.elements
+    if opts.mode == "patches":
+        regions = thickness_regions(V_mesh, F, patches="auto" if opts.patches is None else opts.patches,
+                                    rings=opts.transition_rings, concave_angle_deg=opts.crease_angle)
+        labels, vertex_patch = regions.labels, regions.vertex_patch.copy()
+    else:
+        labels = np.zeros(len(F), dtype=np.int64)
+        vertex_patch = np.full(len(V_mesh), -2, dtype=np.int64)
+        vertex_patch[np.unique(F)] = -1
+    space = design_space(model.points, F, vertex_patch, t_min, t_max, cotangent_weights(model.points, F))
+    timings["segmentation"] = time.perf_counter() - t0
+    step(f"{space.n_patches} patches, {space.n_transitional} vertices with their own thickness; "
+         f"t_min {t_min * 1e3:.3g} mm, t_max {t_max.min() * 1e3:.3g}-{t_max.max() * 1e3:.3g} mm, "
+         f"limit {limit / 1e6:.4g} MPa")
+
+    shell = ShellThicknessModel(model.points, F, E, nu, constrained, loads, problem.solver)
+    zeta = (opts.smoothness * problem.length_to_si if opts.smoothness is not None
+            else 0.02 * float(np.mean(t_max)))
+    fingerprint = _fingerprint(problem)
+    saver = None if checkpoint is None else (lambda state: _save_checkpoint(checkpoint, state, fingerprint))
+    opt = SLPOptimizer(shell, F, space, limit, zeta, opts, progress=step, checkpoint=saver)
+
+    method = {"status": "infeasible", "iterations": 0, "mode": opts.mode, "patches": space.n_patches,
+              "transitional_vertices": space.n_transitional,
+              "variables": space.n_patches + space.n_transitional,
+              "max_stress_limit": limit, "min_thickness": t_min,
+              "max_thickness": [float(t_max.min()), float(t_max.max())], "smoothness": zeta,
+              "alternate": opts.alternate, "load_cases": cases}
+    # Paper 003 §4.2: the design at t_max must carry the load, else no thickness can.
+    top = opt.evaluate(space.alpha_max(), space.beta_max())
+    if top.max_ratio > 1 + 1e-3:
+        over = (top.state.vm.max(axis=(0, 2)) > limit)
+        where = _region_text(V_mesh, F, over, problem.units)
+        result = _finish(problem, model, initial, space, top.alpha, top.beta, labels, vertex_patch, [],
+                         method, notes, timings, t_start, step, limit)
+        raise InfeasibleDesign(
+            f"{file}: optimize.max_stress: the limit {limit / 1e6:.4g} MPa cannot be met even at the largest "
+            f"thickness (t_max): von Mises reaches {top.max_ratio * limit / 1e6:.4g} MPa "
+            f"({top.max_ratio:.3g} x the limit) over {where}; raise max_thickness or max_stress, or "
+            "spread the load", result)
+
+    resume_state = _load_checkpoint(checkpoint, fingerprint) if (resume and checkpoint is not None) else None
+    if resume_state is not None:
+        step(f"resuming from {checkpoint.name} at iteration {resume_state['iteration']}")
+    alpha0 = START_FRACTION * space.alpha_max()
+    beta0 = (np.clip(space.H @ alpha0, t_min, space.beta_max()) if space.n_patches
+             else START_FRACTION * space.beta_max())
+    if not opts.alternate:
+        beta0 = START_FRACTION * space.beta_max()
+    start_t = space.vertex_thickness(alpha0, beta0)
+    start = {"volume": float(space.vertex_volume @ start_t), "thickness_mean": float(start_t.mean())}
+    t0 = time.perf_counter()
+    res = opt.run(alpha0, beta0, resume=resume_state)
+    timings["optimize"] = time.perf_counter() - t0
+    method.update({"status": "converged" if res.converged else ("feasible" if res.feasible else "infeasible"),
+                   "iterations": res.iterations, "start": start,
+                   "factorizations": shell.factorizations, "solves": shell.solves})
+    if not res.feasible:
+        result = _finish(problem, model, initial, space, res.alpha, res.beta, labels, vertex_patch,
+                         res.history, method, notes, timings, t_start, step, limit)
+        raise InfeasibleDesign(f"{file}: optimize: no design met the stress limit within {res.iterations} "
+                               f"iterations (best {res.best_ratio:.4g} x the limit); raise max_iterations", result)
+    return _finish(problem, model, initial, space, res.alpha, res.beta, labels, vertex_patch, res.history,
+                   method, notes, timings, t_start, step, limit)
+
+
+def _finish(problem, model, initial, space, alpha, beta, labels, vertex_patch, history, method, notes,
+            timings, t_start, step, limit) -> ThicknessResult:
+    """Thicken the design into the solid and analyse it with the core shell analysis."""
+    t_v = space.vertex_thickness(alpha, beta)
+    t0 = time.perf_counter()
+    to_si = problem.length_to_si
+    try:
+        Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si)
+    except ExtrusionError:
+        # a steep thickness change can fold the offset sheets where each thickness alone would not,
+        # and a scan may fold back on itself: thin those vertices (never thicken), relax folds, and
+        # analyse what is actually printed
+        try:
+            Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si, clamp=True)
+        except ExtrusionError:
+            Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si, clamp=True,
+                                         relax_folds=True)
+        printed = np.minimum(info.thickness * to_si, t_v)
+        thinned = printed < t_v * (1 - 1e-9)
+        notes.append(f"{int(thinned.sum())} vertices were thinned (by at most "
+                     f"{100 * float(np.max(1 - printed / t_v)):.1f}%) where the variable-thickness walls "
+                     "would intersect; the final figures are those of the printed walls")
+        t_v = printed
+    final_model = _with_surface(model, model.domain.V, t_v[model.elements].mean(axis=1), problem.length_to_si)
+    step("final design: shell analysis")
+    final = analyze_model(problem, final_model)
+    final.fields["point"]["thickness"] = t_v
+    final.fields["point"]["thickness_max"] = space.t_max
+    final.fields["cell"]["patch"] = labels.astype(float)
+    final.fields["point"]["vertex_patch"] = vertex_patch.astype(float)
+    final.fields["cell"]["stress_ratio"] = final.element_von_mises / limit
+    timings["extrude"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_start
+    method = dict(method)
+    m0, m1 = initial.metrics, final.metrics
+    method.update({"volume_initial": m0["volume"], "volume_final": m1["volume"],
+                   "volume_saved_fraction": 1.0 - m1["volume"] / m0["volume"],
+                   "max_stress_ratio": m1["max_von_mises"] / limit,
+                   "thickness_range": [float(t_v.min()), float(t_v.max())],
+                   "thickness_gradient_norm": thickness_gradient_norm(model.points, model.elements, t_v)})
+    return ThicknessResult(t_v, initial, final, method.get("start", {}), history, method, Vs, Fs, info,
+                           final_model, labels, vertex_patch, timings, notes + list(final.notes))
+
+
+def thickness_gradient_norm(points: np.ndarray, F: np.ndarray, t_vertex: np.ndarray) -> float:
+    """Area-weighted RMS of the surface gradient of the vertex thickness (m/m): the roughness
+    measure used to compare the alternating scheme with the joint one."""
+    P = points[F]
+    e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
+    nrm = np.cross(e1, e2)
+    area2 = np.linalg.norm(nrm, axis=1)
+    # gradient of the linear interpolant: (t1 - t0) (e2 x n) / |n|^2 + (t2 - t0) (n x e1) / |n|^2
+    tv = t_vertex[F]
+    g = ((tv[:, 1] - tv[:, 0])[:, None] * np.cross(e2, nrm) + (tv[:, 2] - tv[:, 0])[:, None] * np.cross(nrm, e1))
+    g /= np.maximum(area2**2, 1e-300)[:, None]
+    area = 0.5 * area2
+    return float(np.sqrt(np.sum(area * np.einsum("ij,ij->i", g, g)) / np.sum(area)))

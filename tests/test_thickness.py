@@ -1,0 +1,191 @@
+"""Method `thickness` (paper 003): exact sensitivities, SLP on cases with analytic optima, the
+command line's failure modes and resume."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from stressform.cli import main
+from stressform.geometry.primitives import rectangle_mesh
+from stressform.geometry.topology import cotangent_weights
+from stressform.methods.thickness.optimizer import SLPOptimizer, design_space
+from stressform.methods.thickness.options import ThicknessOptions
+from stressform.methods.thickness.sensitivity import ShellThicknessModel, element_thickness_map
+
+from conftest import write_obj
+
+E_ABS, NU = 2e9, 0.3
+
+
+def cantilever(nx=20, ny=4, L=0.1, b=0.02, curved=False, cases=1):
+    """A plate clamped at x = 0 with a tip load (case 2: an in-plane + twisting load)."""
+    V, F = rectangle_mesh(L, b, nx, ny)
+    V = np.c_[V, np.zeros(len(V))] if V.shape[1] == 2 else np.asarray(V, float)
+    if curved:
+        V[:, 2] = 0.02 * np.sin(3 * V[:, 0] / L) + 0.01 * V[:, 1] / b
+    n = len(V)
+    cons = np.zeros(6 * n, bool)
+    cons[(np.flatnonzero(V[:, 0] < 1e-12)[:, None] * 6 + np.arange(6)).ravel()] = True
+    tip = np.flatnonzero(V[:, 0] > L - 1e-12)
+    f = np.zeros((6 * n, cases))
+    f[tip * 6 + 2, 0] = -10.0 / len(tip)
+    if cases > 1:
+        f[tip * 6 + 1, 1] = 20.0 / len(tip)
+        f[tip * 6 + 2, 1] = 5.0 * np.sign(V[tip, 1] - b / 2) / len(tip)
+    return V, F, cons, f
+
+
+@pytest.mark.parametrize("variables", ["vertex", "patch"])
+def test_stress_sensitivities_match_central_differences(variables):
+    # Reference: fourth-order central differences of the full solve (h = 1e-3 relative: the solves are
+    # accurate to a relative residual ~3e-10, so smaller steps measure round-off); both the
+    # direct and the adjoint method, both load cases, a curved shell (membrane + bending).
+    V, F, cons, f = cantilever(10, 4, curved=True, cases=2)
+    n = len(V)
+    model = ShellThicknessModel(V, F, E_ABS, NU, cons, f, refinement_steps=2)
+    rng = np.random.default_rng(1)
+    if variables == "vertex":
+        P = sp.identity(n, format="csr")
+    else:  # three patches along x plus a transitional strip of own vertices
+        band = np.minimum((V[:, 0] / 0.1 * 3).astype(int), 2)
+        own = np.abs(V[:, 0] - 0.05) < 0.006
+        cols = np.where(own, 3 + np.cumsum(own) - 1, band)
+        P = sp.csr_matrix((np.ones(n), (np.arange(n), cols)), shape=(n, 3 + int(own.sum())))
+    A = element_thickness_map(F, P)
+    z0 = 1e-3 * (1 + 0.5 * rng.random(P.shape[1]))
+    state = model.solve(A @ z0)
+    pts = rng.choice(2 * len(F), 9, replace=False)
+    W = sp.csr_matrix((np.ones(9), (np.arange(9), pts)), shape=(9, 2 * len(F)))
+    cols = rng.choice(P.shape[1], min(6, P.shape[1]), replace=False)
+    for case in range(2):
+        Jd, _ = model.measure_jacobian(state, A, case, W, "direct")
+        Ja, _ = model.measure_jacobian(state, A, case, W, "adjoint")
+        np.testing.assert_allclose(Ja, Jd, rtol=0, atol=1e-9 * np.abs(Jd).max())
+        for j in cols:
+            h = 1e-3 * z0[j]
+
+            def vm_at(dz, j=j):
+                z = z0.copy()
+                z[j] += dz
+                return model.solve(A @ z).vm[case].ravel()[pts]
+
+            # fourth-order central difference: truncation O(h^4), round-off ~3e-10 / 1e-3
+            fd = (8 * (vm_at(h) - vm_at(-h)) - (vm_at(2 * h) - vm_at(-2 * h))) / (12 * h)
+            scale = np.abs(Jd[:, j]).max()
+            assert np.abs(fd - Jd[:, j]).max() <= 1e-5 * scale, (case, j)
+
+
+def _optimize(V, F, cons, f, vertex_patch, limit=30e6, **options):
+    model = ShellThicknessModel(V, F, E_ABS, 0.0, cons, f)
+    space = design_space(V, F, vertex_patch, 0.4e-3, np.full(len(V), 5e-3), cotangent_weights(V, F))
+    opt = SLPOptimizer(model, F, space, limit, 1e-4, ThicknessOptions(**options))
+    res = opt.run(0.8 * space.alpha_max(), 0.8 * space.beta_max())
+    return res, space
+
+
+def test_uniform_thickness_meets_beam_formula():
+    # One patch: the least uniform wall of a tip-loaded cantilever plate, sigma = 6 P L / (b t^2)
+    # at the root (the root elements' centroids sit h/3 inboard: 0.5 % below at nx = 40).
+    V, F, cons, f = cantilever(40, 8)
+    res, _ = _optimize(V, F, cons, f, np.zeros(len(V), int))
+    assert res.converged and res.feasible
+    t_beam = np.sqrt(6 * 10.0 * 0.1 / (0.02 * 30e6))
+    assert res.alpha[0] == pytest.approx(t_beam, rel=0.01)
+    assert res.state.max_von_mises == pytest.approx(30e6, rel=1e-3)
+
+
+def test_vertex_thickness_is_fully_stressed_beam():
+    # Every vertex its own thickness (exact rows, direct sensitivities): the optimum is the fully
+    # stressed beam t(x) ~ sqrt(L - x), whose volume is 2/3 of the uniform beam's (analytic).
+    V, F, cons, f = cantilever(20, 4)
+    res, space = _optimize(V, F, cons, f, -np.ones(len(V), int), exact_constraints=10**6)
+    assert res.feasible and res.state.max_von_mises <= 30e6 * 1.001
+    uniform = 0.1 * 0.02 * np.sqrt(6 * 10.0 * 0.1 / (0.02 * 30e6))
+    assert (space.vertex_volume @ res.t_vertex) / uniform == pytest.approx(2 / 3, rel=0.04)
+    root, mid = np.abs(V[:, 0]) < 1e-9, np.abs(V[:, 0] - 0.05) < 1e-9
+    assert res.t_vertex[mid].mean() / res.t_vertex[root].mean() == pytest.approx(np.sqrt(0.5), rel=0.06)
+
+
+def test_vertex_mode_aggregated_mma_is_feasible():
+    # Many variables: aggregated adjoint measures and MMA; the result must be feasible and lighter
+    # than the uniform optimum (it cannot beat the fully stressed 2/3 by more than discretization).
+    V, F, cons, f = cantilever(20, 4)
+    res, space = _optimize(V, F, cons, f, -np.ones(len(V), int), direct_limit=10, aggregate_clusters=16,
+                           max_iterations=40)
+    assert res.feasible and res.state.max_von_mises <= 30e6 * 1.001
+    uniform = 0.1 * 0.02 * np.sqrt(6 * 10.0 * 0.1 / (0.02 * 30e6))
+    ratio = (space.vertex_volume @ res.t_vertex) / uniform
+    assert 0.6 < ratio < 0.9
+
+
+def _plate_problem(tmp_path, max_stress, extra=""):
+    V, F = rectangle_mesh(100.0, 20.0, 20, 4)
+    V = np.c_[V, np.zeros(len(V))] if V.shape[1] == 2 else V
+    write_obj(tmp_path / "plate.obj", V, F)
+    (tmp_path / "plate.toml").write_text(f"""
+[geometry]
+mesh = "plate.obj"
+kind = "shell"
+units = "mm"
+thickness = 2.0
+[material]
+preset = "ABS"
+[[supports]]
+name = "root"
+select = {{ extreme = {{ axis = "x", side = "min", tol = 0.01 }} }}
+fix = "all"
+[[loads]]
+name = "tip"
+select = {{ extreme = {{ axis = "x", side = "max", tol = 0.01 }} }}
+force = [0, 0, -5.0]
+[optimize]
+method = "thickness"
+max_stress = {max_stress}
+{extra}
+""")
+    return tmp_path / "plate.toml"
+
+
+def test_impossible_limit_exits_3_and_writes_best_design(tmp_path, capsys):
+    path = _plate_problem(tmp_path, 1e3, "verify = false")
+    rc = main(["run", str(path), "-o", str(tmp_path / "out"), "--quiet"])
+    assert rc == 3
+    err = capsys.readouterr().err
+    assert "cannot be met even at the largest thickness" in err and "triangles within" in err
+    result = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert result["method"]["status"] == "infeasible" and "error" in result
+    assert (tmp_path / "out" / "thickened.stl").is_file()
+
+
+@pytest.mark.parametrize("extra, key", [("patches = 0", "optimize.patches"), ("mode = \"voxel\"", "optimize.mode"),
+                                        ("speed = 3", "optimize.speed"), ("tolerance = 2.0", "optimize.tolerance")])
+def test_bad_options_exit_2(tmp_path, capsys, extra, key):
+    path = _plate_problem(tmp_path, 30e6, extra)
+    assert main(["run", str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: plate.toml: " + key) and "\n" not in err
+
+
+def test_interrupted_run_resumes_from_its_checkpoint(tmp_path):
+    from stressform.methods.thickness.pipeline import optimize
+    from stressform.problem import load_problem
+
+    path = _plate_problem(tmp_path, 20e6, "patches = 1\nmax_iterations = 2")
+    ck = tmp_path / "ck.npz"
+    first = optimize(load_problem(path), checkpoint=ck)
+    slp = lambda res: [h["iteration"] for h in res.history if h["phase"] != "restore"]  # noqa: E731
+    assert ck.is_file() and slp(first) == [1, 2]
+    path.write_text(path.read_text().replace("max_iterations = 2", "max_iterations = 30"))
+    resumed = optimize(load_problem(path), checkpoint=ck, resume=True)
+    assert slp(resumed)[:3] == [1, 2, 3] and resumed.history[:2] == first.history[:2]
+    fresh = optimize(load_problem(path))
+    assert resumed.method["max_stress_ratio"] <= 1.001
+    assert resumed.final.metrics["volume"] == pytest.approx(fresh.final.metrics["volume"], rel=2e-3)
+    # another problem (a different load) does not take the checkpoint
+    path.write_text(path.read_text().replace("force = [0, 0, -5.0]", "force = [0, 0, -4.0]"))
+    other = optimize(load_problem(path), checkpoint=ck, resume=True)
+    assert slp(other)[0] == 1 and other.history[0] != first.history[0]
