@@ -77,7 +77,8 @@ def prepare(case: str, folder: Path) -> tuple[Path, bool]:
         V, F, _ = repair_mesh(mesh.vertices, mesh.faces, kind="shell", split_non_manifold=False, fill=False)
         F2, (V2,) = subdivide_sheets(F, [V])
         _write_obj(folder / "bunny278k.obj", np.asarray(V2), F2)
-        extra = 'mode = "vertex"' if case.endswith("vertex") else ""
+        # vertex mode: 30 iterations (about 20 s each at 835k DOFs: factorization + 64 adjoint solves)
+        extra = 'mode = "vertex"\nmax_iterations = 30' if case.endswith("vertex") else ""
         return _problem_copy("bunny-ear", folder, folder / "bunny278k.obj", extra), False
     raise SystemExit(f"unknown case {case!r}; cases: {', '.join(CASES)}")
 

@@ -45,4 +45,8 @@ def test_demo_runs(tmp_path, capsys):
     assert rc == 0
     out = capsys.readouterr()
     assert "demo outputs are in" in out.out
-    assert (tmp_path / "demo" / "result.json").is_file() and (tmp_path / "demo" / "analysis.vtu").is_file()
+    roof, bracelet = tmp_path / "demo" / "scordelis-lo", tmp_path / "demo" / "bracelet"
+    assert (roof / "result.json").is_file() and (roof / "analysis.vtu").is_file()
+    result = json.loads((bracelet / "result.json").read_text())
+    assert (bracelet / "thickened.stl").is_file() and "verification" in result and "baseline" in result
+    assert result["method"]["max_stress_ratio"] <= 1.001

@@ -189,3 +189,27 @@ def test_interrupted_run_resumes_from_its_checkpoint(tmp_path):
     path.write_text(path.read_text().replace("force = [0, 0, -5.0]", "force = [0, 0, -4.0]"))
     other = optimize(load_problem(path), checkpoint=ck, resume=True)
     assert slp(other)[0] == 1 and other.history[0] != first.history[0]
+
+
+def test_run_verifies_the_part_and_writes_outputs(tmp_path):
+    # End to end on a small cantilever plate: optimize, thicken, verify as a P2 solid, baseline.
+    path = _plate_problem(tmp_path, 20e6, "patches = 1\nmin_thickness = 1.0")
+    out = tmp_path / "out"
+    assert main(["run", str(path), "-o", str(out), "--quiet"]) == 0
+    result = json.loads((out / "result.json").read_text())
+    for name in ("thickened.stl", "thickness.vtu", "part.ply", "report.html", "verification.vtu"):
+        assert (out / name).is_file(), name
+    assert not (out / "thickness-checkpoint.npz").exists()      # removed after a finished run
+    m = result["method"]
+    assert m["status"] == "converged" and m["max_stress_ratio"] == pytest.approx(1.0, abs=1e-3)
+    assert result["final"]["max_von_mises"] <= 20e6 * 1.001
+    # Reference: beam theory for the root bending stress 6 P L / (b t^2) = 20 MPa -> t = 1.22 mm;
+    # the shell model's centroid stress sits h/3 inboard, so the optimum is ~1-2% thinner.
+    t = m["thickness_range"][0]
+    assert t == pytest.approx(np.sqrt(6 * 5.0 * 0.1 / (0.02 * 20e6)), rel=0.03)
+    # the solid check agrees with the shell within the clamp's local effects (10%) in compliance
+    ver, base = result["verification"], result["baseline"]
+    assert ver["metrics"]["compliance"] == pytest.approx(result["final"]["compliance"], rel=0.10)
+    assert base["kind"] == "uniform-shell" and base["compliance_ratio"] == pytest.approx(1.0, rel=0.02)
+    slp = [h["iteration"] for h in result["history"] if h["phase"] != "restore"]
+    assert slp == list(range(1, m["iterations"] + 1))

@@ -308,19 +308,27 @@ def cmd_examples(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    out = Path(args.out) if args.out else Path("out") / "demo"
-    problem = copy_example(DEMO_EXAMPLE, out / "problem")
-    args.problem = str(problem)
-    args.out = str(out)
+    """The embedded examples: the Scordelis-Lo roof (analysis) and, per method, one small case."""
+    base = Path(args.out) if args.out else Path("out") / "demo"
     con = Console(args.quiet)
-    con.out(f"stressform demo: the Scordelis-Lo roof (MacNeal & Harder 1985 shell benchmark)")
+    out = base / "scordelis-lo"
+    problem = copy_example(DEMO_EXAMPLE, out / "problem")
+    args.problem, args.out = str(problem), str(out)
+    con.out("stressform demo 1/2: the Scordelis-Lo roof (MacNeal & Harder 1985 shell benchmark)")
     rc = cmd_analyze(args, command="run")
     with open(out / "result.json") as fh:
         result = json.load(fh)
     w = result["probes"]["free-edge-mid"]["displacement"][2]
     con.out(f"  free-edge midpoint deflection {abs(w):.4f} (reference 0.3024, ratio {abs(w) / 0.3024:.3f})")
-    print(f"demo outputs are in {out.resolve()}/: report.html (open it in a browser), analysis.vtu "
-          "(ParaView), result.json, part.ply")
+    if rc:
+        return rc
+    out = base / "bracelet"
+    problem = copy_example("bracelet", out / "problem")
+    args.problem, args.out = str(problem), str(out)
+    con.out("stressform demo 2/2: method thickness on the bracelet of paper 003 (ABS, 31.5 MPa)")
+    rc = cmd_analyze(args, command="run")
+    print(f"demo outputs are in {base.resolve()}/: scordelis-lo/ and bracelet/, each with report.html (open it "
+          "in a browser), result.json, VTU files (ParaView) and PLY/STL meshes")
     return rc
 
 

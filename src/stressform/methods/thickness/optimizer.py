@@ -191,6 +191,7 @@ class SLPOptimizer:
         self.best: Iterate | None = None
         self.least_violating: Iterate | None = None
         self.move_floor = MOVE_FLOOR
+        self.margin = 0.0           # MMA tightening (see _run_phase)
         self.iteration = 0
         self.t_ref = float(np.median(np.r_[space.alpha_max(), space.beta_max()]))
 
@@ -380,7 +381,10 @@ class SLPOptimizer:
                 l0 = self.space.smooth_rows @ (M @ z + c)     # the rows' values at the current design
             if use_mma:
                 t1 = time.perf_counter()
-                z_new, elastic = mma.step(z, cost, r_rows, J, move)
+                # tightening: the aggregated measures miss where the maximum moves to, so an MMA phase
+                # aims below the limit by a margin that grows while its iterates overshoot and
+                # decays once they do not (the aggregation is then exact at convergence)
+                z_new, elastic = mma.step(z, cost, r_rows * (1.0 + self.margin), J * (1.0 + self.margin), move)
                 step = LinearStepInfo(elastic, 0.0, time.perf_counter() - t1)
                 method += "+mma"
             else:
@@ -409,6 +413,10 @@ class SLPOptimizer:
                 mu_vec = 0.5 * mu_vec
             mu_vec = np.clip(mu_vec, MOVE_FLOOR_MIN, MOVE_START)
             prev_d = d
+            if use_mma:
+                over = cur.max_ratio - 1.0
+                self.margin = (min(0.2, self.margin + 0.5 * over) if over > FEASIBILITY_TOL
+                               else 0.5 * self.margin)
             change = abs(prev.volume - cur.volume) / max(cur.volume, 1e-300)
             entry = {"iteration": self.iteration, "cycle": cycle, "phase": phase, "volume": cur.volume,
                      "max_von_mises": cur.max_ratio * self.limit, "max_stress_ratio": cur.max_ratio,

@@ -27,6 +27,8 @@ from .segmentation import thickness_regions
 from .sensitivity import ShellThicknessModel
 
 CHECKPOINT_NAME = "thickness-checkpoint.npz"
+#: Patch vertices whose t_max is below this fraction of their patch's median become transitional.
+THIN_SPOT_FRACTION = 0.5
 
 
 class InfeasibleDesign(UnsolvableError):
@@ -92,14 +94,12 @@ def thickness_bounds(problem, model, opts: ThicknessOptions, notes: list[str]) -
     to_si = problem.length_to_si
     cap = opts.max_thickness if opts.max_thickness is not None else MAX_THICKNESS_DIAGONAL_FRACTION * model.domain.diagonal
     t_max = np.minimum(max_thickness(V, F, cap=cap), cap)
-    try:
-        _, _, info = extrude_shell(V, F, t_max, clamp=True)
-    except ExtrusionError:
-        try:   # a scan that folds back on itself (flipped slivers): relax the fold's walls
-            _, _, info = extrude_shell(V, F, t_max, clamp=True, relax_folds=True)
-        except ExtrusionError as e:
-            raise InputError(f"{problem.path.name}: geometry.mesh: the mid-surface cannot be thickened without "
-                             f"self-intersection even at its smallest allowed thickness ({e})") from None
+    try:   # relax_folds: a scan that folds back on itself (flipped slivers) gets relaxed walls there
+        _, _, info = extrude_shell(V, F, t_max, clamp=True, relax_folds=True)
+    except ExtrusionError as e:
+        raise InputError(f"{problem.path.name}: geometry.mesh: the mid-surface cannot be thickened without "
+                         f"self-intersection even at its smallest allowed thickness ({e})") from None
+    if info.n_relaxed:
         notes.append(f"the mid-surface folds back on itself at {info.n_relaxed} vertices; the walls there "
                      "are placed by harmonic interpolation (extrude_shell relax_folds)")
     t_max = np.minimum(t_max, info.thickness)
@@ -194,6 +194,19 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         regions = thickness_regions(V_mesh, F, patches="auto" if opts.patches is None else opts.patches,
                                     rings=opts.transition_rings, concave_angle_deg=opts.crease_angle)
         labels, vertex_patch = regions.labels, regions.vertex_patch.copy()
+        # a patch's thickness is capped by its thinnest vertex (§4.2): a few vertices that allow
+        # much less than the rest of their patch (a sharp or noisy spot) get their own thickness
+        # instead of capping the whole patch
+        inpatch = np.flatnonzero(vertex_patch >= 0)
+        if len(inpatch):
+            med = np.zeros(int(vertex_patch.max()) + 1)
+            for p in range(len(med)):                      # a loop over patches (<= a few tens)
+                med[p] = np.median(t_max[inpatch[vertex_patch[inpatch] == p]])
+            spot = inpatch[t_max[inpatch] < THIN_SPOT_FRACTION * med[vertex_patch[inpatch]]]
+            if len(spot):
+                vertex_patch[spot] = -1
+                notes.append(f"{len(spot)} vertices allowing less than {THIN_SPOT_FRACTION:g} x their patch's "
+                             "median maximum thickness got their own thickness")
     else:
         labels = np.zeros(len(F), dtype=np.int64)
         vertex_patch = np.full(len(V_mesh), -2, dtype=np.int64)
@@ -267,11 +280,7 @@ def _finish(problem, model, initial, space, alpha, beta, labels, vertex_patch, h
         # a steep thickness change can fold the offset sheets where each thickness alone would not,
         # and a scan may fold back on itself: thin those vertices (never thicken), relax folds, and
         # analyse what is actually printed
-        try:
-            Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si, clamp=True)
-        except ExtrusionError:
-            Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si, clamp=True,
-                                         relax_folds=True)
+        Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si, clamp=True, relax_folds=True)
         printed = np.minimum(info.thickness * to_si, t_v)
         thinned = printed < t_v * (1 - 1e-9)
         notes.append(f"{int(thinned.sum())} vertices were thinned (by at most "
