@@ -331,8 +331,8 @@ def demo_report(tmp_path_factory):
     """The report that `stressform demo` writes (the issue's acceptance: a demo run's report)."""
     from stressform.cli import main
 
-    out = tmp_path_factory.mktemp("demo")
-    assert main(["demo", "-o", str(out), "--quiet"]) == 0
+    out = tmp_path_factory.mktemp("demo") / "bracelet"   # the method's report (thickness, history)
+    assert main(["demo", "-o", str(out.parent), "--quiet"]) == 0
     result = json.loads((out / "result.json").read_text())
     assert result["outputs"]["report"] == "report.html"
     return out / "report.html", None, result

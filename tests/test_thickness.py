@@ -213,3 +213,28 @@ def test_run_verifies_the_part_and_writes_outputs(tmp_path):
     assert base["kind"] == "uniform-shell" and base["compliance_ratio"] == pytest.approx(1.0, rel=0.02)
     slp = [h["iteration"] for h in result["history"] if h["phase"] != "restore"]
     assert slp == list(range(1, m["iterations"] + 1))
+
+
+def test_alternating_scheme_on_the_table(tmp_path):
+    # Paper 003 §4.3 / Fig. 10: the alternating scheme converges and gives a smoother thickness than
+    # optimizing patches and vertices in one LP. Measured here on the shipped table (5 patches,
+    # min 0.8 mm): both converge to the same volume (48.5 % saved); the alternating field's gradient
+    # norm is 1 % lower (0.0345 vs 0.0349). With HiGHS and exact sensitivities the joint LP is not
+    # unstable (the paper's GLPK was), so the margin is small; with a 0.4 mm minimum the joint
+    # design is lighter and smoother (bench/results/thickness.md, issue note).
+    from stressform.cli import EXAMPLES_DIR
+    from stressform.methods.thickness.pipeline import optimize
+    from stressform.problem import load_problem
+
+    src = (EXAMPLES_DIR / "table.toml").read_text().replace('mesh = "table.obj"',
+                                                           f'mesh = "{(EXAMPLES_DIR / "table.obj").as_posix()}"')
+    runs = {}
+    for alternate in (True, False):
+        path = tmp_path / f"table-{alternate}.toml"
+        path.write_text(src.replace("patches = 5", f"patches = 5\nalternate = {str(alternate).lower()}"))
+        runs[alternate] = optimize(load_problem(path)).method
+    alt, joint = runs[True], runs[False]
+    assert alt["status"] == "converged" and alt["iterations"] <= 20
+    assert alt["max_stress_ratio"] <= 1.001 and joint["max_stress_ratio"] <= 1.001
+    assert alt["volume_saved_fraction"] == pytest.approx(joint["volume_saved_fraction"], abs=0.01)
+    assert alt["thickness_gradient_norm"] < joint["thickness_gradient_norm"]
