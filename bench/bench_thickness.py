@@ -103,6 +103,11 @@ def run_case(case: str) -> dict:
                "optimize_s": res.timings.get("optimize", float("nan")), "total_s": total,
                "saved": res.method["volume_saved_fraction"], "max_stress_ratio": res.method["max_stress_ratio"],
                "gradient_norm": res.method["thickness_gradient_norm"], "solves": res.method["solves"]}
+        if case == "bunny-69k":   # the shipped example's [check] table (tests/test_examples.py skips it)
+            checks = problem.check or {}
+            bad = [f"{k}={res.method[k.split('.', 1)[1]]:.4g} (expected {v['expected']})" for k, v in checks.items()
+                   if abs(res.method[k.split(".", 1)[1]] - v["expected"]) > v.get("rel_tol", 1e-6) * abs(v["expected"])]
+            out["check"] = "ok" if not bad else "FAILED " + ", ".join(bad)
         if verify:
             from stressform.verify import extruded_sheets, verify_extruded
 
@@ -142,6 +147,7 @@ def main(argv: list[str]) -> None:
                      f"{r['status']} | {f(r['per_iteration_s'])} | {f(r['optimize_s'])} | {f(r['total_s'])} | "
                      f"{f(r.get('verify_s'))} | {100 * r['saved']:.1f}% | {r['max_stress_ratio']:.4f} | "
                      f"{f(r.get('solid_max_vm_over_shell'))} | {f(r['gradient_norm'])} | {f(r['peak_rss_gb'])} |")
+    lines += [f"\n[check] of {r['case']}: {r['check']}" for r in rows if "check" in r]
     table = "\n".join(lines)
     print(table)
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
