@@ -295,7 +295,6 @@ def copy_example(name: str, dest: Path) -> Path:
 
 def cmd_examples(args) -> int:
     if not args.name:
-        from .problem import tomllib
         for name in list_examples():
             with open(EXAMPLES_DIR / f"{name}.toml", "rb") as fh:
                 first = fh.readline().decode().lstrip("# ").strip()
