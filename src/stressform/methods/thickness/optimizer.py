@@ -16,14 +16,16 @@ Phases (the alternating scheme, eqs. 12-13):
 
 Each iteration solves K(t) u = f once (one factorization for all load cases), linearizes the
 stress limits with exact sensitivities (:mod:`.sensitivity`), keeps the constraints that can become
-active, and solves one LP (:mod:`.slp`). Move limits start at half of each variable's maximum and
-shrink to a tenth (§4.3); if a step overshoots the limit after a feasible iterate, the floor halves
-(down to 1 %) -- an addition to the paper that stops SLP's zig-zag near the optimum.
+active, and solves one LP (:mod:`.slp`). Move limits follow the paper's schedule (half of each
+variable's maximum, shrinking to a tenth, §4.3) and then adapt per variable -- halved when its step
+reverses, grown when it runs into its limit twice -- an addition that stops SLP's zig-zag near the
+optimum.
 
 Stress measures. With few variables (the patch phase) every stress point that can become active
 within the move limits is a row (direct sensitivities, one solve per variable). With many variables
 the ``exact_constraints`` most stressed points of each load case are rows, and the rest are
-grouped by stress level into ``aggregate_clusters`` p-norm measures with adaptive normalisation
+grouped by spatial region (k-means on triangle centroids, ``aggregate_clusters`` of them) into
+p-norm measures with adaptive normalisation
 (each measure equals its cluster's maximum at the current design, so the aggregation is exact
 where it binds) -- adjoint sensitivities, one solve per measure.
 """
@@ -38,6 +40,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .sensitivity import ShellState, ShellThicknessModel, element_thickness_map
+from ...geometry.topology import face_areas
 from .mma import MMA
 from .slp import linear_step
 
@@ -124,7 +127,6 @@ def design_space(V: np.ndarray, F: np.ndarray, vertex_patch: np.ndarray, t_min: 
     else:
         H = np.zeros((len(trans), n_s))
     A = sp.csr_matrix((np.ones(3 * len(F)), (F.ravel(), np.repeat(np.arange(len(F)), 3))), shape=(n, len(F)))
-    from ...geometry.topology import face_areas
     vertex_volume = A @ (face_areas(V, F) / 3.0)
     return DesignSpace(vertex_patch, trans, P_S, P_T, H, float(t_min), np.asarray(t_max, float),
                        vertex_volume, smooth_rows)
@@ -190,7 +192,6 @@ class SLPOptimizer:
         self.history: list[dict] = []
         self.best: Iterate | None = None
         self.least_violating: Iterate | None = None
-        self.move_floor = MOVE_FLOOR
         self.margin = 0.0           # MMA tightening (see _run_phase)
         self.iteration = 0
         self.t_ref = float(np.median(np.r_[space.alpha_max(), space.beta_max()]))
@@ -290,7 +291,6 @@ class SLPOptimizer:
         if resume:
             self.history = list(resume["history"])
             self.iteration = int(resume["iteration"])
-            self.move_floor = float(resume["move_floor"])
             cycle, phase_index = int(resume["cycle"]), int(resume["phase_index"])
             alpha, beta = np.asarray(resume["alpha"], float), np.asarray(resume["beta"], float)
         cur = self.evaluate(alpha, beta)
@@ -353,7 +353,7 @@ class SLPOptimizer:
             A = (self.Avf @ M).tocsr()
             st = cur.state
             rows_J, rows_r, method = [], [], "direct"
-            scheduled = max(self.move_floor, MOVE_START * MOVE_SHRINK**self.iteration)
+            scheduled = max(MOVE_FLOOR, MOVE_START * MOVE_SHRINK**self.iteration)
             if mu_vec is None or len(mu_vec) != len(z):
                 mu_vec = np.full(len(z), scheduled)
             mu = float(np.median(mu_vec))
@@ -431,7 +431,7 @@ class SLPOptimizer:
                           f"({method}), {entry['seconds']:.2f} s")
             if self.checkpoint is not None:
                 self.checkpoint({"alpha": cur.alpha, "beta": cur.beta, "iteration": self.iteration,
-                                 "move_floor": self.move_floor, "cycle": cycle, "phase_index": phase_index,
+                                 "cycle": cycle, "phase_index": phase_index,
                                  "history": self.history})
             # a phase ends once its volume settles with the limit met (after two iterations in the
             # first cycle, where the move limits are still large; after one later)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...analysis import Analysis, analyze_model, build_model, load_vector, shell_model, support_dofs
+from ...analysis import Analysis, analyze_model, build_model, load_cases, shell_model, support_dofs
 from ...errors import InputError, UnsolvableError
 from ...files import atomic_path
 from ...geometry.extrude import ExtrusionError, extrude_shell, max_thickness
@@ -71,10 +71,6 @@ def _load_matrix(problem, model, notes) -> tuple[np.ndarray, list[str]]:
     if any(ld.kind == "gravity" for ld in problem.loads):
         raise InputError(f"{problem.path.name}: loads: gravity depends on the wall thickness, which the "
                          "thickness method does not differentiate yet; use a force or traction instead")
-    try:
-        from ...analysis import load_cases
-    except ImportError:  # pragma: no cover - older core
-        return load_vector(problem, model, notes)[:, None], ["default"]
     cases = load_cases(problem, model, notes)
     return np.column_stack(list(cases.values())), list(cases)
 
