@@ -15,8 +15,10 @@ from .intersect import ray_hits
 from .topology import face_normals
 
 # fTetWild envelope (allowed distance of the tet boundary from the input), as a fraction of the
-# target edge length: a tenth keeps the surface within 10% of a wall that is one element thick.
-ENVELOPE_FRACTION_OF_EDGE = 0.1
+# target edge length. A tenth let fTetWild (multithreaded, not deterministic) cut 1.6% of a
+# 10 x 1 x 1 bar's volume in some runs and soften its bending by 4-13%; 3% kept the volume exact
+# and the tip deflection within 1-2.2% of beam theory in 20 of 20 runs, at similar cost.
+ENVELOPE_FRACTION_OF_EDGE = 0.03
 
 
 def tetrahedralize(V: np.ndarray, F: np.ndarray, edge_length: float) -> tuple[np.ndarray, np.ndarray]:
