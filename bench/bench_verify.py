@@ -52,35 +52,13 @@ BOWL_RADIUS_MM = 50.0
 BOWL_SPACING_MM = 1.3  # ring spacing; Delaunay edges reach ~1.35x, under the check's sizing limit (1.875 t)
 
 
-def bowl_mid_surface(radius: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Hemispherical bowl (z <= 0) with near-uniform edges: rings of points a ``spacing`` apart,
-    Delaunay-triangulated in the azimuthal equidistant projection and lifted back."""
-    from scipy.spatial import Delaunay
-
-    n_rings = int(round(0.5 * np.pi * radius / spacing))
-    pts = [np.zeros(2)]
-    for i in range(1, n_rings + 1):
-        theta = 0.5 * np.pi * i / n_rings          # angle from the bottom
-        k = max(6, int(round(2 * np.pi * radius * np.sin(theta) / spacing)))
-        phi = 2 * np.pi * (np.arange(k) + 0.5 * (i % 2)) / k
-        pts.append(np.column_stack([theta * np.cos(phi), theta * np.sin(phi)]))
-    uv = np.vstack(pts)
-    F = Delaunay(uv).simplices.astype(np.int64)
-    theta = np.linalg.norm(uv, axis=1)
-    phi = np.arctan2(uv[:, 1], uv[:, 0])
-    V = radius * np.column_stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), -np.cos(theta)])
-    # orient the normals away from the centre (outward, like the bowl's outside)
-    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    flip = np.einsum("ij,ij->i", n, V[F].mean(axis=1)) < 0
-    F[flip] = F[flip][:, ::-1]
-    return V, F
-
-
 def make_bowl(folder: Path) -> None:
     from stressform.geometry.extrude import extrude_shell
     from stressform.geometry.mesh_io import write_mesh
 
-    V, F = bowl_mid_surface(BOWL_RADIUS_MM, BOWL_SPACING_MM)
+    from stressform.geometry.primitives import bowl_mesh
+
+    V, F = bowl_mesh(BOWL_RADIUS_MM, BOWL_SPACING_MM)
     lines = [f"v {x:.12g} {y:.12g} {z:.12g}" for x, y, z in V] + [f"f {a+1} {b+1} {c+1}" for a, b, c in F]
     (folder / "bowl.obj").write_text("\n".join(lines) + "\n")
     (folder / "bowl.toml").write_text(PROBLEM)

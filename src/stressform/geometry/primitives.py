@@ -6,6 +6,7 @@ All return plain arrays: vertices ``V (n, 3) float64`` and elements ``(m, k) int
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import Delaunay
 
 
 def grid_triangles(nx: int, ny: int, pattern: str = "alternate") -> tuple[np.ndarray, np.ndarray]:
@@ -56,6 +57,28 @@ def cylinder_patch_mesh(radius: float, length: float, half_angle_deg: float, nx:
     ang = np.deg2rad(half_angle_deg) * uv[:, 0]
     V = np.column_stack([radius * np.sin(ang), length * uv[:, 1], radius * np.cos(ang)])
     # d/du x d/dv = (L sin a, 0, L cos a) points away from the axis: normals are outward.
+    return V, F
+
+
+def bowl_mesh(radius: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Hemispherical bowl (z <= 0) with near-uniform edges: rings of points a ``spacing`` apart,
+    Delaunay-triangulated in the azimuthal equidistant projection and lifted back."""
+    n_rings = int(round(0.5 * np.pi * radius / spacing))
+    pts = [np.zeros(2)]
+    for i in range(1, n_rings + 1):
+        theta = 0.5 * np.pi * i / n_rings          # angle from the bottom
+        k = max(6, int(round(2 * np.pi * radius * np.sin(theta) / spacing)))
+        phi = 2 * np.pi * (np.arange(k) + 0.5 * (i % 2)) / k
+        pts.append(np.column_stack([theta * np.cos(phi), theta * np.sin(phi)]))
+    uv = np.vstack(pts)
+    F = Delaunay(uv).simplices.astype(np.int64)
+    theta = np.linalg.norm(uv, axis=1)
+    phi = np.arctan2(uv[:, 1], uv[:, 0])
+    V = radius * np.column_stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), -np.cos(theta)])
+    # orient the normals away from the centre (outward, like the bowl's outside)
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    flip = np.einsum("ij,ij->i", n, V[F].mean(axis=1)) < 0
+    F[flip] = F[flip][:, ::-1]
     return V, F
 
 
