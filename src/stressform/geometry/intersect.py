@@ -13,6 +13,7 @@ units or on where it sits.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from stressform.geometry.topology import _bbox_diagonal, _repeated_half_edges, edge_face_counts
@@ -180,18 +181,37 @@ def _overlapping_boxes(lo: np.ndarray, hi: np.ndarray, subset: np.ndarray | None
 # Narrow phase: separating-axis tests
 # ----------------------------------------------------------------------------------------------
 
-def _max_gap(axes: np.ndarray, valid: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Largest separation of the point sets ``A (k, a, 3)`` and ``B (k, b, 3)`` over unit ``axes``.
+@njit(cache=True)
+def _max_gap(axes: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Largest separation of the point sets ``A (k, a, 3)`` and ``B (k, b, 3)`` over ``axes``.
 
-    ``axes (k, s, 3)``, ``valid (k, s)`` (axes of zero length are ignored). The gap along an axis
-    is the distance between the two projected intervals (negative when they overlap); the
-    convex hulls of ``A`` and ``B`` are at least the returned distance apart: ``(k,)``.
+    ``axes (k, s, 3)``, any length: each is normalized here and axes of zero length are ignored.
+    The gap along an axis is the distance between the two projected intervals (negative when
+    they overlap); the convex hulls of ``A`` and ``B`` are at least the returned distance apart:
+    ``(k,)`` (-inf when no axis has a length). A compiled loop: the numpy version spent most of
+    an extrusion check in small reductions.
     """
-    pa = np.einsum("ksi,kvi->ksv", axes, A)
-    pb = np.einsum("ksi,kvi->ksv", axes, B)
-    gap = np.maximum(pb.min(axis=2) - pa.max(axis=2), pa.min(axis=2) - pb.max(axis=2))
-    gap[~valid] = -np.inf
-    return gap.max(axis=1)
+    k_n, s_n = axes.shape[0], axes.shape[1]
+    out = np.full(k_n, -np.inf)
+    for k in range(k_n):
+        best = -np.inf
+        for s in range(s_n):
+            x, y, z = axes[k, s, 0], axes[k, s, 1], axes[k, s, 2]
+            norm = np.sqrt(x * x + y * y + z * z)
+            if norm == 0.0:
+                continue
+            x, y, z = x / norm, y / norm, z / norm
+            amin, amax = np.inf, -np.inf
+            for v in range(A.shape[1]):
+                p = x * A[k, v, 0] + y * A[k, v, 1] + z * A[k, v, 2]
+                amin, amax = min(amin, p), max(amax, p)
+            bmin, bmax = np.inf, -np.inf
+            for v in range(B.shape[1]):
+                p = x * B[k, v, 0] + y * B[k, v, 1] + z * B[k, v, 2]
+                bmin, bmax = min(bmin, p), max(bmax, p)
+            best = max(best, bmin - amax, amin - bmax)
+        out[k] = best
+    return out
 
 
 def _triangles_touch(P: np.ndarray, Q: np.ndarray, tol: float) -> np.ndarray:
@@ -219,8 +239,7 @@ def _triangles_touch(P: np.ndarray, Q: np.ndarray, tol: float) -> np.ndarray:
     eQ = Q[:, [1, 2, 0]] - Q
     cross = np.cross(eP[:, :, None, :], eQ[:, None, :, :]).reshape(-1, 9, 3)
     inplane = np.concatenate([np.cross(nP[:, None, :], eP), np.cross(nQ[:, None, :], eQ)], axis=1)
-    axes, valid = _unit(np.concatenate([cross, inplane], axis=1))
-    touch[k] = _max_gap(axes, valid, P, Q) <= tol
+    touch[k] = _max_gap(np.concatenate([cross, inplane], axis=1), P, Q) <= tol
     return touch
 
 
@@ -257,8 +276,7 @@ def _segments_touch_triangles(S: np.ndarray, T: np.ndarray, tol: float) -> np.nd
         e = T[:, [1, 2, 0]] - T
         axes = np.concatenate([n[:, None, :], np.cross(u[:, None, :], e),
                                np.cross(n[:, None, :], e), np.cross(n, u)[:, None, :]], axis=1)
-        axes, valid = _unit(axes)
-        touch[k] = _max_gap(axes, valid, S, T) <= tol
+        touch[k] = _max_gap(np.ascontiguousarray(axes), np.ascontiguousarray(S), np.ascontiguousarray(T)) <= tol
     return touch
 
 

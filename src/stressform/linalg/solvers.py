@@ -286,6 +286,11 @@ class PardisoSolver(LinearSolver):
         self._error = PyPardisoError
         # Loading MKL takes ~0.1 s, so one handle serves all factorizations of this solver.
         self._handle = pypardiso.PyPardisoSolver()
+        # pypardiso looks for MKL with a recursive glob over sys.prefix on every construction
+        # (0.2 s each); naming the library it found lets later solvers skip the search
+        lib = getattr(self._handle.libmkl, "_name", None)
+        if lib and "PYPARDISO_MKL_RT" not in os.environ:
+            os.environ["PYPARDISO_MKL_RT"] = lib
         self._handle.set_matrix_type(PARDISO_MATRIX_TYPE)
         self._upper: sp.csr_matrix | None = None
         self._analysed = False

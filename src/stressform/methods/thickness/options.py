@@ -6,10 +6,10 @@ Documented for users in docs/methods/thickness.md. Lengths are in the mesh's uni
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from ...errors import InputError
+from ..options import boolean, check_known_keys, choice, integer, number
 
 #: The printer resolution used as the default least wall (paper 003 §4.2: "the minimal thickness
 #: available for 3D printing"), in metres.
@@ -52,57 +52,32 @@ _KEYS = {
 }
 
 
-def _number(raw: dict, key: str, file: str, positive: bool = True, auto: bool = False):
-    v = raw.get(key)
-    if v is None or (auto and v == "auto"):
-        return None
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (positive and v <= 0):
-        alt = ' or "auto"' if auto else ""
-        raise InputError(f"{file}: optimize.{key}: expected a positive number{alt}, got {v!r}")
-    return float(v)
-
-
-def _integer(raw: dict, key: str, file: str, default: int, low: int = 1) -> int:
-    v = raw.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, int) or v < low:
-        raise InputError(f"{file}: optimize.{key}: expected an integer >= {low}, got {v!r}")
-    return int(v)
-
-
 def parse_options(raw: dict, file: str) -> ThicknessOptions:
     """Validate the ``[optimize]`` table of a thickness problem; one-line InputError on bad keys."""
-    unknown = sorted(set(raw) - _KEYS)
-    if unknown:
-        raise InputError(f"{file}: optimize.{unknown[0]}: unknown option of method 'thickness' "
-                         f"(known: {', '.join(sorted(_KEYS - {'method'}))})")
+    check_known_keys(raw, _KEYS, "thickness", file)
     patches = raw.get("patches", "auto")
     if patches != "auto" and (isinstance(patches, bool) or not isinstance(patches, int) or patches < 1):
         raise InputError(f"{file}: optimize.patches: expected a number of patches >= 1 or \"auto\", got {patches!r}")
-    mode = raw.get("mode", "patches")
-    if mode not in ("patches", "vertex"):
-        raise InputError(f"{file}: optimize.mode: expected \"patches\" or \"vertex\", got {mode!r}")
-    for key in ("alternate", "verify"):
-        if key in raw and not isinstance(raw[key], bool):
-            raise InputError(f"{file}: optimize.{key}: expected true or false, got {raw[key]!r}")
-    tol = _number(raw, "tolerance", file)
+    mode = choice(raw, "mode", file, ("patches", "vertex"))
+    tol = number(raw, "tolerance", file)
     opts = ThicknessOptions(
-        max_stress=_number(raw, "max_stress", file, auto=True),
-        safety_factor=_number(raw, "safety_factor", file) or 1.0,
-        min_thickness=_number(raw, "min_thickness", file, auto=True),
-        max_thickness=_number(raw, "max_thickness", file, auto=True),
+        max_stress=number(raw, "max_stress", file, auto=True),
+        safety_factor=number(raw, "safety_factor", file) or 1.0,
+        min_thickness=number(raw, "min_thickness", file, auto=True),
+        max_thickness=number(raw, "max_thickness", file, auto=True),
         patches=None if patches == "auto" else int(patches),
         mode=mode,
-        smoothness=_number(raw, "smoothness", file, auto=True),
-        alternate=bool(raw.get("alternate", True)),
-        max_iterations=_integer(raw, "max_iterations", file, 60),
+        smoothness=number(raw, "smoothness", file, auto=True),
+        alternate=boolean(raw, "alternate", file, True),
+        max_iterations=integer(raw, "max_iterations", file, 60),
         tolerance=1e-3 if tol is None else tol,
-        transition_rings=_integer(raw, "transition_rings", file, 1),
-        crease_angle=40.0 if raw.get("crease_angle") is None else _number(raw, "crease_angle", file),
-        exact_constraints=_integer(raw, "exact_constraints", file, 48),
-        aggregate_clusters=_integer(raw, "aggregate_clusters", file, 16),
-        aggregation_p=_number(raw, "aggregation_p", file) or 12.0,
-        direct_limit=_integer(raw, "direct_limit", file, 1500),
-        verify=bool(raw.get("verify", True)),
+        transition_rings=integer(raw, "transition_rings", file, 1),
+        crease_angle=40.0 if raw.get("crease_angle") is None else number(raw, "crease_angle", file),
+        exact_constraints=integer(raw, "exact_constraints", file, 48),
+        aggregate_clusters=integer(raw, "aggregate_clusters", file, 16),
+        aggregation_p=number(raw, "aggregation_p", file) or 12.0,
+        direct_limit=integer(raw, "direct_limit", file, 1500),
+        verify=boolean(raw, "verify", file, True),
     )
     if opts.tolerance >= 1:
         raise InputError(f"{file}: optimize.tolerance: expected a relative change below 1, got {opts.tolerance!r}")

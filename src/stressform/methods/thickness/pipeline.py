@@ -20,6 +20,7 @@ from ...files import atomic_path
 from ...geometry.extrude import ExtrusionError, extrude_shell, max_thickness
 from ...geometry.topology import cotangent_weights
 from ...linalg import check_supported
+from ..options import stress_limit
 from .optimizer import SLPOptimizer, design_space
 from .options import (DEFAULT_MIN_THICKNESS_M, MAX_THICKNESS_DIAGONAL_FRACTION, START_FRACTION,
                       ThicknessOptions, parse_options)
@@ -163,11 +164,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     if problem.kind != "shell":
         raise InputError(f"{file}: optimize.method: 'thickness' optimizes shell walls; set geometry.kind = \"shell\"")
     opts = parse_options(problem.optimize, file)
-    limit = opts.max_stress
-    if limit is None:
-        if problem.material.yield_strength is None:
-            raise InputError(f"{file}: optimize.max_stress: give the stress limit (Pa) or material.yield_strength")
-        limit = problem.material.yield_strength / opts.safety_factor
+    limit = stress_limit(problem, opts.max_stress, opts.safety_factor)
     notes: list[str] = []
     timings: dict = {}
 
