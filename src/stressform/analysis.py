@@ -22,7 +22,7 @@ from .fem.stress import principal_stresses, von_mises
 from .geometry.mesh_io import read_mesh
 from .geometry.repair import repair_mesh
 from .geometry.selectors import SelectionDomain, SelectionError, select
-from .geometry.topology import face_areas, face_normals
+from .geometry.topology import face_areas, face_normals, face_to_vertex_average
 from .linalg import check_supported, rigid_body_modes, solve
 from .problem import Problem
 
@@ -501,8 +501,8 @@ def _case_state(problem: Problem, model: Model, K: sp.csr_matrix, u: np.ndarray,
                 fields["cell"][f"principal_direction_{k + 1}_{side}"] = vecs[:, :, k]
         weights = face_areas(model.points, model.elements)
         volume = float((weights * model.thickness).sum())
-        fields["point"]["thickness"] = _to_vertices(model.elements, model.thickness, weights, n)
-        vertex_vm = _to_vertices(model.elements, elem_vm, weights, n)
+        fields["point"]["thickness"] = face_to_vertex_average(model.elements, model.thickness, weights, n)
+        vertex_vm = face_to_vertex_average(model.elements, elem_vm, weights, n)
     else:
         sig_qp, _ = tet_fem.tet_stresses(model.points, model.elements, u, E, nu)
         elem_vm = von_mises(sig_qp).max(axis=1)
@@ -528,14 +528,6 @@ def _case_state(problem: Problem, model: Model, K: sp.csr_matrix, u: np.ndarray,
     case = {"u": u, "f": f, "metrics": metrics, "reactions": reactions, "probes": probes,
             "element_von_mises": elem_vm, "vertex_von_mises": vertex_vm}
     return case, fields
-
-
-def _to_vertices(F: np.ndarray, values: np.ndarray, weights: np.ndarray, n: int) -> np.ndarray:
-    """Area-weighted average of per-face values (m,) to vertices (n,)."""
-    w = np.repeat(weights, F.shape[1])
-    num = np.bincount(F.ravel(), weights=np.repeat(values, F.shape[1]) * w, minlength=n)
-    den = np.bincount(F.ravel(), weights=w, minlength=n)
-    return num / np.maximum(den, 1e-300)
 
 
 def analyze(problem: Problem, progress=None) -> Analysis:

@@ -1,4 +1,4 @@
-"""Command line: ``stressform run|analyze|demo|examples``. Thin: parse, call the layers, print.
+"""Command line: ``stressform run|analyze|verify|field|demo|examples``. Thin: parse, call the layers, print.
 
 Exit codes (DESIGN.md): 0 done; 2 bad input; 3 a problem that cannot be solved as posed; 1 a bug.
 Errors are one line, ``error: ...``. Progress goes to stderr; ``--json`` prints result.json on stdout.
@@ -176,6 +176,9 @@ def cmd_run(args) -> int:
 def cmd_optimize(args, problem, con: Console, t_start: float) -> int:
     """``run`` with ``[optimize]``: optimize, export, verify the part, build the baseline, report."""
     method = problem.optimize["method"]
+    if method == "reinforce":
+        raise InputError(f"{problem.path.name}: optimize.method: the cell optimization of 'reinforce' is not "
+                         "available in this version yet; `stressform field` computes its field and cell layout")
     if method != "thickness":
         raise InputError(f"{problem.path.name}: optimize.method: method '{method}' is not available in this "
                          "version yet (available: thickness); remove [optimize] to analyse only")
@@ -264,6 +267,35 @@ def _write_thickness_outputs(args, problem, res, out: Path, con: Console, t_star
     if args.json:
         print(json.dumps(result, indent=2))
     return result
+
+
+def cmd_field(args) -> int:
+    """``field``: the weight-optimal strain field, its cross field and the quad-dominant layout."""
+    from .methods.reinforce.field_layout import field_and_layout
+    from .methods.reinforce.outputs import write_field_outputs
+    from .problem import load_problem
+
+    con = Console(args.quiet)
+    t_start = time.perf_counter()
+    problem = load_problem(args.problem)
+    con.step(f"problem {problem.path.name}: field and cell layout of {problem.mesh_path.name}")
+    fl = field_and_layout(problem, progress=con.step)
+    out = _out_dir(args, problem.name)
+    result = write_field_outputs(out, problem, fl, t_start, progress=con.step)
+    me, st = result["method"], result["method"]["layout"]
+    z = me["zones"]
+    con.out(f"  field      {me['field']}: Michell volume {_fmt(me['michell_volume'], 'm^3')} at "
+            f"{_fmt(me['stress_limit'], 'Pa')} (Clarabel {me['michell_solver']['iterations']} iterations, "
+            f"{me['michell_solver']['solve_time_s']:.1f} s)")
+    con.out(f"  zones      two families {z['1']}, undefined {z['2']}, one family {z['3']}, no beams {z['4']} "
+            f"triangles; {len(me['singularities'])} singular vertices")
+    con.out(f"  layout     {st['cells']} cells, {100 * st['quad_fraction']:.1f}% quads, mean deviation "
+            f"{st['mean_alignment_deg']:.2f} deg, median edge {st['median_edge_over_H']:.3f} H, "
+            f"{st['t_junctions']} T-junctions, area error {st['area_error']:.1e}")
+    con.out(f"  outputs    {out}/: field.vtu, layout.obj, layout.vtu, report.html, result.json")
+    if args.json:
+        print(json.dumps(result, indent=2))
+    return 0
 
 
 def list_examples() -> list[str]:
@@ -357,6 +389,10 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--convergence", action="store_true", help="also solve one refinement finer and report the change")
     a.add_argument("--baseline", choices=["uniform-shell"], help="also check a same-volume baseline")
     a.set_defaults(func=cmd_verify)
+    a = sub.add_parser("field", parents=[common],
+                       help="weight-optimal strain field and field-aligned cell layout of a shell (reinforce, step 1)")
+    a.add_argument("problem", help="problem file (TOML); [optimize] with method = \"reinforce\" sets cell_size, field")
+    a.set_defaults(func=cmd_field)
     a = sub.add_parser("demo", parents=[common], help="run an embedded example")
     a.set_defaults(func=cmd_demo)
     a = sub.add_parser("examples", help="list the shipped problems, or copy one")

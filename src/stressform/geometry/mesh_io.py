@@ -441,6 +441,27 @@ def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray,
     return path
 
 
+def write_polygons_obj(path: str | os.PathLike, V: np.ndarray, offsets: np.ndarray, corners: np.ndarray,
+                       comment: str = "") -> Path:
+    """Write polygons of any size as an OBJ file, atomically.
+
+    V (n, 3) float64; polygon i has the vertices ``corners[offsets[i]:offsets[i+1]]`` (CSR layout,
+    offsets (k+1,) int). Coordinates with 17 significant digits (round-trip float64).
+    """
+    from ..files import atomic_path
+
+    V = np.asarray(V, dtype=np.float64)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    corners = np.asarray(corners, dtype=np.int64) + 1
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(f"# {comment}\n# {len(V)} vertices, {len(offsets) - 1} polygons\n".encode())
+        _write_text_rows(fh, "v ", V, "%.17g %.17g %.17g")
+        text = corners.astype(str)
+        lines = ["f " + " ".join(text[a:b]) for a, b in zip(offsets[:-1], offsets[1:])]
+        fh.write(("\n".join(lines) + "\n").encode())
+    return Path(path)
+
+
 def _write_text_rows(fh, prefix: str, rows: np.ndarray, fmt: str) -> None:
     if len(rows):
         np.savetxt(fh, rows, fmt=prefix + fmt)

@@ -630,3 +630,13 @@ def cotangent_weights(V: np.ndarray, F: np.ndarray, clamp: bool = True) -> sp.cs
         W.data = np.maximum(W.data, 0.0)
         W.eliminate_zeros()
     return W
+
+
+def face_to_vertex_average(F: np.ndarray, values: np.ndarray, weights: np.ndarray, n: int) -> np.ndarray:
+    """Weighted (e.g. by face area) average of per-face values (m,) at the vertices: (n,).
+
+    Vertices no face uses get 0."""
+    w = np.repeat(weights, F.shape[1])
+    num = np.bincount(F.ravel(), weights=np.repeat(values, F.shape[1]) * w, minlength=n)
+    den = np.bincount(F.ravel(), weights=w, minlength=n)
+    return num / np.maximum(den, 1e-300)

@@ -1,0 +1,192 @@
+"""Step 1 of ``reinforce`` (paper 001 §6): the weight-optimal strain field, its completion into a
+smooth cross field, and the field-aligned quad-dominant cell layout the ribs will follow.
+
+``field_and_layout(problem)`` is what ``stressform field`` runs; part 2 (cell optimization)
+starts from its ``FieldLayout``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...analysis import Analysis, analyze_model, build_model, load_cases, shell_model, support_dofs
+from ...errors import InputError
+from ...geometry.topology import connected_components_faces, face_areas
+from ...linalg import check_supported
+from ..options import stress_limit
+from .options import ReinforceOptions, parse_options, resolved_lengths
+
+
+@dataclass
+class FieldLayout:
+    """The field and layout of a shell problem (positions in mesh units unless said).
+
+    michell : fields.michell.MichellField of the problem (SI: metres, newtons, ε0 = 1)
+    michell_volume : float, m³ — the least beam-continuum volume at the stress limit (value / σ0)
+    direction : (m, 3) one unit vector of the completed cross field per triangle
+    guide : (m, 3) the field the layout was asked to follow before completion (per ``field``)
+    fixed : (m,) bool — triangles whose guide cross was kept (salient for "optimal"); the
+        boundary triangles are kept too, aligned with the boundary
+    singularities : (n,) int — vertex index in quarter turns (0 regular)
+    layout : param Layout (cells, vertices in mesh units)
+    stats : the layout statistics (result.json "layout")
+    edge_deviation_deg : (k,) angle of each layout edge to the nearest field direction, degrees
+    model : the shell Model (SI) the field was computed on; mesh_vertices (n, 3), mesh_faces (m, 3)
+    guide_deviation_deg : area-weighted mean angle between the completed field and the guide
+        field on the kept (salient, non-boundary) triangles: what smoothing and boundary alignment
+        cost in alignment with the optimal directions
+    """
+
+    options: ReinforceOptions
+    stress_limit: float
+    cell_size: float
+    field_thickness: float
+    michell: object
+    michell_volume: float
+    direction: np.ndarray
+    guide: np.ndarray
+    fixed: np.ndarray
+    singularities: np.ndarray
+    layout: object
+    stats: dict
+    edge_deviation_deg: np.ndarray
+    model: object
+    mesh_vertices: np.ndarray
+    mesh_faces: np.ndarray
+    guide_deviation_deg: float
+    analysis: Analysis | None = None
+    notes: list[str] = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+
+
+def _problem_vectors(problem, model, notes: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Fixed translations (n, 3) bool and the nodal force (n, 3) N of all loads together.
+
+    The field problem has displacements only (no rotations), so supports hold it through their
+    translations; every connected piece that carries load must be held (exit 3 otherwise).
+    Pieces without load (a car's separate wheels) need no support: they get no beams.
+    """
+    file = problem.path.name
+    constrained, _ = support_dofs(problem, model)
+    cases = load_cases(problem, model, notes)
+    if not cases or not any(np.any(f) for f in cases.values()):
+        raise InputError(f"{file}: loads: the problem has no load (add a [[loads]] table)")
+    if len(cases) > 1:
+        notes.append(f"the field is optimal for all {len(cases)} load cases acting together (paper 001 "
+                     "§9 leaves several load cases to future work)")
+    f = np.sum(list(cases.values()), axis=0).reshape(-1, 6)[:, :3]
+    fixed = constrained.reshape(-1, 6)[:, :3]
+    F = model.elements
+    piece = connected_components_faces(F)
+    loaded = np.zeros(piece.max() + 1, dtype=bool)
+    face_load = np.abs(f).sum(axis=1)[F].max(axis=1) > 0
+    loaded[piece[face_load]] = True
+    check_supported(model.points, F[loaded[piece]], 3, fixed.ravel())
+    if not loaded.all():
+        notes.append(f"{int((~loaded).sum())} of {len(loaded)} connected pieces carry no load: the field "
+                     "has no beams there")
+    return fixed, f
+
+
+def field_and_layout(problem, progress=None) -> FieldLayout:
+    """Michell field (paper 001 eq. 14), completed cross field (§6.3) and cell layout (§6.4)."""
+    from ...fields.alternatives import curvature_field, rotated_field, stress_field
+    from ...fields.cross import (boundary_aligned_constraints, complete_cross_field, cross_field_singularities,
+                                  cross_deviation_deg, smooth_cross_field)
+    from ...fields.michell import michell_field
+    from ...param import quad_layout
+
+    step = progress or (lambda msg: None)
+    file = problem.path.name
+    if problem.kind != "shell":
+        raise InputError(f"{file}: geometry.kind: the reinforce field and layout need a shell mid-surface; "
+                         "set geometry.kind = \"shell\"")
+    raw = problem.optimize if problem.optimize and problem.optimize.get("method") == "reinforce" else None
+    opts = parse_options(raw, file)
+    sigma0 = stress_limit(problem, opts.max_stress, opts.safety_factor)
+    notes: list[str] = []
+    timings: dict = {}
+    t0 = time.perf_counter()
+    model = build_model(problem)
+    V, F = model.domain.V, model.elements
+    diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    H, h_max, t_field = resolved_lengths(opts, diag)
+    fixed_dofs, f = _problem_vectors(problem, model, notes)
+    timings["setup"] = time.perf_counter() - t0
+
+    step(f"Michell field with bending: {len(F)} triangles, field thickness {t_field:.4g} {problem.units}")
+    t0 = time.perf_counter()
+    mf = michell_field(model.points, F, fixed_dofs, f, thickness=t_field * problem.length_to_si,
+                       stress_limit=sigma0, progress=step)
+    timings["michell"] = time.perf_counter() - t0
+    volume = mf.volume
+
+    analysis = None
+    t0 = time.perf_counter()
+    if opts.field in ("optimal", "rotated45"):
+        guide, weight = mf.direction, mf.direction_weight
+        if opts.field == "rotated45":
+            guide = rotated_field(V, F, guide, 45.0)
+        fixed = np.asarray(mf.salient, dtype=bool)
+    elif opts.field == "stress":
+        step("principal stress directions of the un-optimized shell")
+        analysis = analyze_model(problem, shell_model(V, F, opts.shell_thickness or t_field, problem.length_to_si))
+        guide, weight = stress_field(analysis)
+        fixed = _salient_by_weight(weight)
+    else:
+        guide, weight = curvature_field(V, F)
+        fixed = _salient_by_weight(weight)
+    if not fixed.any():
+        notes.append(f"no salient triangle in the {opts.field} field: the layout follows the smoothest cross field")
+    # P1 dual fields (and scanned curvature) turn from triangle to triangle; kept as hard
+    # constraints that noise becomes singularities. The kept crosses are first smoothed at the
+    # cell size (the layout cannot follow finer detail), then the rest is completed (§6.3).
+    step(f"smoothing the field at the cell size, completing it ({int(fixed.sum())} of {len(F)} triangles kept)")
+    ref = np.percentile(weight[fixed], 90) if fixed.any() else 0.0
+    strength = np.where(fixed, np.clip(weight / ref, 0.0, 1.0) if ref > 0 else 1.0, 0.0)
+    # the layout keeps the input boundary: crosses along it make the boundary cells quads
+    # (otherwise the boundary cuts cells obliquely into triangles and pentagons)
+    b_dir, b_fixed = boundary_aligned_constraints(V, F)
+    steer = np.where(b_fixed[:, None], b_dir, guide)
+    strength = np.where(b_fixed, 1.0, strength)
+    kept = fixed | b_fixed
+    smoothed = smooth_cross_field(V, F, steer, strength, SMOOTHING_CELLS * H)
+    direction = complete_cross_field(V, F, smoothed, kept)
+    sing = cross_field_singularities(V, F, direction)
+    guide_kept = fixed & ~b_fixed
+    deviation = cross_deviation_deg(V, F, direction, guide)
+    area = face_areas(V, F)
+    guide_deviation = (float(np.sum(deviation[guide_kept] * area[guide_kept]) / np.sum(area[guide_kept]))
+                       if guide_kept.any() else 0.0)
+    timings["completion"] = time.perf_counter() - t0
+
+    step(f"quad-dominant layout, cell size {H:.4g} {problem.units}")
+    t0 = time.perf_counter()
+    layout = quad_layout(V, F, direction, H, progress=step)
+    stats = layout.stats(direction, V, F, H)
+    timings["layout"] = time.perf_counter() - t0
+    return FieldLayout(opts, sigma0, H, t_field, mf, volume, direction, guide, fixed, sing, layout, stats,
+                       layout.edge_deviation_deg(direction, V, F), model, V, F, guide_deviation, analysis,
+                       notes, timings)
+
+
+#: The field is smoothed on this many cell sizes before completion (``smooth_cross_field``).
+#: Measured on the beetle example (H = 3.7 mm, 2.2k cells): 1 H left 7 folded faces and 50
+#: singular vertices (81.2% quads, 6.4 deg mean deviation), 2 H none and 40 (81.6%, 4.9 deg),
+#: 3 H none and 36 (80.9%, 4.1 deg); without smoothing, hard constraints on the raw salient
+#: triangles gave 142 singular vertices and 10.4 deg at H = 8 mm.
+SMOOTHING_CELLS = 2.0
+
+#: Alternative fields (stress, curvature) keep the triangles whose anisotropy weight is at least
+#: this fraction of the 90th-percentile weight; the rest is completed smoothly (paper §6.3 keeps
+#: only the well-defined directions, as quad meshing does with curvature).
+ALTERNATIVE_SALIENT_FRACTION = 0.25
+
+
+def _salient_by_weight(weight: np.ndarray) -> np.ndarray:
+    w = np.asarray(weight, dtype=float)
+    ref = np.percentile(w, 90) if len(w) else 0.0
+    return w >= ALTERNATIVE_SALIENT_FRACTION * ref if ref > 0 else np.zeros(len(w), dtype=bool)

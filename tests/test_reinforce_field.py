@@ -1,0 +1,135 @@
+"""`stressform field` (reinforce, step 1: paper 001 §6) end to end: the Michell field, its
+completion and the quad-dominant layout on shipped problems, their files, and bad input.
+
+Layout thresholds are issue 4's acceptance (mean deviation <= 10 deg, median edge in
+[0.8, 1.2] H, >= 80% quads, no T-junction, cell area = surface area to 1e-9); the Michell value
+itself is checked against a ground-structure LP in tests/test_michell.py.
+"""
+
+from __future__ import annotations
+
+import json
+
+import meshio
+import numpy as np
+import pytest
+
+from stressform.cli import EXAMPLES_DIR, main
+from stressform.problem import tomllib
+
+from conftest import shared_mesh
+from test_examples import lookup
+
+
+def _assert_acceptance(st: dict) -> None:
+    assert st["t_junctions"] == 0
+    assert st["area_error"] <= 1e-9
+    assert st["quad_fraction"] >= 0.80
+    assert st["mean_alignment_deg"] <= 10.0
+    assert 0.8 <= st["median_edge_over_H"] <= 1.2
+
+
+def _field(tmp_path, toml: str, *extra: str) -> dict:
+    rc = main(["field", toml, "-o", str(tmp_path), "--quiet", *extra])
+    assert rc == 0
+    return json.loads((tmp_path / "result.json").read_text())
+
+
+def test_beetle_michell_layout(tmp_path):
+    """The shipped beetle (shared mesh, 23 pieces, repaired on load): the layout follows the
+    completed Michell field within the acceptance thresholds, and its [check] table holds."""
+    shared_mesh("beetle.obj")
+    toml = EXAMPLES_DIR / "beetle.toml"
+    result = _field(tmp_path, str(toml))
+    me = result["method"]
+    _assert_acceptance(me["layout"])
+    with open(toml, "rb") as fh:
+        checks = tomllib.load(fh)["check"]
+    for key, spec in checks.items():
+        assert lookup(result, key) == pytest.approx(spec["expected"], rel=spec.get("rel_tol", 1e-6),
+                                                    abs=spec.get("abs_tol", 0.0)), key
+    assert me["michell_volume"] > 0 and me["michell_solver"]["status"] in ("Solved", "AlmostSolved")
+    # pieces without load (wheels) are reported, not rejected
+    assert any("carry no load" in n for n in result["notes"])
+
+
+def test_shelf_files_and_fields(tmp_path):
+    """Shelf: every output exists and opens; the field arrays have one row per triangle; the
+    plate under a uniform load between two brackets is mostly one beam family (zone 3, ribs
+    along the span), and its layout is the regular grid (all quads, on the field)."""
+    result = _field(tmp_path, str(EXAMPLES_DIR / "shelf.toml"))
+    assert set(result["outputs"].values()) == {"field.vtu", "layout.obj", "layout.vtu", "report.html"}
+    st = result["method"]["layout"]
+    _assert_acceptance(st)
+    assert st["quad_fraction"] == 1.0 and st["mean_alignment_deg"] < 0.5
+    zones = result["method"]["zones"]
+    assert zones["3"] > 0.9 * sum(zones.values())
+    field = meshio.read(tmp_path / "field.vtu")
+    m = len(field.cells[0].data)
+    for name in ("direction_1", "direction_2", "rho_1", "rho_2", "zone", "salient"):
+        assert len(field.cell_data[name][0]) == m, name
+    d1, d2 = field.cell_data["direction_1"][0], field.cell_data["direction_2"][0]
+    assert np.abs(np.einsum("ij,ij->i", d1, d2)).max() < 1e-12
+    layout = meshio.read(tmp_path / "layout.vtu")
+    n_poly = sum(len(b.data) for b in layout.cells if b.type != "line")
+    assert n_poly == st["cells"]
+    faces = [ln for ln in (tmp_path / "layout.obj").read_text().splitlines() if ln.startswith("f ")]
+    assert len(faces) == st["cells"]
+    html = (tmp_path / "report.html").read_text()
+    assert html.count("data:image/png;base64,") >= 4 and "cell layout" in html
+
+
+@pytest.mark.parametrize("field", ["stress", "curvature", "rotated45"])
+def test_alternative_fields_run(tmp_path, field):
+    """The alternative fields of paper Fig. 17 go through the same completion and layout; the
+    45-degree field's guide is the optimal one turned by 45 degrees on the kept triangles."""
+    text = (EXAMPLES_DIR / "shelf.toml").read_text().replace('method = "reinforce"',
+                                                             f'method = "reinforce"\nfield = "{field}"')
+    (tmp_path / "shelf.obj").write_bytes((EXAMPLES_DIR / "shelf.obj").read_bytes())
+    (tmp_path / "shelf.toml").write_text(text)
+    result = _field(tmp_path / "out", str(tmp_path / "shelf.toml"))
+    assert result["method"]["field"] == field
+    st = result["method"]["layout"]
+    assert st["t_junctions"] == 0 and st["area_error"] <= 1e-9
+    if field == "rotated45":
+        vtu = meshio.read(tmp_path / "out" / "field.vtu")
+        g, mdir = vtu.cell_data["guide_direction"][0], vtu.cell_data["michell_direction"][0]
+        sal = vtu.cell_data["salient"][0] > 0
+        cos = np.abs(np.einsum("ij,ij->i", g[sal], mdir[sal]))
+        assert np.allclose(cos, np.cos(np.pi / 4), atol=1e-9)
+
+
+def test_no_load_exits_2(tmp_path, capsys):
+    text = (EXAMPLES_DIR / "shelf.toml").read_text().replace("pressure = 2000.0", "pressure = 0.0")
+    (tmp_path / "shelf.obj").write_bytes((EXAMPLES_DIR / "shelf.obj").read_bytes())
+    (tmp_path / "p.toml").write_text(text)
+    assert main(["field", str(tmp_path / "p.toml"), "-o", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "no load" in capsys.readouterr().err
+
+
+def test_unsupported_exits_3(tmp_path, capsys):
+    """A loaded plate whose only support is one bracket line along y, with the brackets' x fixed
+    only: it can slide in y and z (a mechanism) -> exit 3 naming the free motion."""
+    text = (EXAMPLES_DIR / "shelf.toml").read_text().replace('fix = "all"', 'fix = ["x"]')
+    (tmp_path / "shelf.obj").write_bytes((EXAMPLES_DIR / "shelf.obj").read_bytes())
+    (tmp_path / "p.toml").write_text(text)
+    assert main(["field", str(tmp_path / "p.toml"), "-o", str(tmp_path / "o"), "--quiet"]) == 3
+    assert "free to move" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, key", [('field = "random"', "optimize.field"), ("cell_size = -1", "optimize.cell_size"),
+                                        ("ribs = 3", "optimize.ribs")])
+def test_bad_options_exit_2(tmp_path, capsys, extra, key):
+    text = (EXAMPLES_DIR / "shelf.toml").read_text().replace("cell_size = 25.0\n", "").replace(
+        'method = "reinforce"', f'method = "reinforce"\n{extra}')
+    (tmp_path / "shelf.obj").write_bytes((EXAMPLES_DIR / "shelf.obj").read_bytes())
+    (tmp_path / "p.toml").write_text(text)
+    assert main(["field", str(tmp_path / "p.toml"), "-o", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert key in err and err.count("\n") == 1
+
+
+def test_run_on_reinforce_points_to_field(tmp_path, capsys):
+    """Until the cell optimization lands, `run` on a reinforce problem exits 2 and says what works."""
+    assert main(["run", str(EXAMPLES_DIR / "shelf.toml"), "-o", str(tmp_path), "--quiet"]) == 2
+    assert "stressform field" in capsys.readouterr().err
