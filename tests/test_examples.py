@@ -55,3 +55,5 @@ def test_demo_runs(tmp_path, capsys):
     result = json.loads((bracelet / "result.json").read_text())
     assert (bracelet / "thickened.stl").is_file() and "verification" in result and "baseline" in result
     assert result["method"]["max_stress_ratio"] <= 1.001
+    shelf = json.loads((tmp_path / "demo" / "shelf" / "result.json").read_text())
+    assert shelf["command"] == "field" and shelf["method"]["layout"]["t_junctions"] == 0

@@ -345,7 +345,7 @@ def cmd_demo(args) -> int:
     out = base / "scordelis-lo"
     problem = copy_example(DEMO_EXAMPLE, out / "problem")
     args.problem, args.out = str(problem), str(out)
-    con.out("stressform demo 1/2: the Scordelis-Lo roof (MacNeal & Harder 1985 shell benchmark)")
+    con.out("stressform demo 1/3: the Scordelis-Lo roof (MacNeal & Harder 1985 shell benchmark)")
     rc = cmd_analyze(args, command="run")
     with open(out / "result.json") as fh:
         result = json.load(fh)
@@ -356,10 +356,17 @@ def cmd_demo(args) -> int:
     out = base / "bracelet"
     problem = copy_example("bracelet", out / "problem")
     args.problem, args.out = str(problem), str(out)
-    con.out("stressform demo 2/2: method thickness on the bracelet of paper 003 (ABS, 31.5 MPa)")
+    con.out("stressform demo 2/3: method thickness on the bracelet of paper 003 (ABS, 31.5 MPa)")
     rc = cmd_analyze(args, command="run")
-    print(f"demo outputs are in {base.resolve()}/: scordelis-lo/ and bracelet/, each with report.html (open it "
-          "in a browser), result.json, VTU files (ParaView) and PLY/STL meshes")
+    if rc:
+        return rc
+    out = base / "shelf"
+    problem = copy_example("shelf", out / "problem")
+    args.problem, args.out = str(problem), str(out)
+    con.out("stressform demo 3/3: method reinforce, step 1 (paper 001 §6): the Michell field and cell layout of a shelf")
+    rc = cmd_field(args)
+    print(f"demo outputs are in {base.resolve()}/: scordelis-lo/, bracelet/ and shelf/, each with report.html (open "
+          "it in a browser), result.json, VTU files (ParaView) and PLY/STL/OBJ meshes")
     return rc
 
 
