@@ -100,7 +100,11 @@ def write_field_outputs(out: Path, problem, fl: FieldLayout, t_start: float, pro
             "michell_direction": mf.direction, "rho_1": mf.rho1, "rho_2": mf.rho2,
             "density": np.asarray(mf.rho1) + np.asarray(mf.rho2), "zone": mf.zones,
             "salient": np.asarray(mf.salient, dtype=float), "kept": fl.fixed.astype(float),
-            "strain_eigenvalues_bottom": ev[:, 0], "strain_eigenvalues_top": ev[:, 1]}
+            "strain_eigenvalues_bottom": ev[:, 0], "strain_eigenvalues_top": ev[:, 1],
+            "strain_direction_bottom": np.asarray(mf.directions)[:, 0],
+            "strain_direction_top": np.asarray(mf.directions)[:, 1],
+            # Voigt [e11, e22, e12] in the face frame (e1 along the first edge), per unit ε0
+            "strain_membrane": mf.strain_membrane, "strain_bending": mf.strain_bending}
     point = {"michell_displacement": mf.u, "singularity_index": np.asarray(fl.singularities) / 4.0}
     write_vtu(out / "field.vtu", Vm * to_si, F, point, cell)
     offsets, corners = np.asarray(lay.cell_offsets), np.asarray(lay.cell_vertices)
