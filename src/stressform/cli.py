@@ -334,7 +334,12 @@ def cmd_examples(args) -> int:
         print("\ncopy one with: stressform examples NAME [DIR]")
         return 0
     path = copy_example(args.name, Path(args.dir or "."))
-    print(f"copied {path} (run it with: stressform run {path})")
+    from .problem import tomllib
+
+    with open(path, "rb") as fh:
+        method = (tomllib.load(fh).get("optimize") or {}).get("method")
+    command = "field" if method == "reinforce" else "run"   # reinforce: step 1 only in this version
+    print(f"copied {path} (run it with: stressform {command} {path})")
     return 0
 
 
