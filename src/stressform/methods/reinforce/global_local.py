@@ -1,0 +1,465 @@
+"""Local-global optimization of the block widths and heights of a triangulated cell mesh
+(paper 001 §7.1, problem 7).
+
+The mesh ``(V, F)`` is the cell layout already split into triangular sub-cells (the caller does
+the splitting); every triangle is one cell with three *blocks*, block ``3 f + k`` on the side
+from ``F[f, k]`` to ``F[f, (k + 1) % 3]`` (the numbering of :class:`.beams.BeamStiffness`).
+
+Iteration (paper §7.1, "Optimization algorithm"):
+
+* **Initialization** -- every cell *filled solid at* ``max_height``: ``y_i = w_i / a_i = 1/3``,
+  ``h_i = h_max`` (eq. 1 gives exactly ``A h_max``, the most material eq. 2 allows; the paper's
+  "sufficiently high values"). If a block of this design is overstressed the problem has no
+  feasible design near it; the history records that stress (``history[0]``).
+* **Global step** -- ``K = K^B(w, h) + K^S + K^void`` (eq. 5 and §4.2), restricted to the free
+  DOFs, factorized once per iteration (one PARDISO symbolic analysis for the whole run), solved
+  for every load case at once (the load cases are the columns).
+* **Local step** -- block forces ``g^m, g^b`` of eq. 15 from the global solution (the
+  *envelope* over load cases: the maximum of each over the cases, which bounds every case's
+  stress ``g^m / (w h) + 6 g^b / (w h^2)``), then :func:`.local_step.optimal_blocks` for all
+  cells at once (``volume_model="exact"``, eq. 16-18) or the closed-form narrow-beam optimum
+  (``"convex"``, below).
+* **Void blocks** -- after each local step (with ``min_width = 0``) widths below
+  ``VOID_WIDTH_RTOL * a_i`` become 0 (the only place material is removed, at most 1e-4 of a
+  cell's width per block).
+* **Stopping** -- relative volume change between two iterations below ``tolerance``, or
+  ``max_iterations`` local steps.
+* **Repair** (§7.1 post-processing, factor 3) -- a final global solve of the last design; while
+  a block with material is above the stress bound, the violating blocks get the width of the
+  local formula at fixed block forces (eq. 17; since ``g^m = E w h |eps|`` and
+  ``g^b = E w h^3 |kappa| / 12`` this is exactly ``w <- w * sigma / sigma_0``), times
+  ``1 + REPAIR_OVERSHOOT``. Where that overfills the cell (``sum y > 1``, eq. 2) the violating
+  blocks of the cell get ``h <- min(h_max, h sigma / sigma_0)`` instead (widths by eq. 17 at the
+  new height, never below the old width); under-stressed blocks of the cell that are lower than
+  the violators hand over width down to their own eq. 17 width (this moves material from a lower
+  to a taller block and never decreases the cell's eq. 1 volume); what still overfills is
+  scaled to the room left (the cell cannot carry its forces; the status says so).
+  Heights never decrease, nor does any cell's volume. Then re-solve; at most
+  ``REPAIR_LOCAL_ROUNDS`` such rounds, with an exponent that grows on blocks that stay
+  overstressed, then at most ``REPAIR_GLOBAL_ROUNDS`` rounds that scale every block's width by
+  the largest stress ratio (exact without base shell: every strain divides by the same factor),
+  skipped when a cell is already at its limit (see :func:`_repair`).
+
+Convex (narrow-beam) model (``volume_model="convex"``, paper §3-§4.1, the low-volume truss
+model of previous work): with ``V = sum w h l`` and eq. 17, a block's volume is
+``l (g^m + 6 g^b / h) / sigma_0``, decreasing in ``h``: every block at ``h_max`` with the width of
+eq. 17 (with ``min_width``: a block that needs less keeps ``w = min_width`` and the least height
+whose stress fits, ``>= min_height``). Cells that eq. 17 overfills are filled in proportion
+(eq. 2 holds; stress may not, the repair handles it).
+
+Void stiffness. A block whose width reaches zero carries no force and would drop its edge's
+stiffness; ``void_stiffness * K^B(solid at h_max)`` (a fixed matrix, an ersatz material as in
+density methods) keeps ``K`` non-singular. Block forces and stresses are those of the real
+blocks; blocks without material (``w = 0``) are not subject to the stress bound (there is no
+material to fail) and are left out of the stress statistics.
+
+Units: SI throughout (m, N, Pa); any consistent set works.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ...errors import InputError
+from ...fem.shell import shell_stiffness
+from ...linalg import check_supported, make_solver
+from .beams import BeamStiffness
+from .cells import block_volume, narrow_beam_volume, triangle_heights
+from .local_step import optimal_blocks
+
+log = logging.getLogger(__name__)
+
+#: Relative overshoot of the repair's width update (``w <- w r (1 + overshoot)``): a block whose
+#: force barely changes lands just below the bound instead of asymptotically approaching it.
+REPAIR_OVERSHOOT = 1e-3
+#: Rounds of the repair (solve, widen the violators) before giving up.
+REPAIR_GLOBAL_ROUNDS = 4
+#: Widths below this fraction of the cell height ``a_i`` are set to 0 after every local step
+#: (when ``min_width == 0``): blocks whose forces shrink them geometrically towards zero (they are
+#: strained by compatibility, not needed) would otherwise stay as numerically present slivers
+#: that no repair can relieve (their strain is set by the neighbours).
+VOID_WIDTH_RTOL = 1e-4
+#: Rounds that widen only the violating blocks before the uniform scaling rounds (``_repair``).
+REPAIR_LOCAL_ROUNDS = 20
+#: Growth of the local rounds' exponent per round: ``w <- w (r (1 + overshoot))^(1 + 0.25 k)``.
+REPAIR_ACCELERATION = 0.25
+#: Stress ratio accepted by the repair: ``sigma <= sigma_0 (1 + REPAIR_RTOL)``.
+REPAIR_RTOL = 1e-12
+#: Bins of the stress-ratio histogram (paper Fig. 20): 10 bins on [0, 1]; ratios above 1 are
+#: counted in ``history[i]["overstressed"]`` (and not in the bins).
+HISTOGRAM_EDGES = np.linspace(0.0, 1.0, 11)
+VOLUME_MODELS = ("exact", "convex")
+
+
+@dataclass
+class CellResult:
+    """Result of :func:`optimize_cells` (m cells = triangles, 3m blocks, block ``3 f + k``).
+
+    widths, heights : (m, 3) float64 -- block width ``w`` and height ``h`` (m) per face side
+    stress_ratio : (m, 3) float64 -- ``max over load cases of E(|eps_m| + h/2 |kappa|) / sigma_0``
+        in the final global solve (NaN for blocks without material, ``w = 0``)
+    volume : float -- total volume (m^3) in the chosen ``volume_model`` (eq. 1 or ``sum w h l``)
+    volume_exact, volume_convex : float -- both measures of the final design (m^3)
+    cell_volume : (m,) float64 -- eq. 1 volume of every cell (m^3)
+    fill : (m,) float64 -- ``sum_i y_i`` per cell (1 = filled, eq. 2)
+    case : (m,) int64 -- :func:`optimal_blocks` case label of the last local step (0 for convex)
+    u : (n, d) or (L, n, d) float64 -- displacements of the final global solve (m, rad)
+    history : list of dict -- one per global solve: ``iteration``, ``volume`` (of the design that
+        was solved, chosen model), ``volume_exact``, ``max_stress_ratio``, ``histogram`` (10
+        counts on [0, 1], Fig. 20; blocks with material only), ``overstressed`` (count > 1),
+        ``infeasible_cells`` (cells the last local step could not make feasible, case -1),
+        ``time`` (s since start),
+        ``phase`` (``"init"``, ``"optimize"`` or ``"repair"``)
+    iterations : int -- local steps done
+    repair_iterations : int -- repair rounds done
+    volume_before_repair : float -- chosen-model volume of the last local step's design
+    converged : bool -- relative volume change fell below ``tolerance``
+    status : str -- ``"converged"``, ``"max_iterations"``; suffixed ``", repair failed"`` or
+        ``", infeasible cells"`` when the final design still violates the bound
+    """
+
+    widths: np.ndarray
+    heights: np.ndarray
+    stress_ratio: np.ndarray
+    volume: float
+    volume_exact: float
+    volume_convex: float
+    cell_volume: np.ndarray
+    fill: np.ndarray
+    case: np.ndarray
+    u: np.ndarray
+    history: list = field(default_factory=list)
+    iterations: int = 0
+    repair_iterations: int = 0
+    volume_before_repair: float = np.nan
+    converged: bool = False
+    status: str = ""
+
+
+def _as_loads(fixed, f, n):
+    """(n, d) bool supports and (L, n, d) loads with d in (3, 6)."""
+    fixed = np.asarray(fixed, dtype=bool)
+    f = np.asarray(f, dtype=np.float64)
+    single = f.ndim == 2
+    if single:
+        f = f[None]
+    if fixed.ndim != 2 or fixed.shape[0] != n or fixed.shape[1] not in (3, 6):
+        raise InputError(f"optimize_cells: fixed must be (n, 3) or (n, 6) with n = {n}, got {fixed.shape}")
+    if f.ndim != 3 or f.shape[1:] != fixed.shape:
+        raise InputError(f"optimize_cells: f must be (n, d) or (L, n, d) like fixed {fixed.shape}, got {f.shape}")
+    if not np.all(np.isfinite(f)):
+        raise InputError("optimize_cells: loads are not finite")
+    return fixed, f, single
+
+
+def _convex_blocks(a, gm, gb, sigma0, max_height, min_height, min_width):
+    """Narrow-beam optimum per block (module docstring): widths, heights (k, 3) (m)."""
+    h = np.full_like(gm, max_height)
+    w = (gm / max_height + 6.0 * gb / max_height**2) / sigma0          # eq. 17 at h_max
+    if min_width > 0:
+        low = w < min_width
+        t = sigma0 * min_width                                          # 6 gb z^2 + gm z = t
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = 2.0 * t / (gm + np.sqrt(gm * gm + 24.0 * gb * t))
+            hz = np.where(np.isfinite(1.0 / z), 1.0 / z, 0.0)
+        h = np.where(low, np.clip(hz, min_height, max_height), h)
+        w = np.where(low, min_width, w)
+    y = w / a
+    s = y.sum(axis=1, keepdims=True)
+    over = s > 1.0
+    w = np.where(over, w / np.where(over, s, 1.0), w)
+    return w, h
+
+
+class _Global:
+    """Assembly and solution of the global step for fixed supports and loads."""
+
+    def __init__(self, V, F, fixed, loads, youngs_modulus, shell_thickness, poisson_ratio,
+                 max_height, void_stiffness, solver):
+        n = len(V)
+        d = 6 if shell_thickness > 0 else 3
+        if fixed.shape[1] == 6 and d == 3:
+            if np.any(loads[:, :, 3:] != 0):
+                raise InputError("optimize_cells: moments need the base shell (shell_thickness > 0); "
+                                 "the beams have translational DOFs only")
+            fixed, loads = fixed[:, :3], loads[:, :, :3]
+        elif fixed.shape[1] == 3 and d == 6:                # rotations free and unloaded
+            fixed = np.concatenate([fixed, np.zeros_like(fixed)], axis=1)
+            loads = np.concatenate([loads, np.zeros_like(loads)], axis=2)
+        self.d, self.n = d, n
+        shell = None
+        if shell_thickness > 0:
+            shell = shell_stiffness(V, F, shell_thickness, youngs_modulus, poisson_ratio)
+        beams = BeamStiffness(V, F, youngs_modulus, dofs_per_node=d)
+        m = len(F)
+        lengths = self.lengths = beams.lengths[beams.block_edge].reshape(m, 3)
+        _, self.a = triangle_heights(lengths)
+        base = shell
+        if void_stiffness > 0:                               # ersatz stiffness, fixed
+            Kv = void_stiffness * beams.update((self.a / 3.0).ravel(), np.full(3 * m, max_height), blocks=True)
+            base = Kv if shell is None else (Kv + shell).tocsr()
+        self.beams = beams if base is None else BeamStiffness(V, F, youngs_modulus, dofs_per_node=d, base=base)
+        used = np.zeros(n, bool)
+        used[np.unique(F)] = True
+        constrained = fixed.copy()
+        constrained[~used] = True                            # vertices in no cell
+        check_supported(V, F, d, constrained.ravel())
+        self.free = np.flatnonzero(~constrained.ravel())
+        self.rhs = loads.reshape(len(loads), -1)[:, self.free].T.copy()     # (nfree, L)
+        self.loads_shape = loads.shape
+        # positions of the free-free block in K's data array, computed once
+        b = self.beams
+        marker = sp.csr_matrix((np.arange(b.nnz, dtype=np.float64) + 1.0, b.indices, b.indptr),
+                               shape=(b.ndof, b.ndof))
+        sub = marker[self.free][:, self.free].tocsr()
+        sub.sort_indices()
+        self.sub_pattern = (sub.indices.copy(), sub.indptr.copy())
+        self.sub_take = sub.data.astype(np.int64) - 1
+        nf = len(self.free)
+        self.solver = make_solver(solver, nf, sub.nnz, dimension_hint="surface")
+
+    def solve(self, w, h):
+        """Displacements (L, ndof) of blocks w, h (3m,) (m)."""
+        K = self.beams.update(w, h, blocks=True)
+        nf = len(self.free)
+        Kf = sp.csr_matrix((K.data[self.sub_take], *self.sub_pattern), shape=(nf, nf))
+        self.solver.factorize(Kf)
+        x = self.solver.solve(self.rhs)
+        U = np.zeros((self.rhs.shape[1], self.beams.ndof))
+        U[:, self.free] = x.T
+        return U
+
+    def forces_and_ratio(self, U, w, h, sigma0):
+        """Envelope block forces g^m (N), g^b (N m) and stress ratios over load cases, (3m,) each."""
+        gm = np.zeros_like(w)
+        gb = np.zeros_like(w)
+        r = np.zeros_like(w)
+        for u in U:                                          # load cases (few)
+            a, b = self.beams.block_forces(u, w, h, blocks=True)
+            gm, gb = np.maximum(gm, a), np.maximum(gb, b)
+            r = np.maximum(r, self.beams.max_block_stress(u, h, blocks=True) / sigma0)
+        return gm, gb, r
+
+
+def _volumes(g, w, h):
+    """(exact eq. 1 per cell (m,), convex total) of blocks w, h (m, 3)."""
+    return block_volume(g.lengths, w, h), float(narrow_beam_volume(g.lengths, w, h).sum())
+
+
+def _fit_cells(w, w_old, a, movable):
+    """Scale the movable blocks' widths of overfilled cells (sum y > 1) down to the room the others
+    leave, never below ``w_old``; returns widths and the mask of cells that could not be fitted."""
+    y, y_old = w / a, w_old / a
+    over = y.sum(axis=1) > 1.0
+    keep = np.where(movable, 0.0, y).sum(axis=1)
+    need = np.where(movable, y, 0.0).sum(axis=1)
+    scale = np.where(over, np.maximum(1.0 - keep, 0.0) / np.where(need > 0, need, 1.0), 1.0)
+    y = np.where(movable & over[:, None], np.maximum(y * scale[:, None], y_old), y)
+    return y * a, y.sum(axis=1) > 1.0 + 1e-12
+
+
+def _take_from_donors(w, a, h, need, movable):
+    """Make room in overfilled cells from under-stressed, lower blocks (m, 3 arrays).
+
+    A block that does not move, has material, is lower than every moved block of its cell and has
+    ``need = r (1 + overshoot) < 1`` can narrow to ``w need`` (eq. 17 at fixed forces: it stays
+    within the bound). Moving normalized width from a lower to a taller block of a filled cell
+    never decreases eq. 1 (``dV/dy_1 - dV/dy_3 = 2 A (y_2 (h_1 - h_2) + y_3 (h_1 - h_3)) >= 0``).
+    """
+    y = w / a
+    excess = y.sum(axis=1) - 1.0
+    h_moved = np.where(movable, h, np.inf).min(axis=1, keepdims=True)
+    donor = ~movable & (w > 0) & (h < h_moved) & (need < 1.0) & (excess > 0)[:, None]
+    cap = np.where(donor, y * (1.0 - need), 0.0)
+    total = cap.sum(axis=1)
+    take = np.where(total > 0, np.minimum(np.maximum(excess, 0.0), total) / np.where(total > 0, total, 1.0), 0.0)
+    return (y - cap * take[:, None]) * a
+
+
+def _repair(g, w, h, U, gm, gb, r, sigma0, max_height, record, first):
+    """Post-processing (3) of §7.1: add material until no block with material is overstressed.
+
+    Rounds ``k = 1 .. REPAIR_LOCAL_ROUNDS``: the violating blocks only, ``w <- w s`` with
+    ``s = (r (1 + overshoot))^p``, ``p = 1 + REPAIR_ACCELERATION (k - 1)`` (``p = 1`` is eq. 17 at
+    fixed block forces; the growing exponent is for blocks whose strain the neighbours hold). Later rounds (for blocks whose strain
+    is held by their neighbours, which widening alone lowers only slowly): every block with
+    material, ``s = r_max (1 + overshoot)`` (without base shell this scales ``K^B`` and divides
+    every strain by ``s``). In the local rounds, in cells that widening would overfill (eq. 2),
+    the moved blocks get ``h <- min(h_max, s h)`` instead and the eq. 17 width at the new height
+    (at least the old one), then under-stressed lower blocks of the cell give up width
+    (:func:`_take_from_donors`); in every round what still overfills is scaled to the room left
+    (:func:`_fit_cells`; such a cell is at its limit and the status reports infeasible cells if
+    the bound is still violated at the end). Heights never decrease; widths only in
+    :func:`_take_from_donors`, which keeps every cell's volume from decreasing. Returns
+    ``w, h, U, r, rounds, infeasible``.
+    """
+    m = w.shape[0]
+    infeasible = False
+    rounds = 0
+    while True:
+        ratio = np.where(w.ravel() > 0, r, 0.0).reshape(m, 3)
+        bad = ratio > 1.0 + REPAIR_RTOL
+        if not bad.any() or rounds >= REPAIR_LOCAL_ROUNDS + REPAIR_GLOBAL_ROUNDS:
+            break
+        if rounds >= REPAIR_LOCAL_ROUNDS and infeasible:
+            break                                # a cell at its limit: scaling all cannot help
+        rounds += 1
+        G_m, G_b = gm.reshape(m, 3), gb.reshape(m, 3)
+        grow = 1.0 + REPAIR_OVERSHOOT
+        if rounds <= REPAIR_LOCAL_ROUNDS:
+            # blocks still violating after several rounds are held by their neighbours'
+            # strain: grow them faster (exponent 1, 1.25, 1.5, ...)
+            power = 1.0 + REPAIR_ACCELERATION * (rounds - 1)
+            movable, factor = bad, np.where(bad, (ratio * grow) ** power, 1.0)
+        else:
+            movable, factor = w > 0, np.full_like(w, ratio.max() * grow)
+        w_new = w * factor
+        over = (w_new / g.a).sum(axis=1) > 1.0
+        raise_h = movable & over[:, None] & (h < max_height) & (rounds <= REPAIR_LOCAL_ROUNDS)
+        if raise_h.any():                       # no room to widen: thicker (eq. 17 width at new h)
+            h = np.where(raise_h, np.minimum(max_height, h * factor), h)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                w_req = (G_m / h + 6.0 * G_b / h**2) / sigma0 * grow
+            w_new = np.where(raise_h, np.maximum(w, np.where(np.isfinite(w_req), w_req, w)), w_new)
+        if rounds <= REPAIR_LOCAL_ROUNDS:
+            w_new = _take_from_donors(w_new, g.a, h, ratio * grow, movable)
+        w_new, stuck = _fit_cells(w_new, w, g.a, movable)
+        infeasible |= bool(stuck.any())
+        w = w_new
+        U = g.solve(w.ravel(), h.ravel())
+        gm, gb, r = g.forces_and_ratio(U, w.ravel(), h.ravel(), sigma0)
+        record(first + rounds, w, h, r)
+    return w, h, U, r, rounds, infeasible
+
+
+def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, min_height=0.0,
+                   min_width=0.0, shell_thickness=0.0, poisson_ratio=0.3, volume_model="exact",
+                   max_iterations=30, tolerance=1e-3, void_stiffness=1e-6, solver="auto",
+                   progress=None) -> CellResult:
+    """Minimum-volume block widths and heights by the local-global iteration of paper 001 §7.1.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Vertex positions (m).
+    F : (m, 3) int64
+        Triangular cells (the polygonal cells already split), consistently oriented.
+    fixed : (n, d) bool
+        Supported DOFs (zero displacement), ``d = 3`` (translations) or 6 (with rotations; only
+        meaningful with a base shell).
+    f : (n, d) or (L, n, d) float64
+        Nodal forces (N) (moments N m on rotation DOFs), one or L load cases.
+    youngs_modulus : float
+        E (Pa) of blocks and base shell.
+    stress_limit : float
+        ``sigma_0`` (Pa), eq. 6-7.
+    max_height, min_height, min_width : float
+        Bounds on block heights and widths (m), eq. 2 (the lower bounds are optional, 0 = paper).
+    shell_thickness : float
+        Base shell thickness ``h_s`` (m); > 0 adds ``K^S`` (:func:`stressform.fem.shell.shell_stiffness`,
+        6 DOFs per node) to ``K``. Its own stress is not bounded (the paper bounds the blocks).
+    poisson_ratio : float
+        Of the base shell.
+    volume_model : {"exact", "convex"}
+        Local step and reported ``volume``: eq. 1 (non-convex, Prop. 1) or ``sum w h l``.
+    max_iterations : int
+        Most local steps.
+    tolerance : float
+        Stop when ``|V_k - V_{k-1}| / V_k < tolerance``.
+    void_stiffness : float
+        Ersatz stiffness fraction (module docstring); 0 disables.
+    solver : str
+        :func:`stressform.linalg.make_solver` kind.
+    progress : callable or None
+        Called with every history record (dict).
+
+    Returns
+    -------
+    CellResult
+    """
+    if volume_model not in VOLUME_MODELS:
+        raise InputError(f"optimize_cells: volume_model must be one of {VOLUME_MODELS}, got {volume_model!r}")
+    if not (stress_limit > 0 and max_height > min_height >= 0 and min_width >= 0 and youngs_modulus > 0):
+        raise InputError("optimize_cells: need stress_limit > 0, max_height > min_height >= 0, "
+                         "min_width >= 0, youngs_modulus > 0")
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    fixed, loads, single = _as_loads(fixed, f, len(V))
+    t0 = time.perf_counter()
+    g = _Global(V, F, fixed, loads, youngs_modulus, shell_thickness, poisson_ratio, max_height,
+                void_stiffness, solver)
+    m = len(F)
+    sigma0 = float(stress_limit)
+    history = []
+
+    def record(phase, it, w, h, r, vol):
+        cv, vc = _volumes(g, w, h)
+        mat = w.ravel() > 0
+        rr = r[mat]
+        hist, _ = np.histogram(rr[rr <= 1.0], bins=HISTOGRAM_EDGES)
+        rec = {"iteration": it, "phase": phase, "volume": vol(cv, vc), "volume_exact": float(cv.sum()),
+               "volume_convex": vc, "max_stress_ratio": float(rr.max()) if rr.size else 0.0,
+               "histogram": hist, "overstressed": int((rr > 1.0).sum()),
+               "infeasible_cells": int((case == -1).sum()), "time": time.perf_counter() - t0}
+        history.append(rec)
+        if progress is not None:
+            progress(rec)
+        return rec
+
+    def chosen(cv, vc):
+        return float(cv.sum()) if volume_model == "exact" else vc
+
+    # initialization: filled solid at h_max
+    w = g.a / 3.0
+    h = np.full((m, 3), float(max_height))
+    case = np.zeros(m, np.int64)
+    converged = False
+    previous = None
+    it = 0
+    while True:
+        U = g.solve(w.ravel(), h.ravel())
+        gm, gb, r = g.forces_and_ratio(U, w.ravel(), h.ravel(), sigma0)
+        rec = record("init" if it == 0 else "optimize", it, w, h, r, chosen)
+        if previous is not None and abs(rec["volume"] - previous) < tolerance * abs(rec["volume"]):
+            converged = True
+            break
+        if it >= max_iterations:
+            break
+        previous = rec["volume"]
+        if volume_model == "exact":
+            ls = optimal_blocks(g.lengths, gm.reshape(m, 3), gb.reshape(m, 3), max_height=max_height,
+                                stress_bound=sigma0, min_height=min_height, min_width=min_width,
+                                n_runners_up=0)
+            w, h, case = ls.widths, ls.heights, ls.case
+            h = np.where(np.isfinite(h), h, max_height)
+        else:
+            w, h = _convex_blocks(g.a, gm.reshape(m, 3), gb.reshape(m, 3), sigma0, max_height,
+                                  min_height, min_width)
+        if min_width == 0:                       # vanishing blocks are void (module docstring)
+            w = np.where(w < VOID_WIDTH_RTOL * g.a, 0.0, w)
+        it += 1
+    iterations = it
+    volume_before = rec["volume"]
+    status = "converged" if converged else "max_iterations"
+
+    # repair: only add material until every block with material satisfies the bound
+    w, h, U, r, rounds, infeasible = _repair(g, w, h, U, gm, gb, r, sigma0, max_height,
+                                             lambda it, w, h, r: record("repair", it, w, h, r, chosen),
+                                             iterations)
+    ratio = np.where(w.ravel() > 0, r, np.nan).reshape(m, 3)
+    if np.nanmax(ratio, initial=0.0) > 1.0 + REPAIR_RTOL:
+        status += ", infeasible cells" if infeasible else ", repair failed"
+    cv, vc = _volumes(g, w, h)
+    U = U.reshape(g.loads_shape[0], g.n, g.d)
+    log.info("optimize_cells: %s after %d iterations + %d repair rounds, volume %.4g m^3",
+             status, iterations, rounds, chosen(cv, vc))
+    return CellResult(widths=w, heights=h, stress_ratio=ratio, volume=chosen(cv, vc),
+                      volume_exact=float(cv.sum()), volume_convex=vc, cell_volume=cv,
+                      fill=(w / g.a).sum(axis=1), case=case, u=U[0] if single else U,
+                      history=history, iterations=iterations, repair_iterations=rounds,
+                      volume_before_repair=volume_before, converged=converged, status=status)
