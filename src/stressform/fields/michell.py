@@ -562,7 +562,8 @@ def _solve_cones(C: sp.csr_matrix, load: np.ndarray, n_layers: int):
 def _raise_for_status(status: str) -> None:
     if status in ("Solved", "AlmostSolved"):
         if status == "AlmostSolved":
-            log.warning("michell_field: Clarabel reached only its reduced tolerances (AlmostSolved)")
+            # the caller reports it (MichellField.status); a library does not print
+            log.info("michell_field: Clarabel reached only its reduced tolerances (AlmostSolved)")
         return
     if status in ("DualInfeasible", "AlmostDualInfeasible"):
         raise UnsolvableError("michell_field: the supports do not hold the structure: the loads do work "

@@ -123,6 +123,9 @@ def field_and_layout(problem, progress=None) -> FieldLayout:
                        stress_limit=sigma0, progress=step)
     timings["michell"] = time.perf_counter() - t0
     volume = mf.volume
+    if mf.status != "Solved":
+        notes.append(f"the Michell cone program ended {mf.status} after {mf.iterations} iterations: within "
+                     "Clarabel's reduced tolerances (duality gap 5e-5, feasibility 1e-4) instead of 1e-8")
 
     analysis = None
     t0 = time.perf_counter()
