@@ -133,3 +133,26 @@ def test_run_on_reinforce_points_to_field(tmp_path, capsys):
     """Until the cell optimization lands, `run` on a reinforce problem exits 2 and says what works."""
     assert main(["run", str(EXAMPLES_DIR / "shelf.toml"), "-o", str(tmp_path), "--quiet"]) == 2
     assert "stressform field" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("example", ["bowl", "beetle"])
+def test_cells_simple_and_cover_every_triangle(example):
+    """Issue 4: every input triangle is covered (each has sub-polygons of total area equal to its
+    own, 1e-9 relative) and cells are simple polygons combinatorially (no corner repeated in a
+    corner list, no cell with a hole, at least 3 corners)."""
+    from stressform.geometry.topology import face_areas
+    from stressform.methods.reinforce.field_layout import field_and_layout
+    from stressform.problem import load_problem
+
+    if example == "beetle":
+        shared_mesh("beetle.obj")
+    fl = field_and_layout(load_problem(EXAMPLES_DIR / f"{example}.toml"))
+    L = fl.layout
+    covered = np.bincount(L.subpoly_face, weights=L.subpoly_area, minlength=len(fl.mesh_faces))
+    area = face_areas(fl.mesh_vertices, fl.mesh_faces)
+    np.testing.assert_allclose(covered, area, rtol=1e-9, atol=1e-12 * area.max())
+    sizes = np.diff(L.cell_offsets)
+    assert sizes.min() >= 3 and L.cell_holes == 0
+    cell = np.repeat(np.arange(len(sizes)), sizes)
+    pairs = cell * len(L.vertices) + L.cell_vertices
+    assert len(np.unique(pairs)) == len(pairs), "a corner repeats within a cell"
