@@ -114,7 +114,7 @@ def rigid_body_modes(points: np.ndarray, dofs_per_node: int) -> np.ndarray:
     r = points - points.mean(axis=0) if n else points
     modes = np.zeros((n, dofs_per_node, 6))
     modes[:, 0:3, 0:3] = np.eye(3)
-    modes[:, 0:3, 3:6] = -_cross_matrices(r)        # e_k x r = -[r]_x e_k
+    modes[:, 0:3, 3:6] = -cross_matrices(r)        # e_k x r = -[r]_x e_k
     if dofs_per_node == 6:
         modes[:, 3:6, 3:6] = np.eye(3)
     modes = modes.reshape(n * dofs_per_node, 6)
@@ -247,7 +247,7 @@ def _component_motions(label: int, points: np.ndarray, constrained: np.ndarray) 
     pinned = points[has_support]
     scaled = np.zeros((len(pinned), dofs_per_node, 6))   # scaled modes, supported nodes only
     scaled[:, 0:3, 0:3] = np.eye(3)
-    scaled[:, 0:3, 3:6] = -_cross_matrices((pinned - centre) / length)
+    scaled[:, 0:3, 3:6] = -cross_matrices((pinned - centre) / length)
     if dofs_per_node == 6:
         scaled[:, 3:6, 3:6] = np.eye(3)
     rows = scaled[constrained[has_support]]            # (m, 6) constrained rows
@@ -327,12 +327,13 @@ def _support_on_axis(pinned: np.ndarray, foot: np.ndarray, direction: np.ndarray
     return pinned[best].copy()
 
 
-def _cross_matrices(r: np.ndarray) -> np.ndarray:
-    """Skew matrices (n, 3, 3) with ``[r]_x v = r x v`` for ``r`` (n, 3)."""
-    out = np.zeros((len(r), 3, 3))
-    out[:, 0, 1], out[:, 0, 2] = -r[:, 2], r[:, 1]
-    out[:, 1, 0], out[:, 1, 2] = r[:, 2], -r[:, 0]
-    out[:, 2, 0], out[:, 2, 1] = -r[:, 1], r[:, 0]
+def cross_matrices(r: np.ndarray) -> np.ndarray:
+    """Skew matrices (..., 3, 3) with ``[r]_x v = r x v`` for ``r`` (..., 3)."""
+    r = np.asarray(r, dtype=np.float64)
+    out = np.zeros(r.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -r[..., 2], r[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = r[..., 2], -r[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -r[..., 1], r[..., 0]
     return out
 
 

@@ -51,10 +51,9 @@ def write_polygon_vtu(path: Path, points: np.ndarray, offsets: np.ndarray, corne
     offsets = np.asarray(offsets, dtype=np.int64)
     corners = np.asarray(corners, dtype=np.int64)
     sizes = np.diff(offsets)
-    order = np.argsort(sizes, kind="stable")         # meshio blocks: one per polygon size
     blocks, block_rows = [], []
-    for k in np.unique(sizes):
-        rows = order[sizes[order] == k]
+    for k in np.unique(sizes):                       # meshio blocks: one per polygon size
+        rows = np.flatnonzero(sizes == k)
         cells = corners[offsets[rows][:, None] + np.arange(k)[None, :]]
         blocks.append(("triangle" if k == 3 else "quad" if k == 4 else "polygon", cells))
         block_rows.append(rows)

@@ -79,6 +79,7 @@ import scipy.sparse as sp
 
 from ...errors import InputError
 from ...geometry.topology import edges as mesh_edges
+from ...linalg.rigid import cross_matrices
 
 logger = logging.getLogger(__name__)
 
@@ -114,15 +115,6 @@ def _section(section: str) -> Section:
 
 
 # ------------------------------------------------------------------------------ operators
-def _skew(a: np.ndarray) -> np.ndarray:
-    """Cross-product matrices ``R(a)`` (..., 3, 3) with ``R(a) v = a x v`` (appendix D)."""
-    R = np.zeros(a.shape[:-1] + (3, 3))
-    R[..., 0, 1], R[..., 0, 2] = -a[..., 2], a[..., 1]
-    R[..., 1, 0], R[..., 1, 2] = a[..., 2], -a[..., 0]
-    R[..., 2, 0], R[..., 2, 1] = -a[..., 1], a[..., 0]
-    return R
-
-
 def _check_mesh(V, F) -> tuple[np.ndarray, np.ndarray]:
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
@@ -183,7 +175,7 @@ def vertex_normal_change(V: np.ndarray, F: np.ndarray, dofs_per_node: int = 3
     P = np.eye(3) - nhat[:, :, None] * nhat[:, None, :]         # (n, 3, 3)
     # d q_f / d x_{F[f,k']} = R(x_{k'+2} - x_{k'+1})
     g = X[:, [2, 0, 1]] - X[:, [1, 2, 0]]                       # (m, 3 k', 3)
-    Rg = _skew(g)                                               # (m, 3 k', 3, 3)
+    Rg = cross_matrices(g)                                      # (m, 3 k', 3, 3)
     PF = P[F] * inv[F][:, :, None, None]                        # (m, 3 k, 3, 3)
     block = np.einsum("fkab,fjbc->fkjac", PF, Rg)               # (m, k, k', 3, 3)
     rows = 3 * F[:, :, None, None, None] + np.arange(3)[None, None, None, :, None]

@@ -24,8 +24,8 @@ from .options import ReinforceOptions, parse_options, resolved_lengths
 class FieldLayout:
     """The field and layout of a shell problem (positions in mesh units unless said).
 
-    michell : fields.michell.MichellField of the problem (SI: metres, newtons, ε0 = 1)
-    michell_volume : float, m³ — the least beam-continuum volume at the stress limit (value / σ0)
+    michell : fields.michell.MichellField of the problem (SI: metres, newtons, ε0 = 1); its
+        ``volume`` (m³) is the least beam-continuum volume at the stress limit (value / σ0)
     direction : (m, 3) one unit vector of the completed cross field per triangle
     guide : (m, 3) the field the layout was asked to follow before completion (per ``field``)
     fixed : (m,) bool — triangles whose guide cross was kept (salient for "optimal"); the
@@ -34,7 +34,8 @@ class FieldLayout:
     layout : param Layout (cells, vertices in mesh units)
     stats : the layout statistics (result.json "layout")
     edge_deviation_deg : (k,) angle of each layout edge to the nearest field direction, degrees
-    model : the shell Model (SI) the field was computed on; mesh_vertices (n, 3), mesh_faces (m, 3)
+    model : the shell Model (SI) the field was computed on (``mesh_vertices`` (n, 3) in mesh
+        units and ``mesh_faces`` (m, 3) are its mid-surface)
     guide_deviation_deg : area-weighted mean angle between the completed field and the guide
         field on the kept (salient, non-boundary) triangles: what smoothing and boundary alignment
         cost in alignment with the optimal directions
@@ -45,7 +46,6 @@ class FieldLayout:
     cell_size: float
     field_thickness: float
     michell: object
-    michell_volume: float
     direction: np.ndarray
     guide: np.ndarray
     fixed: np.ndarray
@@ -54,12 +54,18 @@ class FieldLayout:
     stats: dict
     edge_deviation_deg: np.ndarray
     model: object
-    mesh_vertices: np.ndarray
-    mesh_faces: np.ndarray
     guide_deviation_deg: float
     analysis: Analysis | None = None
     notes: list[str] = field(default_factory=list)
     timings: dict = field(default_factory=dict)
+
+    @property
+    def mesh_vertices(self) -> np.ndarray:
+        return self.model.domain.V
+
+    @property
+    def mesh_faces(self) -> np.ndarray:
+        return self.model.elements
 
 
 def _problem_vectors(problem, model, notes: list[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -122,7 +128,6 @@ def field_and_layout(problem, progress=None) -> FieldLayout:
     mf = michell_field(model.points, F, fixed_dofs, f, thickness=t_field * problem.length_to_si,
                        stress_limit=sigma0, progress=step)
     timings["michell"] = time.perf_counter() - t0
-    volume = mf.volume
     if mf.status != "Solved":
         notes.append(f"the Michell cone program ended {mf.status} after {mf.iterations} iterations: within "
                      "Clarabel's reduced tolerances (duality gap 5e-5, feasibility 1e-4) instead of 1e-8")
@@ -145,9 +150,10 @@ def field_and_layout(problem, progress=None) -> FieldLayout:
     if not fixed.any():
         notes.append(f"no salient triangle in the {opts.field} field: the layout follows the smoothest cross field")
     # P1 dual fields (and scanned curvature) turn from triangle to triangle; kept as hard
-    # constraints that noise becomes singularities. The kept crosses are first smoothed at the
-    # cell size (the layout cannot follow finer detail), then the rest is completed (§6.3).
-    step(f"smoothing the field at the cell size, completing it ({int(fixed.sum())} of {len(F)} triangles kept)")
+    # constraints that noise becomes singularities. The kept crosses are first smoothed over
+    # SMOOTHING_CELLS cell sizes (the layout cannot follow finer detail), then the rest is
+    # completed (§6.3).
+    step(f"smoothing the field over {SMOOTHING_CELLS:g} cell sizes, completing it ({int(fixed.sum())} of {len(F)} triangles kept)")
     ref = np.percentile(weight[fixed], 90) if fixed.any() else 0.0
     strength = np.where(fixed, np.clip(weight / ref, 0.0, 1.0) if ref > 0 else 1.0, 0.0)
     # the layout keeps the input boundary: crosses along it make the boundary cells quads
@@ -171,8 +177,8 @@ def field_and_layout(problem, progress=None) -> FieldLayout:
     layout = quad_layout(V, F, direction, H, progress=step)
     stats = layout.stats(direction, V, F, H)
     timings["layout"] = time.perf_counter() - t0
-    return FieldLayout(opts, sigma0, H, t_field, mf, volume, direction, guide, fixed, sing, layout, stats,
-                       layout.edge_deviation_deg(direction, V, F), model, V, F, guide_deviation, analysis,
+    return FieldLayout(opts, sigma0, H, t_field, mf, direction, guide, fixed, sing, layout, stats,
+                       layout.edge_deviation_deg(direction, V, F), model, guide_deviation, analysis,
                        notes, timings)
 
 

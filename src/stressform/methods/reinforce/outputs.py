@@ -9,26 +9,16 @@ import numpy as np
 
 from ... import __version__
 from ...geometry.mesh_io import write_polygons_obj
-from ...geometry.topology import face_areas, face_to_vertex_average
+from ...geometry.topology import face_areas, face_normals, face_to_vertex_average
 from ...report.html import (DEFAULT_VIEW, LEGEND_SIZE, PICTURE_SIZE, TOP_VIEW, _number, problem_markers,
                             write_report)
 from ...report.render import colorbar, render_mesh
 from ...report.result import json_safe, write_result
 from ...report.vtu import write_polygon_vtu, write_vtu
+from .cell_mesh import triangulate_cells
 from .field_layout import FieldLayout
 
 ZONE_NAMES = {1: "two beam families", 2: "no preferred direction", 3: "one beam family", 4: "no beams"}
-
-#: Cells are painted with this many colours; neighbours rarely share one (golden-ratio hues).
-CELL_COLOURS = 12
-
-
-def _tangent_pair(V: np.ndarray, F: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """The second cross direction n x d per triangle (m, 3)."""
-    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    return np.cross(n, d)
-
 
 def singularity_list(V: np.ndarray, index: np.ndarray) -> list[dict]:
     """Singular vertices as result.json entries: vertex id, index (fraction of a turn), position."""
@@ -50,7 +40,7 @@ def field_result(problem, fl: FieldLayout, outputs: dict, timings: dict) -> dict
         "stress_limit": fl.stress_limit,
         "cell_size": fl.cell_size * to_si,
         "field_thickness": fl.field_thickness * to_si,
-        "michell_volume": fl.michell_volume,
+        "michell_volume": mf.volume,
         "michell_value": mf.value,
         "michell_solver": {"name": "clarabel", "status": str(mf.status), "iterations": int(mf.iterations),
                            "cones": int(mf.n_cones), "solve_time_s": float(mf.solve_time_s)},
@@ -74,17 +64,6 @@ def field_result(problem, fl: FieldLayout, outputs: dict, timings: dict) -> dict
     return json_safe(result)
 
 
-def _cell_triangles(offsets: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Fan triangles of the cells (k, 3) and the cell of each (k,)."""
-    sizes = np.diff(offsets)
-    cell = np.repeat(np.arange(len(sizes)), np.maximum(sizes - 2, 0))
-    first = np.repeat(offsets[:-1], np.maximum(sizes - 2, 0))
-    local = np.arange(len(cell)) - np.repeat(np.cumsum(np.maximum(sizes - 2, 0)) - np.maximum(sizes - 2, 0),
-                                             np.maximum(sizes - 2, 0))
-    tri = np.column_stack([corners[first], corners[first + local + 1], corners[first + local + 2]])
-    return tri, cell
-
-
 def write_field_outputs(out: Path, problem, fl: FieldLayout, t_start: float, progress=None) -> dict:
     """Write every output of ``stressform field`` into ``out``; returns result.json's dict."""
     step = progress or (lambda msg: None)
@@ -94,7 +73,7 @@ def write_field_outputs(out: Path, problem, fl: FieldLayout, t_start: float, pro
     to_si = problem.length_to_si
     t0 = time.perf_counter()
     d1 = np.asarray(fl.direction)
-    d2 = _tangent_pair(Vm, F, d1)
+    d2 = np.cross(face_normals(Vm, F), d1)      # the cross's second arm
     ev = np.asarray(mf.eigenvalues)           # (m, 2 sides, 2)
     cell = {"direction_1": d1, "direction_2": d2, "guide_direction": fl.guide,
             "michell_direction": mf.direction, "rho_1": mf.rho1, "rho_2": mf.rho2,
@@ -150,11 +129,11 @@ def _field_report(path: Path, problem, fl: FieldLayout, result: dict) -> None:
                                 + f". Salient (kept) triangles: {100 * result['method']['salient_fraction']:.0f}%.",
                      "legend": colorbar(1, 4, "Set2", "zone", LEGEND_SIZE)})
     offsets, corners = np.asarray(lay.cell_offsets), np.asarray(lay.cell_vertices)
-    tri, cell = _cell_triangles(offsets, corners)
-    hue = np.mod(cell * 0.6180339887, 1.0)
+    cm = triangulate_cells(lay.vertices, offsets, corners)
+    hue = np.mod(cm.cell * 0.6180339887, 1.0)      # golden-ratio hues: neighbours rarely match
     st = result["method"]["layout"]
     for view_name, view in (("three-quarter view", DEFAULT_VIEW), ("from above", TOP_VIEW)):
-        img, _ = render_mesh(np.asarray(lay.vertices) * to_si, tri, hue, view=view, size=PICTURE_SIZE,
+        img, _ = render_mesh(np.asarray(lay.vertices) * to_si, cm.triangles, hue, view=view, size=PICTURE_SIZE,
                              cmap="tab20", vmin=0, vmax=1, markers=markers, per_face=True)
         pictures.append({"title": f"cell layout, {view_name}", "image": img,
                          "caption": f"{st['cells']} cells, {100 * st['quad_fraction']:.0f}% quads, mean field "
