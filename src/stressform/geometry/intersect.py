@@ -276,7 +276,7 @@ def _segments_touch_triangles(S: np.ndarray, T: np.ndarray, tol: float) -> np.nd
         e = T[:, [1, 2, 0]] - T
         axes = np.concatenate([n[:, None, :], np.cross(u[:, None, :], e),
                                np.cross(n[:, None, :], e), np.cross(n, u)[:, None, :]], axis=1)
-        touch[k] = _max_gap(np.ascontiguousarray(axes), np.ascontiguousarray(S), np.ascontiguousarray(T)) <= tol
+        touch[k] = _max_gap(axes, S, T) <= tol
     return touch
 
 
