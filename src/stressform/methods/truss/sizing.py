@@ -1,0 +1,332 @@
+"""Member sizing of the truss on its 3D frame model (beyond paper 004 §5, which gives all members
+one radius).
+
+Three ways to choose the radii ``r`` (e,) of a truss layout, all on the rigid-jointed Euler-Bernoulli
+frame of :mod:`stressform.fem.frame`:
+
+- :func:`uniform_radius_for_volume` -- the paper's choice: one radius, here fixed by a volume budget;
+- :func:`size_for_stress` -- fully stressed design: every member is resized so that its largest
+  normal stress ``|N|/A + M r/I`` equals the limit under its current internal forces, then the frame
+  is solved again, until the radii stop changing. Exact in one resize for statically determinate
+  frames, whose forces do not depend on the radii;
+- :func:`size_for_compliance` -- minimum compliance ``f . u`` for a volume budget by the optimality
+  criteria method (the KKT condition ``-dC/dr_i = lambda dV/dr_i`` for members between their bounds,
+  fixed-point update with bisection on ``lambda``).
+
+Volume convention, everywhere in this module: a member's volume is that of its cylinder between
+the node centres, ``pi r^2 l``; the node spheres and the overlaps of the printed tubes
+(:mod:`stressform.geometry.tubes`) are not counted. ``min_radius`` is the printable minimum.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stressform.errors import InputError, UnsolvableError
+from stressform.fem.frame import FrameModel, bending_moments, stress_from_forces
+
+logger = logging.getLogger(__name__)
+
+#: Fully stressed design stops when no radius changes by more than this fraction of the largest
+#: radius between two iterations. Statically determinate frames reach ~1e-14 after the first
+#: resize; indeterminate ones converge linearly (a 4x4x6 lattice: ~0.75 per iteration near the
+#: end, 48 iterations to 1e-7, where the members above min_radius are within 3e-4 of the limit).
+STRESS_SIZING_TOL = 1e-7
+
+#: A member at ``max_radius`` whose stress exceeds the limit by more than this fraction makes the
+#: limit infeasible (the solve itself is accurate to ~1e-10).
+STRESS_FEASIBILITY_TOL = 1e-6
+
+#: Optimality criteria: exponent of the radius update ``r <- r (B)^eta``. With a member compliance
+#: ~ r^-p the fixed-point map contracts by ``|1 - eta (p + 2)|``: 0 for axial members (p = 2),
+#: 1/2 for bending members (p = 4), so 0.25 converges for both without oscillation.
+OC_EXPONENT = 0.25
+
+#: Optimality criteria: largest relative change of a radius in one iteration.
+OC_MOVE = 0.2
+
+#: Optimality criteria stop when no radius changes by more than this fraction of the largest one
+#: (3x3x3 lattice of tests/test_truss_sizing.py: 42 iterations; the KKT ratios then agree to 6e-6).
+COMPLIANCE_SIZING_TOL = 1e-6
+
+#: Relative accuracy of the volume reached by the bisection on the Lagrange multiplier.
+VOLUME_RTOL = 1e-12
+
+
+@dataclass
+class SizingResult:
+    """Radii chosen by a sizing method and the frame's response to them.
+
+    Attributes
+    ----------
+    radii : (e,) float64
+        Member radii (m).
+    compliance : float
+        ``f . u`` (J) at these radii.
+    max_stress : float
+        Largest member stress (Pa), see :meth:`stressform.fem.frame.FrameModel.stresses`.
+    stresses : (e,) float64
+        Largest normal stress of each member (Pa).
+    axial_forces : (e,) float64
+        Axial force of each member, tension positive (N).
+    volume : float
+        ``sum pi r^2 l`` (m^3), node spheres not counted.
+    displacements : (k, 6) float64
+        Nodal displacements and rotations (m, rad).
+    history : list of dict
+        One entry per iteration: ``iteration``, ``compliance``, ``max_stress``, ``volume`` (of the
+        radii that were analysed) and ``change`` (largest radius change of the update, relative to
+        the largest radius).
+    converged : bool
+        The change fell below the method's tolerance within ``iterations``.
+    """
+
+    radii: np.ndarray
+    compliance: float
+    max_stress: float
+    stresses: np.ndarray
+    axial_forces: np.ndarray
+    volume: float
+    displacements: np.ndarray
+    history: list = field(default_factory=list)
+    converged: bool = False
+
+
+def member_volume(lengths: np.ndarray, radii: np.ndarray) -> float:
+    """``sum pi r^2 l`` (m^3) of cylinders of radii (e,) and lengths (e,); node spheres ignored."""
+    return float(np.pi * np.sum(np.asarray(radii) ** 2 * np.asarray(lengths)))
+
+
+def uniform_radius_for_volume(lengths: np.ndarray, volume: float) -> float:
+    """The one radius (m) whose cylinders ``pi r^2 l`` (node spheres ignored) fill ``volume`` (m^3).
+
+    Parameters
+    ----------
+    lengths : (e,) float64
+        Member lengths (m).
+    volume : float
+        Material budget (m^3).
+    """
+    lengths = np.asarray(lengths, dtype=np.float64)
+    total = float(np.sum(lengths))
+    if not (np.all(np.isfinite(lengths)) and np.all(lengths >= 0) and total > 0):
+        raise InputError("member lengths must be finite, non-negative and not all zero")
+    if not (np.isfinite(volume) and volume > 0):
+        raise InputError(f"the volume budget must be positive, got {volume!r}")
+    return float(np.sqrt(volume / (np.pi * total)))
+
+
+def fully_stressed_radius(axial: np.ndarray, moment: np.ndarray, stress_limit: float) -> np.ndarray:
+    """Radius (e,) (m) at which ``|N| / (pi r^2) + 4 M / (pi r^3)`` equals ``stress_limit``.
+
+    The positive root of ``pi s r^3 - |N| r - 4 M = 0`` (one sign change: exactly one), by Newton's
+    method from ``sqrt(|N|/(pi s)) + cbrt(4 M/(pi s))``, which bounds it from above; the cubic is
+    convex and increasing right of the root, so the iteration decreases monotonically onto it.
+    Zero for a member without force.
+    """
+    a = np.pi * stress_limit
+    b = np.abs(np.asarray(axial, dtype=np.float64))
+    c = 4.0 * np.abs(np.asarray(moment, dtype=np.float64))
+    r = np.sqrt(b / a) + np.cbrt(c / a)
+    loaded = r > 0
+    rl, bl, cl = r[loaded], b[loaded], c[loaded]
+    for _ in range(100):
+        step = (a * rl**3 - bl * rl - cl) / (3.0 * a * rl**2 - bl)
+        rl = rl - step
+        if np.all(np.abs(step) <= 1e-15 * rl):
+            break
+    r[loaded] = rl
+    return r
+
+
+def _check_bounds(min_radius: float, max_radius: float) -> None:
+    if not (np.isfinite(min_radius) and np.isfinite(max_radius) and 0 < min_radius <= max_radius):
+        raise InputError(f"radius bounds must satisfy 0 < min_radius <= max_radius, got {min_radius!r}, {max_radius!r}")
+
+
+def _record(model, radii, fixed, loads, solver):
+    """Solve at ``radii``; return the solution, axial forces, end moments and stresses."""
+    solution = model.solve(radii, fixed, loads, solver)
+    forces = model.end_forces(radii, solution.displacements)
+    axial, moment = forces[:, 6], bending_moments(forces)
+    stresses, _ = stress_from_forces(radii, axial, moment)
+    return solution, axial, moment, stresses
+
+
+def _result(model, radii, solution, axial, stresses, history, converged) -> SizingResult:
+    return SizingResult(radii=radii, compliance=solution.compliance, max_stress=float(stresses.max(initial=0.0)),
+                        stresses=stresses, axial_forces=axial, volume=member_volume(model.lengths, radii),
+                        displacements=solution.displacements, history=history, converged=converged)
+
+
+def size_for_stress(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarray, youngs_modulus: float,
+                    poisson_ratio: float, stress_limit: float, min_radius: float, max_radius: float,
+                    iterations: int = 100, initial_radii: np.ndarray | None = None,
+                    solver: str = "auto", tol: float = STRESS_SIZING_TOL) -> SizingResult:
+    """Fully stressed design of a frame: each member's largest stress at the limit, or at a bound.
+
+    Parameters
+    ----------
+    nodes : (k, 3) float64
+        Node positions (m).
+    edges : (e, 2) int64
+        Members.
+    fixed : (k, 6) bool, (k,) bool or (m,) int64
+        Supports, as in :func:`stressform.fem.frame.solve_frame`.
+    loads : (k, 6) float64
+        Nodal forces and moments (N, N m).
+    youngs_modulus, poisson_ratio : float
+        E (Pa), nu.
+    stress_limit : float
+        Allowable normal stress (Pa), e.g. yield strength / safety factor.
+    min_radius, max_radius : float
+        Radius bounds (m); ``min_radius`` is the printable minimum.
+    iterations : int
+        Most frame solves of the resize loop.
+    tol : float
+        Stop when no radius changes by more than ``tol`` times the largest radius.
+    initial_radii : (e,) float64, optional
+        Start; default ``max_radius`` everywhere (only indeterminate frames depend on it).
+    solver : str
+        Linear solver kind.
+
+    Returns
+    -------
+    SizingResult
+        At the last radii (solved again there).
+
+    Raises
+    ------
+    UnsolvableError
+        If a member at ``max_radius`` is still above the limit.
+    """
+    _check_bounds(min_radius, max_radius)
+    if not (np.isfinite(stress_limit) and stress_limit > 0):
+        raise InputError(f"the stress limit must be positive, got {stress_limit!r}")
+    model = FrameModel(nodes, edges, youngs_modulus, poisson_ratio)
+    e = len(model.edges)
+    radii = np.full(e, float(max_radius)) if initial_radii is None else np.clip(
+        np.asarray(initial_radii, dtype=np.float64), min_radius, max_radius)
+    history, converged = [], False
+    for iteration in range(max(int(iterations), 1)):
+        solution, axial, moment, stresses = _record(model, radii, fixed, loads, solver)
+        resized = np.clip(fully_stressed_radius(axial, moment, stress_limit), min_radius, max_radius)
+        change = float(np.max(np.abs(resized - radii), initial=0.0) / radii.max(initial=1.0))
+        history.append({"iteration": iteration, "compliance": solution.compliance,
+                        "max_stress": float(stresses.max(initial=0.0)),
+                        "volume": member_volume(model.lengths, radii), "change": change})
+        logger.debug("fully stressed design %d: max stress %.4g Pa, change %.3g", iteration,
+                     history[-1]["max_stress"], change)
+        radii = resized
+        if change <= tol:
+            converged = True
+            break
+    else:
+        logger.warning("fully stressed design did not converge in %d iterations (change %.3g)", iterations, change)
+    solution, axial, moment, stresses = _record(model, radii, fixed, loads, solver)
+    over = np.flatnonzero((stresses > stress_limit * (1 + STRESS_FEASIBILITY_TOL)) & (radii >= max_radius))
+    if over.size:
+        worst = over[np.argmax(stresses[over])]
+        raise UnsolvableError(f"stress limit {stress_limit:.4g} Pa infeasible: member {worst} reaches "
+                              f"{stresses[worst]:.4g} Pa at max_radius {max_radius:.4g} m; raise max_radius")
+    return _result(model, radii, solution, axial, stresses, history, converged)
+
+
+def _oc_update(radii, benefit, lengths, volume, low, high):
+    """Radii ``clip(r (benefit / lambda)^eta, low, high)`` with lambda bisected so that
+    ``sum pi r^2 l = volume`` (volume monotone decreasing in lambda)."""
+    def radii_for(lam):
+        return np.clip(radii * (benefit / lam) ** OC_EXPONENT, low, high)
+
+    positive = benefit[benefit > 0]
+    if positive.size == 0:
+        return radii.copy()
+    # beyond these multipliers every member sits at its upper / lower move limit
+    lo = np.log(positive.min()) - np.log(1.0 + OC_MOVE) / OC_EXPONENT - 1.0
+    hi = np.log(positive.max()) - np.log(1.0 - OC_MOVE) / OC_EXPONENT + 1.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if member_volume(lengths, radii_for(np.exp(mid))) > volume:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < VOLUME_RTOL:
+            break
+    return radii_for(np.exp(0.5 * (lo + hi)))
+
+
+def size_for_compliance(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarray, youngs_modulus: float,
+                        poisson_ratio: float, volume: float, min_radius: float, max_radius: float,
+                        iterations: int = 200, solver: str = "auto",
+                        tol: float = COMPLIANCE_SIZING_TOL) -> SizingResult:
+    """Minimum-compliance radii for a volume budget by optimality criteria.
+
+    Starts from the uniform radius of the budget; each iteration solves the frame, takes the exact
+    gradient ``dC/dr`` (:meth:`stressform.fem.frame.FrameModel.compliance_gradient`) and sets
+    ``r_i <- clip(r_i (B_i / lambda)^eta)`` with ``B_i = -dC/dr_i / (dV/dr_i)``,
+    ``dV/dr_i = 2 pi r_i l_i``, the move limit ``OC_MOVE`` and the bounds, bisecting ``lambda`` so
+    that the volume equals the budget. At convergence ``B_i = lambda`` for every member strictly
+    between its bounds (the KKT condition of ``min C s.t. V <= volume``).
+
+    Parameters
+    ----------
+    nodes, edges, fixed, loads, youngs_modulus, poisson_ratio, solver
+        As in :func:`size_for_stress`.
+    volume : float
+        Material budget ``sum pi r^2 l`` (m^3), node spheres not counted.
+    min_radius, max_radius : float
+        Radius bounds (m).
+    iterations : int
+        Most OC iterations (frame solves).
+    tol : float
+        Stop when no radius changes by more than ``tol`` times the largest radius.
+
+    Returns
+    -------
+    SizingResult
+
+    Raises
+    ------
+    UnsolvableError
+        If even ``min_radius`` everywhere exceeds the budget. A budget at or above ``max_radius``
+        everywhere gives ``max_radius`` everywhere (compliance falls with every added material).
+    """
+    _check_bounds(min_radius, max_radius)
+    model = FrameModel(nodes, edges, youngs_modulus, poisson_ratio)
+    lengths = model.lengths
+    if not (np.isfinite(volume) and volume > 0):
+        raise InputError(f"the volume budget must be positive, got {volume!r}")
+    smallest, largest = member_volume(lengths, np.full(len(lengths), min_radius)), \
+        member_volume(lengths, np.full(len(lengths), max_radius))
+    if volume < smallest * (1 - VOLUME_RTOL):
+        raise UnsolvableError(f"volume budget {volume:.4g} m^3 is below {smallest:.4g} m^3, the volume of "
+                              f"every member at min_radius {min_radius:.4g} m; raise the budget")
+    history, converged = [], False
+    if volume >= largest:
+        radii = np.full(len(lengths), float(max_radius))
+        solution, axial, _, stresses = _record(model, radii, fixed, loads, solver)
+        return _result(model, radii, solution, axial, stresses, history, True)
+    radii = np.full(len(lengths), np.clip(uniform_radius_for_volume(lengths, volume), min_radius, max_radius))
+    for iteration in range(max(int(iterations), 1)):
+        solution, _, _, stresses = _record(model, radii, fixed, loads, solver)
+        gradient = model.compliance_gradient(radii, solution.displacements)
+        benefit = np.maximum(-gradient, 0.0) / (2.0 * np.pi * radii * lengths)
+        low = np.maximum(min_radius, radii * (1.0 - OC_MOVE))
+        high = np.minimum(max_radius, radii * (1.0 + OC_MOVE))
+        updated = _oc_update(radii, benefit, lengths, volume, low, high)
+        change = float(np.max(np.abs(updated - radii)) / radii.max())
+        history.append({"iteration": iteration, "compliance": solution.compliance,
+                        "max_stress": float(stresses.max(initial=0.0)),
+                        "volume": member_volume(lengths, radii), "change": change})
+        logger.debug("optimality criteria %d: compliance %.6g J, change %.3g", iteration, solution.compliance, change)
+        radii = updated
+        if change <= tol:
+            converged = True
+            break
+    else:
+        logger.warning("optimality criteria did not converge in %d iterations (change %.3g)", iterations, change)
+    solution, axial, _, stresses = _record(model, radii, fixed, loads, solver)
+    return _result(model, radii, solution, axial, stresses, history, converged)

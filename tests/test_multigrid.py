@@ -1,0 +1,144 @@
+"""Tests of stressform.linalg.multigrid: geometric multigrid CG on masked hexahedral grids."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from stressform.errors import InputError
+from stressform.fem.superelement import (
+    HEAVISIDE_FLOOR,
+    SuperElementStiffness,
+    constrained_dofs,
+    hex_grid,
+    point_loads,
+)
+from stressform.linalg import solve
+from stressform.linalg.multigrid import GMGCGSolver, GridMultigrid
+
+
+def _masked_cantilever(shape=(40, 10, 10), n=1, void_fraction=0.0, seed=0):
+    """A clamped (x = 0) voxel beam of unit cubes with two through-holes along y removed from the
+    mask, a tip load; optionally a fraction of the sub-cubes at the void floor. Returns
+    (grid, stiffness, free DOFs, A, b)."""
+    nx, ny, nz = shape
+    centres = np.stack(np.meshgrid(*(np.arange(s) + 0.5 for s in shape), indexing="ij"), axis=-1)
+    active = np.ones(shape, dtype=bool)
+    for xc in (0.3 * nx, 0.6 * nx):
+        active &= (centres[..., 0] - xc) ** 2 + (centres[..., 2] - 0.5 * nz) ** 2 > (0.25 * nz) ** 2
+    grid = hex_grid([0, 0, 0], 1.0, shape, active)
+    se = SuperElementStiffness(grid, n, 1.0, 0.3)
+    hbar = np.ones((grid.n_elements, n ** 3))
+    if void_fraction:
+        rng = np.random.default_rng(seed)
+        hbar[rng.uniform(size=hbar.shape) < void_fraction] = HEAVISIDE_FLOOR
+    fixed = constrained_dofs(np.flatnonzero(grid.points[:, 0] == 0.0), "xyz")
+    free = np.setdiff1d(np.arange(grid.ndof), fixed)
+    f = point_loads(grid, [[nx, 0.5 * ny, 0.5 * nz]], [[0.0, 0.2, -1.0]])
+    return grid, se, free, se.free_matrix(hbar, free), f[free]
+
+
+@pytest.fixture(scope="module")
+def cantilever():
+    return _masked_cantilever()
+
+
+@pytest.mark.parametrize("smoother, coarsest_dofs, levels", [("chebyshev", 5000, 2), ("jacobi", 5000, 2),
+                                                              ("chebyshev", 300, 4)])
+def test_converges_and_matches_direct_solve(cantilever, smoother, coarsest_dofs, levels):
+    """40 x 10 x 10 masked cantilever (14k DOFs): rtol 1e-8 in < 40 CG iterations (measured 9 with 2
+    levels, 15 with 4), and the solution agrees with a sparse direct solve
+    (stressform.linalg.solve) to 1e-6 relative."""
+    grid, _, free, A, b = cantilever
+    mg = GridMultigrid(A, grid.node_shape, grid.node_index, 3, free, smoother=smoother,
+                       coarsest_dofs=coarsest_dofs)
+    assert len(mg.level_dofs) == levels
+    x, info = mg.solve(b, rtol=1e-8)
+    assert info.converged and info.iterations < 40
+    assert info.relative_residual <= 1e-8
+    x_direct = solve(A, b, kind="direct")[0]
+    assert np.linalg.norm(x - x_direct) <= 1e-6 * np.linalg.norm(x_direct)
+
+
+def test_warm_start_reduces_iterations(cantilever):
+    """Starting from the previous solution (a slightly different load, as in successive
+    optimization iterations) takes fewer iterations than starting from zero."""
+    grid, _, free, A, b = cantilever
+    mg = GridMultigrid(A, grid.node_shape, grid.node_index, 3, free)
+    _, first = mg.solve(b)
+    b2 = b * 1.001 + 1e-4 * np.abs(b).max() * np.random.default_rng(1).standard_normal(b.size)
+    _, warm = mg.solve(b2)
+    _, cold = mg.solve(b2, x0=np.zeros_like(b2))
+    assert warm.warm_start and not first.warm_start
+    assert warm.iterations < cold.iterations
+
+
+def test_vcycle_is_symmetric(cantilever):
+    """CG needs a symmetric preconditioner: u . M v = v . M u for the V-cycle M (same smoother
+    before and after), to round-off."""
+    grid, _, free, A, _ = cantilever
+    rng = np.random.default_rng(2)
+    u, v = rng.standard_normal((2, A.shape[0]))
+    for smoother in ("chebyshev", "jacobi"):
+        mg = GridMultigrid(A, grid.node_shape, grid.node_index, 3, free, smoother=smoother)
+        a, c = u @ mg.precondition(v), v @ mg.precondition(u)
+        assert abs(a - c) <= 1e-10 * abs(a)
+
+
+def test_coarse_operators_are_galerkin_products(cantilever):
+    """Each coarse operator is P^T A P, its prolongation reproduces constants on the free DOFs
+    away from the supports (rows of P sum to 1 per component)."""
+    grid, _, free, A, _ = cantilever
+    mg = GridMultigrid(A, grid.node_shape, grid.node_index, 3, free)
+    for fine, coarse in zip(mg.levels[:-1], mg.levels[1:]):
+        G = fine.P.T @ fine.A @ fine.P
+        assert abs(coarse.A - G).max() <= 1e-12 * abs(G).max()
+    np.testing.assert_allclose(np.asarray(mg.levels[0].P.sum(axis=1)).ravel(), 1.0, rtol=1e-14)
+
+
+def test_density_contrast_and_update_reuses_the_hierarchy():
+    """Super elements (1:8) with 30% of the sub-cubes at the void floor (contrast 1e3): GMG-CG
+    still converges, and update() with new densities re-uses the prolongations."""
+    grid, se, free, A, b = _masked_cantilever(shape=(24, 6, 8), n=2, void_fraction=0.3)
+    mg = GridMultigrid(A, grid.node_shape, grid.node_index, 3, free, coarsest_dofs=300)
+    assert len(mg.level_dofs) == 3
+    prolongations = mg._prolongations
+    _x, info = mg.solve(b)
+    assert info.converged and info.iterations < 60
+    A2 = se.free_matrix(np.full((grid.n_elements, 8), 0.5), free)
+    mg.update(A2)
+    assert mg._prolongations is prolongations
+    x2, info2 = mg.solve(b)
+    assert info2.converged
+    np.testing.assert_allclose(A2 @ x2, b, atol=1e-7 * np.linalg.norm(b))
+
+
+def test_linear_solver_interface(cantilever):
+    """GMGCGSolver behind LinearSolver: factorize once, solve several right-hand sides, checked
+    residual, and a refactorization of new values."""
+    grid, _, free, A, b = cantilever
+    solver = GMGCGSolver(grid.node_shape, grid.node_index, 3, free, rtol=1e-9)
+    solver.factorize(A)
+    B = np.stack([b, 2.0 * b], axis=1)
+    X = solver.solve(B)
+    assert solver.info.name == "gmg-cg" and solver.info.relative_residual <= 1e-9
+    np.testing.assert_allclose(X[:, 1], 2.0 * X[:, 0], rtol=1e-6, atol=1e-9 * np.abs(X).max())
+    solver.factorize(2.0 * A)
+    np.testing.assert_allclose(solver.solve(b), 0.5 * X[:, 0], rtol=1e-6, atol=1e-9 * np.abs(X).max())
+
+
+def test_bad_input():
+    grid, _, free, A, b = _masked_cantilever(shape=(8, 2, 2))
+    with pytest.raises(InputError, match="active_node_index"):
+        GridMultigrid(A, grid.node_shape, grid.node_index[:-1], 3, free)
+    with pytest.raises(InputError, match="free_dofs"):
+        GridMultigrid(A, grid.node_shape, grid.node_index, 3, free[:-1])
+    with pytest.raises(InputError, match="smoother"):
+        GridMultigrid(A, grid.node_shape, grid.node_index, 3, free, smoother="sor")
+    mg = GridMultigrid(A, grid.node_shape, grid.node_index, 3, free, coarsest_dofs=50)
+    with pytest.raises(InputError, match="right-hand side"):
+        mg.solve(b[:-1])
+    x, info = mg.solve(np.zeros_like(b))
+    assert info.iterations == 0 and not np.any(x)
+    assert isinstance(mg.levels[0].A, sp.csr_matrix)
