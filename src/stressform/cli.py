@@ -177,11 +177,10 @@ def cmd_optimize(args, problem, con: Console, t_start: float) -> int:
     """``run`` with ``[optimize]``: optimize, export, verify the part, build the baseline, report."""
     method = problem.optimize["method"]
     if method == "reinforce":
-        raise InputError(f"{problem.path.name}: optimize.method: the cell optimization of 'reinforce' is not "
-                         "available in this version yet; `stressform field` computes its field and cell layout")
+        return cmd_reinforce(args, problem, con, t_start)
     if method != "thickness":
         raise InputError(f"{problem.path.name}: optimize.method: method '{method}' is not available in this "
-                         "version yet (available: thickness); remove [optimize] to analyse only")
+                         "version yet (available: thickness, reinforce); remove [optimize] to analyse only")
     from .methods.thickness.pipeline import CHECKPOINT_NAME, InfeasibleDesign, optimize
 
     out = _out_dir(args, problem.name)
@@ -267,6 +266,56 @@ def _write_thickness_outputs(args, problem, res, out: Path, con: Console, t_star
     if args.json:
         print(json.dumps(result, indent=2))
     return result
+
+
+def cmd_reinforce(args, problem, con: "Console", t_start: float) -> int:
+    """``run`` on a reinforce problem: field, layout, cell optimization, inflation, verification
+    of the printed part (height-field P2 check) and the uniform shell of the same volume."""
+    from .methods.reinforce.outputs import run_result, write_run_files, write_run_report
+    from .methods.reinforce.pipeline import optimize
+    from .report.result import write_result
+    from .verify import baseline_entry, uniform_shell_thickness, verify_height_field, verify_uniform_shell
+
+    out = _out_dir(args, problem.name)
+    con.step(f"problem {problem.path.name}: reinforce (paper 001) of {problem.mesh_path.name}")
+    res = optimize(problem, progress=con.step)
+    outputs = write_run_files(out, problem, res)
+    timings = {f"method_{k}": v for k, v in res.timings.items()}
+    verify = bool(res.layout.options.verify) and not getattr(args, "no_verify", False)
+    ver = baseline = None
+    if verify:
+        con.step("verifying the printed part (P2 solid over the mid-surface)")
+        t0 = time.perf_counter()
+        h_max = res.method["max_height"] / problem.length_to_si
+        T = res.cell_mesh.triangles[res.active]
+        widths = res.cells.widths[res.cells.widths > 0] / problem.length_to_si
+        feature = float(np.percentile(widths, 10)) if widths.size else h_max
+        ver = verify_height_field(problem, res.inflation.vertices, res.inflation.faces, res.cell_mesh.vertices,
+                                  T, 0.6 * h_max, feature, shell_model=res.layout.model, progress=con.step)
+        t_b = uniform_shell_thickness(ver.metrics["volume"], res.layout.model)
+        con.step(f"baseline: uniform shell of the same volume, t = {t_b * 1e3:.4g} mm")
+        base = verify_uniform_shell(problem, t_b / problem.length_to_si, res.layout.model, progress=con.step)
+        baseline = baseline_entry("uniform-shell", t_b, base, ver)
+        timings["verify"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_start
+    result = run_result(problem, res, outputs, timings, ver, baseline)
+    con.step("rendering the report")
+    write_run_report(out / "report.html", problem, res, result)
+    write_result(out / "result.json", result)
+    me = result["method"]
+    con.out(f"  cells      {me['layout']['cells']} cells, {me['sub_cells']} sub-cells, {me['iterations']} iterations "
+            f"+ {me['repair_iterations']} repair ({me['status']})")
+    con.out(f"  volume     blocks {_fmt(me['volume_blocks'], 'm^3')} (convex model {_fmt(me['volume_convex'], 'm^3')}), "
+            f"printed part {_fmt(me['volume_printed'], 'm^3')}; Michell bound {_fmt(me['michell_volume'], 'm^3')}")
+    con.out(f"  stress     largest block {me['max_stress_ratio']:.3f} x the limit {_fmt(me['stress_limit'], 'Pa')} (beam model)")
+    if ver is not None:
+        con.out(f"  verified   compliance {_fmt(ver.metrics['compliance'], 'J')}, max von Mises "
+                f"{_fmt(ver.metrics['max_von_mises'], 'Pa')}; uniform shell of the same volume: c_eq/c = "
+                f"{baseline['compliance_ratio']:.3f}, stress ratio {baseline['max_stress_ratio']:.3f}")
+    con.out(f"  outputs    {out}/: reinforced.stl, cells.vtu, report.html, result.json")
+    if args.json:
+        print(json.dumps(result, indent=2))
+    return 0
 
 
 def cmd_field(args) -> int:

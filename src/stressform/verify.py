@@ -142,12 +142,13 @@ def _loaded_side(solid, V_mid: np.ndarray, F_mid: np.ndarray) -> np.ndarray:
 
 
 def analyze_solid(problem: Problem, points_mesh: np.ndarray, tets: np.ndarray, shell_model=None,
-                  progress=None, source: np.ndarray | None = None) -> Analysis:
+                  progress=None, source: np.ndarray | None = None, totals_model=None) -> Analysis:
     """P2 analysis of a solid (tets in mesh units) under the problem's supports and loads.
 
     For a shell problem, ``shell_model`` (the analysed mid-surface model) sets the loaded side of
     the wall and the load totals; with ``source (n,)`` (the mid-surface vertex of each solid
-    vertex, known for extruded shells) selectors act through the mid-surface.
+    vertex, known for extruded shells) selectors act through the mid-surface. ``totals_model``
+    (default ``shell_model``) is the mid-surface whose load totals the solid's loads keep.
     """
     step = progress or (lambda msg: None)
     t0 = time.perf_counter()
@@ -160,7 +161,7 @@ def analyze_solid(problem: Problem, points_mesh: np.ndarray, tets: np.ndarray, s
     if problem.kind == "shell":
         solid.thin_walled = True  # a shell's solid factorizes with 2-D-like fill
         totals = {name: v.reshape(-1, 6)[:, :3].sum(axis=0)
-                  for name, v in load_vectors(problem, shell_model, []).items()}
+                  for name, v in load_vectors(problem, totals_model or shell_model, []).items()}
         side = _loaded_side(solid, shell_model.domain.V, shell_model.elements)
         load_options = {"face_side": side, "totals": totals}
     step(f"solid check: {len(tets)} P2 tetrahedra, {solid.ndof} DOFs")
@@ -285,6 +286,152 @@ def verify_mesh(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, refi
         pts2, tets2 = mesh_at(refine + 1)
         ver.convergence = _convergence(a, analyze_solid(problem, pts2, tets2, shell_model, progress), len(tets2))
     return ver
+
+
+#: Most triangles of the sampling mesh of :func:`verify_height_field` (each becomes a column of
+#: layered P2 prisms; 3 tetrahedra per prism and layer).
+HEIGHT_FIELD_MAX_TRIANGLES = MAX_CHECK_TETRAHEDRA // 3
+
+
+def height_field_sheets(V_solid: np.ndarray, F_solid: np.ndarray, V_mid: np.ndarray, F_mid: np.ndarray,
+                        max_height: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The solid's two sheets over a mid-surface, by casting rays along the normals (mesh units).
+
+    For every mid-surface vertex, rays along ``+n`` and ``-n`` (vertex normals) find the solid's
+    surface within ``max_height``; the vertex is inside the solid when both first hits are exits
+    (the face normal points along the ray). Returns top (n, 3), bottom (n, 3) and inside (n,) bool.
+    """
+    from .geometry.intersect import ray_hits
+
+    nrm = vertex_normals(V_mid, F_mid)
+    fn = face_normals(V_solid, F_solid)
+    out = []
+    for sign in (1.0, -1.0):
+        d, face = ray_hits(V_solid, F_solid, V_mid, sign * nrm, max_distance=max_height)
+        exit_ = (face >= 0) & (np.einsum("ij,ij->i", fn[np.maximum(face, 0)], sign * nrm) > 0)
+        out.append((np.where(exit_, d, 0.0), exit_))
+    (up, ok_up), (down, ok_down) = out
+    inside = ok_up & ok_down
+    return V_mid + up[:, None] * nrm, V_mid - down[:, None] * nrm, inside
+
+
+def split_marked_edges(P: np.ndarray, F: np.ndarray, marked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Conforming refinement: split the marked edges (of ``edges(F)``) at their midpoints.
+
+    A triangle with one marked edge becomes 2, with two 3, with three 4 (red); neighbours agree
+    because the decision is per edge. Returns (P2, F2) with the new vertices appended.
+    """
+    E, fe = edges(F)
+    n = len(P)
+    new_id = np.full(len(E), -1, dtype=np.int64)
+    new_id[marked] = n + np.arange(int(marked.sum()))
+    P2 = np.vstack([P, 0.5 * (P[E[marked, 0]] + P[E[marked, 1]])])
+    mk = marked[fe]                                          # (m, 3): side k from corner k to k+1
+    count = mk.sum(axis=1)
+    out = [F[count == 0]]
+    # rotate each face so that its pattern is canonical: one marked -> side 0; two -> side 2 unmarked
+    first = np.where(count == 1, np.argmax(mk, axis=1), np.where(count == 2, (np.argmin(mk, axis=1) + 1) % 3, 0))
+    r = (first[:, None] + np.arange(3)[None, :]) % 3
+    Fr = np.take_along_axis(F, r, axis=1)
+    M = np.take_along_axis(new_id[fe], r, axis=1)            # mid vertex of side k (rotated), -1 none
+    a, b, c = Fr[:, 0], Fr[:, 1], Fr[:, 2]
+    m0, m1, m2 = M[:, 0], M[:, 1], M[:, 2]
+    one, two, three = count == 1, count == 2, count == 3
+    out += [np.column_stack([a[one], m0[one], c[one]]), np.column_stack([m0[one], b[one], c[one]])]
+    out += [np.column_stack([m0[two], b[two], m1[two]]), np.column_stack([a[two], m0[two], m1[two]]),
+            np.column_stack([a[two], m1[two], c[two]])]
+    out += [np.column_stack([a[three], m0[three], m2[three]]), np.column_stack([m0[three], b[three], m1[three]]),
+            np.column_stack([m2[three], m1[three], c[three]]), np.column_stack([m0[three], m1[three], m2[three]])]
+    return P2, np.concatenate(out)
+
+
+#: A sampling edge is split while its two ends' wall thicknesses differ by more than this fraction
+#: of the larger (it crosses a step of the part: a rib's side or a hole's rim).
+HEIGHT_FIELD_STEP_RTOL = 0.05
+
+
+def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, V_mid: np.ndarray,
+                        F_mid: np.ndarray, max_height: float, min_feature: float, shell_model=None,
+                        progress=None, max_triangles: int = HEIGHT_FIELD_MAX_TRIANGLES) -> Verification:
+    """Solid check of a part that is a height field over a mid-surface (a ribbed or perforated shell).
+
+    The mid-surface ``(V_mid, F_mid)`` (mesh units; for ``reinforce`` the sub-cells, whose edges
+    are the ribs' centre lines) is first split in four while that keeps within an eighth of
+    ``max_triangles``; then, adaptively, every edge that crosses a step of the part (its ends'
+    sampled thicknesses differ by more than ``HEIGHT_FIELD_STEP_RTOL``) and is longer than
+    ``min_feature / 2`` is split (:func:`split_marked_edges`), until no such edge is left or the
+    budget is spent. The solid's sheets are sampled at the vertices along the normals
+    (:func:`height_field_sheets`, ``max_height`` bounds the half thickness); triangles with a
+    vertex outside the solid are holes; the rest is filled with layered P2 prisms. Steps become
+    ramps one sampling edge wide: ``mesh["volume_over_solid"]`` (checked volume / the solid's
+    volume) says how closely the check follows the part. Loads keep the totals they have on the
+    problem's own mid-surface (``shell_model``).
+    """
+    from .geometry.topology import signed_volume
+
+    step = progress or (lambda msg: None)
+    shell_model = shell_model or build_model(problem)
+    F, P = np.asarray(F_mid, np.int64), np.asarray(V_mid, np.float64)
+    level = 0
+    while 4 * len(F) <= max_triangles // 8:
+        F, (P,) = subdivide_sheets(F, [P])
+        level += 1
+    adaptive = 0
+    while True:
+        top, bottom, inside = height_field_sheets(V_solid, F_solid, P, F, max_height)
+        t = np.where(inside, np.linalg.norm(top - bottom, axis=1), 0.0)
+        E, _ = edges(F)
+        length = np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1)
+        ta, tb = t[E[:, 0]], t[E[:, 1]]
+        marked = (np.abs(ta - tb) > HEIGHT_FIELD_STEP_RTOL * np.maximum(ta, tb)) & (length > 0.5 * min_feature)
+        if not marked.any() or len(F) + 3 * int(marked.sum()) > max_triangles:
+            break
+        P, F = split_marked_edges(P, F, marked)
+        adaptive += 1
+    step(f"sampled the part over {len(F)} mid-surface triangles ({level} uniform + {adaptive} adaptive refinements)")
+    keep = inside[F].all(axis=1)
+    if not keep.any():
+        raise InputError("the part does not cover its mid-surface anywhere (no sampled point is inside it)")
+    used, Fk = np.unique(F[keep], return_inverse=True)
+    Fk = Fk.reshape(-1, 3)
+    from .analysis import shell_model as make_shell_model
+
+    mid = make_shell_model(P[used], Fk, 1.0, problem.length_to_si)
+    pts, tets = layered_prism_tets(bottom[used], top[used], Fk, DEFAULT_LAYERS)
+    source = np.tile(np.arange(len(used)), DEFAULT_LAYERS + 1)
+    a = analyze_solid(problem, pts, tets, mid, progress, source=source, totals_model=shell_model)
+    checked = float(signed_volume(np.vstack([top[used], bottom[used]]), _column_boundary(Fk, len(used))))
+    solid_volume = float(signed_volume(V_solid, F_solid))
+    wall = np.linalg.norm(top[used] - bottom[used], axis=1)
+    Ek, _ = edges(Fk)
+    edge_len = np.linalg.norm(P[used][Ek[:, 0]] - P[used][Ek[:, 1]], axis=1)
+    mesh = {"mesher": "height-field-prisms", "tetrahedra": int(len(tets)), "nodes": int(len(a.model.points)),
+            "dofs": int(a.model.ndof), "order": 2, "layers": DEFAULT_LAYERS, "subdivisions": level,
+            "adaptive_refinements": adaptive, "sampling_triangles": int(len(F)),
+            "holes_fraction": float(1.0 - keep.mean()),
+            "sampling_edge_min": float(edge_len.min() * problem.length_to_si),
+            "sampling_edge_median": float(np.median(edge_len) * problem.length_to_si),
+            "wall_thickness_min": float(wall.min() * problem.length_to_si),
+            "volume_checked": checked * problem.length_to_si**3,
+            "volume_solid": solid_volume * problem.length_to_si**3,
+            "volume_over_solid": checked / solid_volume if solid_volume > 0 else None}
+    return Verification(a, mesh)
+
+
+def _column_boundary(F: np.ndarray, n: int) -> np.ndarray:
+    """Closed surface of prism columns over ``F`` with top vertices ``0..n-1`` and bottom ``n..2n-1``:
+    the top, the reversed bottom and the side walls of the boundary edges (for the volume)."""
+    from .geometry.topology import boundary_edges
+
+    top = F
+    bottom = F[:, ::-1] + n
+    be = boundary_edges(F)
+    if len(be):
+        a, b = be[:, 0], be[:, 1]
+        sides = np.concatenate([np.column_stack([b, a, a + n]), np.column_stack([b, a + n, b + n])])
+    else:
+        sides = np.zeros((0, 3), np.int64)
+    return np.concatenate([top, bottom, sides])
 
 
 def uniform_shell_thickness(volume_si: float, shell_model) -> float:

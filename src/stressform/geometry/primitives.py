@@ -60,6 +60,15 @@ def cylinder_patch_mesh(radius: float, length: float, half_angle_deg: float, nx:
     return V, F
 
 
+def pipe_mesh(radius: float, length: float, n_around: int, n_along: int) -> tuple[np.ndarray, np.ndarray]:
+    """Open circular tube (no end caps), axis along y from 0 to ``length``; normals outward.
+
+    ``cylinder_patch_mesh`` over the full turn with its seam welded: n_around x n_along quads,
+    two triangles each.
+    """
+    return _weld([cylinder_patch_mesh(radius, length, 360.0, n_around, n_along)])
+
+
 def bowl_mesh(radius: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
     """Hemispherical bowl (z <= 0) with near-uniform edges: rings of points a ``spacing`` apart,
     Delaunay-triangulated in the azimuthal equidistant projection and lifted back."""

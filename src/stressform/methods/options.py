@@ -9,6 +9,10 @@ import math
 
 from ..errors import InputError
 
+#: Smallest feature an FDM printer draws (nozzle width), metres: the default least wall of
+#: ``thickness`` and least rib width of ``reinforce``.
+PRINTER_RESOLUTION_M = 0.4e-3
+
 
 def check_known_keys(raw: dict, known: set[str], method: str, file: str) -> None:
     """InputError naming the first key of ``raw`` that ``known`` (which includes "method") lacks."""

@@ -94,6 +94,10 @@ REPAIR_RTOL = 1e-12
 #: counted in ``history[i]["overstressed"]`` (and not in the bins).
 HISTOGRAM_EDGES = np.linspace(0.0, 1.0, 11)
 VOLUME_MODELS = ("exact", "convex")
+#: Runner-up candidates kept per cell in the local steps for the coherence post-processing.
+COHERENCE_CANDIDATES = 4
+#: The coherence post-processing picks among candidates within this volume fraction of the best.
+COHERENCE_VOLUME_RTOL = 0.05
 
 
 @dataclass
@@ -337,10 +341,54 @@ def _repair(g, w, h, U, gm, gb, r, sigma0, max_height, record, first):
     return w, h, U, r, rounds, infeasible
 
 
+def coherent_candidates(ls, w, a, continuation, diagonal, volume_rtol=None):
+    """Post-processing (2) of §7.1: per cell, the stored candidate closest in width to its edge lines.
+
+    For every non-diagonal block the target width is the mean of the current widths of the
+    previous and next blocks along its edge line, same side (``continuation (3m, 2)``, -1 none);
+    each cell takes, among its best and runner-up candidates of the last local step ``ls`` whose
+    volume is within ``volume_rtol`` of the best, the one with the least sum of
+    ``|w - target| / a`` over those blocks (one Jacobi pass, all cells at once). Returns
+    (widths, heights, changed (m,) bool); cells without targets keep the best.
+    """
+    volume_rtol = COHERENCE_VOLUME_RTOL if volume_rtol is None else volume_rtol
+    m = len(w)
+    flat = w.ravel()
+    nb = np.where(continuation >= 0, flat[np.maximum(continuation, 0)], np.nan)
+    cnt = np.sum(continuation >= 0, axis=1)
+    target = np.where(cnt > 0, np.nansum(nb, axis=1) / np.maximum(cnt, 1), np.nan).reshape(m, 3)
+    target = np.where(diagonal, np.nan, target)
+    cw = np.concatenate([ls.widths[:, None], ls.runner_widths], axis=1)        # (m, 1 + r, 3)
+    ch = np.concatenate([ls.heights[:, None], ls.runner_heights], axis=1)
+    cv = np.concatenate([ls.volume[:, None], ls.runner_volumes], axis=1)
+    ok = np.isfinite(cv) & (cv <= ls.volume[:, None] * (1.0 + volume_rtol)) & np.all(np.isfinite(cw), axis=2)
+    ok[:, 0] = True
+    err = np.abs(cw - target[:, None, :]) / a[:, None, :]
+    score = np.where(ok, np.nansum(err, axis=2), np.inf)
+    pick = np.argmin(score, axis=1)
+    pick = np.where(np.all(np.isnan(target), axis=1) | (ls.case < 0), 0, pick)
+    rows = np.arange(m)
+    return cw[rows, pick], np.where(np.isfinite(ch[rows, pick]), ch[rows, pick], ls.heights), pick > 0
+
+
+def consistent_diagonals(w, h, cell_of):
+    """Post-processing (1) of §7.1: in every polygonal cell, each triangular sub-cell's lowest block
+    (with material) is raised to the largest such lowest height over the cell, so the cell's wall
+    has one thickness across its diagonals. Heights only grow (stress at fixed forces drops).
+    Returns heights (m, 3)."""
+    mat = w > 0
+    low = np.where(mat, h, np.inf).min(axis=1)
+    low_f = np.where(np.isfinite(low), low, 0.0)
+    cell_max = np.zeros(int(cell_of.max()) + 1)
+    np.maximum.at(cell_max, cell_of, low_f)
+    lift = mat & (h <= low[:, None]) & (h < cell_max[cell_of][:, None])
+    return np.where(lift, cell_max[cell_of][:, None], h)
+
+
 def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, min_height=0.0,
                    min_width=0.0, shell_thickness=0.0, poisson_ratio=0.3, volume_model="exact",
                    max_iterations=30, tolerance=1e-3, void_stiffness=1e-6, solver="auto",
-                   progress=None) -> CellResult:
+                   progress=None, cell_of=None, diagonal=None, continuation=None) -> CellResult:
     """Minimum-volume block widths and heights by the local-global iteration of paper 001 §7.1.
 
     Parameters
@@ -377,6 +425,12 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
         :func:`stressform.linalg.make_solver` kind.
     progress : callable or None
         Called with every history record (dict).
+    cell_of, diagonal, continuation : (m,) int, (m, 3) bool, (3m, 2) int or None
+        The polygonal cell of every triangle, its diagonal sides and every block's neighbours
+        along its edge line (:func:`.inflate.block_continuations`). Given, the post-processing
+        (1) and (2) of §7.1 run before the repair (:func:`consistent_diagonals`,
+        :func:`coherent_candidates`; exact volume model only for (2)), and the history gets a
+        ``"postprocess"`` record.
 
     Returns
     -------
@@ -418,6 +472,7 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
     w = g.a / 3.0
     h = np.full((m, 3), float(max_height))
     case = np.zeros(m, np.int64)
+    ls = None
     converged = False
     previous = None
     it = 0
@@ -434,7 +489,7 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
         if volume_model == "exact":
             ls = optimal_blocks(g.lengths, gm.reshape(m, 3), gb.reshape(m, 3), max_height=max_height,
                                 stress_bound=sigma0, min_height=min_height, min_width=min_width,
-                                n_runners_up=0)
+                                n_runners_up=COHERENCE_CANDIDATES if continuation is not None else 0)
             w, h, case = ls.widths, ls.heights, ls.case
             h = np.where(np.isfinite(h), h, max_height)
         else:
@@ -446,6 +501,23 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
     iterations = it
     volume_before = rec["volume"]
     status = "converged" if converged else "max_iterations"
+    post = {}
+    if cell_of is not None or continuation is not None:
+        if continuation is not None and ls is not None:
+            w_c, h_c, changed = coherent_candidates(ls, w, g.a, continuation,
+                                                    np.zeros((m, 3), bool) if diagonal is None else diagonal)
+            if min_width == 0:
+                w_c = np.where(w_c < VOID_WIDTH_RTOL * g.a, 0.0, w_c)
+            w, h = w_c, h_c
+            post["coherence_cells_changed"] = int(changed.sum())
+        if cell_of is not None:
+            h_new = consistent_diagonals(w, h, np.asarray(cell_of, np.int64))
+            post["diagonal_blocks_raised"] = int((h_new > h).sum())
+            h = h_new
+        U = g.solve(w.ravel(), h.ravel())
+        gm, gb, r = g.forces_and_ratio(U, w.ravel(), h.ravel(), sigma0)
+        record("postprocess", iterations, w, h, r, chosen)
+        history[-1].update(post)
 
     # repair: only add material until every block with material satisfies the bound
     w, h, U, r, rounds, infeasible = _repair(g, w, h, U, gm, gb, r, sigma0, max_height,

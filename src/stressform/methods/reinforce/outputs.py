@@ -151,3 +151,120 @@ def _field_report(path: Path, problem, fl: FieldLayout, result: dict) -> None:
                                     **{k: v for k, v in st.items()}}}
     write_report(path, title=f"stressform field: {problem.name}", problem_summary=summary,
                  metrics_table=metrics, pictures=pictures, timings=result["timings"], notes=result.get("notes"))
+
+
+def histogram_png(history: list[dict], size=(1080, 330)) -> bytes:
+    """Stress-ratio histogram per iteration (paper 001 Fig. 20): block counts in 10 bins of
+    sigma / sigma_0 on [0, 1] (plus the overstressed count) against the iteration."""
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    H = np.array([list(r["histogram"]) + [r["overstressed"]] for r in history], float)
+    H = H / np.maximum(H.sum(axis=1, keepdims=True), 1)
+    fig = Figure(figsize=(size[0] / 100, size[1] / 100), dpi=100, facecolor="white")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    im = ax.imshow(H.T, origin="lower", aspect="auto", cmap="viridis", extent=(-0.5, len(H) - 0.5, 0, 1.1))
+    ax.set_xlabel("global solve (init, optimize, postprocess, repair)", fontsize=9)
+    ax.set_ylabel("σ / σ₀ (top row: > 1)", fontsize=9)
+    ax.set_title("share of blocks per stress-ratio bin (paper 001 Fig. 20)", fontsize=11)
+    fig.colorbar(im, ax=ax, fraction=0.03)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
+    return buf.getvalue()
+
+
+def write_run_files(out: Path, problem, res) -> dict:
+    """reinforced.stl (the printable solid) and cells.vtu (sub-cells with w, h and stress ratio per
+    block, SI) of a reinforce run; returns the outputs entries."""
+    from ...geometry.mesh_io import write_mesh
+
+    out.mkdir(parents=True, exist_ok=True)
+    to_si = problem.length_to_si
+    write_mesh(out / "reinforced.stl", res.inflation.vertices, res.inflation.faces)
+    cm, c = res.cell_mesh, res.cells
+    T = cm.triangles[res.active]
+    u = np.asarray(c.u)
+    u = u[0] if u.ndim == 3 else u
+    cell = {"width": c.widths, "height": c.heights, "stress_ratio": np.nan_to_num(c.stress_ratio, nan=0.0),
+            "fill": c.fill, "case": c.case.astype(float), "cell": cm.cell[res.active].astype(float),
+            "diagonal": cm.diagonal[res.active].astype(float), "volume": c.cell_volume}
+    write_vtu(out / "cells.vtu", cm.vertices * to_si, T, {"displacement": u[:, :3]}, cell)
+    return {"mesh": "reinforced.stl", "cells_vtu": "cells.vtu", "report": "report.html"}
+
+
+def run_result(problem, res, outputs: dict, timings: dict, verification=None, baseline=None) -> dict:
+    """result.json of ``stressform run`` on a reinforce problem (SI). ``metrics`` are the verified
+    solid's when checked, else the beam model's (compliance f·u, largest block stress)."""
+    c = res.cells
+    m = dict(res.method)
+    m["singularities"] = len(np.flatnonzero(res.layout.singularities))
+    beam = m["beam_model"]
+    result = {
+        "stressform_version": __version__, "command": "run", "problem": problem.path.name,
+        "model": {"kind": "shell", "vertices": int(len(res.cell_mesh.vertices)), "elements": int(res.active.sum()),
+                  "dofs": int(np.asarray(c.u).size), "order": 1},
+        "metrics": dict(verification.metrics) if verification is not None else beam,
+        "method": m,
+        "history": [{k: v for k, v in r.items() if k != "histogram"} | {"histogram": list(r["histogram"])}
+                    for r in c.history],
+        "timings": timings, "outputs": outputs,
+    }
+    if verification is not None:
+        result["verification"] = {"metrics": dict(verification.metrics), "mesh": verification.mesh, "order": 2}
+    if baseline is not None:
+        result["baseline"] = baseline
+    if res.notes:
+        result["notes"] = list(dict.fromkeys(res.notes))
+    return json_safe(result)
+
+
+def write_run_report(path: Path, problem, res, result: dict) -> None:
+    """report.html of a reinforce run: the part, block heights and stresses, the layout, history."""
+    to_si = problem.length_to_si
+    cm, c = res.cell_mesh, res.cells
+    T = cm.triangles[res.active]
+    markers = problem_markers(problem, res.layout.model)
+    pictures = []
+    Vs, Fs = res.inflation.vertices, res.inflation.faces
+    img, _ = render_mesh(Vs * to_si, Fs, np.zeros(len(Fs)), view=DEFAULT_VIEW, size=PICTURE_SIZE, cmap="Greys",
+                         vmin=0, vmax=4, markers=markers, per_face=True)
+    me = result["method"]
+    pictures.append({"title": "the printable part (reinforced.stl)", "image": img,
+                     "caption": f"{me['streams']} rib streams + {me['diagonal_beams']} inner beams"
+                                f"{' on a base shell of ' + _number(me['shell_thickness'] * 1e3) + ' mm' if me['shell_thickness'] > 0 else ''}; "
+                                f"{me['solid_triangles']} triangles, watertight."})
+    hmax_block = np.where(c.widths > 0, c.heights, 0.0).max(axis=1) * 1e3
+    img, meta = render_mesh(cm.vertices * to_si, T, hmax_block, view=TOP_VIEW, size=PICTURE_SIZE, cmap="viridis",
+                            markers=markers, per_face=True)
+    pictures.append({"title": "tallest block per sub-cell", "image": img,
+                     "caption": "Height of the tallest block with material in each triangular sub-cell.",
+                     "legend": colorbar(meta["vmin"], meta["vmax"], "viridis", "height [mm]", LEGEND_SIZE)})
+    ratio = np.nan_to_num(np.nanmax(np.where(c.widths > 0, c.stress_ratio, np.nan), axis=1, initial=0.0))
+    img, meta = render_mesh(cm.vertices * to_si, T, ratio, view=TOP_VIEW, size=PICTURE_SIZE, cmap="magma",
+                            vmin=0, vmax=1, markers=markers, per_face=True)
+    pictures.append({"title": "block stress σ / σ₀ (beam model)", "image": img,
+                     "caption": "Largest block stress ratio per sub-cell after post-processing (eq. 6).",
+                     "legend": colorbar(0, 1, "magma", "σ / σ₀", LEGEND_SIZE)})
+    pictures.append({"title": "stress histogram per iteration", "image": histogram_png(c.history),
+                     "caption": "Share of blocks with material per bin of σ/σ₀; the optimization drives them "
+                                "towards 1, the repair removes the overstressed ones."})
+    summary = {"Problem": f"{problem.name} ({problem.path.name})",
+               "Mesh": f"{problem.mesh_path.name}, units {problem.units}",
+               "Material": problem.material.name,
+               "Method": f"reinforce: field {me['field']}, volume model {me['volume_model']}, "
+                         f"diagonal {me['diagonal']}, stress limit {_number(me['stress_limit'])} Pa",
+               "Supports": [s.name for s in problem.supports], "Loads": [ld.name for ld in problem.loads]}
+    table = {"beam model": me["beam_model"]}
+    if "verification" in result:
+        table["verified part (P2 solid)"] = result["verification"]["metrics"]
+    if "baseline" in result:
+        table["uniform shell, same volume"] = result["baseline"]["metrics"]
+    hist = [{"iteration": i, "volume": r["volume"], "max_stress_ratio": r["max_stress_ratio"]}
+            for i, r in enumerate(c.history)]
+    write_report(path, title=f"stressform reinforce: {problem.name}", problem_summary=summary,
+                 metrics_table=table, pictures=pictures, history=hist, timings=result["timings"],
+                 notes=result.get("notes"))

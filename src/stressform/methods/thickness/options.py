@@ -9,11 +9,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ...errors import InputError
-from ..options import boolean, check_known_keys, choice, integer, number
+from ..options import PRINTER_RESOLUTION_M, boolean, check_known_keys, choice, integer, number
 
 #: The printer resolution used as the default least wall (paper 003 §4.2: "the minimal thickness
 #: available for 3D printing"), in metres.
-DEFAULT_MIN_THICKNESS_M = 0.4e-3
+DEFAULT_MIN_THICKNESS_M = PRINTER_RESOLUTION_M
 
 #: Paper 003 §4.2: t^d = 0.05 x the bounding-box diagonal caps every thickness.
 MAX_THICKNESS_DIAGONAL_FRACTION = 0.05

@@ -1,0 +1,61 @@
+"""Mesh booleans with guaranteed manifold output (manifold3d).
+
+Thin layer over manifold3d's ``Manifold``: closed triangle meshes in, one closed, oriented,
+manifold triangle mesh out. Used for the printable unions of ``reinforce`` (ribs + base shell) and
+``truss`` (members + nodes).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+
+
+def to_manifold(V: np.ndarray, F: np.ndarray, what: str = "mesh"):
+    """manifold3d.Manifold of a closed, consistently oriented triangle mesh (float64 positions).
+
+    Raises InputError naming ``what`` when manifold3d rejects it (open, non-manifold, NaN).
+    """
+    import manifold3d
+
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.uint64)
+    if not np.all(np.isfinite(V)):
+        raise InputError(f"{what}: vertex positions are not finite")
+    mani = manifold3d.Manifold(manifold3d.Mesh64(vert_properties=V, tri_verts=F))
+    status = mani.status()
+    if status != manifold3d.Error.NoError:
+        raise InputError(f"{what}: not a closed manifold mesh ({status.name})")
+    return mani
+
+
+def from_manifold(mani) -> tuple[np.ndarray, np.ndarray]:
+    """(V (n, 3) float64, F (m, 3) int64) of a Manifold."""
+    mesh = mani.to_mesh64()
+    V = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3].copy()
+    F = np.asarray(mesh.tri_verts, dtype=np.int64).copy()
+    return V, F
+
+
+#: Simplification tolerance of a union's result, relative to its bounding-box diagonal: removes the
+#: zero-area slivers (collinear corners) that booleans leave where faces of the parts touch, which
+#: a tetrahedralizer or a self-intersection check would trip on; moves surfaces by at most this.
+SIMPLIFY_RTOL = 1e-6
+
+
+def union_meshes(meshes: list[tuple[np.ndarray, np.ndarray]], what: str = "solid") -> tuple[np.ndarray, np.ndarray]:
+    """Union of closed triangle meshes, each (V (n, 3), F (m, 3)), as one manifold mesh.
+
+    The parts may overlap one another (each must be closed and outward oriented on its own).
+    Empty inputs give empty arrays. The result is simplified within ``SIMPLIFY_RTOL``.
+    """
+    import manifold3d
+
+    parts = [to_manifold(V, F, f"{what} part {i}") for i, (V, F) in enumerate(meshes) if len(F)]
+    if not parts:
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+    union = manifold3d.Manifold.batch_boolean(parts, manifold3d.OpType.Add)
+    lo, hi = union.bounding_box()[:3], union.bounding_box()[3:]
+    diag = float(np.linalg.norm(np.subtract(hi, lo)))
+    return from_manifold(union.simplify(SIMPLIFY_RTOL * diag))

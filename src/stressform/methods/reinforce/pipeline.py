@@ -1,0 +1,150 @@
+"""``reinforce`` end to end (paper 001): field and layout (step 1), triangular sub-cells, the
+local-global block optimization with its post-processing (§7.1), and the inflation into one
+printable solid. ``optimize(problem)`` returns the design; the CLI verifies it (verify sits
+below methods in the layer list).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...analysis import Model, load_cases, shell_model, support_dofs
+from ...errors import InputError
+from ...geometry.topology import connected_components_faces, face_areas, signed_volume
+from .cell_mesh import CellMesh, triangulate_cells
+from .field_layout import FieldLayout, field_and_layout
+from .global_local import CellResult, optimize_cells
+from .inflate import Inflation, block_continuations, inflate
+from ..options import PRINTER_RESOLUTION_M
+from .options import resolved_lengths
+
+
+@dataclass
+class ReinforceResult:
+    """The optimized part (positions in mesh units; ``cells`` in SI).
+
+    layout : the FieldLayout of step 1 (field, cross field, polygonal cells)
+    cell_mesh : the triangular sub-cells (``vertices`` = layout vertices, mesh units)
+    active : (k,) bool — sub-cells in loaded pieces (the optimization's triangles)
+    cells : CellResult of the optimized sub-cells (widths, heights in m)
+    cells_model : the shell Model (SI) of the active sub-cells, the problem's selectors applied to it
+    inflation : the printable solid (``vertices`` mesh units, ``faces``)
+    base_thickness : base shell thickness (mesh units), 0 for ribs only
+    method : the result.json "method" block
+    """
+
+    layout: FieldLayout
+    cell_mesh: CellMesh
+    active: np.ndarray
+    cells: CellResult
+    cells_model: Model
+    inflation: Inflation
+    base_thickness: float
+    method: dict
+    notes: list[str] = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+
+
+def _cell_loads(problem, model: Model, notes: list[str]):
+    """Supports (n, 6) bool and loads (L, n, 6) N of the problem on the sub-cell mesh."""
+    constrained, _ = support_dofs(problem, model)
+    cases = load_cases(problem, model, notes)
+    f = np.stack([v.reshape(-1, 6) for v in cases.values()])
+    return constrained.reshape(-1, 6), f
+
+
+def optimize(problem, progress=None) -> ReinforceResult:
+    """Field, layout, cell optimization and inflation of a reinforce problem (mesh units out)."""
+    from ...geometry.extrude import extrude_shell
+
+    step = progress or (lambda msg: None)
+    fl = field_and_layout(problem, progress=step)
+    opts = fl.options
+    notes = list(fl.notes)
+    timings = dict(fl.timings)
+    to_si = problem.length_to_si
+    file = problem.path.name
+    lay = fl.layout
+    t0 = time.perf_counter()
+    cm = triangulate_cells(lay.vertices, lay.cell_offsets, lay.cell_vertices, opts.diagonal)
+    diag = float(np.linalg.norm(fl.mesh_vertices.max(axis=0) - fl.mesh_vertices.min(axis=0)))
+    _, h_max, _ = resolved_lengths(opts, diag)
+    h_min = opts.min_height or 0.0
+    # ribs narrower than the printer draws cannot be printed (the paper's eq. 2 has no bound)
+    w_min = PRINTER_RESOLUTION_M / to_si if opts.min_width is None else opts.min_width
+    t_s = opts.shell_thickness or 0.0
+    if t_s >= h_max:
+        raise InputError(f"{file}: optimize.shell_thickness ({t_s:g}) must be below optimize.max_height "
+                         f"({h_max:g}): ribs are as tall as max_height")
+    # only loaded pieces carry blocks (the field has no beams elsewhere)
+    model_all = shell_model(cm.vertices, cm.triangles, max(t_s, 1e-3 * h_max), to_si)
+    fixed_all, f_all = _cell_loads(problem, model_all, notes)
+    piece = connected_components_faces(cm.triangles)
+    face_load = np.abs(f_all[..., :3]).sum(axis=(0, 2))[cm.triangles].max(axis=1) > 0
+    loaded = np.zeros(piece.max() + 1, dtype=bool)
+    loaded[piece[face_load]] = True
+    active = loaded[piece]
+    T = cm.triangles[active]
+    cells_model = shell_model(cm.vertices, T, max(t_s, 1e-3 * h_max), to_si)
+    fixed, f = _cell_loads(problem, cells_model, notes)
+    timings["cells"] = time.perf_counter() - t0
+    step(f"cell optimization: {int(active.sum())} triangular sub-cells of {len(np.diff(lay.cell_offsets))} cells, "
+         f"max height {h_max:.4g} {problem.units}, base shell {t_s:.4g} {problem.units}")
+    t0 = time.perf_counter()
+    cont = block_continuations(cm.vertices, T, cm.diagonal[active])
+
+    def report(rec):
+        step(f"  {rec['phase']} {rec['iteration']}: volume {rec['volume'] * 1e9:.5g} mm^3, max stress ratio "
+             f"{rec['max_stress_ratio']:.3f}")
+
+    cells = optimize_cells(cm.vertices * to_si, T, fixed, f, youngs_modulus=problem.material.youngs_modulus,
+                           stress_limit=fl.stress_limit, max_height=h_max * to_si, min_height=h_min * to_si,
+                           min_width=w_min * to_si, shell_thickness=t_s * to_si,
+                           poisson_ratio=problem.material.poisson_ratio, volume_model=opts.volume_model,
+                           max_iterations=opts.max_iterations, tolerance=opts.tolerance, progress=report,
+                           cell_of=cm.cell[active], diagonal=cm.diagonal[active], continuation=cont)
+    timings["optimization"] = time.perf_counter() - t0
+    step(f"inflation: stream solids{' + base shell' if t_s > 0 else ''}, one manifold union")
+    t0 = time.perf_counter()
+    base = None
+    if t_s > 0:
+        Vb, Fb, _ = extrude_shell(fl.mesh_vertices, fl.mesh_faces, t_s)
+        base = (Vb, Fb, t_s)
+    inf = inflate(cm.vertices, T, cm.diagonal[active], cells.widths / to_si, cells.heights / to_si, base=base)
+    timings["inflation"] = time.perf_counter() - t0
+    if not active.all():
+        notes.append(f"{int((~active).sum())} of {len(active)} sub-cells lie on pieces without load: they get no "
+                     "ribs" + (" (only the base shell)" if t_s > 0 else " and are not in the printed part"))
+    area_si = float(face_areas(fl.mesh_vertices * to_si, fl.mesh_faces).sum())
+    printed = float(signed_volume(inf.vertices, inf.faces)) * to_si**3
+    method = {
+        "name": "reinforce", "field": opts.field, "volume_model": opts.volume_model, "diagonal": opts.diagonal,
+        "stress_limit": fl.stress_limit, "cell_size": fl.cell_size * to_si, "max_height": h_max * to_si,
+        "min_height": h_min * to_si, "min_width": w_min * to_si, "shell_thickness": t_s * to_si,
+        "michell_volume": fl.michell.volume, "layout": fl.stats,
+        "sub_cells": int(len(T)), "blocks": int(3 * len(T)),
+        "blocks_with_material": int((cells.widths > 0).sum()),
+        "volume_blocks": cells.volume, "volume_exact": cells.volume_exact, "volume_convex": cells.volume_convex,
+        "volume_base_shell": area_si * t_s * to_si, "volume_printed": printed,
+        "volume_before_repair": cells.volume_before_repair,
+        "max_stress_ratio": float(np.nanmax(cells.stress_ratio, initial=0.0)),
+        "iterations": cells.iterations, "repair_iterations": cells.repair_iterations,
+        "status": cells.status, "converged": cells.converged,
+        "filled_cells_fraction": float(np.mean(cells.fill > 1 - 1e-9)),
+        "streams": inf.streams, "stream_edges": inf.edges, "diagonal_beams": inf.diagonals,
+        "solid_triangles": int(len(inf.faces)),
+    }
+    U = cells.u if np.ndim(cells.u) == 3 else cells.u[None]
+    d = U.shape[-1]
+    method["beam_model"] = {
+        "compliance": float(np.sum(f[..., :d] * U)), "max_displacement": float(np.linalg.norm(U[..., :3], axis=-1).max()),
+        "max_von_mises": method["max_stress_ratio"] * fl.stress_limit, "volume": printed,
+        "mass": printed * problem.material.density, "safety_factor": None}
+    for rec in cells.history:
+        if rec["phase"] == "postprocess":
+            method["postprocess"] = {k: rec[k] for k in ("coherence_cells_changed", "diagonal_blocks_raised")
+                                     if k in rec}
+    return ReinforceResult(fl, cm, active, cells, cells_model, inf, t_s, method, notes, timings)

@@ -1,0 +1,85 @@
+"""Inflation of optimized blocks into one printable solid (paper 001 §7.1, Fig. 14) and the edge
+lines the coherence post-processing walks along.
+
+Reference: on a regular grid of square cells with one width ``w`` and height ``h`` for every
+block, each grid line is one box-shaped stream (width ``2w`` inside, ``w`` along the boundary,
+where only the inner side has a cell), so the union's volume is exact by inclusion-exclusion:
+``h [sum_lines width L - sum_crossings overlap]`` with overlaps ``(2w)^2`` inside, ``2w x w`` where
+an inner line meets the boundary and ``w^2`` at the corners.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stressform.geometry.intersect import is_watertight, self_intersections
+from stressform.geometry.topology import signed_volume
+from stressform.methods.reinforce.cell_mesh import triangulate_cells
+from stressform.methods.reinforce.inflate import block_continuations, inflate, stream_solids
+
+NX, NY, H = 6, 4, 10.0
+
+
+def _grid():
+    xs, ys = np.meshgrid(np.arange(NX + 1) * H, np.arange(NY + 1) * H, indexing="ij")
+    V = np.c_[xs.ravel(), ys.ravel(), np.zeros(xs.size)]
+    i, j = np.meshgrid(np.arange(NX), np.arange(NY), indexing="ij")
+    i, j = i.ravel(), j.ravel()
+    idx = lambda a, b: a * (NY + 1) + b  # noqa: E731
+    cells = np.stack([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1), idx(i, j + 1)], axis=1)
+    return V, triangulate_cells(V, np.arange(len(cells) + 1) * 4, cells.ravel())
+
+
+def test_uniform_grid_union_volume_is_exact_and_watertight():
+    V, cm = _grid()
+    w, h = 0.7, 3.0
+    widths = np.where(cm.diagonal, 0.0, w)
+    heights = np.full(widths.shape, h)
+    inf = inflate(V, cm.triangles, cm.diagonal, widths, heights)
+    assert inf.streams == (NX + 1) + (NY + 1)            # one stream per grid line
+    assert is_watertight(inf.faces)
+    assert len(self_intersections(inf.vertices, inf.faces)) == 0
+    lines = 2 * w * ((NX - 1) * NY * H + (NY - 1) * NX * H) + w * 2 * (NX * H + NY * H)
+    overlaps = 4 * w * w * (NX - 1) * (NY - 1) + 2 * w * w * 2 * ((NX - 1) + (NY - 1)) + 4 * w * w
+    assert signed_volume(inf.vertices, inf.faces) == pytest.approx(h * (lines - overlaps), rel=1e-6)
+
+
+def test_random_blocks_and_base_shell_give_one_closed_manifold():
+    from stressform.geometry.extrude import extrude_shell
+
+    V, cm = _grid()
+    rng = np.random.default_rng(3)
+    widths = rng.uniform(0.2, 2.0, cm.triangles.shape) * (rng.random(cm.triangles.shape) > 0.2)
+    heights = rng.uniform(1.0, 4.0, cm.triangles.shape)
+    Vb, Fb, _ = extrude_shell(V, cm.triangles, 0.5)
+    inf = inflate(V, cm.triangles, cm.diagonal, widths, heights, base=(Vb, Fb, 0.5))
+    assert is_watertight(inf.faces)
+    assert len(self_intersections(inf.vertices, inf.faces)) == 0
+    vol = signed_volume(inf.vertices, inf.faces)
+    assert vol > NX * NY * H * H * 0.5                    # at least the base shell
+    # each stream alone is closed and outward (positive volume)
+    meshes, lengths, k, _ = stream_solids(V, cm.triangles, cm.diagonal, widths, heights)
+    assert lengths.sum() == k
+    assert all(is_watertight(F) and signed_volume(P, F) > 0 for P, F in meshes)
+
+
+def test_block_continuations_follow_the_grid_lines():
+    V, cm = _grid()
+    T = cm.triangles
+    cont = block_continuations(V, T, cm.diagonal)
+    a = T.ravel()
+    b = np.roll(T, -1, axis=1).ravel()
+    diag = cm.diagonal.ravel()
+    d = V[b] - V[a]
+    for blk in np.flatnonzero(~diag):
+        prev, nxt = cont[blk]
+        if nxt >= 0:                                       # next block starts where this one ends
+            assert a[nxt] == b[blk]
+            np.testing.assert_allclose(V[b[nxt]] - V[a[nxt]], d[blk], atol=1e-12)
+        else:                                              # only at the boundary
+            x, y = V[b[blk], :2]
+            assert x in (0, NX * H) or y in (0, NY * H)
+        if prev >= 0:
+            assert b[prev] == a[blk]
+    assert np.all(cont[diag] == -1)
