@@ -28,14 +28,10 @@ def test_example_checks(name, tmp_path):
     if (EXAMPLES_DIR / data["geometry"]["mesh"]).resolve().parent != EXAMPLES_DIR.resolve():
         pytest.skip(f"example {name} reads a shared mesh and takes minutes: bench/bench_thickness.py runs it "
                     "and checks the same table")
-    if data.get("optimize", {}).get("method") == "reinforce":
-        # the cell optimization of reinforce (part 2) is not in this version: its examples check
-        # the field and layout that `stressform field` computes
-        rc = main(["field", str(EXAMPLES_DIR / f"{name}.toml"), "-o", str(tmp_path), "--quiet"])
-    else:
-        # --no-verify: the solid checks of the optimized examples take minutes (bench/bench_thickness.py
-        # and tests/test_thickness.py verify optimized parts); analysis-only examples ignore it
-        rc = main(["run", str(EXAMPLES_DIR / f"{name}.toml"), "-o", str(tmp_path), "--quiet", "--no-verify"])
+    # --no-verify: the solid checks of the optimized examples take minutes (bench/bench_thickness.py,
+    # bench/bench_reinforce.py, tests/test_thickness.py and tests/test_reinforce_run.py verify
+    # optimized parts); analysis-only examples ignore it
+    rc = main(["run", str(EXAMPLES_DIR / f"{name}.toml"), "-o", str(tmp_path), "--quiet", "--no-verify"])
     assert rc == 0
     result = json.loads((tmp_path / "result.json").read_text())
     for key, spec in checks.items():
@@ -56,4 +52,5 @@ def test_demo_runs(tmp_path, capsys):
     assert (bracelet / "thickened.stl").is_file() and "verification" in result and "baseline" in result
     assert result["method"]["max_stress_ratio"] <= 1.001
     shelf = json.loads((tmp_path / "demo" / "shelf" / "result.json").read_text())
-    assert shelf["command"] == "field" and shelf["method"]["layout"]["t_junctions"] == 0
+    assert shelf["command"] == "run" and shelf["method"]["layout"]["t_junctions"] == 0
+    assert shelf["method"]["max_stress_ratio"] <= 1.0 + 1e-9 and shelf["baseline"]["compliance_ratio"] > 1.0

@@ -46,6 +46,8 @@ def test_beetle_michell_layout(tmp_path):
     with open(toml, "rb") as fh:
         checks = tomllib.load(fh)["check"]
     for key, spec in checks.items():
+        if not key.startswith("method.layout."):
+            continue                     # the cell optimization's checks: bench/bench_reinforce.py
         assert lookup(result, key) == pytest.approx(spec["expected"], rel=spec.get("rel_tol", 1e-6),
                                                     abs=spec.get("abs_tol", 0.0)), key
     assert me["michell_volume"] > 0 and me["michell_solver"]["status"] in ("Solved", "AlmostSolved")
@@ -127,12 +129,6 @@ def test_bad_options_exit_2(tmp_path, capsys, extra, key):
     assert main(["field", str(tmp_path / "p.toml"), "-o", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert key in err and err.count("\n") == 1
-
-
-def test_run_on_reinforce_points_to_field(tmp_path, capsys):
-    """Until the cell optimization lands, `run` on a reinforce problem exits 2 and says what works."""
-    assert main(["run", str(EXAMPLES_DIR / "shelf.toml"), "-o", str(tmp_path), "--quiet"]) == 2
-    assert "stressform field" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("example", ["bowl", "beetle"])

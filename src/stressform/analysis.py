@@ -33,6 +33,10 @@ log = logging.getLogger(__name__)
 # the bounding-box diagonal.
 SOLID_POINT_LOAD_RADIUS_FRACTION = 0.02
 
+# A load whose total is below this fraction of the sum of its nodal magnitudes is self-balanced
+# (a pressure vessel, an open tube under internal pressure): its total is not rescaled.
+SELF_BALANCED_RTOL = 1e-6
+
 # Mid-edge node k of a VTK tetra10 lies on the edge between corners TET10_EDGES[k - 4].
 TET10_EDGES = np.array([[0, 1], [1, 2], [0, 2], [0, 3], [1, 3], [2, 3]])
 
@@ -299,7 +303,10 @@ def _rescale_to_total(f: np.ndarray, dpn: int, target: np.ndarray) -> None:
     """
     fx = f.reshape(-1, dpn)[:, :3]
     now = fx.sum(axis=0)
-    if np.linalg.norm(now) > 1e-9 * np.abs(fx).sum():
+    magnitude = np.abs(fx).sum()
+    # a self-balanced load on the mid-surface (target ~ 0) stays as it is: the solid's discretized
+    # total is then round-off, and scaling to it would erase the load
+    if np.linalg.norm(target) > SELF_BALANCED_RTOL * magnitude and np.linalg.norm(now) > 1e-9 * magnitude:
         fx *= float(target @ now) / float(now @ now)
 
 

@@ -178,9 +178,13 @@ def cmd_optimize(args, problem, con: Console, t_start: float) -> int:
     method = problem.optimize["method"]
     if method == "reinforce":
         return cmd_reinforce(args, problem, con, t_start)
+    if method == "truss":
+        return cmd_truss(args, problem, con, t_start)
+    if method == "engrave":
+        return cmd_engrave(args, problem, con, t_start)
     if method != "thickness":
-        raise InputError(f"{problem.path.name}: optimize.method: method '{method}' is not available in this "
-                         "version yet (available: thickness, reinforce); remove [optimize] to analyse only")
+        raise InputError(f"{problem.path.name}: optimize.method: unknown method '{method}' (available: thickness, "
+                         "reinforce, engrave, truss); remove [optimize] to analyse only")
     from .methods.thickness.pipeline import CHECKPOINT_NAME, InfeasibleDesign, optimize
 
     out = _out_dir(args, problem.name)
@@ -274,7 +278,7 @@ def cmd_reinforce(args, problem, con: "Console", t_start: float) -> int:
     from .methods.reinforce.outputs import run_result, write_run_files, write_run_report
     from .methods.reinforce.pipeline import optimize
     from .report.result import write_result
-    from .verify import baseline_entry, uniform_shell_thickness, verify_height_field, verify_uniform_shell
+    from .verify import baseline_entry, uniform_shell_thickness, verify_height_field, verify_uniform_shell_sampled
 
     out = _out_dir(args, problem.name)
     con.step(f"problem {problem.path.name}: reinforce (paper 001) of {problem.mesh_path.name}")
@@ -286,15 +290,19 @@ def cmd_reinforce(args, problem, con: "Console", t_start: float) -> int:
     if verify:
         con.step("verifying the printed part (P2 solid over the mid-surface)")
         t0 = time.perf_counter()
-        h_max = res.method["max_height"] / problem.length_to_si
+        h_max = (res.method["max_height"] + res.method["shell_thickness"]) / problem.length_to_si
         T = res.cell_mesh.triangles[res.active]
         widths = res.cells.widths[res.cells.widths > 0] / problem.length_to_si
         feature = float(np.percentile(widths, 10)) if widths.size else h_max
         ver = verify_height_field(problem, res.inflation.vertices, res.inflation.faces, res.cell_mesh.vertices,
-                                  T, 0.6 * h_max, feature, shell_model=res.layout.model, progress=con.step)
+                                  T, 0.6 * h_max, feature, shell_model=res.layout.model, progress=con.step,
+                                  surface=(res.layout.mesh_vertices, res.layout.mesh_faces))
         t_b = uniform_shell_thickness(ver.metrics["volume"], res.layout.model)
         con.step(f"baseline: uniform shell of the same volume, t = {t_b * 1e3:.4g} mm")
-        base = verify_uniform_shell(problem, t_b / problem.length_to_si, res.layout.model, progress=con.step)
+        # on the part's own sampling mesh: the same vertices are held and loaded (box selectors pick
+        # more vertices on finer meshes)
+        base = verify_uniform_shell_sampled(problem, t_b / problem.length_to_si, res.layout.model, ver,
+                                            progress=con.step)
         baseline = baseline_entry("uniform-shell", t_b, base, ver)
         timings["verify"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
@@ -313,6 +321,70 @@ def cmd_reinforce(args, problem, con: "Console", t_start: float) -> int:
                 f"{_fmt(ver.metrics['max_von_mises'], 'Pa')}; uniform shell of the same volume: c_eq/c = "
                 f"{baseline['compliance_ratio']:.3f}, stress ratio {baseline['max_stress_ratio']:.3f}")
     con.out(f"  outputs    {out}/: reinforced.stl, cells.vtu, report.html, result.json")
+    if args.json:
+        print(json.dumps(result, indent=2))
+    return 0
+
+
+def cmd_truss(args, problem, con: "Console", t_start: float) -> int:
+    """``run`` on a truss problem: stress, frames, parametrization, extraction, sizing, tubes; the
+    frame model checks every truss and the axis-aligned lattice of the same volume is its baseline."""
+    from .methods.truss.outputs import write_truss_outputs
+    from .methods.truss.pipeline import optimize
+
+    out = _out_dir(args, problem.name)
+    con.step(f"problem {problem.path.name}: truss (paper 004) of {problem.mesh_path.name}")
+    res = optimize(problem, progress=con.step)
+    result = write_truss_outputs(out, problem, res)
+    me = result["method"]
+    con.out(f"  truss      {me.get('nodes')} nodes, {me.get('members')} members, {me.get('sizing')} sizing")
+    if "baseline" in result:
+        con.out(f"  baseline   axis-aligned lattice of the same volume: compliance ratio "
+                f"{result['baseline'].get('compliance_ratio', float('nan')):.3f}")
+    con.out(f"  outputs    {out}/: truss.stl, truss.vtu, report.html, result.json")
+    if args.json:
+        print(json.dumps(result, indent=2))
+    return 0
+
+
+def cmd_engrave(args, problem, con: "Console", t_start: float) -> int:
+    """``run`` on an engrave problem: the super-element optimization, the engraved solid, and (unless
+    --no-verify) the P2 solid check of the engraved part and of the un-engraved shell (e / e0)."""
+    from .methods.engrave.outputs import write_engrave_outputs
+    from .methods.engrave.pipeline import optimize
+    from .verify import verify_height_field, verify_uniform_shell_sampled
+
+    out = _out_dir(args, problem.name)
+    con.step(f"problem {problem.path.name}: engrave (paper 000) of {problem.mesh_path.name}")
+    res = optimize(problem, progress=con.step)
+    extra = None
+    verify = bool((problem.optimize or {}).get("verify", True)) and not getattr(args, "no_verify", False)
+    if verify:
+        t0 = time.perf_counter()
+        con.step("verifying the engraved part (P2 solid over the mid-surface)")
+        model = res.model
+        V, F = model.domain.V, model.elements
+        t = float(problem.thickness)
+        min_feature = float(res.method.get("min_feature") or 0.1 * t)     # mesh units
+        ver = verify_height_field(problem, res.solid_vertices, res.solid_faces, V, F, 0.75 * t, min_feature,
+                                  shell_model=model, progress=con.step)
+        con.step("verifying the un-engraved shell (e0)")
+        full = verify_uniform_shell_sampled(problem, t, model, ver, progress=con.step)
+        e = ver.metrics["compliance"] / full.metrics["compliance"]
+        extra = {"verification": {"metrics": dict(ver.metrics), "mesh": ver.mesh, "order": 2,
+                                  "e_over_e0": e, "time_s": time.perf_counter() - t0},
+                 "baseline": {"kind": "full-shell", "metrics": dict(full.metrics), "mesh": full.mesh,
+                              "compliance_ratio": full.metrics["compliance"] / ver.metrics["compliance"],
+                              "max_stress_ratio": full.metrics["max_von_mises"] / ver.metrics["max_von_mises"]}}
+        if ver.notes:
+            res.notes.extend(ver.notes)
+    result = write_engrave_outputs(out, problem, res, verification=extra)
+    me = result["method"]
+    con.out(f"  engrave    pattern {me.get('pattern')}, {me.get('cells')} cells, predicted e/e0 "
+            f"{me.get('e_over_e0', float('nan')):.3f}")
+    if extra:
+        con.out(f"  verified   e/e0 = {extra['verification']['e_over_e0']:.3f} (engraved / un-engraved shell, P2 solids)")
+    con.out(f"  outputs    {out}/: engraved.stl, engrave-grid.vtu, report.html, result.json")
     if args.json:
         print(json.dumps(result, indent=2))
     return 0
@@ -415,10 +487,11 @@ def cmd_demo(args) -> int:
     if rc:
         return rc
     out = base / "shelf"
-    problem = copy_example("shelf", out / "problem")
+    problem = copy_example("shelf-small", out / "problem")
     args.problem, args.out = str(problem), str(out)
-    con.out("stressform demo 3/3: method reinforce, step 1 (paper 001 §6): the Michell field and cell layout of a shelf")
-    rc = cmd_field(args)
+    con.out("stressform demo 3/3: method reinforce (paper 001): ribs on a small shelf, verified against the "
+            "uniform plate of the same weight")
+    rc = cmd_analyze(args, command="run")
     print(f"demo outputs are in {base.resolve()}/: scordelis-lo/, bracelet/ and shelf/, each with report.html (open "
           "it in a browser), result.json, VTU files (ParaView) and PLY/STL/OBJ meshes")
     return rc

@@ -67,6 +67,7 @@ class Verification:
     mesh: dict
     convergence: dict | None = None
     notes: list = field(default_factory=list)
+    sampling: tuple | None = None   # (P (n, 3), F (m, 3)) mid-surface sampling of verify_height_field
 
     @property
     def metrics(self) -> dict:
@@ -294,12 +295,13 @@ HEIGHT_FIELD_MAX_TRIANGLES = MAX_CHECK_TETRAHEDRA // 3
 
 
 def height_field_sheets(V_solid: np.ndarray, F_solid: np.ndarray, V_mid: np.ndarray, F_mid: np.ndarray,
-                        max_height: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                        max_height: float, min_wall: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The solid's two sheets over a mid-surface, by casting rays along the normals (mesh units).
 
     For every mid-surface vertex, rays along ``+n`` and ``-n`` (vertex normals) find the solid's
     surface within ``max_height``; the vertex is inside the solid when both first hits are exits
-    (the face normal points along the ray). Returns top (n, 3), bottom (n, 3) and inside (n,) bool.
+    (the face normal points along the ray) and the wall there is at least ``min_wall`` thick (a
+    ray grazing a rib's side gives slivers). Returns top (n, 3), bottom (n, 3), inside (n,) bool.
     """
     from .geometry.intersect import ray_hits
 
@@ -311,7 +313,9 @@ def height_field_sheets(V_solid: np.ndarray, F_solid: np.ndarray, V_mid: np.ndar
         exit_ = (face >= 0) & (np.einsum("ij,ij->i", fn[np.maximum(face, 0)], sign * nrm) > 0)
         out.append((np.where(exit_, d, 0.0), exit_))
     (up, ok_up), (down, ok_down) = out
-    inside = ok_up & ok_down
+    # a sample on the part's surface (a rib's side through it) has no wall: outside
+    inside = (ok_up & ok_down & (up > 1e-6 * max_height) & (down > 1e-6 * max_height)
+              & (up + down >= min_wall))
     return V_mid + up[:, None] * nrm, V_mid - down[:, None] * nrm, inside
 
 
@@ -350,14 +354,24 @@ def split_marked_edges(P: np.ndarray, F: np.ndarray, marked: np.ndarray) -> tupl
 HEIGHT_FIELD_STEP_RTOL = 0.05
 
 
+#: The uniform subdivisions of the sampling mesh stop at 1 / this share of the budget; the rest goes
+#: to the adaptive splits along the part's steps (rib sides, hole rims), where it is needed.
+HEIGHT_FIELD_UNIFORM_SHARE = 32
+
+#: Sampled walls thinner than this fraction of ``min_feature`` are holes (grazing rays at rims).
+HEIGHT_FIELD_MIN_WALL = 0.1
+
+
 def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, V_mid: np.ndarray,
                         F_mid: np.ndarray, max_height: float, min_feature: float, shell_model=None,
-                        progress=None, max_triangles: int = HEIGHT_FIELD_MAX_TRIANGLES) -> Verification:
+                        progress=None, max_triangles: int = HEIGHT_FIELD_MAX_TRIANGLES,
+                        surface: tuple[np.ndarray, np.ndarray] | None = None,
+                        sampling: tuple[np.ndarray, np.ndarray] | None = None) -> Verification:
     """Solid check of a part that is a height field over a mid-surface (a ribbed or perforated shell).
 
     The mid-surface ``(V_mid, F_mid)`` (mesh units; for ``reinforce`` the sub-cells, whose edges
-    are the ribs' centre lines) is first split in four while that keeps within an eighth of
-    ``max_triangles``; then, adaptively, every edge that crosses a step of the part (its ends'
+    are the ribs' centre lines) is first split in four while that keeps within
+    ``1 / HEIGHT_FIELD_UNIFORM_SHARE`` of ``max_triangles``; then, adaptively, every edge that crosses a step of the part (its ends'
     sampled thicknesses differ by more than ``HEIGHT_FIELD_STEP_RTOL``) and is longer than
     ``min_feature / 2`` is split (:func:`split_marked_edges`), until no such edge is left or the
     budget is spent. The solid's sheets are sampled at the vertices along the normals
@@ -365,37 +379,85 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
     vertex outside the solid are holes; the rest is filled with layered P2 prisms. Steps become
     ramps one sampling edge wide: ``mesh["volume_over_solid"]`` (checked volume / the solid's
     volume) says how closely the check follows the part. Loads keep the totals they have on the
-    problem's own mid-surface (``shell_model``).
+    problem's own mid-surface (``shell_model``). With ``surface = (V, F)`` (the mid-surface the
+    part was built around, when ``(V_mid, F_mid)`` only approximates it, as a coarse cell mesh's
+    chords do on a curved shell) every new sampling vertex is moved onto it. ``sampling = (P, F)``
+    (a previous check's ``Verification.sampling``) reuses that sampling mesh as it is: a baseline
+    checked on the part's sampling sees its supports and loads on the very same vertices (box
+    selectors pick more vertices on a finer mesh: a coarser baseline would be held differently).
     """
+    from .geometry.distance import surface_distance
     from .geometry.topology import signed_volume
+
+    def on_surface(P):
+        if surface is None:
+            return P
+        _, foot, _ = surface_distance(surface[0], surface[1], P, band=max_height)
+        return np.where(np.isfinite(foot), foot, P)
 
     step = progress or (lambda msg: None)
     shell_model = shell_model or build_model(problem)
     F, P = np.asarray(F_mid, np.int64), np.asarray(V_mid, np.float64)
     level = 0
-    while 4 * len(F) <= max_triangles // 8:
+    if sampling is not None:
+        P, F = np.asarray(sampling[0], np.float64), np.asarray(sampling[1], np.int64)
+        max_triangles = 0                       # no refinement: the loop below samples once
+    while 4 * len(F) <= max_triangles // HEIGHT_FIELD_UNIFORM_SHARE:
         F, (P,) = subdivide_sheets(F, [P])
         level += 1
+    if sampling is None:
+        P = on_surface(P)
     adaptive = 0
     while True:
-        top, bottom, inside = height_field_sheets(V_solid, F_solid, P, F, max_height)
+        top, bottom, inside = height_field_sheets(V_solid, F_solid, P, F, max_height,
+                                                  HEIGHT_FIELD_MIN_WALL * min_feature)
         t = np.where(inside, np.linalg.norm(top - bottom, axis=1), 0.0)
         E, _ = edges(F)
         length = np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1)
         ta, tb = t[E[:, 0]], t[E[:, 1]]
         marked = (np.abs(ta - tb) > HEIGHT_FIELD_STEP_RTOL * np.maximum(ta, tb)) & (length > 0.5 * min_feature)
-        if not marked.any() or len(F) + 3 * int(marked.sum()) > max_triangles:
+        # longest-edge closure (Rivara): a triangle split anywhere is split across its longest edge
+        # too, so repeated splits keep shapes instead of cutting slivers off short edges
+        _, fe = edges(F)
+        longest = fe[np.arange(len(F)), np.argmax(length[fe], axis=1)]
+        while True:
+            grow = np.zeros_like(marked)
+            grow[longest[marked[fe].any(axis=1)]] = True
+            if not (grow & ~marked).any():
+                break
+            marked |= grow
+        if sampling is not None or not marked.any() or len(F) + 3 * int(marked.sum()) > max_triangles:
             break
+        n_old = len(P)
         P, F = split_marked_edges(P, F, marked)
+        P[n_old:] = on_surface(P[n_old:])
         adaptive += 1
     step(f"sampled the part over {len(F)} mid-surface triangles ({level} uniform + {adaptive} adaptive refinements)")
     keep = inside[F].all(axis=1)
     if not keep.any():
         raise InputError("the part does not cover its mid-surface anywhere (no sampled point is inside it)")
-    used, Fk = np.unique(F[keep], return_inverse=True)
-    Fk = Fk.reshape(-1, 3)
     from .analysis import shell_model as make_shell_model
+    from .analysis import support_dofs
+    from .geometry.topology import connected_components_faces
 
+    # pieces of the sampled part that no support holds (slivers of ribs narrower than the sampling
+    # where it ran out of budget) would leave the check singular: they are left out, and said
+    notes = []
+    Fkeep = F[keep]
+    piece = connected_components_faces(Fkeep)
+    held = np.zeros(piece.max() + 1, dtype=bool)
+    probe = make_shell_model(P, Fkeep, 1.0, problem.length_to_si)
+    constrained, _ = support_dofs(problem, probe)
+    fixed_vertex = constrained.reshape(-1, 6)[:, :3].any(axis=1)
+    held[piece[fixed_vertex[Fkeep].any(axis=1)]] = True
+    if not held.all():
+        area = face_areas(P, Fkeep)
+        share = float(area[~held[piece]].sum() / area.sum())
+        notes.append(f"the solid check left out {int((~held).sum())} sampled pieces that no support holds "
+                     f"({100 * share:.2f}% of the sampled area: ribs narrower than the sampling)")
+        Fkeep = Fkeep[held[piece]]
+    used, Fk = np.unique(Fkeep, return_inverse=True)
+    Fk = Fk.reshape(-1, 3)
     mid = make_shell_model(P[used], Fk, 1.0, problem.length_to_si)
     pts, tets = layered_prism_tets(bottom[used], top[used], Fk, DEFAULT_LAYERS)
     source = np.tile(np.arange(len(used)), DEFAULT_LAYERS + 1)
@@ -415,7 +477,7 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
             "volume_checked": checked * problem.length_to_si**3,
             "volume_solid": solid_volume * problem.length_to_si**3,
             "volume_over_solid": checked / solid_volume if solid_volume > 0 else None}
-    return Verification(a, mesh)
+    return Verification(a, mesh, notes=notes, sampling=(P, F))
 
 
 def _column_boundary(F: np.ndarray, n: int) -> np.ndarray:
@@ -432,6 +494,18 @@ def _column_boundary(F: np.ndarray, n: int) -> np.ndarray:
     else:
         sides = np.zeros((0, 3), np.int64)
     return np.concatenate([top, bottom, sides])
+
+
+def verify_uniform_shell_sampled(problem: Problem, thickness_mesh: float, shell_model, part: Verification,
+                                 progress=None) -> Verification:
+    """The uniform shell of ``thickness_mesh`` (mesh units) checked on the sampling mesh of a
+    ``verify_height_field`` check (``part``), so both see the same supports and loads."""
+    from .geometry.extrude import extrude_shell
+
+    V, F = shell_model.domain.V, shell_model.elements
+    Vs, Fs, _ = extrude_shell(V, F, thickness_mesh)
+    return verify_height_field(problem, Vs, Fs, V, F, 0.75 * thickness_mesh, thickness_mesh,
+                               shell_model=shell_model, progress=progress, sampling=part.sampling)
 
 
 def uniform_shell_thickness(volume_si: float, shell_model) -> float:

@@ -19,22 +19,26 @@ def to_manifold(V: np.ndarray, F: np.ndarray, what: str = "mesh"):
     """
     import manifold3d
 
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.uint64)
+    V = np.array(V, dtype=np.float64, order="C")       # a writable copy: nanobind rejects read-only arrays
+    F = np.array(F, dtype=np.int64, order="C")
+    if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3:
+        raise InputError(f"{what}: expected V (n, 3) and F (m, 3), got {V.shape} and {F.shape}")
     if not np.all(np.isfinite(V)):
-        raise InputError(f"{what}: vertex positions are not finite")
-    mani = manifold3d.Manifold(manifold3d.Mesh64(vert_properties=V, tri_verts=F))
+        raise InputError(f"{what} has non-finite vertex coordinates")
+    if F.size and (F.min() < 0 or F.max() >= len(V)):
+        raise InputError(f"{what} has faces referring to vertices outside 0..{len(V) - 1}")
+    mani = manifold3d.Manifold(manifold3d.Mesh64(vert_properties=V, tri_verts=F.astype(np.uint64)))
     status = mani.status()
     if status != manifold3d.Error.NoError:
-        raise InputError(f"{what}: not a closed manifold mesh ({status.name})")
+        raise InputError(f"{what} is not a closed oriented 2-manifold (manifold3d: {status.name}); repair it first")
     return mani
 
 
 def from_manifold(mani) -> tuple[np.ndarray, np.ndarray]:
     """(V (n, 3) float64, F (m, 3) int64) of a Manifold."""
     mesh = mani.to_mesh64()
-    V = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3].copy()
-    F = np.asarray(mesh.tri_verts, dtype=np.int64).copy()
+    V = np.ascontiguousarray(np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3])
+    F = np.ascontiguousarray(np.asarray(mesh.tri_verts, dtype=np.int64))
     return V, F
 
 

@@ -21,6 +21,7 @@ import logging
 import numpy as np
 
 from stressform.errors import InputError
+from stressform.geometry.booleans import from_manifold, to_manifold
 
 logger = logging.getLogger(__name__)
 
@@ -88,27 +89,11 @@ def truss_members(nodes: np.ndarray, edges: np.ndarray, radii: np.ndarray) -> np
 
 
 def _mesh_arrays(manifold) -> tuple[np.ndarray, np.ndarray]:
-    mesh = manifold.to_mesh64()
-    V = np.ascontiguousarray(np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3])
-    F = np.ascontiguousarray(np.asarray(mesh.tri_verts, dtype=np.int64))
-    return V, F
+    return from_manifold(manifold)
 
 
 def _to_manifold(V, F, what: str):
-    m3d = _manifold3d()
-    V = np.array(V, dtype=np.float64, order="C")       # a writable copy: nanobind rejects read-only arrays
-    F = np.array(F, dtype=np.int64, order="C")
-    if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3:
-        raise InputError(f"{what}: expected V (n, 3) and F (m, 3), got {V.shape} and {F.shape}")
-    if not np.all(np.isfinite(V)):
-        raise InputError(f"{what} has non-finite vertex coordinates")
-    if F.size and (F.min() < 0 or F.max() >= len(V)):
-        raise InputError(f"{what} has faces referring to vertices outside 0..{len(V) - 1}")
-    solid = m3d.Manifold(m3d.Mesh64(vert_properties=V, tri_verts=F.astype(np.uint64)))
-    status = solid.status()
-    if status != m3d.Error.NoError:
-        raise InputError(f"{what} is not a closed oriented 2-manifold (manifold3d: {status.name}); repair it first")
-    return solid
+    return to_manifold(V, F, what)
 
 
 def truss_solid(nodes: np.ndarray, edges: np.ndarray, radii: np.ndarray, node_radius: np.ndarray | None = None,

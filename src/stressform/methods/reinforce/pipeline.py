@@ -113,7 +113,11 @@ def optimize(problem, progress=None) -> ReinforceResult:
     if t_s > 0:
         Vb, Fb, _ = extrude_shell(fl.mesh_vertices, fl.mesh_faces, t_s)
         base = (Vb, Fb, t_s)
-    inf = inflate(cm.vertices, T, cm.diagonal[active], cells.widths / to_si, cells.heights / to_si, base=base)
+    # K = K^B + K^S adds the blocks' stiffness to the base shell's (paper §4.2): the printed rib is the
+    # block stacked on the shell, h + h_s thick where it has material, so the part is at least as
+    # stiff and strong as the model (I of the sum exceeds the sum of the I's)
+    heights = np.where(cells.heights > 0, cells.heights / to_si + t_s, 0.0)
+    inf = inflate(cm.vertices, T, cm.diagonal[active], cells.widths / to_si, heights, base=base)
     timings["inflation"] = time.perf_counter() - t0
     if not active.all():
         notes.append(f"{int((~active).sum())} of {len(active)} sub-cells lie on pieces without load: they get no "

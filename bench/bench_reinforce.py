@@ -1,0 +1,112 @@
+"""`stressform run` on the reinforce examples (paper 001 end to end, issue 5).
+
+Per case, in a subprocess each (peak RSS is its own):
+
+1. `stressform run` with the example as shipped (exact volume model, eq. 1): step times (Michell
+   field, completion, layout, local-global optimization, inflation, verification), the blocks'
+   largest stress ratio in the beam model after post-processing, the verified compliance of the
+   printed part and of the uniform shell of the same volume (c_eq / c, paper Table 2), and how
+   closely the check's solid follows the printed one (volume_over_solid);
+2. the same problem with ``volume_model = "convex"`` (narrow beams, sum w h l), no verification:
+   its block volume against the exact model's (paper Fig. 24: up to 44% more material).
+
+Usage: .venv/bin/python bench/bench_reinforce.py [case ...]   (appends to bench/results/reinforce.md)
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+EXAMPLES = HERE.parent / "src" / "stressform" / "examples"
+CASES = ("shelf", "bowl", "pipe", "beetle")
+CASE_TIMEOUT_S = 1800
+
+
+def run_case(example: str, volume_model: str) -> dict:
+    from stressform.cli import main
+
+    with tempfile.TemporaryDirectory() as tmp:
+        src = (EXAMPLES / f"{example}.toml").read_text()
+        # meshes named relative to the examples folder (the beetle's shared mesh) keep resolving
+        import re
+        src = re.sub(r'^mesh = "(\.\./[^"]+)"', lambda m: f'mesh = "{(EXAMPLES / m.group(1)).resolve()}"', src,
+                     flags=re.M)
+        args = []
+        if volume_model == "convex":
+            src = src.replace('method = "reinforce"', 'method = "reinforce"\nvolume_model = "convex"')
+            args = ["--no-verify"]
+        problem = Path(tmp) / f"{example}.toml"
+        problem.write_text(src)
+        for mesh in EXAMPLES.glob(f"{example}.*"):
+            if mesh.suffix != ".toml":
+                (Path(tmp) / mesh.name).write_bytes(mesh.read_bytes())
+        t0 = time.perf_counter()
+        rc = main(["run", str(problem), "-o", str(Path(tmp) / "out"), "--quiet", *args])
+        wall = time.perf_counter() - t0
+        if rc:
+            return {"rc": rc}
+        r = json.loads((Path(tmp) / "out" / "result.json").read_text())
+    return {"rc": 0, "wall_s": wall, "result": {k: r.get(k) for k in ("method", "baseline", "verification",
+                                                                        "timings", "model")},
+            "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6}
+
+
+def _child(name: str, model: str) -> dict:
+    try:
+        p = subprocess.run([sys.executable, __file__, "--child", name, model], capture_output=True, text=True,
+                           timeout=CASE_TIMEOUT_S)
+        line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
+        return json.loads(line[-1][7:]) if line else {"rc": p.returncode, "err": p.stderr.strip()[-300:]}
+    except subprocess.TimeoutExpired:
+        return {"rc": "timeout"}
+
+
+def main(argv: list[str]) -> None:
+    if argv[:1] == ["--child"]:
+        print("RESULT " + json.dumps(run_case(argv[1], argv[2])))
+        return
+    rows = []
+    for name in argv or CASES:
+        ex, cv = _child(name, "exact"), _child(name, "convex")
+        if ex.get("rc") != 0 or cv.get("rc") != 0:
+            rows.append(f"| {name} | failed (exact {ex.get('rc')}, convex {cv.get('rc')}: "
+                        f"{ex.get('err', '')}{cv.get('err', '')}) |" + " |" * 16)
+            print(rows[-1], flush=True)
+            continue
+        r, rc = ex["result"], cv["result"]
+        me, t = r["method"], r["timings"]
+        ver, base = r.get("verification") or {}, r.get("baseline") or {}
+        rows.append(
+            f"| {name} | {me['layout']['cells']:,} | {me['sub_cells']:,} | {t.get('method_michell', 0):.1f} | "
+            f"{t.get('method_layout', 0) + t.get('method_completion', 0):.1f} | {t.get('method_optimization', 0):.1f} | "
+            f"{me['iterations']} + {me['repair_iterations']} | {t.get('method_inflation', 0):.1f} | "
+            f"{t.get('verify', 0):.1f} | {ex['wall_s']:.0f} | {me['max_stress_ratio']:.4f} | "
+            f"{me['volume_blocks'] * 1e9:,.0f} | {rc['method']['volume_blocks'] * 1e9:,.0f} | "
+            f"{rc['method']['volume_blocks'] / me['volume_blocks']:.2f} | {me['volume_printed'] * 1e9:,.0f} | "
+            f"{ver.get('mesh', {}).get('volume_over_solid', float('nan')):.3f} | "
+            f"{base.get('compliance_ratio', float('nan')):.3f} | {base.get('max_stress_ratio', float('nan')):.3f} | "
+            f"{ex['peak_rss_gb']:.1f} |")
+        print(rows[-1], flush=True)
+    head = ("| case | cells | sub-cells | Michell s | completion + layout s | optimization s | iterations + repair | "
+            "inflation s | verify s | total s | max block σ/σ0 | blocks mm³ (exact) | blocks mm³ (convex run) | "
+            "convex / exact | printed mm³ | checked / printed volume | c_eq / c | stress ratio (uniform / part) | "
+            "peak RSS GB |\n" + "|---" * 19 + "|")
+    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    text = (f"\n## `stressform run` on the reinforce examples, {stamp} ({platform.node() or 'vm'}, 2 cores, "
+            f"Python {platform.python_version()})\n\n{head}\n" + "\n".join(rows) + "\n")
+    print(text)
+    with open(HERE / "results" / "reinforce.md", "a") as fh:
+        fh.write(text)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,228 @@
+"""The ``truss`` method end to end (paper 004): options, frame boundary conditions, the bar in
+bending from its problem file to truss.stl / truss.vtu / result.json, the axis-aligned baseline,
+sizing, and bad input.
+
+The bar runs on a structured tet mesh (``box_tet_mesh``, written as VTU) instead of fTetWild's, so
+that the numbers are deterministic (fTetWild is multithreaded and not reproducible run to run).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import meshio
+import numpy as np
+import pytest
+import trimesh
+
+from stressform.errors import InputError
+from stressform.geometry.intersect import is_watertight
+from stressform.geometry.primitives import box_tet_mesh
+from stressform.methods.truss import pipeline
+from stressform.methods.truss.options import parse_options
+from stressform.methods.truss.outputs import write_truss_outputs
+from stressform.methods.truss.pipeline import optimize
+from stressform.methods.truss.shapes import bar_surface, deck_surface
+from stressform.problem import parse_problem, tomllib
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "src" / "stressform" / "examples"
+BUNNY = Path(__file__).resolve().parents[2] / "shared" / "meshes" / "stanford-bunny.obj"
+
+
+def bar_problem(tmp_path: Path, **optimize_keys):
+    """truss-bar-bending.toml on a 36 x 6 x 6 structured tet mesh of the same 120 x 20 x 20 mm bar."""
+    points, tets = box_tet_mesh((120.0, 20.0, 20.0), (36, 6, 6))
+    mesh = tmp_path / "bar.vtu"
+    if not mesh.exists():
+        meshio.write(mesh, meshio.Mesh(points, [("tetra", tets)]))
+    with open(EXAMPLES / "truss-bar-bending.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    data["geometry"]["mesh"] = str(mesh)
+    data["optimize"].update(optimize_keys)
+    return parse_problem(data, tmp_path / "truss-bar-bending.toml")
+
+
+@pytest.fixture(scope="module")
+def bending(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("bending")
+    problem = bar_problem(tmp)
+    messages: list[str] = []
+    result = optimize(problem, progress=messages.append)
+    written = write_truss_outputs(tmp / "out", problem, result)
+    return problem, result, written, tmp / "out", messages
+
+
+def test_bending_outputs(bending):
+    _, result, written, out, messages = bending
+    # truss.stl: a closed, oriented 2-manifold whose volume is the printed volume of result.json
+    mesh = trimesh.load(out / "truss.stl", force="mesh")
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    assert is_watertight(result.solid_faces)
+    printed = written["method"]["printed_volume"]
+    assert mesh.volume * 1e-9 == pytest.approx(printed, rel=1e-4)   # STL stores float32 (rel ~1e-7 each)
+    # member cylinders pi r^2 l fill the budget exactly (uniform sizing); the printed union differs
+    # by the node spheres (added) and the overlaps of the tubes at the joints (counted twice in
+    # pi r^2 l): measured 0.90 of it here
+    assert written["method"]["volume_over_solid"] == pytest.approx(0.1, rel=1e-12)
+    assert printed / written["method"]["volume"] == pytest.approx(1.0, abs=0.2)
+    # truss.vtu: the graph as lines with per-member radius, axial force and stress
+    vtu = meshio.read(out / "truss.vtu")
+    lines = vtu.cells_dict["line"]
+    assert len(lines) == written["method"]["counts"]["members"]
+    radius = vtu.cell_data_dict["radius"]["line"]
+    np.testing.assert_allclose(radius, written["method"]["radius"]["mean"], rtol=1e-12)
+    assert {"axial_force", "stress"} <= set(vtu.cell_data_dict)
+    # result.json: DESIGN.md's contract
+    saved = json.loads((out / "result.json").read_text())
+    assert saved["command"] == "run" and saved["model"]["kind"] == "solid"
+    assert set(saved["metrics"]) == {"compliance", "max_displacement", "max_von_mises", "volume", "mass",
+                                     "safety_factor"}
+    assert set(saved["timings"]) >= {"sim", "frames", "tex", "extract", "sizing", "geometry", "total"}
+    assert saved["outputs"] == {"mesh": "truss.stl", "vtu": "truss.vtu", "report": "report.html"}
+    assert (out / "report.html").stat().st_size > 10_000
+    counts = saved["method"]["counts"]
+    assert sum(counts["members_per_family"].values()) == counts["members"]
+    assert counts["bad_tet_curves"] == 0            # paper 004 §4.4: each curve piece enters/leaves once
+    assert any(m.startswith("frame field") for m in messages)
+
+
+def test_bending_frame_loads_keep_the_total(bending):
+    """The frame's nodal loads sum to the problem's 100 N (frame_loads moves forces, never scales)."""
+    _, result, _, _, _ = bending
+    total = result.truss.loads[:, :3].sum(axis=0)
+    np.testing.assert_allclose(total, [0.0, 0.0, -100.0], atol=1e-9)
+    nodes = result.truss.graph.nodes
+    held = result.truss.fixed[:, :3].all(axis=1)
+    # both end faces are held, and only nodes on them (x = 0 or 120 mm, to round-off)
+    assert np.all(np.minimum(nodes[held, 0], 120.0 - nodes[held, 0]) < 1e-6)
+    assert np.any(nodes[held, 0] < 1.0) and np.any(nodes[held, 0] > 119.0)
+    loaded = np.any(result.truss.loads != 0, axis=1)
+    assert np.all(np.abs(nodes[loaded, 0] - 60.0) < 10.0) and np.all(nodes[loaded, 2] > 14.0)
+
+
+def test_stress_aligned_beats_axis_lattice_at_equal_volume(bending):
+    """The issue's claim: at equal volume the stress-aligned truss has a lower frame compliance than
+    the axis-aligned lattice. Measured 1.19 on this mesh (fTetWild meshes of the example: 1.01-1.05)."""
+    _, result, written, _, _ = bending
+    base = written["method"]["axis_baseline"]
+    assert base["volume"] == pytest.approx(written["method"]["frame_uniform"]["volume"], rel=1e-12)
+    assert base["frame_compliance"] > result.truss.uniform.compliance
+    assert base["compliance_ratio"] > 1.1
+    assert written["baseline"]["kind"] == "axis-lattice"
+    # the frame field follows the principal stress: mean angle of r1 over well-separated tets
+    assert written["method"]["frame_alignment_deg"] < 15.0
+
+
+def test_stress_sizing_lowers_max_stress_at_equal_volume(tmp_path):
+    """Fully stressed design reaches the limit, and a uniform truss of the same volume is more
+    stressed (both solved on the same frame)."""
+    limit = 60e6
+    problem = bar_problem(tmp_path, sizing="stress", max_stress=limit, baseline=False, max_radius=3.0)
+    result = optimize(problem)
+    m = result.method
+    # sizing.py: at its tolerance the members above min_radius are within ~3e-4 of the limit
+    assert result.truss.sized.converged
+    assert m["frame_max_stress"] == pytest.approx(limit, rel=1e-3)
+    assert m["uniform_at_sized_volume"]["max_stress"] > 1.5 * m["frame_max_stress"]
+    assert result.truss.sized.radii.min() >= 0.4e-3 * (1 - 1e-12)              # printable minimum
+
+
+def test_compliance_sizing_lowers_compliance_at_equal_volume(tmp_path):
+    problem = bar_problem(tmp_path, sizing="compliance", baseline=False)
+    result = optimize(problem)
+    m = result.method
+    assert m["frame_sized"]["volume"] == pytest.approx(m["frame_uniform"]["volume"], rel=1e-9)
+    assert m["frame_sized"]["compliance"] < 0.8 * m["frame_uniform"]["compliance"]
+
+
+def test_options_are_validated():
+    assert parse_options({"method": "truss"}, "p.toml").resolution == 8.0
+    with pytest.raises(InputError, match=r"p\.toml: optimize\.resolutoin: unknown option of method 'truss'"):
+        parse_options({"method": "truss", "resolutoin": 8}, "p.toml")
+    with pytest.raises(InputError, match=r"optimize\.sizing: expected one of"):
+        parse_options({"method": "truss", "sizing": "heavy"}, "p.toml")
+    with pytest.raises(InputError, match=r"optimize\.volume_fraction"):
+        parse_options({"method": "truss", "volume_fraction": 1.5}, "p.toml")
+    with pytest.raises(InputError, match=r"optimize\.max_volume"):
+        parse_options({"method": "truss", "edge_length": 2.0, "max_volume": 1.0}, "p.toml")
+    assert parse_options({"method": "truss", "radius": 1.5}, "p.toml").radius == 1.5
+    assert parse_options({"method": "truss", "skin": "none"}, "p.toml").skin is None
+
+
+def test_example_surfaces_are_closed():
+    for V, F in (bar_surface(), deck_surface()):
+        mesh = trimesh.Trimesh(V, F, process=False)
+        assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    assert trimesh.Trimesh(*bar_surface(), process=False).volume == pytest.approx(120 * 20 * 20, rel=1e-12)
+
+
+def _bunny_problem(tmp_path: Path, repair: bool):
+    data = {"geometry": {"mesh": str(BUNNY), "kind": "solid", "units": "m"},
+            "material": {"preset": "ABS"},
+            "analysis": {"repair": repair},
+            "supports": [{"name": "base", "select": {"extreme": {"axis": "y", "side": "min", "tol": 0.005}},
+                          "fix": "pin"}],
+            "loads": [{"name": "push", "select": {"extreme": {"axis": "y", "side": "max", "tol": 0.005}},
+                       "force": [0.0, -10.0, 0.0]}],
+            "optimize": {"method": "truss"}}
+    return parse_problem(data, tmp_path / "bunny.toml")
+
+
+@pytest.mark.skipif(not BUNNY.is_file(), reason="shared mesh stanford-bunny.obj not available")
+def test_open_surface_needs_repair(tmp_path, monkeypatch):
+    with pytest.raises(InputError, match=r"bunny\.toml: geometry\.mesh 'stanford-bunny\.obj': .*not closed") as err:
+        optimize(_bunny_problem(tmp_path, repair=False))
+    assert err.value.exit_code == 2
+    # with repair = true the holes are filled and the closed surface goes on to fTetWild (stubbed
+    # here: tetrahedralizing the 70k-triangle bunny takes minutes)
+    seen = {}
+
+    class Reached(Exception):
+        pass
+
+    def stub(V, F, edge):
+        seen.update(V=V, F=F, edge=edge)
+        raise Reached
+
+    monkeypatch.setattr(pipeline, "tetrahedralize", stub)
+    with pytest.raises(Reached):
+        optimize(_bunny_problem(tmp_path, repair=True))
+    assert is_watertight(seen["F"])
+    assert seen["edge"] == pytest.approx(np.ptp(seen["V"], axis=0).max() / 8.0 / 3.0, rel=1e-12)
+
+
+def test_shell_problem_is_rejected(tmp_path):
+    with open(EXAMPLES / "table.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    data["geometry"]["mesh"] = str(EXAMPLES / "table.obj")
+    data["optimize"] = {"method": "truss"}
+    data.pop("check", None)
+    with pytest.raises(InputError, match="'truss' fills a closed solid"):
+        optimize(parse_problem(data, tmp_path / "table.toml"))
+
+
+def test_skin_is_the_part_minus_its_inward_offset():
+    """The skin of a box is the box minus the box shrunk by the skin on every side (exact for a
+    box; marching cubes on a grid of skin / 2 rounds the inner corners: 1 % here)."""
+    V, F = bar_surface()
+    Vk, Fk = pipeline.skin_solid(V, F, 1.0)
+    skin = trimesh.Trimesh(Vk, Fk, process=False)
+    assert skin.is_watertight and skin.is_winding_consistent
+    assert skin.volume == pytest.approx(120 * 20 * 20 - 118 * 18 * 18, rel=0.01)
+    assert np.allclose(skin.bounds, [[0, 0, 0], [120, 20, 20]])
+
+
+def test_verification_is_reported(bending, tmp_path):
+    """write_truss_outputs puts a solid check's metrics beside the frame's (here the solid's own
+    analysis stands in for the check of truss.stl, which takes minutes)."""
+    from stressform.verify import Verification
+
+    problem, result, _, _, _ = bending
+    check = Verification(result.analysis, {"tets": len(result.model.elements)})
+    written = write_truss_outputs(tmp_path / "verified", problem, result, verification=check)
+    ver = written["verification"]
+    assert ver["metrics"]["compliance"] == pytest.approx(result.analysis.metrics["compliance"], rel=1e-12)
+    assert ver["solid_over_frame_compliance"] == pytest.approx(
+        result.analysis.metrics["compliance"] / result.truss.sized.compliance, rel=1e-12)
+    assert "truss (verified)" in (tmp_path / "verified" / "report.html").read_text()
