@@ -22,6 +22,10 @@ from ..options import PRINTER_RESOLUTION_M
 from .options import resolved_lengths
 
 
+#: Sub-cells with less area than this fraction of H² are degenerate (collinear corners).
+DEGENERATE_AREA_RTOL = 1e-10
+
+
 @dataclass
 class ReinforceResult:
     """The optimized part (positions in mesh units; ``cells`` in SI).
@@ -86,7 +90,10 @@ def optimize(problem, progress=None) -> ReinforceResult:
     face_load = np.abs(f_all[..., :3]).sum(axis=(0, 2))[cm.triangles].max(axis=1) > 0
     loaded = np.zeros(piece.max() + 1, dtype=bool)
     loaded[piece[face_load]] = True
-    active = loaded[piece]
+    # sub-cells cut from collinear corners of a polygonal cell (boundary hits on a straight edge)
+    # have no area: no material, and the shell element cannot take them
+    flat = face_areas(cm.vertices, cm.triangles) <= DEGENERATE_AREA_RTOL * fl.cell_size**2
+    active = loaded[piece] & ~flat
     T = cm.triangles[active]
     cells_model = shell_model(cm.vertices, T, max(t_s, 1e-3 * h_max), to_si)
     fixed, f = _cell_loads(problem, cells_model, notes)
@@ -119,8 +126,9 @@ def optimize(problem, progress=None) -> ReinforceResult:
     heights = np.where(cells.heights > 0, cells.heights / to_si + t_s, 0.0)
     inf = inflate(cm.vertices, T, cm.diagonal[active], cells.widths / to_si, heights, base=base)
     timings["inflation"] = time.perf_counter() - t0
-    if not active.all():
-        notes.append(f"{int((~active).sum())} of {len(active)} sub-cells lie on pieces without load: they get no "
+    unloaded = ~loaded[piece]
+    if unloaded.any():
+        notes.append(f"{int(unloaded.sum())} of {len(active)} sub-cells lie on pieces without load: they get no "
                      "ribs" + (" (only the base shell)" if t_s > 0 else " and are not in the printed part"))
     area_si = float(face_areas(fl.mesh_vertices * to_si, fl.mesh_faces).sum())
     printed = float(signed_volume(inf.vertices, inf.faces)) * to_si**3
