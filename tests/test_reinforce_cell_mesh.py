@@ -83,3 +83,20 @@ def test_bad_input():
         triangulate_cells(np.zeros((3, 3)), np.array([0, 3]), np.arange(3), "middle")
     with pytest.raises(InputError, match="corners"):
         triangulate_cells(np.zeros((3, 3)), np.array([0, 2]), np.arange(2))
+
+
+def test_non_convex_cell_is_cut_at_convex_corners_only():
+    """An L-shaped hexagon whose shortest corner-cutting diagonal runs outside it (at the reflex
+    corner): the triangles keep the cell's orientation and cover exactly its area (shoelace)."""
+    import numpy as np
+
+    from stressform.methods.reinforce.cell_mesh import triangulate_cells
+
+    P = np.array([[0, 0, 0], [2, 0, 0], [2, 0.6, 0], [0.6, 0.6, 0], [0.6, 2, 0], [0, 2, 0]], float)
+    for diagonal in ("short", "long"):
+        cm = triangulate_cells(P, np.array([0, 6]), np.arange(6), diagonal)
+        a, b, c = (P[cm.triangles[:, k]] for k in range(3))
+        signed = 0.5 * np.cross(b - a, c - a)[:, 2]
+        assert np.all(signed > 0)
+        area = 0.5 * np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
+        assert signed.sum() == pytest.approx(area, rel=1e-12)

@@ -7,7 +7,7 @@ Documented for users in docs/methods/engrave.md. Lengths are in the mesh's units
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -32,7 +32,8 @@ ORIENTATIONS = ("free", "field")
 RATIOS = (2, 3, 4)
 
 _KEYS = {"method", "pattern", "dual", "cells", "volume_fraction", "outline", "superellipsoid", "orientation",
-         "ratio", "resolution", "eta", "min_feature", "max_iterations", "tolerance", "seed", "verify"}
+         "ratio", "resolution", "eta", "min_feature", "max_iterations", "tolerance", "seed", "verify",
+         "initial_size"}
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,9 @@ class EngraveOptions:
     ``ratio`` is the number of background sub-cubes per super-element edge (the paper's 1:8, 1:27,
     1:64 are ratios 2, 3, 4); ``resolution`` the super-element edge (mesh units, default the shell
     thickness); ``eta`` the Heaviside half-width of eq. 18 (mesh units, default one background
-    cube); ``min_feature`` epsilon of eq. 11 (mesh units, default 0.4 mm).
+    cube); ``min_feature`` epsilon of eq. 11 (mesh units, default 0.4 mm); ``initial_size`` the
+    start's pattern sizes as a fraction of their ranges (default: the uniform sizes that meet the
+    volume budget; paper 000 Fig. 9 starts from several sizes).
     """
 
     pattern: str = "regular"
@@ -61,6 +64,7 @@ class EngraveOptions:
     tolerance: float = 1e-4                  # relative change of the compliance that ends the run
     seed: int = 0
     verify: bool = True
+    initial_size: float | None = None        # start at this fraction of each size range (None: at the budget)
 
 
 def _outline(raw, file: str) -> tuple:
@@ -145,6 +149,12 @@ def parse_options(raw: dict, file: str) -> EngraveOptions:
         seed=seed,
         verify=boolean(raw, "verify", file, True),
     )
+    init = number(raw, "initial_size", file, positive=False, auto=True)
+    if init is not None:
+        if not 0.0 <= init <= 1.0:
+            raise InputError(f"{file}: optimize.initial_size: expected a fraction of the size range in [0, 1], "
+                             f"got {init!r}")
+        opts = replace(opts, initial_size=float(init))
     if opts.min_feature is not None and opts.min_feature < 0:
         raise InputError(f"{file}: optimize.min_feature: expected a length >= 0, got {opts.min_feature!r}")
     if opts.tolerance >= 1:

@@ -755,13 +755,16 @@ def optimize(problem, progress=None) -> EngraveResult:
     vol_of = lambda lam: analysis.volume(implicit(design.uniform(lam))[0])[0]
     lo_l, hi_l = 0.0, 1.0
     v_least = vol_of(0.0 if increasing else 1.0)
-    if v_least > v_target * (1 + VOLUME_SLACK):
+    if opts.initial_size is not None:
+        # a start at given sizes (paper 000 Fig. 9); MMA brings the volume to the budget
+        lam = opts.initial_size
+    elif v_least > v_target * (1 + VOLUME_SLACK):
         raise UnsolvableError(
             f"{file}: optimize.volume_fraction: {opts.volume_fraction:g} cannot be reached: the "
             f"{'smallest islands and struts' if increasing else 'largest patterns the cells allow (eq. 11)'} "
             f"leave {v_least / v_shell:.3f} of the shell's volume; raise volume_fraction"
             + ("" if increasing else " or use fewer, larger cells"))
-    if vol_of(1.0 if increasing else 0.0) <= v_target:
+    elif vol_of(1.0 if increasing else 0.0) <= v_target:
         lam = 1.0 if increasing else 0.0
         notes.append("the volume budget allows the " + ("largest islands and struts" if increasing else
                      "smallest patterns") + "; the uniform start is that design")
@@ -776,7 +779,8 @@ def optimize(problem, progress=None) -> EngraveResult:
         lam = 0.5 * (lo_l + hi_l)
     x = design.uniform(lam)
     timings["start"] = time.perf_counter() - t0
-    step(f"uniform start: size fraction {lam:.3f} of each pattern's range")
+    step(f"uniform start: size fraction {lam:.3f} of each pattern's range"
+         + (" (optimize.initial_size)" if opts.initial_size is not None else ""))
 
     mma = MMA(np.zeros(design.n), np.ones(design.n))
     history: list[dict] = []
@@ -855,7 +859,7 @@ def optimize(problem, progress=None) -> EngraveResult:
         "name": "engrave", "status": status, "iterations": len(history) - 1,
         "pattern": opts.pattern, "dual": opts.dual, "cells": len(layout.centers),
         "orientation": opts.orientation, "variables": int(design.n),
-        "volume_fraction": opts.volume_fraction, "volume_target": v_target, "volume_shell": v_shell,
+        "volume_fraction": opts.volume_fraction, "initial_size": float(lam), "volume_target": v_target, "volume_shell": v_shell,
         "e0": e0, "e_over_e0": comp_f / e0, "initial_e_over_e0": initial["metrics"]["compliance"] / e0,
         "initial_volume_fraction": initial["metrics"]["volume"] / v_shell,
         "final_volume_fraction": vol_f / v_shell,

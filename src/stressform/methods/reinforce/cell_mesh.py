@@ -3,7 +3,7 @@
 The cell optimization works on triangles: every polygonal cell of the layout is split into
 triangles by diagonals, the shorter one by default (Fig. 18: the longer diagonal as an option).
 Quads take one diagonal; larger polygons are cut by ear clipping, always taking the shortest
-(or longest) diagonal that cuts off one corner. Vectorized per polygon size: a loop over the
+(or longest) diagonal that cuts off one convex corner (seen from the polygon's Newell normal). Vectorized per polygon size: a loop over the
 ``n - 3`` clipping steps of the n-gons, not over cells.
 """
 
@@ -33,6 +33,17 @@ class CellMesh:
     diagonal: np.ndarray
 
 
+def _ear_holds_a_corner(V, poly, prev, nxt, normal):
+    """(p, k) bool: the triangle (prev_i, i, next_i) of polygon corner i contains another corner
+    (strictly, seen along the polygon's normal); such a corner is no ear."""
+    A, B, C = V[prev], V[poly], V[nxt]                           # (p, k, 3)
+    Q = V[poly][:, None, :, :]                                    # (p, 1, k, 3) every corner
+    side = [np.einsum("pkqj,pj->pkq", np.cross(Y[:, :, None] - X[:, :, None], Q - X[:, :, None]), normal)
+            for X, Y in ((A, B), (B, C), (C, A))]
+    inside = (side[0] > 0) & (side[1] > 0) & (side[2] > 0)      # (p, k ears, k corners)
+    return inside.any(axis=2)
+
+
 def triangulate_cells(vertices: np.ndarray, offsets: np.ndarray, corners: np.ndarray,
                       diagonal: str = "short") -> CellMesh:
     """Split the polygonal cells (CSR ``offsets (nc+1,)``, ``corners``) into triangles.
@@ -55,11 +66,20 @@ def triangulate_cells(vertices: np.ndarray, offsets: np.ndarray, corners: np.nda
         poly = corners[offsets[rows][:, None] + np.arange(n)[None, :]]    # (p, n) corner ids
         # is_edge[p, i]: the side from poly[:, i] to poly[:, i+1] is a layout edge (initially all)
         is_edge = np.ones(poly.shape, dtype=bool)
+        P = V[poly]
+        normal = np.cross(P, np.roll(P, -1, axis=1)).sum(axis=1)          # Newell normal (p, 3)
         while poly.shape[1] > 3:                    # n - 3 clipping steps, all polygons at once
             k = poly.shape[1]
             prev, nxt = np.roll(poly, 1, axis=1), np.roll(poly, -1, axis=1)
             d = np.linalg.norm(V[nxt] - V[prev], axis=2)                   # diagonal cutting corner i
-            i = np.argmin(sign * d, axis=1)
+            # only convex corners are ears: cutting a reflex corner of a non-convex cell would
+            # make an inverted triangle outside the cell
+            turn = np.cross(V[poly] - V[prev], V[nxt] - V[poly])
+            convex = np.einsum("pkj,pj->pk", turn, normal) > 0
+            convex &= ~_ear_holds_a_corner(V, poly, prev, nxt, normal)
+            score = np.where(convex, sign * d, np.inf)
+            score = np.where(convex.any(axis=1, keepdims=True), score, sign * d)
+            i = np.argmin(score, axis=1)
             r = np.arange(len(poly))
             im, ip = (i - 1) % k, (i + 1) % k
             tris.append(np.column_stack([poly[r, im], poly[r, i], poly[r, ip]]))
