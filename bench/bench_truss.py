@@ -174,7 +174,7 @@ def bench(case: str, folder: Path, timeout: float, stress: bool) -> dict:
     row["check_failures"] = check_table(res, checks)
     if stress:
         problem_s, _ = problem_copy(stem, folder, sizing="stress", mesh_override=override)
-        rc_s, wall_s, rss_s, err_s = run_case(problem_s, folder / f"{case}-stress", timeout)
+        rc_s, _, rss_s, err_s = run_case(problem_s, folder / f"{case}-stress", timeout)
         row.update(rc_stress=rc_s, err_stress=err_s, rss=max(rss, rss_s))
         if rc_s == 0:
             rs = json.loads((folder / f"{case}-stress" / "result.json").read_text())["method"]

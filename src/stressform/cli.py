@@ -369,7 +369,12 @@ def cmd_engrave(args, problem, con: "Console", t_start: float) -> int:
         ver = verify_height_field(problem, res.solid_vertices, res.solid_faces, V, F, 0.75 * t, min_feature,
                                   shell_model=model, progress=con.step)
         con.step("verifying the un-engraved shell (e0)")
-        full = verify_uniform_shell_sampled(problem, t, model, ver, progress=con.step)
+        try:
+            full = verify_uniform_shell_sampled(problem, t, model, ver, progress=con.step)
+        except InputError as e:                 # e.g. the shell self-intersects when extruded at t
+            res.notes.append(f"the un-engraved shell could not be checked ({e}); e/e0 is the prediction only")
+            full = None
+    if verify and full is not None:
         e = ver.metrics["compliance"] / full.metrics["compliance"]
         extra = {"verification": {"metrics": dict(ver.metrics), "mesh": ver.mesh, "order": 2,
                                   "e_over_e0": e, "time_s": time.perf_counter() - t0},

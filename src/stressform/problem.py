@@ -25,7 +25,7 @@ else:  # pragma: no cover
 
 UNITS_TO_METRES = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "in": 0.0254}
 SURFACE_EXTENSIONS = (".stl", ".obj", ".ply", ".off", ".3mf")
-VOLUME_EXTENSIONS = (".msh", ".vtu")
+VOLUME_EXTENSIONS = (".msh", ".vtu", ".mesh")  # .mesh: MEDIT (paper 004's own cases)
 DOF_NAMES = ("x", "y", "z", "rx", "ry", "rz")
 METHODS = ("thickness", "reinforce", "engrave", "truss")
 #: The load case of a load without ``case``.
