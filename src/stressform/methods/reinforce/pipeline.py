@@ -85,7 +85,7 @@ def optimize(problem, progress=None) -> ReinforceResult:
                          f"({h_max:g}): ribs are as tall as max_height")
     # only loaded pieces carry blocks (the field has no beams elsewhere)
     model_all = shell_model(cm.vertices, cm.triangles, max(t_s, 1e-3 * h_max), to_si)
-    fixed_all, f_all = _cell_loads(problem, model_all, notes)
+    _, f_all = _cell_loads(problem, model_all, notes)         # the loads decide which pieces carry blocks
     piece = connected_components_faces(cm.triangles)
     face_load = np.abs(f_all[..., :3]).sum(axis=(0, 2))[cm.triangles].max(axis=1) > 0
     loaded = np.zeros(piece.max() + 1, dtype=bool)
