@@ -337,10 +337,11 @@ def cmd_truss(args, problem, con: "Console", t_start: float) -> int:
     res = optimize(problem, progress=con.step)
     result = write_truss_outputs(out, problem, res)
     me = result["method"]
-    con.out(f"  truss      {me.get('nodes')} nodes, {me.get('members')} members, {me.get('sizing')} sizing")
-    if "baseline" in result:
+    counts = me.get("counts", {})
+    con.out(f"  truss      {counts.get('nodes')} nodes, {counts.get('members')} members, {me.get('sizing')} sizing")
+    if "axis_baseline" in me:
         con.out(f"  baseline   axis-aligned lattice of the same volume: compliance ratio "
-                f"{result['baseline'].get('compliance_ratio', float('nan')):.3f}")
+                f"{me['axis_baseline']['compliance_ratio']:.3f}")
     con.out(f"  outputs    {out}/: truss.stl, truss.vtu, report.html, result.json")
     if args.json:
         print(json.dumps(result, indent=2))
