@@ -209,8 +209,7 @@ def run_result(problem, res, outputs: dict, timings: dict, verification=None, ba
                   "dofs": int(np.asarray(c.u).size), "order": 1},
         "metrics": dict(verification.metrics) if verification is not None else beam,
         "method": m,
-        "history": [{k: v for k, v in r.items() if k != "histogram"} | {"histogram": list(r["histogram"])}
-                    for r in c.history],
+        "history": c.history,                        # json_safe turns the histograms into lists
         "timings": timings, "outputs": outputs,
     }
     if verification is not None:
