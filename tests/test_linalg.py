@@ -448,3 +448,91 @@ def test_direct_solve_refines_an_inexact_factor(monkeypatch):
     plain, refined = residual(0), residual(2)
     assert plain == pytest.approx(1e-7, rel=1e-2)
     assert refined < 1e-12
+
+
+def test_futile_refinement_is_skipped_until_the_next_factorization(monkeypatch):
+    """A factor whose refinement cannot gain (here: every back-substitution adds the same absolute
+    error, so a correction step removes the first one and adds another as large) is refined on its
+    first solve only; later solves with that factor skip refinement, a new factorization tries
+    again."""
+    from stressform.linalg import solvers
+
+    class Stuck(solvers.SuperLUSolver):
+        calls = 0
+
+        def _solve(self, B):
+            Stuck.calls += 1
+            x, it = super()._solve(B)
+            return x + 1e-7 * np.cos(np.arange(x.shape[0]))[:, None], it
+
+    n = 400
+    A = sp.csr_matrix(sp.diags([-np.ones(n - 1), 2.5 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1]))
+    b = np.random.default_rng(4).standard_normal(n)
+    s = Stuck()
+    s.factorize(A)
+    s.solve(b)
+    first = Stuck.calls
+    assert first >= 2                       # refinement was tried
+    s.solve(b)
+    assert Stuck.calls == first + 1         # and then skipped
+    s.factorize(2.0 * A)
+    before = Stuck.calls
+    s.solve(b)
+    assert Stuck.calls >= before + 2        # tried again with the new factor
+
+
+def test_fallback_wrapper_solves_once_per_call():
+    """kind="auto" (PARDISO behind the out-of-memory fallback) runs one back-substitution per solve of
+    a well-conditioned system: the wrapper's checks and refinement are not repeated by the solver it
+    wraps (they were, nested, which tripled the solves of thin shells)."""
+    points, _, A, b, free = cantilever()
+    solver = make_solver("auto", A.shape[0], A.nnz, rigid_body_modes(points, 3)[free])
+    if solver.name != "pardiso":
+        pytest.skip("PARDISO unavailable")
+    count = [0]
+    inner = solver.active._solve
+
+    def counted(B):
+        count[0] += 1
+        return inner(B)
+
+    solver.active._solve = counted
+    solver.factorize(A)
+    x = solver.solve(np.column_stack([b, 2 * b]))
+    assert count[0] == 1
+    assert _relative_difference(x[:, 1], 2 * np.linalg.solve(A.toarray(), b)) < 1e-10
+
+
+def test_pardiso_upper_triangle_gather_matches_triu():
+    """The cached upper-triangle gather (same pattern, new values) equals sp.triu of the new matrix."""
+    _, _, A, b, _ = cantilever(divisions=(8, 2, 2))
+    solver = PardisoSolver()
+    solver._upper_triangle(A)
+    C = A.copy()
+    C.data = C.data * (1.0 + np.linspace(0, 1, C.nnz))
+    C = (C + C.T).tocsr()
+    C.sort_indices()
+    C2 = A.copy()
+    C2.data = np.random.default_rng(5).random(A.nnz)
+    for M in (A, C2):
+        up = solver._upper_triangle(M)
+        ref = sp.triu(M, format="csr")
+        assert abs(up - ref).max() == 0.0 and up.nnz == ref.nnz
+
+
+def test_assembly_combination_and_restriction():
+    """combination_data(A, a, B, b) is the assembly of a_e A_e + b_e B_e; restriction(keep).matrix is
+    K[keep][:, keep] (both exact: the same sums in another order, to round-off)."""
+    points, tets = box_tet_mesh((2.0, 1.0, 1.0), (4, 2, 2))
+    dofs = node_dofs(tets, 3)
+    pattern = AssemblyPattern(dofs, 3 * len(points))
+    rng = np.random.default_rng(6)
+    A = rng.standard_normal((len(tets), 12, 12))
+    B = rng.standard_normal((len(tets), 12, 12))
+    a, c = rng.random(len(tets)), rng.random(len(tets))
+    ref = pattern.matrix(a[:, None, None] * A + c[:, None, None] * B)
+    data = pattern.combination_data(A, a, B, c)
+    assert np.allclose(data, ref.data, rtol=1e-13, atol=1e-13 * np.abs(ref.data).max())
+    keep = np.flatnonzero(rng.random(3 * len(points)) < 0.7)
+    sub = pattern.restriction(keep).matrix(ref.data)
+    assert abs(sub - ref[keep][:, keep]).max() == 0.0

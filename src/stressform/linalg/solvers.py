@@ -171,6 +171,7 @@ class LinearSolver(ABC):
         self.info: SolveInfo | None = None
         self._matrix: sp.csr_matrix | None = None
         self._factor_time = 0.0
+        self._refinement_futile = False
 
     def factorize(self, A) -> None:
         """Factorize ``A`` (n, n) sparse SPD (only its upper triangle is read by PARDISO).
@@ -184,6 +185,7 @@ class LinearSolver(ABC):
         A = _system_matrix(A)
         start = time.perf_counter()
         self._matrix = None
+        self._refinement_futile = False
         if A.shape[0] > 0:
             self._factorize(A)
         self._matrix = A
@@ -224,7 +226,10 @@ class LinearSolver(ABC):
         if np.any(nonzero):
             X[:, nonzero], iterations = self._solve(np.asfortranarray(B[:, nonzero]))
         residual = _relative_residual(A, X[:, nonzero], B[:, nonzero], bnorm[nonzero])
-        if iterations is None and np.any(nonzero):  # a direct solve: refine while it helps
+        if iterations is None and np.any(nonzero) and not self._refinement_futile:
+            # a direct solve: refine while it helps; once a step fails to gain REFINEMENT_MIN_GAIN
+            # the residual is at the conditioning limit of this matrix (thin shells), and later
+            # solves with the same factor skip refinement
             for _ in range(REFINEMENT_STEPS):
                 if not (residual > REFINE_ABOVE_RESIDUAL) or not np.isfinite(residual):
                     break
@@ -233,10 +238,12 @@ class LinearSolver(ABC):
                 trial = Xn + self._solve(R)[0]
                 refined = _relative_residual(A, trial, B[:, nonzero], bnorm[nonzero])
                 if not refined < residual:
+                    self._refinement_futile = True
                     break
                 gain = residual / refined
                 X[:, nonzero], residual = trial, refined
                 if gain < REFINEMENT_MIN_GAIN:
+                    self._refinement_futile = True
                     break
         solve_time = time.perf_counter() - start
         self.info = SolveInfo(self.name, residual, iterations, self._factor_time, solve_time)
@@ -293,14 +300,29 @@ class PardisoSolver(LinearSolver):
             os.environ["PYPARDISO_MKL_RT"] = lib
         self._handle.set_matrix_type(PARDISO_MATRIX_TYPE)
         self._upper: sp.csr_matrix | None = None
+        self._upper_map: tuple | None = None
         self._analysed = False
         self.analyses = 0
         self.factor_entries: int | None = None
 
-    def _factorize(self, A: sp.csr_matrix) -> None:
-        upper = sp.triu(A, format="csr")
+    def _upper_triangle(self, A: sp.csr_matrix) -> sp.csr_matrix:
+        """The upper triangle of ``A`` as sorted CSR; where ``A`` has the pattern of the previous
+        call (an optimizer re-factorizing one mesh), one gather of ``A.data`` instead of sp.triu
+        (0.8 s at 33M entries)."""
+        cached = self._upper_map
+        if (cached is not None and cached[0].shape == A.indptr.shape and cached[1].shape == A.indices.shape
+                and np.array_equal(cached[0], A.indptr) and np.array_equal(cached[1], A.indices)):
+            take, indices, indptr = cached[2:]
+            return sp.csr_matrix((A.data[take], indices, indptr), shape=A.shape)
+        marker = sp.csr_matrix((np.arange(1, A.nnz + 1, dtype=np.float64), A.indices, A.indptr), shape=A.shape)
+        upper = sp.triu(marker, format="csr")
         upper.sort_indices()
-        upper.data = np.ascontiguousarray(upper.data, dtype=np.float64)
+        take = upper.data.astype(np.int64) - 1
+        self._upper_map = (A.indptr.copy(), A.indices.copy(), take, upper.indices, upper.indptr)
+        return sp.csr_matrix((A.data[take], upper.indices, upper.indptr), shape=A.shape)
+
+    def _factorize(self, A: sp.csr_matrix) -> None:
+        upper = self._upper_triangle(A)
         same_pattern = (self._analysed and self._upper is not None
                         and self._upper.shape == upper.shape
                         and np.array_equal(self._upper.indptr, upper.indptr)
@@ -461,20 +483,23 @@ class _DirectWithFallback(LinearSolver):
     def name(self) -> str:   # type: ignore[override]
         return self.active.name
 
+    # The checks, residual and refinement of LinearSolver run once, here: the active solver's
+    # own factorize/solve would repeat them (a nested refinement tripled the cost of each solve).
     def _factorize(self, A: sp.csr_matrix) -> None:
+        self.active._matrix = A
         try:
-            self.active.factorize(A)
+            self.active._factorize(A)
         except MemoryError as exc:
             if not isinstance(self.active, PardisoSolver):
                 raise
             logger.warning("PARDISO ran out of memory for n=%d (%s); falling back to AMG-CG", A.shape[0], exc)
             self.active.release()
             self.active = AMGCGSolver(self._near_null_space)
-            self.active.factorize(A)
+            self.active._matrix = A
+            self.active._factorize(A)
 
     def _solve(self, B: np.ndarray) -> tuple[np.ndarray, int | None]:
-        x = self.active.solve(B)
-        return x, self.active.info.iterations
+        return self.active._solve(B)
 
     def _residual_detail(self, residual: float, iterations: int | None) -> str:
         return self.active._residual_detail(residual, iterations)
