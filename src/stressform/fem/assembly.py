@@ -63,6 +63,43 @@ class AssemblyPattern:
         _gather_rows(Ke, self._inc_ptr, self._inc, self._slot, self._block_indptr, self.block, data)
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.ndof, self.ndof))
 
+    def combination_data(self, first: np.ndarray, first_scale: np.ndarray, second: np.ndarray,
+                         second_scale: np.ndarray) -> np.ndarray:
+        """CSR data (nnz,) of ``sum_e a_e A_e + b_e B_e`` for element matrices ``A, B`` (m, k, k) and
+        per-element scales ``a, b`` (m,), without forming the scaled element matrices (a shell's
+        ``t Km + t^3 Kb`` at 278k elements is 0.7 GB per temporary)."""
+        m, k = self.shape
+        A = np.ascontiguousarray(first, dtype=np.float64).reshape(m, k, k)
+        B = np.ascontiguousarray(second, dtype=np.float64).reshape(m, k, k)
+        a = np.ascontiguousarray(first_scale, dtype=np.float64).reshape(m)
+        b = np.ascontiguousarray(second_scale, dtype=np.float64).reshape(m)
+        data = np.zeros(self.nnz)
+        _gather_rows_combination(A, a, B, b, self._inc_ptr, self._inc, self._slot, self._block_indptr,
+                                 self.block, data)
+        return data
+
+    def restriction(self, keep: np.ndarray) -> "RestrictedPattern":
+        """The pattern of the submatrix ``K[keep][:, keep]`` (``keep`` (r,) sorted DOF indices, e.g.
+        the free DOFs), with the positions of its entries in this pattern's data, computed once."""
+        keep = np.asarray(keep, dtype=np.int64)
+        marker = sp.csr_matrix((np.arange(1, self.nnz + 1, dtype=np.float64), self.indices, self.indptr),
+                               shape=(self.ndof, self.ndof))
+        sub = marker[keep][:, keep].tocsr()
+        sub.sort_indices()
+        return RestrictedPattern(sub.data.astype(np.int64) - 1, sub.indices, sub.indptr, len(keep))
+
+
+class RestrictedPattern:
+    """Submatrix pattern of an :class:`AssemblyPattern` (see ``AssemblyPattern.restriction``):
+    ``matrix(data)`` picks the submatrix out of full CSR ``data`` (nnz,) with one gather."""
+
+    def __init__(self, take: np.ndarray, indices: np.ndarray, indptr: np.ndarray, n: int):
+        self.take, self.indices, self.indptr, self.n = take, indices, indptr, int(n)
+
+    def matrix(self, data: np.ndarray) -> sp.csr_matrix:
+        """The (n, n) CSR submatrix of the full matrix whose CSR data is ``data``."""
+        return sp.csr_matrix((data[self.take], self.indices, self.indptr), shape=(self.n, self.n))
+
 
 @numba.njit(cache=True)
 def _node_graph(nodes, elem_of, inc_ptr, n_rows):
@@ -162,6 +199,27 @@ def _gather_rows(Ke, inc_ptr, inc, slot, block_indptr, d, data):
                     row = base + a * width * d
                     for b in range(d):
                         data[row + b] += Ke[e, p * d + a, q * d + b]
+
+
+@numba.njit(cache=True, parallel=True)
+def _gather_rows_combination(A, a, B, b, inc_ptr, inc, slot, block_indptr, d, data):
+    """As :func:`_gather_rows` for the element matrices ``a[e] A[e] + b[e] B[e]``."""
+    m, k, _ = A.shape
+    nn = k // d
+    n_rows = block_indptr.shape[0] - 1
+    for i in numba.prange(n_rows):
+        start = block_indptr[i]
+        width = block_indptr[i + 1] - start
+        for t in range(inc_ptr[i], inc_ptr[i + 1]):
+            e = inc[t] // nn
+            p = inc[t] - e * nn
+            ae, be = a[e], b[e]
+            for q in range(nn):
+                base = start * d * d + (slot[e, p * nn + q] - start) * d
+                for r in range(d):
+                    row = base + r * width * d
+                    for c in range(d):
+                        data[row + c] += ae * A[e, p * d + r, q * d + c] + be * B[e, p * d + r, q * d + c]
 
 
 def _node_block_size(element_dofs: np.ndarray, ndof: int) -> int:

@@ -104,6 +104,7 @@ class ShellThicknessModel:
         self.DBk = np.einsum("ij,mjk->mik", self.D, Bk)
         self.edofs = node_dofs(self.F, 6)
         self.pattern = AssemblyPattern(self.edofs, self.ndof)
+        self._free_pattern = None
         self.constrained = np.asarray(constrained, dtype=bool)
         self.free = np.flatnonzero(~self.constrained)
         self.loads = np.asarray(loads, dtype=np.float64).reshape(self.ndof, -1)
@@ -116,9 +117,9 @@ class ShellThicknessModel:
 
     # ------------------------------------------------------------------ state
     def _factorize(self, t: np.ndarray) -> None:
-        Ke = t[:, None, None] * self.Km + (t**3)[:, None, None] * self.Kb
-        K = self.pattern.matrix(Ke)
-        Kff = K[self.free][:, self.free].tocsr()
+        if self._free_pattern is None:
+            self._free_pattern = self.pattern.restriction(self.free)
+        Kff = self._free_pattern.matrix(self.pattern.combination_data(self.Km, t, self.Kb, t**3))
         if self._solver is None:
             self._solver = make_solver(self._solver_kind, Kff.shape[0], Kff.nnz, near_null_space=self._rbm,
                                        dimension_hint="surface")
