@@ -77,7 +77,7 @@ def prepare(case: str, folder: Path) -> tuple[Path, bool]:
         V, F, _ = repair_mesh(mesh.vertices, mesh.faces, kind="shell", split_non_manifold=False, fill=False)
         F2, (V2,) = subdivide_sheets(F, [V])
         _write_obj(folder / "bunny278k.obj", np.asarray(V2), F2)
-        # vertex mode: 30 iterations (about 20 s each at 835k DOFs: factorization + 64 adjoint solves)
+        # vertex mode: at most 30 iterations (each: a factorization at 835k DOFs + 32 adjoint solves)
         extra = 'mode = "vertex"\nmax_iterations = 30' if case.endswith("vertex") else ""
         return _problem_copy("bunny-ear", folder, folder / "bunny278k.obj", extra), False
     raise SystemExit(f"unknown case {case!r}; cases: {', '.join(CASES)}")
@@ -100,6 +100,11 @@ def run_case(case: str) -> dict:
                "patches": res.method["patches"], "own_vertices": res.method["transitional_vertices"],
                "iterations": res.method["iterations"], "status": res.method["status"],
                "per_iteration_s": sum(h["seconds"] for h in slp) / max(len(slp), 1),
+               "phase_s": {ph: (sum(h["seconds"] for h in slp if h["phase"] == ph),
+                                sum(1 for h in slp if h["phase"] == ph)) for ph in ("patch", "transition", "joint")},
+               "setup_s": res.timings.get("setup", float("nan")) + res.timings.get("segmentation", 0.0),
+               "finish_s": res.timings.get("extrude", float("nan")),
+               "volume_final": res.method["volume_final"],
                "optimize_s": res.timings.get("optimize", float("nan")), "total_s": total,
                "saved": res.method["volume_saved_fraction"], "max_stress_ratio": res.method["max_stress_ratio"],
                "gradient_norm": res.method["thickness_gradient_norm"], "solves": res.method["solves"]}
@@ -138,6 +143,15 @@ def main(argv: list[str]) -> None:
     head = ("| case | triangles | patches + own vertices | iterations | status | s / iteration | optimize s | "
             "total s | verify s | volume saved | max stress / limit | solid / shell max vM | grad norm | peak RSS GB |")
     lines = [head, "|" + "---|" * 14]
+    split = ["| case | setup + segmentation s | patch iterations (s each) | transition iterations (s each) | "
+             "joint iterations (s each) | final analysis + extrusion s | final volume m^3 | solves |", "|" + "---|" * 8]
+    for r in rows:
+        if "phase_s" not in r:
+            continue
+        ph = r["phase_s"]
+        cell = lambda k: f"{ph[k][1]} ({ph[k][0] / ph[k][1]:.2f})" if ph[k][1] else "0"  # noqa: E731
+        split.append(f"| {r['case']} | {r['setup_s']:.1f} | {cell('patch')} | {cell('transition')} | {cell('joint')} | "
+                     f"{r['finish_s']:.1f} | {r['volume_final']:.5g} | {r['solves']} |")
     f = lambda v, p=3: "–" if v is None else (f"{v:.{p}g}" if isinstance(v, float) else str(v))  # noqa: E731
     for r in rows:
         if "triangles" not in r:
@@ -147,6 +161,7 @@ def main(argv: list[str]) -> None:
                      f"{r['status']} | {f(r['per_iteration_s'])} | {f(r['optimize_s'])} | {f(r['total_s'])} | "
                      f"{f(r.get('verify_s'))} | {100 * r['saved']:.1f}% | {r['max_stress_ratio']:.4f} | "
                      f"{f(r.get('solid_max_vm_over_shell'))} | {f(r['gradient_norm'])} | {f(r['peak_rss_gb'])} |")
+    lines += [""] + split
     lines += [f"\n[check] of {r['case']}: {r['check']}" for r in rows if "check" in r]
     table = "\n".join(lines)
     print(table)

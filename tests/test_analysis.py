@@ -199,3 +199,26 @@ def test_closed_surface_solid_is_tetrahedralized(tmp_path):
     tip = -a.u.reshape(-1, 3)[end, 2].mean()
     assert abs(tip / theory - 1) < 0.03, (tip, theory)
     assert _equilibrium_error(a) < 1e-8
+
+
+def test_known_displacements_replace_the_solve_only_when_they_solve_it(tmp_path):
+    """analyze_model(known_displacements=U): a U that solves this model's K u = f (here the model's
+    own solution) gives the same analysis without a solve; a perturbed one (residual 1e-3) is
+    rejected and the model is solved anew (same figures again)."""
+    from stressform.analysis import analyze_model, build_model
+
+    V, F = cylinder_patch_mesh(25.0, 25.0, 40.0, 8, 8)
+    write_obj(tmp_path / "roof8.obj", V, F)
+    data = _example_dict("scordelis-lo")
+    data["geometry"]["mesh"] = "roof8.obj"
+    problem = parse_problem(data, tmp_path / "roof8.toml")
+    model = build_model(problem)
+    ref = analyze_model(problem, model)
+    given = analyze_model(problem, model, known_displacements=ref.u[:, None])
+    assert given.solver["name"].startswith("given")
+    assert given.metrics["max_von_mises"] == pytest.approx(ref.metrics["max_von_mises"], rel=1e-12)
+    assert given.probes["free-edge-mid"]["displacement"][2] == ref.probes["free-edge-mid"]["displacement"][2]
+    wrong = ref.u * (1 + 1e-3 * np.cos(np.arange(ref.u.size)))
+    again = analyze_model(problem, model, known_displacements=wrong[:, None])
+    assert not again.solver["name"].startswith("given")
+    assert again.metrics["max_von_mises"] == pytest.approx(ref.metrics["max_von_mises"], rel=1e-9)

@@ -453,8 +453,8 @@ def test_direct_solve_refines_an_inexact_factor(monkeypatch):
 def test_futile_refinement_is_skipped_until_the_next_factorization(monkeypatch):
     """A factor whose refinement cannot gain (here: every back-substitution adds the same absolute
     error, so a correction step removes the first one and adds another as large) is refined on its
-    first solve only; later solves with that factor skip refinement, a new factorization tries
-    again."""
+    first solve only; later solves with that factor, or with new values on its pattern, skip
+    refinement; another matrix tries again."""
     from stressform.linalg import solvers
 
     class Stuck(solvers.SuperLUSolver):
@@ -475,10 +475,15 @@ def test_futile_refinement_is_skipped_until_the_next_factorization(monkeypatch):
     assert first >= 2                       # refinement was tried
     s.solve(b)
     assert Stuck.calls == first + 1         # and then skipped
-    s.factorize(2.0 * A)
+    s.factorize(2.0 * A)                    # new values on the same pattern: still futile
     before = Stuck.calls
     s.solve(b)
-    assert Stuck.calls >= before + 2        # tried again with the new factor
+    assert Stuck.calls == before + 1
+    A2 = sp.csr_matrix(sp.diags([-np.ones(n - 2), 2.5 * np.ones(n - 1), -np.ones(n - 2)], [-1, 0, 1]))
+    s.factorize(A2)                         # another matrix: tried again
+    before = Stuck.calls
+    s.solve(b[:-1])
+    assert Stuck.calls >= before + 2
 
 
 def test_fallback_wrapper_solves_once_per_call():

@@ -238,3 +238,41 @@ def test_alternating_scheme_on_the_table(tmp_path):
     assert alt["max_stress_ratio"] <= 1.001 and joint["max_stress_ratio"] <= 1.001
     assert alt["volume_saved_fraction"] == pytest.approx(joint["volume_saved_fraction"], abs=0.01)
     assert alt["thickness_gradient_norm"] < joint["thickness_gradient_norm"]
+
+
+def test_fully_stressed_start_is_exact_for_a_bending_cantilever():
+    # Stress in a plate cantilever goes like 1/t^2, so one fully-stressed resizing from t_max lands
+    # on the uniform optimum t = sqrt(6 P L / (b sigma)) (beam formula, as above) -- up to the clip
+    # at START_FRACTION t_max, which this t_max (5 mm) leaves inactive.
+    from stressform.methods.thickness.pipeline import fully_stressed_start
+
+    V, F, cons, f = cantilever(40, 8)
+    model = ShellThicknessModel(V, F, E_ABS, 0.0, cons, f)
+    space = design_space(V, F, np.zeros(len(V), int), 0.4e-3, np.full(len(V), 5e-3), cotangent_weights(V, F))
+    at_max = model.solve(np.full(len(F), 5e-3))
+    start = fully_stressed_start(space, F, at_max.vm, 30e6)
+    t_beam = np.sqrt(6 * 10.0 * 0.1 / (0.02 * 30e6))
+    assert start[0] == pytest.approx(t_beam, rel=0.01)
+    assert model.solve(np.full(len(F), start[0])).max_von_mises == pytest.approx(30e6, rel=2e-3)
+
+
+def test_phase_two_moves_the_patches_when_it_runs_mma():
+    # Two patches (root half, tip half) and transitional vertices around x = L/2 and at the root; a
+    # direct_limit below their number makes phase 2 an MMA step, which then moves patch and
+    # transitional thicknesses together ("joint"). The result must be feasible and lighter than the
+    # uniform optimum (a two-step stepped beam is, analytically: 0.854 of it at the best step).
+    V, F, cons, f = cantilever(20, 4)
+    x = V[:, 0]
+    vertex_patch = np.where(x < 0.05, 0, 1)
+    vertex_patch[(np.abs(x - 0.05) < 0.011) | (x < 0.006)] = -1
+    n_t = int(np.sum(vertex_patch == -1))
+    model = ShellThicknessModel(V, F, E_ABS, 0.0, cons, f)
+    space = design_space(V, F, vertex_patch, 0.4e-3, np.full(len(V), 5e-3), cotangent_weights(V, F))
+    opt = SLPOptimizer(model, F, space, 30e6, 1e-4, ThicknessOptions(direct_limit=n_t - 1, max_iterations=40))
+    assert opt.phases() == ["patch", "joint"]
+    assert SLPOptimizer(model, F, space, 30e6, 1e-4, ThicknessOptions()).phases() == ["patch", "transition"]
+    res = opt.run(0.8 * space.alpha_max(), 0.8 * space.beta_max())
+    assert res.feasible and res.state.max_von_mises <= 30e6 * 1.001
+    assert any(h["phase"] == "joint" for h in res.history)
+    uniform = 0.1 * 0.02 * np.sqrt(6 * 10.0 * 0.1 / (0.02 * 30e6))
+    assert (space.vertex_volume @ res.t_vertex) / uniform < 0.95

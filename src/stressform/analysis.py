@@ -385,6 +385,23 @@ def stiffness(model: Model, problem: Problem) -> sp.csr_matrix:
     return tet_fem.tet_stiffness(model.points, model.elements, E, nu)
 
 
+def _checked_solution(K: sp.csr_matrix, f: np.ndarray, constrained: np.ndarray, U) -> tuple[np.ndarray, dict] | None:
+    """``(U, solver report)`` if ``U`` (ndof, k) solves ``K u = f`` on the free DOFs with zero
+    constrained DOFs to the solver's residual tolerance, else None."""
+    from .linalg.solvers import MAX_RELATIVE_RESIDUAL
+
+    U = np.asarray(U, dtype=np.float64).reshape(f.shape)
+    free = np.flatnonzero(~constrained)
+    if np.any(U[constrained]) or not np.all(np.isfinite(U)):
+        return None
+    R = (K @ U - f)[free]
+    bnorm = np.linalg.norm(f[free], axis=0)
+    residual = float(np.max(np.linalg.norm(R, axis=0) / np.where(bnorm > 0, bnorm, 1.0)))
+    if not residual <= MAX_RELATIVE_RESIDUAL:
+        return None
+    return U, {"name": "given (checked against this stiffness)", "relative_residual": residual, "iterations": None}
+
+
 def solve_static(K: sp.csr_matrix, f: np.ndarray, constrained: np.ndarray, model: Model,
                  solver: str) -> tuple[np.ndarray, dict]:
     """Displacements with zero prescribed DOFs, and the solver report.
@@ -403,12 +420,15 @@ def solve_static(K: sp.csr_matrix, f: np.ndarray, constrained: np.ndarray, model
                "iterations": info.iterations}
 
 
-def analyze_model(problem: Problem, model: Model, progress=None, load_options: dict | None = None) -> Analysis:
+def analyze_model(problem: Problem, model: Model, progress=None, load_options: dict | None = None,
+                  known_displacements: np.ndarray | None = None) -> Analysis:
     """Assemble, check supports, solve and post-process ``model`` under ``problem``'s set-up.
 
     Every load case is solved with one factorization of K; with several cases the top-level
     results are an envelope (see Analysis). ``load_options`` are passed to ``load_vectors``
-    (``face_side``, ``totals``: see there).
+    (``face_side``, ``totals``: see there). ``known_displacements`` (ndof, n_cases): a solution
+    computed elsewhere for this very model (an optimizer's last solve); it replaces the solve
+    when its residual against this K is within the solver's tolerance, else it is solved anew.
     """
     timings = dict(model.timings)
     notes: list[str] = []
@@ -431,8 +451,12 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
 
     step(f"solving {len(loads)} load cases" if several else "solving")
     t0 = time.perf_counter()
-    U, solver_info = solve_static(K, np.stack(list(loads.values()), axis=1), constrained, model,
-                                  problem.solver)
+    Fmat = np.stack(list(loads.values()), axis=1)
+    given = None if known_displacements is None else _checked_solution(K, Fmat, constrained, known_displacements)
+    if given is not None:
+        U, solver_info = given
+    else:
+        U, solver_info = solve_static(K, Fmat, constrained, model, problem.solver)
     timings["solve"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -184,8 +184,12 @@ class LinearSolver(ABC):
         """
         A = _system_matrix(A)
         start = time.perf_counter()
+        previous = self._matrix
+        if previous is None or previous.shape != A.shape or previous.nnz != A.nnz:
+            # futility is a property of the matrix's conditioning: kept while the same mesh is
+            # re-factorized with new values (an optimizer), tried again on a new one
+            self._refinement_futile = False
         self._matrix = None
-        self._refinement_futile = False
         if A.shape[0] > 0:
             self._factorize(A)
         self._matrix = A
@@ -229,7 +233,7 @@ class LinearSolver(ABC):
         if iterations is None and np.any(nonzero) and not self._refinement_futile:
             # a direct solve: refine while it helps; once a step fails to gain REFINEMENT_MIN_GAIN
             # the residual is at the conditioning limit of this matrix (thin shells), and later
-            # solves with the same factor skip refinement
+            # solves with this matrix, or new values on its pattern, skip refinement
             for _ in range(REFINEMENT_STEPS):
                 if not (residual > REFINE_ABOVE_RESIDUAL) or not np.isfinite(residual):
                     break

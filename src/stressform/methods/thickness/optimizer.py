@@ -55,6 +55,13 @@ STRESS_FLOOR = 0.05
 REACH_KEEP = 0.7
 #: Iterations of one phase before the alternation moves on.
 PHASE_ITERATIONS = 12
+#: With an MMA phase 2 (see SLPOptimizer.phases), that phase ends once its relative volume change is
+#: below MMA_PHASE_TOLERANCE and its largest stress within MMA_PHASE_OVERSHOOT of the limit (the
+#: exact-row patch phase that follows settles the limit), and the run has converged when a phase
+#: ends within MMA_PHASE_TOLERANCE of the volume at which it ended one cycle before: aggregated
+#: measures make MMA hover 1-3% about the limit, so its volume is not resolved to ``tolerance``.
+MMA_PHASE_TOLERANCE = 1e-2
+MMA_PHASE_OVERSHOOT = 0.05
 
 
 @dataclass
@@ -193,17 +200,29 @@ class SLPOptimizer:
         self.best: Iterate | None = None
         self.least_violating: Iterate | None = None
         self.margin = 0.0           # MMA tightening (see _run_phase)
+        self._phase_memory: dict = {}   # phase -> (MMA state, move limits) for the next cycle
         self.iteration = 0
         self.t_ref = float(np.median(np.r_[space.alpha_max(), space.beta_max()]))
 
     # ------------------------------------------------------------------ schedule
     def phases(self) -> list[str]:
+        """The alternation (paper 003 §4.3): ``patch`` (eq. 12) then ``transition`` (eq. 13).
+
+        Beyond the paper: when the transitional variables are too many for direct sensitivities
+        (``direct_limit``), phase 2 is an MMA step on aggregated measures, which is insensitive to
+        the different scales of patch and vertex derivatives that make a joint LP unstable (the
+        paper's reason to alternate). Phase 2 then moves the patch values together with the
+        transitional ones (``joint``): on the 278k-triangle bunny, transition-only phases left
+        1.30e-5 m^3 after a cycle and gained ~1.5% per further cycle, the joint step 0.95e-5 m^3.
+        """
         sp_ = self.space
         if sp_.n_patches == 0:
             return ["joint"]
         if sp_.n_transitional == 0:
             return ["patch"]
-        return ["patch", "transition"] if self.opt.alternate else ["joint"]
+        if not self.opt.alternate:
+            return ["joint"]
+        return ["patch", "joint" if sp_.n_transitional > self.opt.direct_limit else "transition"]
 
     # ------------------------------------------------------------------ one phase's linear map
     def _phase_map(self, phase: str, alpha: np.ndarray, beta: np.ndarray):
@@ -296,9 +315,17 @@ class SLPOptimizer:
         cur = self.evaluate(alpha, beta)
         converged = False
         cycle_start_volume = cur.volume
+        mma_alternation = self._mma_alternation()
+        phase_end_volume: dict[str, float] = {}
         while self.iteration < opt.max_iterations:
             phase = phases[phase_index]
             cur, phase_converged = self._run_phase(phase, cur, cycle, phase_index)
+            last = phase_end_volume.get(phase)
+            phase_end_volume[phase] = cur.volume
+            if (mma_alternation and phase_converged and last is not None and cur.max_ratio <= 1 + FEASIBILITY_TOL
+                    and abs(last - cur.volume) / max(cur.volume, 1e-300) < MMA_PHASE_TOLERANCE):
+                converged = True
+                break
             phase_index += 1
             if phase_index == len(phases):
                 phase_index = 0
@@ -316,6 +343,11 @@ class SLPOptimizer:
                                   self.best is not None, converged, self.iteration,
                                   self.least_violating.max_ratio,
                                   {"optimize": time.perf_counter() - start})
+
+    def _mma_alternation(self) -> bool:
+        """Whether the run alternates an exact-row patch phase with an MMA phase 2."""
+        phases = self.phases()
+        return len(phases) > 1 and phases[-1] == "joint"
 
     def _restore(self, cur: Iterate, rounds: int = 8) -> None:
         """Feasibility restoration: if the last iterate is infeasible but lighter than the best
@@ -339,8 +371,10 @@ class SLPOptimizer:
     def _run_phase(self, phase: str, cur: Iterate, cycle: int, phase_index: int) -> tuple[Iterate, bool]:
         opt = self.opt
         inner = 0
-        mma = None
-        mu_vec = prev_d = None
+        # an MMA phase met again in a later cycle goes on with its move limits and asymptotes where
+        # it left them: restarted at the schedule's limits, it overshot the limit by ~20% there
+        mma, mu_vec = self._phase_memory.get(phase, (None, None))
+        prev_d = None
         while self.iteration < opt.max_iterations and inner < PHASE_ITERATIONS:
             t0 = time.perf_counter()
             M, c, z, z_max, smooth = self._phase_map(phase, cur.alpha, cur.beta)
@@ -435,6 +469,12 @@ class SLPOptimizer:
                                  "history": self.history})
             # a phase ends once its volume settles with the limit met (after two iterations in the
             # first cycle, where the move limits are still large; after one later)
-            if change < opt.tolerance and cur.max_ratio <= 1 + FEASIBILITY_TOL and inner >= (2 if cycle == 0 else 1):
+            if use_mma and self._mma_alternation():
+                tol, over = MMA_PHASE_TOLERANCE, MMA_PHASE_OVERSHOOT
+            else:
+                tol, over = opt.tolerance, FEASIBILITY_TOL
+            if use_mma:
+                self._phase_memory[phase] = (mma, mu_vec)
+            if change < tol and cur.max_ratio <= 1 + over and inner >= (2 if cycle == 0 else 1):
                 return cur, True
         return cur, False

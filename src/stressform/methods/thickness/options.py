@@ -38,7 +38,7 @@ class ThicknessOptions:
     tolerance: float = 1e-3                  # relative volume change that ends a phase
     transition_rings: int = 1
     crease_angle: float = 40.0               # degrees: concave creases sharper than this are transitional
-    exact_constraints: int = 48              # stress points kept individually (adjoint method)
+    exact_constraints: int = 16              # stress points kept individually (adjoint method)
     aggregate_clusters: int = 16             # stress-level clusters of the others (p-norm)
     aggregation_p: float = 12.0
     direct_limit: int = 1500                 # more variables than this: aggregated measures + MMA
@@ -73,7 +73,7 @@ def parse_options(raw: dict, file: str) -> ThicknessOptions:
         tolerance=1e-3 if tol is None else tol,
         transition_rings=integer(raw, "transition_rings", file, 1),
         crease_angle=40.0 if raw.get("crease_angle") is None else number(raw, "crease_angle", file),
-        exact_constraints=integer(raw, "exact_constraints", file, 48),
+        exact_constraints=integer(raw, "exact_constraints", file, 16),
         aggregate_clusters=integer(raw, "aggregate_clusters", file, 16),
         aggregation_p=number(raw, "aggregation_p", file) or 12.0,
         direct_limit=integer(raw, "direct_limit", file, 1500),

@@ -239,7 +239,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     resume_state = _load_checkpoint(checkpoint, fingerprint) if (resume and checkpoint is not None) else None
     if resume_state is not None:
         step(f"resuming from {checkpoint.name} at iteration {resume_state['iteration']}")
-    alpha0 = START_FRACTION * space.alpha_max()
+    alpha0 = (fully_stressed_start(space, F, top.state.vm, limit) if space.n_patches
+              else START_FRACTION * space.alpha_max())
     beta0 = (np.clip(space.H @ alpha0, t_min, space.beta_max()) if space.n_patches
              else START_FRACTION * space.beta_max())
     if not opts.alternate:
@@ -258,12 +259,33 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         raise InfeasibleDesign(f"{file}: optimize: no design met the stress limit within {res.iterations} "
                                f"iterations (best {res.best_ratio:.4g} x the limit); raise max_iterations", result)
     return _finish(problem, model, initial, space, res.alpha, res.beta, labels, vertex_patch, res.history,
-                   method, notes, timings, t_start, step, limit)
+                   method, notes, timings, t_start, step, limit, state=res.state)
+
+
+def fully_stressed_start(space, F: np.ndarray, vm_at_max: np.ndarray, limit: float) -> np.ndarray:
+    """Start patch thicknesses (n_s,) (m) by one fully-stressed resizing step from the design at t_max.
+
+    Beyond the paper (which starts from a given thickness): bending stress grows like 1/t^2, so a
+    patch whose largest von Mises at t_max is r x the limit could thin to about t_max sqrt(r);
+    clipped to [t_min, START_FRACTION t_max]. ``vm_at_max`` (n_cases, m, 2) are the stresses at t_max
+    (Pa). On the 278k-triangle bunny this start reached 1.21e-5 m^3 after one patch phase, the
+    0.8 t_max start 1.35e-5 m^3 (a different, heavier local optimum of the non-convex problem).
+    """
+    ratio_f = np.asarray(vm_at_max).max(axis=(0, 2)) / limit
+    ratio_v = np.zeros(len(space.vertex_patch))
+    np.maximum.at(ratio_v, np.asarray(F).ravel(), np.repeat(ratio_f, 3))
+    patch_ratio = np.zeros(space.n_patches)
+    pv = np.flatnonzero(space.vertex_patch >= 0)
+    np.maximum.at(patch_ratio, space.vertex_patch[pv], ratio_v[pv])
+    a_max = space.alpha_max()
+    return np.clip(np.sqrt(patch_ratio), space.t_min / a_max, START_FRACTION) * a_max
 
 
 def _finish(problem, model, initial, space, alpha, beta, labels, vertex_patch, history, method, notes,
-            timings, t_start, step, limit) -> ThicknessResult:
-    """Thicken the design into the solid and analyse it with the core shell analysis."""
+            timings, t_start, step, limit, state=None) -> ThicknessResult:
+    """Thicken the design into the solid and analyse it with the core shell analysis; ``state``
+    (the optimizer's solve of this design) spares that analysis its solve when the printed walls
+    are the design's and its displacements pass the residual check against the core's stiffness."""
     t_v = space.vertex_thickness(alpha, beta)
     t0 = time.perf_counter()
     to_si = problem.length_to_si
@@ -280,9 +302,11 @@ def _finish(problem, model, initial, space, alpha, beta, labels, vertex_patch, h
                      f"{100 * float(np.max(1 - printed / t_v)):.1f}%) where the variable-thickness walls "
                      "would intersect; the final figures are those of the printed walls")
         t_v = printed
-    final_model = _with_surface(model, model.domain.V, t_v[model.elements].mean(axis=1), problem.length_to_si)
+    t_elem = t_v[model.elements].mean(axis=1)
+    final_model = _with_surface(model, model.domain.V, t_elem, problem.length_to_si)
     step("final design: shell analysis")
-    final = analyze_model(problem, final_model)
+    known = (state.U if state is not None and np.allclose(state.t, t_elem, rtol=1e-12, atol=0.0) else None)
+    final = analyze_model(problem, final_model, known_displacements=known)
     final.fields["point"]["thickness"] = t_v
     final.fields["point"]["thickness_max"] = space.t_max
     final.fields["cell"]["patch"] = labels.astype(float)
