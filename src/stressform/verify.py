@@ -516,12 +516,19 @@ def uniform_shell_thickness(volume_si: float, shell_model) -> float:
 
 def verify_uniform_shell(problem: Problem, thickness_mesh: float, shell_model=None, layers: int = DEFAULT_LAYERS,
                          refine: int = 0, progress=None) -> Verification:
-    """Extrude the problem's mid-surface at a constant thickness (mesh units) and check it."""
-    from .geometry.extrude import extrude_shell
+    """Extrude the problem's mid-surface at a constant thickness (mesh units) and check it.
+
+    Where the constant walls would intersect (a scan folding back on itself), they are thinned
+    there and moved off the fold as the optimized parts' are (``clamp``, ``relax_folds``), so the
+    baseline is the uniform shell that could actually be printed."""
+    from .geometry.extrude import ExtrusionError, extrude_shell
 
     shell_model = shell_model or build_model(problem)
     V, F = shell_model.domain.V, shell_model.elements
-    Vs, Fs, info = extrude_shell(V, F, thickness_mesh)
+    try:
+        Vs, Fs, info = extrude_shell(V, F, thickness_mesh)
+    except ExtrusionError:
+        Vs, Fs, info = extrude_shell(V, F, thickness_mesh, clamp=True, relax_folds=True)
     top, bottom = extruded_sheets(Vs, info, len(V))
     return verify_extruded(problem, F, top, bottom, shell_model, layers=layers, refine=refine,
                            progress=progress)
