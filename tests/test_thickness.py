@@ -276,3 +276,34 @@ def test_phase_two_moves_the_patches_when_it_runs_mma():
     assert any(h["phase"] == "joint" for h in res.history)
     uniform = 0.1 * 0.02 * np.sqrt(6 * 10.0 * 0.1 / (0.02 * 30e6))
     assert (space.vertex_volume @ res.t_vertex) / uniform < 0.95
+
+
+@pytest.mark.parametrize("phase", ["patch", "transition", "joint"])
+def test_volume_sensitivities_match_central_differences(phase):
+    # The optimizer's volume gradient (its LP / MMA cost, M^T s) against central differences of the
+    # shell volume sum_f area_f t_f computed from scratch (triangle thickness = mean of its vertices',
+    # areas from the cross product); the volume is linear, so the agreement is to round-off.
+    V, F, cons, f = cantilever(10, 4, curved=True)
+    x = V[:, 0]
+    vertex_patch = np.minimum((x / 0.1 * 3).astype(int), 2)
+    vertex_patch[np.abs(x - 0.05) < 0.006] = -1
+    model = ShellThicknessModel(V, F, E_ABS, NU, cons, f)
+    space = design_space(V, F, vertex_patch, 0.4e-3, np.full(len(V), 5e-3), cotangent_weights(V, F))
+    opt = SLPOptimizer(model, F, space, 30e6, 1e-4, ThicknessOptions())
+    rng = np.random.default_rng(2)
+    alpha = 1e-3 * (1 + rng.random(space.n_patches))
+    beta = 1e-3 * (1 + rng.random(space.n_transitional))
+    M, c, z, _, _ = opt._phase_map(phase, alpha, beta)
+    gradient = np.asarray(M.T @ space.vertex_volume).ravel()
+    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+
+    def volume(zz):
+        t_v = M @ zz + c
+        return float(area @ t_v[F].mean(axis=1))
+
+    for j in rng.choice(len(z), min(5, len(z)), replace=False):
+        h = 1e-3 * z[j]
+        e = np.zeros(len(z))
+        e[j] = h
+        fd = (volume(z + e) - volume(z - e)) / (2 * h)
+        assert fd == pytest.approx(gradient[j], rel=1e-5)
