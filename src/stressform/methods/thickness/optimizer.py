@@ -12,7 +12,8 @@ Phases (the alternating scheme, eqs. 12-13):
   phase gave them (``delta = 0`` at the start: the paper's initialisation of phase 2).
 * ``transition``: the variables are ``beta`` with ``alpha`` fixed, under the smoothness rows
   ``|t_i - sum_j lambda_j t_j| <= zeta`` (row-normalised cotangent weights, eq. 5).
-* ``joint``: all at once (``alternate = false``, the paper's unstable baseline; and vertex mode).
+* ``joint``: all at once (``alternate = false``, the paper's unstable baseline; vertex mode; and
+  phase 2 of the alternation when it runs MMA, see :meth:`SLPOptimizer.phases`).
 
 Each iteration solves K(t) u = f once (one factorization for all load cases), linearizes the
 stress limits with exact sensitivities (:mod:`.sensitivity`), keeps the constraints that can become
