@@ -13,7 +13,7 @@ Per case, in a subprocess each (so the peak RSS is its own):
    a 60-iteration run under 20 min.
 
 Usage: .venv/bin/python bench/bench_engrave.py [case ...] [--iterations N]
-(cases: chair dome iwp catenoid large; appends a table to bench/results/engrave.md)
+(cases: plate chair dome iwp catenoid large; appends a table to bench/results/engrave.md)
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 EXAMPLES = HERE.parent / "src" / "stressform" / "examples"
-CASES = ("chair", "dome", "iwp", "catenoid", "large")
+CASES = ("plate", "chair", "dome", "iwp", "catenoid", "large")
 CASE_TIMEOUT_S = 3600
 
 #: The large case: the chair example at this super-element edge (mm; the wall is 2 mm) and ratio.
@@ -45,8 +45,9 @@ def _problem_text(case: str, iterations: int) -> tuple[str, list[str]]:
         return (EXAMPLES / f"engrave-{case}.toml").read_text(), []
     src = (EXAMPLES / "engrave-chair.toml").read_text()
     src = re.sub(r"max_iterations = \d+", f"max_iterations = {iterations}", src)
+    # tolerance 1e-9: run all the iterations asked for (the 60-iteration target), converged or not
     src = src.replace('method = "engrave"\n', f'method = "engrave"\nresolution = {LARGE_RESOLUTION:.6f}\n'
-                      f"ratio = {LARGE_RATIO}\n")
+                      f"ratio = {LARGE_RATIO}\ntolerance = 1e-9\n")
     src = src.split("[check]")[0]
     return src, ["--no-verify"]
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from conftest import write_obj
 
-from stressform.cli import main
+from stressform.cli import EXAMPLES_DIR, main
 from stressform.geometry.primitives import rectangle_mesh
 from stressform.methods.engrave import pipeline as pl
 from stressform.problem import load_problem
@@ -55,27 +55,38 @@ method = "engrave"
     return load_problem(folder / "plate.toml")
 
 
+def _shipped_plate(folder, optimize: str):
+    """The shipped validity example ``engrave-plate`` (40 x 16 x 2 mm PLA cantilever, pinned through
+    its wall at x = 0, 5 N down on the tip edge), its mesh read in place, with ``optimize`` lines
+    added to its [optimize] table (later keys of the same name replace the shipped ones)."""
+    text = (EXAMPLES_DIR / "engrave-plate.toml").read_text()
+    text = text.replace('mesh = "engrave-plate.obj"', f'mesh = "{(EXAMPLES_DIR / "engrave-plate.obj").as_posix()}"')
+    head, rest = text.split("[optimize]\n", 1)
+    body, tail = rest.split("\n[check]", 1)
+    keys = {line.split("=")[0].strip() for line in optimize.splitlines() if "=" in line}
+    kept = [line for line in body.splitlines() if line.split("=")[0].strip() not in keys]
+    (folder / "plate.toml").write_text(head + "[optimize]\n" + "\n".join(kept) + "\n" + optimize + "\n[check]" + tail)
+    return load_problem(folder / "plate.toml")
+
+
 def test_super_element_compliance_approaches_the_p2_solid_as_the_ratio_grows(tmp_path):
-    """Paper Fig. 8 on a 20 x 8 x 2 mm cantilever with 4 regular patterns, all at half their size
-    range (initial_size = 0.5, max_iterations = 0), super elements of t / 5 = 0.4 mm, at 1:8, 1:27
-    and 1:64.
+    """Paper Fig. 8 on the shipped example ``engrave-plate`` (8 regular patterns, all at half their
+    size range: initial_size = 0.5, max_iterations = 0; super elements of t/3 as shipped), at 1:8,
+    1:27 and 1:64.
 
     Each ratio's grid compliance C_se is compared with the P2 compliance C_p2 of the solid that
     run writes from the same design (marching cubes of Phi on the background lattice), checked
-    as ``stressform run`` does (height-field prisms over the mid-surface, one P2 layer). Loads:
-    the same 5 N on the same mid-surface tip vertices in both models (the grid spreads each
-    vertex's share to its cell's nodes by trilinear weights; the P2 model applies it to the
-    solid's nodes through the wall above those vertices). Measured 2026-12-13: C_se / C_p2 - 1 =
-    -11.3 %, -9.4 %, -8.3 % (the check's solid leaves out the rounded caps phi_shell puts along
-    the free edges, about 30 % of this small plate's volume but little of its bending stiffness).
-    The trilinear super elements are stiffer in bending (shear locking): with super elements of
-    t (the default) the same comparison on a 40 x 16 mm plate gave -82 %, -73 %, -64 %.
+    as ``stressform run`` does (height-field prisms over the mid-surface, one P2 layer), with the
+    same supports (the wall through the thickness at x = 0) and the same 5 N on the tip vertices.
+    Measured 2026-12-13: C_se / C_p2 - 1 = -22.8 %, -12.6 %, -7.5 %; at the default t/2 -41 %,
+    -23 %, -13.5 %; at t -74 %, -60 %, -47 %. The grid is stiffer: the background cubes blur the
+    wall's faces over a cube, which adds about (cube / t)^2 to its bending stiffness. Before the
+    incompatible modes, flat wall ends and support springs the 1:27 error at t was -73 % on a
+    plate with 4 patterns.
     """
     errors = []
     for ratio in (2, 3, 4):
-        problem = _plate_problem(tmp_path, 20.0, 8.0, 1.0, f'pattern = "regular"\ncells = 4\nvolume_fraction = 0.8\n'
-                                 f'max_iterations = 0\ninitial_size = 0.5\nratio = {ratio}\n'
-                                 f'resolution = {THICKNESS / 5}\n')
+        problem = _shipped_plate(tmp_path, f"max_iterations = 0\ninitial_size = 0.5\nratio = {ratio}\n")
         res = pl.optimize(problem)
         assert res.watertight
         m = res.model
@@ -91,8 +102,8 @@ def test_three_initial_pattern_sizes_converge_to_the_same_compliance(tmp_path):
     """Paper Fig. 9: the 40 x 16 mm cantilever with 8 regular patterns at 80 % started from every
     pattern at 10 %, 50 % and 90 % of its size range (volume fractions 0.95, 0.84, 0.68 of the
     shell: two starts violate the budget, one is far below it). The three optimized compliances
-    lie within 5 % of each other and meet the budget. Measured 2026-12-13 at 20 iterations: e/e0 =
-    1.167, 1.156, 1.161 (spread 0.9 %; 0.7 % at 40 iterations)."""
+    lie within 5 % of each other and meet the budget. Measured 2026-12-13 at 20 iterations (super elements
+    of t/2, the default): e/e0 = 1.232, 1.234, 1.233 (spread 0.1 %)."""
     results = []
     for size in (0.1, 0.5, 0.9):
         problem = _plate_problem(tmp_path, 40.0, 16.0, 2.0, f'pattern = "regular"\ncells = 8\nvolume_fraction = 0.8\n'

@@ -84,12 +84,13 @@ def _brute_distance(V, F, P):
 
 def test_shell_implicit_matches_brute_force():
     """phi = t/2 - dist to the bowl (an open, curved mesh) to 1e-10 within the band; clamped to
-    t/2 - band outside it; the foot point is at the reported distance on its reported face."""
+    t/2 - band outside it; the foot point is at the reported distance on its reported face
+    (the paper's round-edged shell)."""
     V, F = bowl_mesh(1.0, 0.25)
     rng = np.random.default_rng(0)
     P = rng.uniform(V.min(0) - 0.3, V.max(0) + 0.3, (1500, 3))
     t, band = 0.1, 0.3
-    phi, foot, face = shell_implicit(V, F, t, P, band=band, return_closest=True)
+    phi, foot, face = shell_implicit(V, F, t, P, band=band, return_closest=True, edges="round")
     ref = _brute_distance(V, F, P)
     near = ref < band
     assert near.sum() > 300 and (~near).sum() > 100
@@ -102,6 +103,28 @@ def test_shell_implicit_matches_brute_force():
     assert np.abs(np.einsum("qk,qk->q", foot[near] - a, normal)).max() < 1e-10
     with pytest.raises(InputError):
         shell_implicit(V, F, -1.0, P)
+
+
+def test_flat_edged_shell_of_a_square_plate_is_the_box():
+    """edges = "flat" on the unit square (z = 0): phi = min(t/2 - |z|, s) with s the signed
+    in-plane distance to the square (analytic: min(x, 1-x, y, 1-y) inside, minus the 2D distance
+    outside), to 1e-12 within the band; so phi > 0 exactly inside the box [0,1]^2 x [-t/2, t/2]."""
+    V, F = rectangle_mesh(1.0, 1.0, 7, 5)
+    rng = np.random.default_rng(9)
+    t, band = 0.2, 0.5
+    P = rng.uniform([-0.3, -0.3, -0.3], [1.3, 1.3, 0.3], (4000, 3))
+    phi = shell_implicit(V, F, t, P, band=band)
+    x, y, z = P.T
+    inside2d = (x >= 0) & (x <= 1) & (y >= 0) & (y <= 1)
+    inner = np.minimum.reduce([x, 1 - x, y, 1 - y])
+    outer = np.hypot(np.clip(-x, 0, None) + np.clip(x - 1, 0, None), np.clip(-y, 0, None) + np.clip(y - 1, 0, None))
+    ref = np.minimum(0.5 * t - np.abs(z), np.where(inside2d, inner, -outer))
+    dist = np.hypot(z, outer)
+    ok = dist < band
+    assert ok.sum() > 3000
+    assert np.abs(phi[ok] - ref[ok]).max() < 1e-12
+    with pytest.raises(InputError):
+        shell_implicit(V, F, t, P, edges="square")
 
 
 def test_grid_reuse_is_consistent():

@@ -112,9 +112,9 @@ def _small_setup(pattern: str, dual: bool, tmp_path):
     eta = cell / n
     grid_mesh, bg, phi_shell = pl.shell_grid(V, F, THICKNESS, cell, eta, n)
     grid = pl._si_grid(grid_mesh, 1e-3)
-    fixed = pl.grid_supports(problem, model, grid, 1.0, [])
+    springs = pl.grid_supports(problem, model, grid, 1.0, [])
     loads = pl.grid_loads(problem, model, grid)
-    an = pl.GridAnalysis(grid, bg, n, 3.5e9, 0.36, fixed, loads, eta)
+    an = pl.GridAnalysis(grid, bg, n, 3.5e9, 0.36, springs, loads, eta)
     layout = restricted_voronoi(V, F, 6, samples_per_cell=200)
     near = phi_shell > -eta
     design = pl.PatternDesign(opts, layout, THICKNESS, 0.4, bg.points[near], phi_shell[near], None)
@@ -136,13 +136,13 @@ def test_compliance_and_volume_gradients_against_finite_differences(pattern, dua
         phi[near] = fld.phi
         vol, _, hbar = an.volume(phi)
         comp, disp = an.solve(hbar, {})
-        return comp, vol, fld, phi, disp
+        return comp, vol, fld, phi, disp, hbar
 
     rng = np.random.default_rng(3)
     x = rng.uniform(0.3, 0.7, design.n)
-    _, _, fld, phi, disp = evaluate(x)
+    _, _, fld, phi, disp, hbar = evaluate(x)
     dH = heaviside_derivative(phi[near], eta)
-    gC = design.gradient(fld, an.compliance_gradient_H(disp)[near] * dH)
+    gC = design.gradient(fld, an.compliance_gradient_H(disp, hbar)[near] * dH)
     gV = design.gradient(fld, an.dV_dH[near] * dH)
     assert np.abs(gV).max() > 0 and np.abs(gC).max() > 0
     h = 1e-5
@@ -187,25 +187,24 @@ def test_orientation_field_on_a_rectangle_is_axis_aligned():
 
 def test_grid_volume_of_a_perforated_plate_converges():
     """Eq. 24 on the shell grid of a 40 x 16 x 2 mm plate with 8 round through-holes of radius
-    3.5 mm (Phi = min(phi_shell, distance to the holes' walls)) against the analytic volume:
-    slab t A minus the holes, plus the half-cylinder caps of radius t/2 that phi_shell puts along
-    the free edges and the corner caps. Measured errors: +5.7 % at super elements of t (the
-    default), +1.5 % at t / 2, +0.5 % at t / 4."""
+    3.5 mm (Phi = min(phi_shell, distance to the holes' walls)) against the analytic volume of the
+    flat-edged slab, t (A - holes) (``shell_implicit`` cuts the wall square at the plate's edges).
+    Measured errors (2026-12-13): +2.5 % at super elements of t / 2 (the default), +0.8 % at t / 4
+    (1:27 both)."""
     from stressform.fem.superelement import heaviside, subcube_density
 
     V, F = rectangle_mesh(*PLATE, 20, 8)
     t = THICKNESS
     centres = np.array([[x, y] for y in (4.0, 12.0) for x in (5.0, 15.0, 25.0, 35.0)])
     radius = 3.5
-    area, perimeter = PLATE[0] * PLATE[1], 2 * (PLATE[0] + PLATE[1])
-    exact = (t * (area - len(centres) * np.pi * radius ** 2) + 0.5 * np.pi * (t / 2) ** 2 * perimeter
-             + (4.0 / 3.0) * np.pi * (t / 2) ** 3)
+    area = PLATE[0] * PLATE[1]
+    exact = t * (area - len(centres) * np.pi * radius ** 2)
     errors = []
-    for cell in (1.0, 0.5):
+    for cell in (t / 2, t / 4):
         eta = cell / 3
         _, bg, phi = pl.shell_grid(V, F, t, cell, eta, 3)
         wall = np.linalg.norm(bg.points[:, None, :2] - centres[None], axis=2).min(axis=1) - radius
         hbar = subcube_density(heaviside(np.minimum(phi, wall), eta), bg)
         errors.append(hbar.sum() * (cell / 3) ** 3 / exact - 1.0)
-    assert 0 < errors[1] < errors[0] < 0.02
-    assert errors[1] < 0.007
+    assert 0 < errors[1] < errors[0] < 0.035
+    assert errors[1] < 0.012

@@ -54,3 +54,9 @@ def test_demo_runs(tmp_path, capsys):
     shelf = json.loads((tmp_path / "demo" / "shelf" / "result.json").read_text())
     assert shelf["command"] == "run" and shelf["method"]["layout"]["t_junctions"] == 0
     assert shelf["method"]["max_stress_ratio"] <= 1.0 + 1e-9 and shelf["baseline"]["compliance_ratio"] > 1.0
+    plate = json.loads((tmp_path / "demo" / "plate" / "result.json").read_text())
+    assert (tmp_path / "demo" / "plate" / "engraved.stl").is_file() and "verification" in plate
+    assert 1.0 < plate["method"]["e_over_e0"] < plate["method"]["initial_e_over_e0"]
+    truss = json.loads((tmp_path / "demo" / "truss" / "result.json").read_text())
+    assert (tmp_path / "demo" / "truss" / "truss.stl").is_file()
+    assert truss["method"]["axis_baseline"]["compliance_ratio"] > 1.0

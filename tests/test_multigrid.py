@@ -45,10 +45,10 @@ def cantilever():
 
 
 @pytest.mark.parametrize("smoother, coarsest_dofs, levels", [("chebyshev", 5000, 2), ("jacobi", 5000, 2),
-                                                              ("chebyshev", 300, 4)])
+                                                              ("chebyshev", 300, 3)])
 def test_converges_and_matches_direct_solve(cantilever, smoother, coarsest_dofs, levels):
     """40 x 10 x 10 masked cantilever (14k DOFs): rtol 1e-8 in < 40 CG iterations (measured 9 with 2
-    levels, 15 with 4), and the solution agrees with a sparse direct solve
+    levels), and the solution agrees with a sparse direct solve
     (stressform.linalg.solve) to 1e-6 relative."""
     grid, _, free, A, b = cantilever
     mg = GridMultigrid(A, grid.node_shape, grid.node_index, 3, free, smoother=smoother,
@@ -84,6 +84,34 @@ def test_vcycle_is_symmetric(cantilever):
         mg = GridMultigrid(A, grid.node_shape, grid.node_index, 3, free, smoother=smoother)
         a, c = u @ mg.precondition(v), v @ mg.precondition(u)
         assert abs(a - c) <= 1e-10 * abs(a)
+
+
+@pytest.mark.parametrize("offset", [0, 1])
+def test_coarse_levels_of_a_thin_masked_plate_stay_positive_definite(offset):
+    """A plate two cells thick starting at an even or odd lattice layer, a third of its cells
+    masked out at random, held at x = 0 by springs: every prolongation holds an identity block (each
+    coarse DOF injects into its own fine DOF: a column maximum of 1, hence full column rank) and
+    every coarse Galerkin operator is positive definite. Taking every coarse node that received
+    a weight (columns of only half-weights) made the chair example's coarsest level singular."""
+    rng = np.random.default_rng(11 + offset)
+    shape = (24, 10, 2 + offset)
+    active = rng.uniform(size=shape) > 0.33
+    active[:, :, :offset] = False
+    active[0] = True
+    active[:, :, offset:][:, :, :1] |= ~active[:, :, offset:][:, :, 1:2].copy()
+    grid = hex_grid([0, 0, 0], 1.0, shape, active)
+    K = SuperElementStiffness(grid, 1, 1.0, 0.3).matrix(np.ones((grid.n_elements, 1)))
+    held = np.repeat(grid.points[:, 0] == 0.0, 3)             # springs on the x = 0 nodes, as engrave's supports
+    A = (K + sp.diags(np.where(held, 10.0 * K.diagonal().mean(), 0.0))).tocsr()
+    mg = GridMultigrid(A, grid.node_shape, grid.node_index, 3, coarsest_dofs=200)
+    assert len(mg.levels) >= 3
+    for level in mg.levels[:-1]:
+        assert np.all(level.P.max(axis=0).toarray() == 1.0)
+    for level in mg.levels[1:]:
+        assert np.linalg.eigvalsh(level.A.toarray()).min() > 0.0
+    b = np.random.default_rng(3).normal(size=A.shape[0])
+    _, info = mg.solve(b, rtol=1e-8)
+    assert info.converged
 
 
 def test_coarse_operators_are_galerkin_products(cantilever):

@@ -279,17 +279,21 @@ def test_voiding_subcells_lowers_stiffness_monotonically():
 # sensitivities
 
 
-def test_compliance_sensitivity_against_finite_differences():
-    """dC/dHbar_ej = -u_e^T K0_j u_e (eq. 27) against central differences, 1e-5 relative."""
+@pytest.mark.parametrize("incompatible", [False, True])
+def test_compliance_sensitivity_against_finite_differences(incompatible):
+    """dC/dHbar_ej = -u_e^T K0_j u_e (eq. 27; with incompatible modes -[u_e; a_e]^T K0_j [u_e; a_e],
+    the envelope theorem on the condensed energy) against central differences, 1e-5 relative."""
     rng = np.random.default_rng(5)
     grid = _masked_grid(shape=(5, 2, 3))
     n = 2
-    se = SuperElementStiffness(grid, n, 1.0, 0.3)
+    se = SuperElementStiffness(grid, n, 1.0, 0.3, incompatible=incompatible)
     free = _clamped_free_dofs(grid)
     f = point_loads(grid, [[2.4, 0.6, 1.2], [2.5, 0.1, 0.2]], [[0.0, 0.3, -1.0], [0.5, 0.0, 0.0]])
     hbar = rng.uniform(0.2, 1.0, (grid.n_elements, n ** 3))
     _, u = _compliance(se, free, f, hbar)
-    dC = compliance_sensitivity_subcells(u[grid.element_dofs], se.substiffness)
+    dC = se.compliance_sensitivity(hbar, u[grid.element_dofs])
+    if not incompatible:
+        np.testing.assert_array_equal(dC, compliance_sensitivity_subcells(u[grid.element_dofs], se.substiffness))
     step = 1e-5
     for e, j in zip(rng.integers(0, grid.n_elements, 12), rng.integers(0, n ** 3, 12)):
         plus, minus = hbar.copy(), hbar.copy()
@@ -298,8 +302,50 @@ def test_compliance_sensitivity_against_finite_differences():
         fd = (_compliance(se, free, f, plus)[0] - _compliance(se, free, f, minus)[0]) / (2 * step)
         assert dC[e, j] == pytest.approx(fd, rel=1e-5)
     scale = rng.uniform(size=hbar.shape)
-    np.testing.assert_allclose(compliance_sensitivity_subcells(u[grid.element_dofs], se.substiffness, scale),
-                               dC * scale, rtol=1e-14)
+    np.testing.assert_allclose(se.compliance_sensitivity(hbar, u[grid.element_dofs], scale), dC * scale, rtol=1e-14)
+
+
+def _cantilever_compliance(spacing: float, incompatible: bool) -> float:
+    """Tip compliance of a 20 x 4 x 2 brick cantilever (E = 1, nu = 0.3) clamped at x = 0, unit
+    load -z spread over the tip nodes, on full super elements of ``spacing`` (1:8)."""
+    grid = hex_grid([0, 0, 0], spacing, (round(20 / spacing), round(4 / spacing), round(2 / spacing)))
+    se = SuperElementStiffness(grid, 2, 1.0, 0.3, incompatible=incompatible)
+    free = _clamped_free_dofs(grid)
+    tip = np.flatnonzero(grid.points[:, 0] > 20 - 1e-9)
+    f = np.zeros(grid.ndof)
+    f[3 * tip + 2] = -1.0 / tip.size
+    return _compliance(se, free, f, np.ones((grid.n_elements, 8)))[0]
+
+
+def test_incompatible_modes_remove_bending_locking():
+    """Reference: Euler-Bernoulli tip compliance L^3 / (3 E I) of the 20 x 4 x 2 cantilever (shear
+    adds ~0.3 %, the clamped face's Poisson restraint stiffens by ~1 %). One super element through
+    the thickness: trilinear bricks give 0.645 of it (locking), with Wilson's modes 0.989
+    (measured 2026-12-13); refined to half the spacing, 0.871 and 0.989."""
+    beam = 20.0 ** 3 / (3.0 * 4.0 * 2.0 ** 3 / 12.0)
+    assert _cantilever_compliance(2.0, True) / beam == pytest.approx(0.99, abs=0.015)
+    assert _cantilever_compliance(1.0, True) / beam == pytest.approx(0.99, abs=0.015)
+    assert _cantilever_compliance(2.0, False) / beam < 0.7
+
+
+def test_incompatible_element_keeps_rigid_modes_and_the_patch_test():
+    """The full (33, 33) brick has exactly the 6 rigid-body modes as null space; at full density a
+    linear displacement field (constant strain) excites no bubble mode (patch test, constant
+    Jacobian) and the condensed matrix equals the trilinear one on it."""
+    K0 = hex_substiffness([1.0, 0.7, 0.5], 3, 1.0, 0.3, incompatible=True)
+    assert K0.shape == (27, 33, 33)
+    w = np.linalg.eigvalsh(K0.sum(axis=0))
+    assert np.sum(np.abs(w) < 1e-10 * w.max()) == 6 and w.min() > -1e-10 * w.max()
+    grid = hex_grid([0, 0, 0], [1.0, 0.7, 0.5], (2, 2, 1))
+    se = SuperElementStiffness(grid, 3, 1.0, 0.3, incompatible=True)
+    plain = SuperElementStiffness(grid, 3, 1.0, 0.3)
+    hbar = np.ones((grid.n_elements, 27))
+    G = np.random.default_rng(8).normal(size=(3, 3))
+    u = (grid.points @ G.T).ravel()
+    ue = u[grid.element_dofs]
+    modes = se.element_modes(hbar, ue)
+    assert np.abs(modes[:, 24:]).max() < 1e-12 * np.abs(ue).max()
+    np.testing.assert_allclose(se.matrix(hbar) @ u, plain.matrix(hbar) @ u, atol=1e-12 * np.abs(u).max())
 
 
 def test_compliance_and_volume_gradient_by_implicit_values():

@@ -470,36 +470,43 @@ def cmd_examples(args) -> int:
     return 0
 
 
+#: ``stressform demo``: (output folder, example, what it shows), the analysis benchmark first, then
+#: one small case per method.
+DEMO_CASES = (
+    ("bracelet", "bracelet", "method thickness on the bracelet of paper 003 (ABS, 31.5 MPa)"),
+    ("shelf", "shelf-small", "method reinforce (paper 001): ribs on a small shelf, verified against the uniform "
+                             "plate of the same weight"),
+    ("plate", "engrave-plate", "method engrave (paper 000): 8 holes in a cantilever plate at 80 % of its volume, "
+                               "verified against the un-engraved plate"),
+    ("truss", "truss-bar-bending", "method truss (paper 004): a stress-aligned truss in a clamped bar, against the "
+                                   "axis-aligned lattice of the same volume"),
+)
+
+
 def cmd_demo(args) -> int:
     """The embedded examples: the Scordelis-Lo roof (analysis) and, per method, one small case."""
     base = Path(args.out) if args.out else Path("out") / "demo"
     con = Console(args.quiet)
+    total = 1 + len(DEMO_CASES)
     out = base / "scordelis-lo"
     problem = copy_example(DEMO_EXAMPLE, out / "problem")
     args.problem, args.out = str(problem), str(out)
-    con.out("stressform demo 1/3: the Scordelis-Lo roof (MacNeal & Harder 1985 shell benchmark)")
+    con.out(f"stressform demo 1/{total}: the Scordelis-Lo roof (MacNeal & Harder 1985 shell benchmark)")
     rc = cmd_analyze(args, command="run")
     with open(out / "result.json") as fh:
         result = json.load(fh)
     w = result["probes"]["free-edge-mid"]["displacement"][2]
     con.out(f"  free-edge midpoint deflection {abs(w):.4f} (reference 0.3024, ratio {abs(w) / 0.3024:.3f})")
-    if rc:
-        return rc
-    out = base / "bracelet"
-    problem = copy_example("bracelet", out / "problem")
-    args.problem, args.out = str(problem), str(out)
-    con.out("stressform demo 2/3: method thickness on the bracelet of paper 003 (ABS, 31.5 MPa)")
-    rc = cmd_analyze(args, command="run")
-    if rc:
-        return rc
-    out = base / "shelf"
-    problem = copy_example("shelf-small", out / "problem")
-    args.problem, args.out = str(problem), str(out)
-    con.out("stressform demo 3/3: method reinforce (paper 001): ribs on a small shelf, verified against the "
-            "uniform plate of the same weight")
-    rc = cmd_analyze(args, command="run")
-    print(f"demo outputs are in {base.resolve()}/: scordelis-lo/, bracelet/ and shelf/, each with report.html (open "
-          "it in a browser), result.json, VTU files (ParaView) and PLY/STL/OBJ meshes")
+    for k, (folder, example, what) in enumerate(DEMO_CASES, start=2):
+        if rc:
+            return rc
+        out = base / folder
+        args.problem, args.out = str(copy_example(example, out / "problem")), str(out)
+        con.out(f"stressform demo {k}/{total}: {what}")
+        rc = cmd_analyze(args, command="run")
+    folders = ", ".join(f"{f}/" for f, _, _ in DEMO_CASES)
+    print(f"demo outputs are in {base.resolve()}/: scordelis-lo/, {folders}, each with report.html (open it in a "
+          "browser), result.json, VTU files (ParaView) and PLY/STL/OBJ meshes")
     return rc
 
 

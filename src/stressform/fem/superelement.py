@@ -15,6 +15,19 @@ sub-cube centre instead, which is not exact). ``K0`` depends only on the spacing
 material, so it is computed once; an optimization iteration only re-evaluates ``Hbar`` and runs one
 ``(m, n^3) @ (n^3, 576)`` product plus a scatter into a fixed CSR pattern.
 
+Incompatible modes (beyond the paper). A trilinear brick locks in bending: a shell one or two
+super elements thick came out 3-5 times too stiff against P2 tetrahedra (tests/
+test_engrave_acceptance.py). With ``incompatible=True`` each element also carries Wilson's nine
+bubble modes ``(1 - xi_a^2) e_c`` (a, c = x, y, z; Wilson, Taylor, Doherty and Ghaboussi 1973),
+which represent pure bending exactly. They are internal to the element and condensed out,
+
+    K_e = K_uu - K_ua K_aa^-1 K_au,     with  [[K_uu, K_ua], [K_au, K_aa]] = sum_j Hbar_ej K0_j (33, 33),
+
+so the global system keeps 3 DOFs per node. On the regular grid the Jacobian is constant, so the
+bubble gradients integrate to zero over each element and the patch test holds without Taylor's
+correction. The condensed energy is the minimum over the bubble amplitudes ``a`` of the full one,
+so (envelope theorem) ``dC/dHbar_ej = -[u_e; a_e]^T K0_j [u_e; a_e]`` with ``a_e = -K_aa^-1 K_au u_e``.
+
 Conventions
 -----------
 - Grid: ``origin`` (3,), cell edge lengths ``spacing`` (3,), ``shape = (nx, ny, nz)`` cells, a cell
@@ -64,6 +77,14 @@ _GAUSS_01 = np.array([0.5 - 0.5 / np.sqrt(3.0), 0.5 + 0.5 / np.sqrt(3.0)])
 #: Trilinear weights of a point are accepted up to this distance outside its cell, in cell edges
 #: (load points on the surface of the active region lie up to half a cell out of the nearest cell).
 LOAD_POINT_MAX_CELLS = 1.0
+
+#: Element DOFs of a brick: 8 nodes x 3, and with the 9 incompatible (bubble) modes.
+NODE_DOFS = 24
+INCOMPATIBLE_DOFS = 33
+
+#: Elements per block of the batched condensation of incompatible modes (``SuperElementStiffness``):
+#: bounds its (block, 33, 33) temporaries to ~70 MB.
+CONDENSATION_CHUNK = 8192
 
 #: Elements per block of ``compliance_sensitivity_subcells``: one BLAS product (block, 24) @ (24, 24 n^3)
 #: of ~40 MB at n = 3 instead of a (m, 24 n^3) temporary (0.76 s against 1.4 s for a compiled
@@ -267,12 +288,16 @@ def hex_element_stiffness(spacing, youngs_modulus: float, poisson_ratio: float) 
     return hex_substiffness(spacing, 1, youngs_modulus, poisson_ratio)[0]
 
 
-def hex_substiffness(spacing, n: int, youngs_modulus: float, poisson_ratio: float) -> np.ndarray:
+def hex_substiffness(spacing, n: int, youngs_modulus: float, poisson_ratio: float,
+                     incompatible: bool = False) -> np.ndarray:
     """Sub-stiffness matrices ``K0_j`` (n^3, 24, 24) of a brick over its n^3 sub-cubes (eq. 25-26).
 
     ``K0_j = int_{sub-cube j} B^T D B dV`` by 2x2x2 Gauss points in each sub-cube (exact), so
     ``sum_j K0_j = hex_element_stiffness(spacing, ...)``. Sub-cube order ``j = (a n + b) n + c``.
-    Cached per ``(spacing, n, poisson_ratio)``; the result is a fresh array.
+    With ``incompatible`` the matrices are (n^3, 33, 33): the 24 nodal DOFs, then the 9 bubble
+    amplitudes, mode-major ``[(1-xi^2) x, y, z, (1-eta^2) x, y, z, (1-zeta^2) x, y, z]`` (module
+    docstring; still exact, the integrand stays quadratic per axis).
+    Cached per ``(spacing, n, poisson_ratio, incompatible)``; the result is a fresh array.
 
     Raises
     ------
@@ -286,12 +311,12 @@ def hex_substiffness(spacing, n: int, youngs_modulus: float, poisson_ratio: floa
         raise InputError(f"sub-cubes per edge n must be one of {SUBDIVISIONS}, got {n}")
     if not float(youngs_modulus) > 0.0:
         raise InputError(f"youngs_modulus must be > 0, got {youngs_modulus}")
-    unit = _unit_substiffness(tuple(float(s) for s in spacing), int(n), float(poisson_ratio))
+    unit = _unit_substiffness(tuple(float(s) for s in spacing), int(n), float(poisson_ratio), bool(incompatible))
     return float(youngs_modulus) * unit
 
 
 @functools.lru_cache(maxsize=32)
-def _unit_substiffness(spacing: tuple, n: int, poisson_ratio: float) -> np.ndarray:
+def _unit_substiffness(spacing: tuple, n: int, poisson_ratio: float, incompatible: bool = False) -> np.ndarray:
     """``hex_substiffness`` for a unit Young's modulus (read-only cached array)."""
     D = elasticity_matrix(1.0, poisson_ratio)
     h = np.asarray(spacing)
@@ -300,10 +325,13 @@ def _unit_substiffness(spacing: tuple, n: int, poisson_ratio: float) -> np.ndarr
     gp = np.stack(np.meshgrid(*(_GAUSS_01,) * 3, indexing="ij"), axis=-1).reshape(-1, 3)
     xi = (sub[:, None, :] + gp[None, :, :]) / n
     dN = _trilinear_gradients(xi.reshape(-1, 3)) / h                  # (p, 8, 3) per length
-    B = _strain_matrices(dN)                                          # (p, 6, 24)
+    if incompatible:
+        dN = np.concatenate([dN, _bubble_gradients(xi.reshape(-1, 3)) / h], axis=1)   # (p, 11, 3)
+    B = _strain_matrices(dN)                                          # (p, 6, 24 or 33)
+    k = B.shape[2]
     weight = np.prod(h) / (8.0 * n ** 3)                              # Gauss weight x Jacobian
     K = np.einsum("pji,jk,pkl->pil", B, D, B, optimize=True) * weight
-    K = K.reshape(n ** 3, 8, 24, 24).sum(axis=1)
+    K = K.reshape(n ** 3, 8, k, k).sum(axis=1)
     K = 0.5 * (K + K.transpose(0, 2, 1))
     K.setflags(write=False)
     return K
@@ -328,11 +356,20 @@ def _trilinear_gradients(xi: np.ndarray) -> np.ndarray:
     return out
 
 
+def _bubble_gradients(xi: np.ndarray) -> np.ndarray:
+    """Reference gradients (p, 3, 3) of Wilson's bubbles ``b_a = 4 s_a (1 - s_a)`` (``1 - xi_a^2`` on
+    [-1, 1]) at ``xi`` (p, 3) in [0, 1]^3: ``db_a/ds_c = 4 (1 - 2 s_a)`` for c = a, else 0."""
+    out = np.zeros((xi.shape[0], 3, 3))
+    idx = np.arange(3)
+    out[:, idx, idx] = 4.0 * (1.0 - 2.0 * xi)
+    return out
+
+
 def _strain_matrices(dN: np.ndarray) -> np.ndarray:
-    """Strain-displacement matrices B (p, 6, 24) from shape gradients dN (p, 8, 3), Voigt
-    ``[xx, yy, zz, yz, xz, xy]``, engineering shear."""
-    p = dN.shape[0]
-    B = np.zeros((p, 6, 8, 3))
+    """Strain-displacement matrices B (p, 6, 3 k) from shape gradients dN (p, k, 3), Voigt
+    ``[xx, yy, zz, yz, xz, xy]``, engineering shear, DOFs function-major ``[ux, uy, uz]``."""
+    p, k = dN.shape[:2]
+    B = np.zeros((p, 6, k, 3))
     gx, gy, gz = dN[..., 0], dN[..., 1], dN[..., 2]
     B[:, 0, :, 0] = gx
     B[:, 1, :, 1] = gy
@@ -340,7 +377,7 @@ def _strain_matrices(dN: np.ndarray) -> np.ndarray:
     B[:, 3, :, 1], B[:, 3, :, 2] = gz, gy
     B[:, 4, :, 0], B[:, 4, :, 2] = gz, gx
     B[:, 5, :, 0], B[:, 5, :, 1] = gy, gx
-    return B.reshape(p, 6, 24)
+    return B.reshape(p, 6, 3 * k)
 
 
 # --------------------------------------------------------------------------------------------
@@ -487,29 +524,74 @@ class SuperElementStiffness:
     youngs_modulus : float
         Solid Young's modulus (Pa), ``epsilon_0`` of eq. 26.
     poisson_ratio : float
+    incompatible : bool
+        Add Wilson's nine incompatible bubble modes per element, condensed out (module docstring);
+        False gives the paper's trilinear brick.
 
     ``matrix(hbar)`` returns the CSR matrix (3 n_nodes, 3 n_nodes) for sub-cube densities ``hbar``
     (m, n^3); every call re-uses the sparsity pattern and only recomputes values.
     ``free_matrix(hbar, free)`` is its restriction to the free DOFs, by a gather into a
-    pattern computed on the first call for that ``free``.
+    pattern computed on the first call for that ``free``. ``compliance_sensitivity(hbar, u_e)`` is
+    eq. 27 for either element.
     """
 
-    def __init__(self, grid: HexGrid, n: int, youngs_modulus: float, poisson_ratio: float) -> None:
+    def __init__(self, grid: HexGrid, n: int, youngs_modulus: float, poisson_ratio: float,
+                 incompatible: bool = False) -> None:
         self.grid = grid
         self.n = int(n)
-        self.substiffness = hex_substiffness(grid.spacing, self.n, youngs_modulus, poisson_ratio)
-        self._flat = np.ascontiguousarray(self.substiffness.reshape(self.n ** 3, 576))
+        self.incompatible = bool(incompatible)
+        self.substiffness = hex_substiffness(grid.spacing, self.n, youngs_modulus, poisson_ratio,
+                                             incompatible=self.incompatible)
+        k = self.substiffness.shape[1]
+        self._flat = np.ascontiguousarray(self.substiffness.reshape(self.n ** 3, k * k))
         self.pattern = AssemblyPattern(grid.element_dofs, grid.ndof)
         self._free_key: np.ndarray | None = None
         self._free_pattern: tuple | None = None
+        self._recovery_for: np.ndarray | None = None
+        self._recovery: np.ndarray | None = None      # (m, 9, 24): bubble amplitudes = R @ u_e
 
-    def element_matrices(self, hbar: np.ndarray) -> np.ndarray:
-        """``K_e = sum_j Hbar_ej K0_j`` (m, 24, 24) for ``hbar`` (m, n^3), one matrix product."""
+    def _check(self, hbar) -> np.ndarray:
         hbar = np.asarray(hbar, dtype=np.float64)
         shape = (self.grid.n_elements, self.n ** 3)
         if hbar.shape != shape:
             raise InputError(f"hbar must have shape {shape} (elements, sub-cubes), got {hbar.shape}")
-        return (hbar @ self._flat).reshape(-1, 24, 24)
+        return hbar
+
+    def element_matrices(self, hbar: np.ndarray) -> np.ndarray:
+        """``K_e`` (m, 24, 24) for ``hbar`` (m, n^3): ``sum_j Hbar_ej K0_j`` (one matrix product),
+        with the bubble modes condensed out when ``incompatible`` (and their recovery operator
+        ``-K_aa^-1 K_au`` kept for ``element_modes``)."""
+        hbar = self._check(hbar)
+        if not self.incompatible:
+            return (hbar @ self._flat).reshape(-1, NODE_DOFS, NODE_DOFS)
+        m = hbar.shape[0]
+        out = np.empty((m, NODE_DOFS, NODE_DOFS))
+        recovery = np.empty((m, INCOMPATIBLE_DOFS - NODE_DOFS, NODE_DOFS))
+        for start in range(0, m, CONDENSATION_CHUNK):
+            block = slice(start, start + CONDENSATION_CHUNK)
+            full = (hbar[block] @ self._flat).reshape(-1, INCOMPATIBLE_DOFS, INCOMPATIBLE_DOFS)
+            r = -np.linalg.solve(full[:, NODE_DOFS:, NODE_DOFS:], full[:, NODE_DOFS:, :NODE_DOFS])
+            recovery[block] = r
+            ke = full[:, :NODE_DOFS, :NODE_DOFS] + full[:, :NODE_DOFS, NODE_DOFS:] @ r
+            out[block] = 0.5 * (ke + ke.transpose(0, 2, 1))
+        self._recovery_for, self._recovery = hbar, recovery
+        return out
+
+    def element_modes(self, hbar: np.ndarray, u_e: np.ndarray) -> np.ndarray:
+        """Element DOF vectors: ``u_e`` (m, 24) itself or, with ``incompatible``, (m, 33) with the
+        condensed bubble amplitudes ``a_e = -K_aa^-1 K_au u_e`` at densities ``hbar`` appended."""
+        u_e = np.asarray(u_e, dtype=np.float64)
+        if not self.incompatible:
+            return u_e
+        if self._recovery_for is not hbar:
+            self.element_matrices(hbar)
+        return np.concatenate([u_e, np.einsum("eab,eb->ea", self._recovery, u_e)], axis=1)
+
+    def compliance_sensitivity(self, hbar: np.ndarray, u_e: np.ndarray, dH: np.ndarray | None = None
+                               ) -> np.ndarray:
+        """``dC/dHbar_ej`` (m, n^3) of ``C = F^T U`` (eq. 27) at densities ``hbar`` and element
+        displacements ``u_e`` (m, 24); the bubble modes enter through ``element_modes``."""
+        return compliance_sensitivity_subcells(self.element_modes(hbar, u_e), self.substiffness, dH)
 
     def matrix(self, hbar: np.ndarray) -> sp.csr_matrix:
         """Global stiffness CSR (ndof, ndof) for sub-cube densities ``hbar`` (m, n^3)."""
@@ -536,9 +618,11 @@ def compliance_sensitivity_subcells(u_e: np.ndarray, K0: np.ndarray, dH: np.ndar
 
     Parameters
     ----------
-    u_e : (m, 24) float64
-        Element displacements (``u[grid.element_dofs]``), loads independent of the design.
-    K0 : (n^3, 24, 24) float64
+    u_e : (m, k) float64
+        Element displacements (``u[grid.element_dofs]``, k = 24), loads independent of the design;
+        with incompatible modes the extended vectors of ``SuperElementStiffness.element_modes``
+        (k = 33).
+    K0 : (n^3, k, k) float64
         Sub-stiffness matrices (:func:`hex_substiffness`).
     dH : (m, n^3) float64 or None
         Optional factor ``dHbar/dtheta`` per sub-cube; the result is then multiplied by it
@@ -550,14 +634,15 @@ def compliance_sensitivity_subcells(u_e: np.ndarray, K0: np.ndarray, dH: np.ndar
     """
     u_e = np.asarray(u_e, dtype=np.float64)
     K0 = np.asarray(K0, dtype=np.float64)
-    if u_e.ndim != 2 or u_e.shape[1] != 24 or K0.ndim != 3 or K0.shape[1:] != (24, 24):
-        raise InputError(f"u_e must be (m, 24) and K0 (s, 24, 24), got {u_e.shape} and {K0.shape}")
+    k = u_e.shape[1] if u_e.ndim == 2 else -1
+    if k not in (NODE_DOFS, INCOMPATIBLE_DOFS) or K0.ndim != 3 or K0.shape[1:] != (k, k):
+        raise InputError(f"u_e must be (m, k) and K0 (s, k, k) with k = 24 or 33, got {u_e.shape} and {K0.shape}")
     s = K0.shape[0]
-    flat = np.ascontiguousarray(K0.transpose(1, 0, 2).reshape(24, s * 24))   # [a, j*24 + b]
+    flat = np.ascontiguousarray(K0.transpose(1, 0, 2).reshape(k, s * k))   # [a, j*k + b]
     out = np.empty((u_e.shape[0], s))
     for start in range(0, u_e.shape[0], SENSITIVITY_CHUNK):
         u = u_e[start:start + SENSITIVITY_CHUNK]
-        Ku = (u @ flat).reshape(-1, s, 24)                   # (c, s, 24): (K0_j u_e) per sub-cube
+        Ku = (u @ flat).reshape(-1, s, k)                    # (c, s, k): (K0_j u_e) per sub-cube
         out[start:start + SENSITIVITY_CHUNK] = -np.einsum("csb,cb->cs", Ku, u)
     if dH is not None:
         out *= np.asarray(dH, dtype=np.float64)

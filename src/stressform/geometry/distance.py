@@ -221,12 +221,20 @@ def surface_distance(V: np.ndarray, F: np.ndarray, points: np.ndarray, band: flo
 
 
 def shell_implicit(V: np.ndarray, F: np.ndarray, thickness: float, points: np.ndarray,
-                   band: float | None = None, return_closest: bool = False):
+                   band: float | None = None, return_closest: bool = False, edges: str = "flat"):
     """Implicit function of the shell of ``thickness`` around the mid-surface (paper 000 §4.2.2).
 
     ``phi = thickness / 2 - dist(r, mid-surface)``: positive inside the shell, negative outside
     (eq. 13). Exact where ``dist <= band`` (default ``band = thickness``); clamped to
     ``thickness / 2 - band`` farther away.
+
+    ``edges = "flat"`` (default) cuts the wall square at an open mid-surface's boundary, as the
+    extruded shells of the other methods and the solid checks (``stressform.verify``) end:
+    ``phi = min(t/2 - dist, g)`` with ``g`` the closest point's distance to the boundary polyline;
+    beyond the boundary (the closest point on it) ``phi = min(t/2 - |a|, -b)``, ``a`` and ``b`` the
+    normal and in-plane parts of the offset from the closest point.
+    ``"round"`` is the paper's distance-only shell, whose walls end in half-cylinders of radius
+    t/2 (10 % of the bending stiffness of a 16 mm wide, 2 mm plate, missing from the checks).
 
     Parameters
     ----------
@@ -241,6 +249,7 @@ def shell_implicit(V: np.ndarray, F: np.ndarray, thickness: float, points: np.nd
     return_closest : bool
         Also return the foot point ``(q, 3)`` on the mid-surface and its face ``(q,)`` (NaN / -1
         beyond the band); the face gives the normal for the pattern frames.
+    edges : "flat" or "round"
 
     Returns
     -------
@@ -248,7 +257,52 @@ def shell_implicit(V: np.ndarray, F: np.ndarray, thickness: float, points: np.nd
     """
     if not (np.isfinite(thickness) and thickness > 0.0):
         raise InputError(f"shell thickness must be a positive length, got {thickness}")
+    if edges not in ("flat", "round"):
+        raise InputError(f"shell edges must be 'flat' or 'round', got {edges!r}")
     band = float(thickness) if band is None else float(band)
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     dist, closest, face = surface_distance(V, F, points, band)
     phi = 0.5 * thickness - dist
+    if edges == "flat":
+        from .topology import boundary_edges
+
+        boundary = boundary_edges(F)
+        near = np.flatnonzero(face >= 0)
+        if len(boundary) and near.size:
+            phi[near] = _flat_edged(V, F, boundary, thickness, points[near], closest[near], face[near], dist[near])
     return (phi, closest, face) if return_closest else phi
+
+
+def _flat_edged(V, F, boundary, thickness, P, foot, face, dist) -> np.ndarray:
+    """``min(t/2 - |a|, g)`` of ``shell_implicit(edges="flat")`` for points ``P`` (k, 3) with feet
+    ``foot`` on faces ``face`` at distances ``dist``."""
+    from scipy.spatial import cKDTree
+
+    n = np.cross(V[F[face, 1]] - V[F[face, 0]], V[F[face, 2]] - V[F[face, 0]])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    d = P - foot
+    a = np.abs(np.einsum("ij,ij->i", d, n))
+    overshoot = np.sqrt(np.maximum(dist ** 2 - a ** 2, 0.0))        # in-plane offset: > 0 only beyond the boundary
+    A, B = V[boundary[:, 0]], V[boundary[:, 1]]
+    # distance of the feet to the boundary polyline: exact point-segment distances to the
+    # segments of the nearest few boundary samples (samples at most a quarter segment apart)
+    length = np.linalg.norm(B - A, axis=1)
+    k = np.maximum(np.ceil(4.0 * length / max(float(np.median(length)), 1e-300)).astype(np.int64), 1)
+    seg = np.repeat(np.arange(len(A)), k)
+    t = (np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k) + 0.5) / k[seg]
+    samples = A[seg] + t[:, None] * (B[seg] - A[seg])
+    near_k = min(8, len(samples))
+    _, idx = cKDTree(samples).query(foot, k=near_k)
+    idx = idx.reshape(len(foot), near_k)
+    cand = seg[idx]                                                  # (q, k) segments
+    a0, ab = A[cand], (B - A)[cand]
+    s = np.einsum("qkj,qkj->qk", foot[:, None, :] - a0, ab) / np.maximum(np.einsum("qkj,qkj->qk", ab, ab), 1e-300)
+    proj = a0 + np.clip(s, 0.0, 1.0)[..., None] * ab
+    g = np.linalg.norm(foot[:, None, :] - proj, axis=2).min(axis=1)
+    # beyond the boundary: the foot is on it and the offset has an in-plane part (a foot on an
+    # interior crease also gives one; there phi stays t/2 - dist)
+    tol = 1e-9 * thickness
+    beyond = (g <= tol) & (overshoot > tol)
+    return np.where(beyond, np.minimum(0.5 * thickness - a, -overshoot), np.minimum(0.5 * thickness - dist, g))

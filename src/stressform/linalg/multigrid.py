@@ -6,8 +6,9 @@ coarsens the lattice by two along every axis that still has at least ``MIN_CELLS
 (coarse node ``I`` sits on fine node ``2 I``), with
 
 - trilinear prolongation ``P`` (a fine node between coarse nodes takes the mean of its two, four or
-  eight neighbours), restricted to the active fine nodes; a coarse node exists where any active
-  fine node takes a non-zero weight from it;
+  eight neighbours), restricted to the active fine nodes; a coarse node exists where its fine node
+  ``2 I`` is active, and a fine node whose coarse neighbours are partly missing interpolates from
+  the others, weights renormalized (so ``P`` has full column rank);
 - supports by elimination: ``A`` is the matrix of the free DOFs (``free_dofs``), ``P``'s rows are
   the free fine DOFs, and coarse DOFs whose column is empty (all their fine DOFs fixed) are dropped;
 - Galerkin coarse operators ``A_c = P^T A P``, so every level is SPD and the V-cycle needs no
@@ -61,6 +62,10 @@ MIN_CELLS_TO_COARSEN = 2
 
 #: Most levels of the hierarchy.
 MAX_LEVELS = 12
+
+#: A caller's ``max_levels`` gives way while the coarsest level has more unknowns than this: a
+#: sparse direct solve of more would cost more than the levels it saves.
+COARSEST_DIRECT_MAX_DOFS = 60000
 
 #: Chebyshev polynomial degree of each pre- and post-smoothing (matrix products per smoothing).
 CHEBYSHEV_DEGREE = 2
@@ -158,6 +163,12 @@ class GridMultigrid:
         Direct solve at the first level with at most this many unknowns.
     warm_start : bool
         ``solve(b)`` without ``x0`` starts from the previous solution.
+    degree_growth : int
+        Factor of the smoothing degree per level down.
+    max_levels : int
+        Most levels (>= 2), kept unless the coarsest would then exceed ``COARSEST_DIRECT_MAX_DOFS``.
+        A thin wall must stay resolved on the coarsest grid: on the chair example (wall t, fine
+        cells t/2) a third level of 2 t cells took CG from 39 to 145 iterations.
 
     Raises
     ------
@@ -168,7 +179,7 @@ class GridMultigrid:
     def __init__(self, A, grid_shape_nodes, active_node_index, dofs_per_node: int = 3,
                  free_dofs=None, smoother: str = "chebyshev", degree: int | None = None,
                  coarsest_dofs: int = COARSEST_DOFS, warm_start: bool = True,
-                 degree_growth: int = DEGREE_GROWTH) -> None:
+                 degree_growth: int = DEGREE_GROWTH, max_levels: int = MAX_LEVELS) -> None:
         start = time.perf_counter()
         if smoother not in SMOOTHERS:
             raise InputError(f"unknown smoother {smoother!r}: use one of {', '.join(SMOOTHERS)}")
@@ -182,6 +193,7 @@ class GridMultigrid:
         if self.degree_growth < 1:
             raise InputError(f"degree_growth must be >= 1, got {self.degree_growth}")
         self.coarsest_dofs = int(coarsest_dofs)
+        self.max_levels = max(2, min(int(max_levels), MAX_LEVELS))
         self.warm_start = bool(warm_start)
         A = _csr(A)
         shape = np.asarray(grid_shape_nodes, dtype=np.int64).reshape(3)
@@ -217,7 +229,8 @@ class GridMultigrid:
         # node position of every active node, in lattice coordinates
         order = np.argsort(index[index >= 0])
         lattice = np.flatnonzero(index >= 0)[order]          # lattice id of node 0, 1, ...
-        while keep.size > self.coarsest_dofs and len(out) < MAX_LEVELS - 1:
+        while (keep.size > self.coarsest_dofs and len(out) < MAX_LEVELS - 1
+               and (len(out) < self.max_levels - 1 or keep.size > COARSEST_DIRECT_MAX_DOFS)):
             cells = shape - 1
             coarsen = cells >= MIN_CELLS_TO_COARSEN
             if not np.any(coarsen):
@@ -234,9 +247,23 @@ class GridMultigrid:
             cidx = np.where(bits[None], hi[:, None, :], lo[:, None, :])          # (nf, 8, 3)
             cw = np.where(bits[None], w_hi[:, None, :], w_lo[:, None, :]).prod(axis=2)
             clat = np.ravel_multi_index(tuple(np.moveaxis(cidx, 2, 0)), tuple(coarse_shape))
+            # coarse node I exists only where its fine node (2 I on the coarsened axes) is active, so
+            # P holds an identity block and has full column rank (A_c = P^T A P stays SPD); a fine
+            # node interpolates from those of its coarse neighbours that exist, weights renormalized
+            # to sum 1 (rigid translations stay exact). Taking every coarse node that receives any
+            # weight made columns parallel on thin plates: an exactly singular coarse level.
+            injected = np.all(~coarsen | (ijk % 2 == 0), axis=1)
+            coarse_lattice = np.ravel_multi_index(tuple(np.where(coarsen, ijk // 2, ijk)[injected].T),
+                                                  tuple(coarse_shape))
+            coarse_lattice = np.unique(coarse_lattice)
+            pos = np.searchsorted(coarse_lattice, clat).clip(0, max(coarse_lattice.size - 1, 0))
+            exists = (cw > 0.0) & (coarse_lattice[pos] == clat)
+            cw = np.where(exists, cw, 0.0)
+            total = cw.sum(axis=1, keepdims=True)
+            cw = np.divide(cw, total, out=np.zeros_like(cw), where=total > 0.0)
             rows = np.broadcast_to(np.arange(lattice.size)[:, None], cw.shape)
             nz = cw > 0.0
-            coarse_lattice, cols = np.unique(clat[nz], return_inverse=True)
+            cols = pos[nz]
             P_nodes = sp.csr_matrix((cw[nz], (rows[nz], cols)), shape=(lattice.size, coarse_lattice.size))
             P = sp.kron(P_nodes, sp.identity(d, format="csr"), format="csr")[keep]
             used = np.flatnonzero(np.diff(P.tocsc().indptr) > 0)

@@ -29,10 +29,14 @@ DEFAULT_SUPERELLIPSOID = (1, 4.0)
 
 PATTERNS = ("regular", "irregular", "custom")
 ORIENTATIONS = ("free", "field")
+#: Super elements: trilinear bricks with Wilson's incompatible bending modes (default: a wall one
+#: super element thick is then within 1% of beam theory; plain trilinear bricks lock, 0.65 of it),
+#: or the paper's plain trilinear bricks.
+ELEMENTS = ("incompatible", "trilinear")
 RATIOS = (2, 3, 4)
 
 _KEYS = {"method", "pattern", "dual", "cells", "volume_fraction", "outline", "superellipsoid", "orientation",
-         "ratio", "resolution", "eta", "min_feature", "max_iterations", "tolerance", "seed", "verify",
+         "ratio", "resolution", "element", "eta", "min_feature", "max_iterations", "tolerance", "seed", "verify", "protect",
          "initial_size"}
 
 
@@ -41,11 +45,12 @@ class EngraveOptions:
     """Validated options; ``None`` means "auto" (resolved against the problem).
 
     ``ratio`` is the number of background sub-cubes per super-element edge (the paper's 1:8, 1:27,
-    1:64 are ratios 2, 3, 4); ``resolution`` the super-element edge (mesh units, default the shell
-    thickness); ``eta`` the Heaviside half-width of eq. 18 (mesh units, default one background
-    cube); ``min_feature`` epsilon of eq. 11 (mesh units, default 0.4 mm); ``initial_size`` the
+    1:64 are ratios 2, 3, 4); ``resolution`` the super-element edge (mesh units, default half the shell
+    thickness); ``element`` the super element (``ELEMENTS``); ``eta`` the Heaviside half-width of
+    eq. 18 (mesh units, default one background cube); ``min_feature`` epsilon of eq. 11 (mesh units, default 0.4 mm); ``initial_size`` the
     start's pattern sizes as a fraction of their ranges (default: the uniform sizes that meet the
-    volume budget; paper 000 Fig. 9 starts from several sizes).
+    volume budget; paper 000 Fig. 9 starts from several sizes); ``protect`` keeps the wall whole
+    near loads and supports (``pipeline.protected_region``).
     """
 
     pattern: str = "regular"
@@ -58,12 +63,14 @@ class EngraveOptions:
     orientation: str = "free"
     ratio: int = 3
     resolution: float | None = None
+    element: str = "incompatible"
     eta: float | None = None
     min_feature: float | None = None
     max_iterations: int = DEFAULT_MAX_ITERATIONS
     tolerance: float = 1e-4                  # relative change of the compliance that ends the run
     seed: int = 0
     verify: bool = True
+    protect: bool = True                     # keep the wall whole around loads and supports
     initial_size: float | None = None        # start at this fraction of each size range (None: at the budget)
 
 
@@ -142,12 +149,14 @@ def parse_options(raw: dict, file: str) -> EngraveOptions:
         orientation=orientation,
         ratio=int(ratio),
         resolution=number(raw, "resolution", file, auto=True),
+        element=choice(raw, "element", file, ELEMENTS),
         eta=number(raw, "eta", file, auto=True),
         min_feature=number(raw, "min_feature", file, positive=False, auto=True),
         max_iterations=integer(raw, "max_iterations", file, DEFAULT_MAX_ITERATIONS, low=0),
         tolerance=1e-4 if tol is None else tol,
         seed=seed,
         verify=boolean(raw, "verify", file, True),
+        protect=boolean(raw, "protect", file, True),
     )
     init = number(raw, "initial_size", file, positive=False, auto=True)
     if init is not None:

@@ -32,6 +32,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
@@ -42,8 +43,6 @@ from ...fem.superelement import (
     HexGrid,
     SuperElementStiffness,
     background_nodes,
-    compliance_sensitivity_subcells,
-    constrained_dofs,
     face_loads,
     heaviside,
     heaviside_derivative,
@@ -51,12 +50,12 @@ from ...fem.superelement import (
     point_loads,
     subcube_density,
     subcube_density_adjoint,
-    support_nodes,
+    trilinear_weights,
 )
 from ...geometry.distance import TriangleGrid, shell_implicit
 from ...geometry.selectors import SelectionError, select
 from ...geometry.topology import edges as mesh_edges
-from ...geometry.topology import face_areas, face_normals, signed_volume
+from ...geometry.topology import face_areas, face_normals, signed_volume, vertex_normals
 from ...linalg.multigrid import GridMultigrid
 from ..thickness.mma import MMA
 from . import patterns as pt
@@ -100,6 +99,33 @@ STRUT_L3 = 1.0
 
 #: The Heaviside half-width may not reach half the wall: the shell's mid-surface must stay solid.
 MAX_ETA_THICKNESS = 0.45
+
+#: Support springs (``grid_supports``): the stiffest one is this many times the median diagonal
+#: entry of the solid grid's stiffness. Summed over the points near a node they hold it well: the
+#: 40 x 16 x 2 mm cantilever's compliance moved 0.1 % from 10 to 1e4, while GMG-CG needed 41-47
+#: iterations at 10 and 99-500 at 1e2-1e4 (springs couple a cell's nodes, which the coarse grids miss).
+SUPPORT_PENALTY = 10.0
+
+#: Default super-element edge in shell thicknesses. On the 40 x 16 x 2 mm cantilever plate
+#: (tests/test_engrave_acceptance.py) the 1:27 grid was 53 %, 19 % and 10 % stiffer than the P2
+#: check of the same solid at t, t/2 and t/3 (2026-12-13): the background cubes (t/6 here) spread
+#: the wall's faces over a cube each, which raises its bending stiffness by about (cube / t)^2.
+#: t/2 keeps the chair example under a minute; the solid check reports the true figures anyway.
+DEFAULT_RESOLUTION_THICKNESS = 0.5
+
+#: A support holds its points on the mid-surface and copies this fraction of t / 2 along both
+#: normals (inside the wall, where the Heaviside is 1).
+SUPPORT_WALL_FRACTION = 0.8
+
+#: The multigrid's coarsest cells stay within about this many wall thicknesses (2^k times the
+#: super element: k = ceil(log2(this x t / cell))), unless its direct solve would grow too big
+#: (``linalg.multigrid.COARSEST_DIRECT_MAX_DOFS``). Chair example at t/2: 2 levels, 39 CG
+#: iterations, 1.3 s per solve; with a third level of 2 t cells 145 iterations, 4.7 s.
+GMG_COARSEST_CELL_THICKNESS = 1.0
+GMG_MAX_LEVELS = 12
+
+#: ``protect``: no pattern within this many thicknesses (plus one mesh edge) of a load or support.
+PROTECT_MARGIN = 1.0
 
 #: A cell takes a pattern when its largest allowed size is this many times its smallest.
 USABLE_MARGIN = 1.25
@@ -317,6 +343,29 @@ class PatternDesign:
         return np.concatenate(parts) * (self.upper - self.lower)
 
 
+def protected_region(problem, model, thickness: float):
+    """A test ``(k, 3) points -> (k,) bool`` of the points (mesh units) near a load or support: within
+    ``PROTECT_MARGIN x thickness`` plus the longest mesh edge of a selected mid-surface vertex.
+    There the part keeps its full wall, so a load acts on material in the optimized part, its
+    un-engraved start and their solid checks alike (a load on a hole is moved by the check onto
+    what remains, and e/e0 then compares different loads)."""
+    V, F = model.domain.V, model.domain.F
+    picked = np.zeros(len(V), dtype=bool)
+    items = [(f"supports[{i}] '{s.name}'", s.selector) for i, s in enumerate(problem.supports)]
+    items += [(f"loads[{i}] '{ld.name}'", ld.selector) for i, ld in enumerate(problem.loads) if ld.selector is not None]
+    for where, selector in items:
+        sel = _select(problem, model, selector, where)
+        picked |= sel.vertices
+        if sel.faces.any():
+            picked[F[sel.faces].ravel()] = True
+    if not picked.any():
+        return None
+    E = mesh_edges(F)[0]
+    reach = PROTECT_MARGIN * float(thickness) + float(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1).max())
+    tree = cKDTree(V[picked])
+    return lambda points: np.isfinite(tree.query(np.asarray(points, dtype=np.float64), distance_upper_bound=reach)[0])
+
+
 def layout_subset(layout: VoronoiLayout, keep: np.ndarray) -> VoronoiLayout:
     """The cells ``keep (c,) bool`` of a layout, renumbered; Delaunay edges and boundary struts of
     dropped cells go with them."""
@@ -401,11 +450,13 @@ def _si_grid(grid: HexGrid, to_si: float) -> HexGrid:
     return hex_grid(grid.origin * to_si, grid.spacing * to_si, grid.shape, grid.active)
 
 
-def _support_points(V: np.ndarray, F: np.ndarray, vmask: np.ndarray, fmask: np.ndarray, step: float) -> np.ndarray:
-    """Points (mesh units) that stand for a selection: its vertices, points ``step`` apart along the
-    mesh edges with both ends selected and the centroids of the selected faces, so a selected
-    line or patch holds every grid cell it passes through."""
-    pts = [V[vmask]]
+def _support_points(V: np.ndarray, F: np.ndarray, vmask: np.ndarray, fmask: np.ndarray, step: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Points (mesh units) that stand for a selection, and the mid-surface normal at each: its
+    vertices, points ``step`` apart along the mesh edges with both ends selected and the centroids
+    of the selected faces, so a selected line or patch is held all along."""
+    vn = vertex_normals(V, F)
+    pts, nrm = [V[vmask]], [vn[vmask]]
     E = mesh_edges(F)[0]
     E = E[vmask[E].all(axis=1)]
     if len(E):
@@ -414,32 +465,51 @@ def _support_points(V: np.ndarray, F: np.ndarray, vmask: np.ndarray, fmask: np.n
         e = np.repeat(np.arange(len(E)), k)
         t = (np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k) + 0.5) / k[e]
         pts.append(V[E[e, 0]] + t[:, None] * (V[E[e, 1]] - V[E[e, 0]]))
+        nrm.append(vn[E[e, 0]] + t[:, None] * (vn[E[e, 1]] - vn[E[e, 0]]))
     if fmask.any():
         pts.append(V[F[fmask]].mean(axis=1))
-    return np.vstack(pts)
+        nrm.append(face_normals(V, F)[fmask])
+    nrm = np.vstack(nrm)
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    return np.vstack(pts), nrm
 
 
-def grid_supports(problem, model, grid_si: HexGrid, step: float, notes: list) -> np.ndarray:
-    """Constrained DOFs (sorted) of the grid: the translation components each support fixes, at the
-    nodes of every cell that holds a point of its selection on the mid-surface."""
+def grid_supports(problem, model, grid_si: HexGrid, step: float, notes: list) -> sp.csr_matrix:
+    """Support springs (ndof, ndof), unit stiffness: ``sum_p sum_c w_p w_p^T`` over the translation
+    components ``c`` each support fixes, ``w_p`` the trilinear weights (``trilinear_weights``) of
+    point ``p``: the selection's points on the mid-surface (``_support_points``) and their copies
+    ``SUPPORT_WALL_FRACTION x t / 2`` along both normals, so a support holds the wall through its
+    thickness where it is, as the solid check does, whatever the grid's alignment.
+    ``GridAnalysis`` scales them to a penalty ``SUPPORT_PENALTY`` times the solid's stiffness."""
     to_si = problem.length_to_si
     V, F = model.domain.V, model.domain.F
-    fixed = []
+    half = 0.5 * SUPPORT_WALL_FRACTION * float(problem.thickness)
+    rows, cols, vals = [], [], []
     for i, s in enumerate(problem.supports):
         sel = _select(problem, model, s.selector, f"supports[{i}] '{s.name}'")
         comps = [d for d in s.dofs if d < 3]
         if len(comps) < len(s.dofs):
-            notes.append(f"support '{s.name}': the solid grid has no rotations; fixing the translations of the "
-                         "cells around its points holds rotations too")
+            notes.append(f"support '{s.name}': the solid grid has no rotations; holding its translations through "
+                         "the wall holds rotations too")
         if not comps:
             continue
-        pts = _support_points(V, F, sel.vertices, sel.faces, step)
-        nodes = support_nodes(grid_si, pts * to_si)
-        fixed.append(constrained_dofs(nodes, comps))
-    if not fixed:
+        mid, normal = _support_points(V, F, sel.vertices, sel.faces, step)
+        pts = np.vstack([mid, mid + half * normal, mid - half * normal])
+        nodes, w = trilinear_weights(grid_si, pts * to_si)
+        ww = w[:, :, None] * w[:, None, :]                                   # (k, 8, 8)
+        for c in comps:
+            dof = 3 * nodes + c
+            rows.append(np.broadcast_to(dof[:, :, None], ww.shape).ravel())
+            cols.append(np.broadcast_to(dof[:, None, :], ww.shape).ravel())
+            vals.append(ww.ravel())
+    if not rows:
         raise UnsolvableError(f"{problem.path.name}: supports: no support fixes a translation; the grid model "
                               "would be free to move (add [[supports]] with fix = \"pin\" or \"all\")")
-    return np.unique(np.concatenate(fixed))
+    S = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(grid_si.ndof, grid_si.ndof))
+    S.sum_duplicates()
+    S.eliminate_zeros()
+    return S
 
 
 def grid_loads(problem, model, grid_si: HexGrid) -> dict[str, np.ndarray]:
@@ -505,15 +575,29 @@ class GridAnalysis:
     background nodes, for one grid, supports and load set (paper 000 eq. 22-28)."""
 
     def __init__(self, grid_si: HexGrid, bg, n: int, youngs_modulus: float, poisson_ratio: float,
-                 fixed: np.ndarray, loads: dict[str, np.ndarray], eta: float):
+                 supports: sp.csr_matrix, loads: dict[str, np.ndarray], eta: float, incompatible: bool = True,
+                 thickness_si: float | None = None):
         self.grid, self.bg, self.n, self.eta = grid_si, bg, n, float(eta)
-        self.stiffness = SuperElementStiffness(grid_si, n, youngs_modulus, poisson_ratio)
-        self.fixed_mask = np.zeros(grid_si.ndof, dtype=bool)
-        self.fixed_mask[fixed] = True
-        self.free = np.flatnonzero(~self.fixed_mask)
-        self.loads = {k: np.where(self.fixed_mask, 0.0, v) for k, v in loads.items()}
+        # the coarsest multigrid cells no coarser than about the wall (GMG_COARSEST_CELL_THICKNESS)
+        self.gmg_levels = GMG_MAX_LEVELS if thickness_si is None else 1 + max(1, int(np.ceil(
+            np.log2(GMG_COARSEST_CELL_THICKNESS * thickness_si / float(grid_si.spacing.max())) - 1e-9)))
+        self.stiffness = SuperElementStiffness(grid_si, n, youngs_modulus, poisson_ratio, incompatible=incompatible)
+        self.loads = {k: np.asarray(v, dtype=np.float64) for k, v in loads.items()}
+        # support springs in the stiffness' own pattern (they couple nodes of one cell only), scaled so
+        # that the stiffest spring is SUPPORT_PENALTY times a solid node's diagonal
+        full = self.stiffness.matrix(np.ones((grid_si.n_elements, n ** 3)))
+        full.sort_indices()
+        ndof = full.shape[0]
+        keys = np.repeat(np.arange(ndof, dtype=np.int64), np.diff(full.indptr)) * ndof + full.indices
+        S = sp.coo_matrix(supports)
+        at = np.searchsorted(keys, S.row.astype(np.int64) * ndof + S.col)
+        if np.any(at >= keys.size) or np.any(keys[np.minimum(at, keys.size - 1)] != S.row.astype(np.int64) * ndof + S.col):
+            raise InputError("support springs reach outside the grid's stiffness pattern")
+        diag = S.diagonal()
+        scale = SUPPORT_PENALTY * float(np.median(full.diagonal())) / float(diag.max())
+        self._springs = np.bincount(at, weights=S.data * scale, minlength=full.nnz)
+        self.n_supported_nodes = int(np.count_nonzero(diag.reshape(-1, 3).any(axis=1)))
         self._zero = self._diag = None
-        self._scale = None
         self.v_b = grid_si.cell_volume / n ** 3
         # dV/dH at the background nodes (eq. 24, 28): constant
         self.dV_dH = subcube_density_adjoint(np.full((grid_si.n_elements, n ** 3), self.v_b), bg)
@@ -533,7 +617,7 @@ class GridAnalysis:
         t0 = time.perf_counter()
         K = self._supported_matrix(hbar)
         if self.mg is None:
-            self.mg = GridMultigrid(K, self.grid.node_shape, self.grid.node_index, 3)
+            self.mg = GridMultigrid(K, self.grid.node_shape, self.grid.node_index, 3, max_levels=self.gmg_levels)
         else:
             self.mg.update(K)
         t1 = time.perf_counter()
@@ -545,7 +629,6 @@ class GridAnalysis:
             if not info.converged:
                 raise UnsolvableError(f"the grid model did not converge (relative residual {info.relative_residual:.2e} "
                                       "after GMG-CG); check that the supports hold the part")
-            x[self.fixed_mask] = 0.0
             self.previous[case] = x
             total += float(b @ x)
             disp[case] = x
@@ -556,28 +639,22 @@ class GridAnalysis:
         return total, disp
 
     def _supported_matrix(self, hbar: np.ndarray):
-        """The stiffness (ndof, ndof) with the supported DOFs' rows and columns replaced by a
-        scaled identity (their right-hand side is zero). The multigrid then coarsens the whole
-        active lattice: eliminating the supports instead (GridMultigrid's ``free_dofs``) gave an
-        exactly singular coarse level on the chair example."""
+        """The stiffness (ndof, ndof) plus the support springs (``grid_supports``): a penalty, so
+        supports sit where they are rather than on the nearest grid nodes, and the multigrid
+        coarsens the whole active lattice (eliminating supported DOFs gave an exactly singular
+        coarse level on the chair example)."""
         K = self.stiffness.matrix(hbar)
-        if self._zero is None:
-            rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
-            touched = self.fixed_mask[rows] | self.fixed_mask[K.indices]
-            self._diag = np.flatnonzero(touched & (rows == K.indices))
-            self._zero = np.flatnonzero(touched)
-            self._scale = float(K.diagonal()[~self.fixed_mask].mean())
-        K.data[self._zero] = 0.0
-        K.data[self._diag] = self._scale
+        K.sort_indices()
+        K.data += self._springs
         return K
 
-    def compliance_gradient_H(self, disp: dict) -> np.ndarray:
-        """dC/dH (q,) at the background nodes: eq. 27 per sub-cube, then the adjoint of the
-        sub-cube averaging."""
+    def compliance_gradient_H(self, disp: dict, hbar: np.ndarray) -> np.ndarray:
+        """dC/dH (q,) at the background nodes for the displacements ``disp`` that ``solve(hbar)``
+        returned: eq. 27 per sub-cube, then the adjoint of the sub-cube averaging."""
         d_hbar = None
         dofs = self.grid.element_dofs
         for u in disp.values():
-            g = compliance_sensitivity_subcells(u[dofs], self.stiffness.substiffness)
+            g = self.stiffness.compliance_sensitivity(hbar, u[dofs])
             d_hbar = g if d_hbar is None else d_hbar + g
         return subcube_density_adjoint(d_hbar, self.bg)
 
@@ -593,7 +670,7 @@ class GridAnalysis:
 
 
 def engraved_solid(design: PatternDesign, x: np.ndarray, grid_mesh: HexGrid, n: int, V: np.ndarray,
-                   F: np.ndarray, thickness: float, eta: float, notes: list
+                   F: np.ndarray, thickness: float, eta: float, notes: list, guard=None
                    ) -> tuple[np.ndarray, np.ndarray, bool]:
     """The engraved part (mesh units): Phi of design ``x`` on the background lattice refined
     ``OUTPUT_REFINE`` times (while it fits in ``OUTPUT_MAX_NODES``), marching cubes at 0,
@@ -613,6 +690,9 @@ def engraved_solid(design: PatternDesign, x: np.ndarray, grid_mesh: HexGrid, n: 
     near = phi_s > -eta
     phi = phi_s.copy()
     phi[near] = design.field_at(x, bg.points[near], phi_s[near]).phi
+    if guard is not None:
+        held = guard(bg.points[near])
+        phi[np.flatnonzero(near)[held]] = phi_s[near][held]
     # exact zeros would put marching-cubes vertices on lattice nodes (degenerate triangles)
     phi[phi == 0.0] = -1e-12 * thickness
     fine_shape = tuple(int(s) for s in grid_mesh.shape * m + 1)
@@ -678,7 +758,7 @@ def optimize(problem, progress=None) -> EngraveResult:
     t0 = time.perf_counter()
     model = build_model(problem)
     V, F = model.domain.V, model.domain.F
-    cell = opts.resolution if opts.resolution is not None else t
+    cell = opts.resolution if opts.resolution is not None else DEFAULT_RESOLUTION_THICKNESS * t
     n = opts.ratio
     spacing_bg = cell / n
     eta = opts.eta if opts.eta is not None else min(spacing_bg, 0.4 * t)
@@ -714,12 +794,13 @@ def optimize(problem, progress=None) -> EngraveResult:
     grid = _si_grid(grid_mesh, to_si)
     bg_points = bg.points              # mesh units (bg was built on grid_mesh)
     near = phi_shell > -eta
-    fixed = grid_supports(problem, model, grid, 0.5 * cell, notes)
+    springs = grid_supports(problem, model, grid, 0.5 * cell, notes)
     loads = grid_loads(problem, model, grid)
-    analysis = GridAnalysis(grid, bg, n, mat.youngs_modulus, mat.poisson_ratio, fixed, loads, eta)
+    analysis = GridAnalysis(grid, bg, n, mat.youngs_modulus, mat.poisson_ratio, springs, loads, eta,
+                            incompatible=opts.element == "incompatible", thickness_si=t * to_si)
     timings["grid"] = time.perf_counter() - t0
     step(f"grid: {grid.n_elements} super elements, {grid.n_elements * n ** 3} background cubes, "
-         f"{grid.ndof - len(fixed)} free DOFs")
+         f"{grid.ndof} DOFs")
 
     # the un-engraved shell on the same grid: e0 and the shell volume
     times: dict = {}
@@ -743,10 +824,16 @@ def optimize(problem, progress=None) -> EngraveResult:
         strut_weight = energy[near_e].reshape(3, -1).mean(axis=0)
     design = PatternDesign(opts, layout, t, min_feature, bg_points[near], phi_shell[near], alpha0, strut_weight)
 
+    guard = protected_region(problem, model, t) if opts.protect else None
+    held = guard(bg_points[near]) if guard is not None else np.zeros(int(near.sum()), dtype=bool)
+    if held.any():
+        notes.append(f"protect: no pattern within {PROTECT_MARGIN:g} t + one mesh edge of the loads and supports "
+                     f"({held.mean():.1%} of the shell's grid points); set protect = false to engrave there too")
+
     def implicit(x):
         fld = design.field(x)
         phi = phi_shell.copy()
-        phi[near] = fld.phi
+        phi[near] = np.where(held, phi_shell[near], fld.phi)
         return phi, fld
 
     # the uniform start: every pattern at the same fraction of its range, at the target volume
@@ -801,7 +888,8 @@ def optimize(problem, progress=None) -> EngraveResult:
         it_times["solve"] += times["solve"]
         t2 = time.perf_counter()
         dH = heaviside_derivative(phi[near], eta, HEAVISIDE_FLOOR)
-        dC_dphi = analysis.compliance_gradient_H(disp)[near] * dH
+        dH[held] = 0.0                       # the protected points do not depend on the design
+        dC_dphi = analysis.compliance_gradient_H(disp, hbar)[near] * dH
         dV_dphi = analysis.dV_dH[near] * dH
         gC = design.gradient(fld, dC_dphi)
         gV = design.gradient(fld, dV_dphi)
@@ -848,7 +936,7 @@ def optimize(problem, progress=None) -> EngraveResult:
 
     t0 = time.perf_counter()
     step("output: marching cubes of the engraved shell")
-    Vs, Fs, tight = engraved_solid(design, x_f, grid_mesh, n, V, F, t, eta, notes)
+    Vs, Fs, tight = engraved_solid(design, x_f, grid_mesh, n, V, F, t, eta, notes, guard)
     timings["solid"] = time.perf_counter() - t0
     solid_volume = float(signed_volume(Vs, Fs)) * to_si ** 3
     timings["total"] = time.perf_counter() - t_start
@@ -864,8 +952,8 @@ def optimize(problem, progress=None) -> EngraveResult:
         "initial_volume_fraction": initial["metrics"]["volume"] / v_shell,
         "final_volume_fraction": vol_f / v_shell,
         "grid": {"super_elements": int(grid.n_elements), "background_elements": int(grid.n_elements * n ** 3),
-                 "ratio": f"1:{n ** 3}", "super_element_size": cell, "eta": eta, "dofs": int(grid.ndof),
-                 "free_dofs": len(analysis.free), "units": problem.units},
+                 "ratio": f"1:{n ** 3}", "element": opts.element, "super_element_size": cell, "eta": eta, "dofs": int(grid.ndof),
+                 "supported_nodes": analysis.n_supported_nodes, "support_penalty": SUPPORT_PENALTY, "units": problem.units},
         "min_feature": min_feature, "parameter_ranges": sizes,
         "solid": {"vertices": len(Vs), "triangles": len(Fs), "watertight": bool(tight),
                   "volume": solid_volume, "volume_over_predicted": solid_volume / vol_f},

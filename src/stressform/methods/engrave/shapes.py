@@ -1,5 +1,6 @@
 """Procedural mid-surfaces of the engrave examples (paper 000 Fig. 2 and 10): a cantilever chair,
-a dome, a patch of the I-WP minimal surface and a catenoid.
+a dome, a patch of the I-WP minimal surface, a catenoid, and the flat cantilever plate of the
+analysis-validity check (Fig. 8).
 
 Each returns ``V (n, 3) float64`` (mm) and ``F (m, 3) int64``, consistently oriented, with edges of
 about ``spacing`` mm. ``write_example_meshes(folder)`` regenerates the shipped OBJ files:
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ...geometry.primitives import bowl_mesh, grid_triangles
+from ...geometry.primitives import bowl_mesh, grid_triangles, rectangle_mesh
 
 #: Profile of the cantilever chair (x forward, z up, mm), a Panton-like S: the back top, down the
 #: backrest to the seat, round the front edge, down the cantilevered leg and back along the floor.
@@ -116,6 +117,12 @@ def catenoid_mesh(neck: float = 15.0, half_height: float = 20.0, spacing: float 
     return V, F
 
 
+def plate_mesh(width: float = 40.0, depth: float = 16.0, spacing: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """The flat plate [0, width] x [0, depth] (mm, z = 0) of the validity example, triangles of
+    about ``spacing`` (alternating diagonals)."""
+    return rectangle_mesh(width, depth, round(width / spacing), round(depth / spacing))
+
+
 def _write_obj(path: Path, V: np.ndarray, F: np.ndarray, header: str) -> None:
     lines = [f"# {header}"]
     lines += [f"v {x:.8g} {y:.8g} {z:.8g}" for x, y, z in V]
@@ -131,6 +138,7 @@ def write_example_meshes(folder: str | Path) -> list[Path]:
         "engrave-dome.obj": (dome_mesh(), "Hemispherical dome mid-surface, radius 40 mm (stressform)"),
         "engrave-iwp.obj": (iwp_mesh(), "I-WP minimal surface, one 40 mm cell (stressform)"),
         "engrave-catenoid.obj": (catenoid_mesh(), "Catenoid mid-surface, neck 15 mm, height 40 mm (stressform)"),
+        "engrave-plate.obj": (plate_mesh(), "Flat 40 x 16 mm plate, the analysis-validity cantilever (stressform)"),
     }
     out = []
     for name, ((V, F), header) in shapes.items():
