@@ -353,7 +353,7 @@ def cmd_engrave(args, problem, con: "Console", t_start: float) -> int:
     --no-verify) the P2 solid check of the engraved part and of the un-engraved shell (e / e0)."""
     from .methods.engrave.outputs import write_engrave_outputs
     from .methods.engrave.pipeline import optimize
-    from .verify import verify_height_field, verify_uniform_shell_sampled
+    from .verify import uniform_shell_thickness, verify_height_field, verify_uniform_shell_sampled
 
     out = _out_dir(args, problem.name)
     con.step(f"problem {problem.path.name}: engrave (paper 000) of {problem.mesh_path.name}")
@@ -375,6 +375,14 @@ def cmd_engrave(args, problem, con: "Console", t_start: float) -> int:
         except InputError as e:                 # e.g. the shell self-intersects when extruded at t
             res.notes.append(f"the un-engraved shell could not be checked ({e}); e/e0 is the prediction only")
             full = None
+        # the same-weight alternative: a uniform wall thinned to the engraved part's volume
+        t_same = uniform_shell_thickness(res.method["solid"]["volume"], model) / problem.length_to_si
+        con.step(f"verifying the uniform shell of the same weight (t = {t_same:.3g} {problem.units})")
+        try:
+            same = verify_uniform_shell_sampled(problem, t_same, model, ver, progress=con.step)
+        except InputError as e:
+            res.notes.append(f"the same-weight uniform shell could not be checked ({e})")
+            same = None
     if verify and full is not None:
         e = ver.metrics["compliance"] / full.metrics["compliance"]
         extra = {"verification": {"metrics": dict(ver.metrics), "mesh": ver.mesh, "order": 2,
@@ -384,12 +392,22 @@ def cmd_engrave(args, problem, con: "Console", t_start: float) -> int:
                               "max_stress_ratio": full.metrics["max_von_mises"] / ver.metrics["max_von_mises"]}}
         if ver.notes:
             res.notes.extend(ver.notes)
+        if same is not None:
+            # a ratio above 1: the engraved part is stiffer than thinning the whole wall to its weight
+            res.method["same_weight_uniform"] = {
+                "thickness": t_same, "metrics": dict(same.metrics),
+                "compliance_ratio": same.metrics["compliance"] / ver.metrics["compliance"],
+                "max_stress_ratio": same.metrics["max_von_mises"] / ver.metrics["max_von_mises"]}
     result = write_engrave_outputs(out, problem, res, verification=extra)
     me = result["method"]
     con.out(f"  engrave    pattern {me.get('pattern')}, {me.get('cells')} cells, predicted e/e0 "
             f"{me.get('e_over_e0', float('nan')):.3f}")
     if extra:
         con.out(f"  verified   e/e0 = {extra['verification']['e_over_e0']:.3f} (engraved / un-engraved shell, P2 solids)")
+        sw = me.get("same_weight_uniform")
+        if sw:
+            con.out(f"  baseline   uniform wall of the same weight ({sw['thickness']:.3g} {problem.units}): "
+                    f"{sw['compliance_ratio']:.3f}x the engraved part's compliance")
     con.out(f"  outputs    {out}/: engraved.stl, engrave-grid.vtu, report.html, result.json")
     if args.json:
         print(json.dumps(result, indent=2))

@@ -61,6 +61,10 @@ def _summary(problem, result) -> dict:
                    f"{me['final_volume_fraction']:.3f} of the shell volume (uniform start: "
                    f"{me['initial_e_over_e0']:.4f})"),
     }
+    sw = me.get("same_weight_uniform")
+    if sw:
+        summary["Same weight"] = (f"a uniform wall of {sw['thickness']:.3g} {problem.units} (the engraved part's volume) "
+                                  f"is {sw['compliance_ratio']:.3f}x as compliant as the engraved part (P2 solids)")
     return summary
 
 
