@@ -122,13 +122,17 @@ def _small_setup(pattern: str, dual: bool, tmp_path):
 
 
 @pytest.mark.parametrize("pattern,dual", [("regular", False), ("irregular", False), ("custom", True)])
-def test_compliance_and_volume_gradients_against_finite_differences(pattern, dual, tmp_path):
+def test_compliance_and_volume_gradients_against_finite_differences(pattern, dual, tmp_path, monkeypatch):
     """dC/dx and dV/dx of the whole chain (patterns -> Phi -> H -> Hbar -> K -> U) vs central
-    differences (step 1e-5 of each variable's range) of the same discrete C and V, to 1e-3 of the
-    largest gradient entry. The min/max of eq. 12/16 has kinks where the active pattern changes
-    at a node; a step of 1e-4 already crossed one (3 % error on one strut of the dual design)."""
+    differences (step 1e-5 of each variable's range) of the same discrete C and V, to 1e-4
+    relative (the issue's bound; measured 2026-12-13 with incompatible super elements and CG to
+    1e-12: at most 4e-5 for C, 4e-7 for V). The min/max of eq. 12/16 has kinks where the active
+    pattern changes at a node; a step of 1e-4 already crossed one (3 % error on one strut of the
+    dual design)."""
     an, design, phi_shell, near, eta = _small_setup(pattern, dual, tmp_path)
     from stressform.fem.superelement import heaviside_derivative
+
+    monkeypatch.setattr(pl, "SOLVE_RTOL", 1e-12)     # CG noise would swamp the differences
 
     def evaluate(x):
         fld = design.field(x)
@@ -152,8 +156,8 @@ def test_compliance_and_volume_gradients_against_finite_differences(pattern, dua
         xm[j] -= h
         cp, vp = evaluate(xp)[:2]
         cm, vm = evaluate(xm)[:2]
-        assert (vp - vm) / (2 * h) == pytest.approx(gV[j], abs=1e-3 * np.abs(gV).max())
-        assert (cp - cm) / (2 * h) == pytest.approx(gC[j], abs=1e-3 * np.abs(gC).max())
+        assert gV[j] == pytest.approx((vp - vm) / (2 * h), rel=1e-4, abs=1e-7 * np.abs(gV).max())
+        assert gC[j] == pytest.approx((cp - cm) / (2 * h), rel=1e-4, abs=1e-7 * np.abs(gC).max())
 
 
 def test_self_intersecting_outline_exits_2(tmp_path):
@@ -208,3 +212,30 @@ def test_grid_volume_of_a_perforated_plate_converges():
         errors.append(hbar.sum() * (cell / 3) ** 3 / exact - 1.0)
     assert 0 < errors[1] < errors[0] < 0.035
     assert errors[1] < 0.012
+
+
+def test_protected_wall_stays_whole_around_loads_and_supports(tmp_path):
+    """protect = true: with every pattern at its largest (initial_size = 1, no iteration) the
+    printed solid keeps the full wall within the protected reach of the loaded tip edge and the
+    supported root edge: every sampled mid-surface point within 4 mm of x = 0 and x = 40 is
+    inside the marching-cubes solid (the reach is t + the longest edge, 4.8 mm); without protect,
+    holes reach into those strips."""
+    strips = []
+    for protect in ("true", "false"):
+        problem = _write_problem(tmp_path, f'pattern = "regular"\ncells = 8\nvolume_fraction = 0.9\nmax_iterations = 0\n'
+                                 f'initial_size = 1.0\nprotect = {protect}\n')
+        res = pl.optimize(problem)
+        V, F = res.solid_vertices, res.solid_faces
+        from stressform.geometry.intersect import ray_hits
+        from stressform.geometry.topology import face_normals
+
+        # mid-surface points in the end strips; inside the (outward-oriented) solid when the first
+        # face a ray straight up meets faces up too
+        x = np.linspace(0.05, 4.0, 12)
+        y = np.linspace(0.5, 15.5, 16)
+        pts = np.array([[a, b, 0.0] for a in np.r_[x, PLATE[0] - x] for b in y])
+        _, face = ray_hits(V, F, pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1)))
+        inside = (face >= 0) & (face_normals(V, F)[np.maximum(face, 0), 2] > 0)
+        strips.append(float(inside.mean()))
+    assert strips[0] == 1.0, strips
+    assert strips[1] < 1.0, strips

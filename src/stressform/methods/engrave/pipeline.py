@@ -136,6 +136,9 @@ USABLE_MARGIN = 1.25
 OUTPUT_REFINE = 1
 OUTPUT_MAX_NODES = 12_000_000
 
+#: Levels (in wall thicknesses) tried in turn by ``engraved_solid`` until the surface is watertight.
+SOLID_LEVEL_OFFSETS = (0.0, 1e-6, -1e-6, 1e-4)
+
 
 @dataclass
 class EngraveResult:
@@ -344,11 +347,13 @@ class PatternDesign:
 
 
 def protected_region(problem, model, thickness: float):
-    """A test ``(k, 3) points -> (k,) bool`` of the points (mesh units) near a load or support: within
-    ``PROTECT_MARGIN x thickness`` plus the longest mesh edge of a selected mid-surface vertex.
-    There the part keeps its full wall, so a load acts on material in the optimized part, its
-    un-engraved start and their solid checks alike (a load on a hole is moved by the check onto
-    what remains, and e/e0 then compares different loads)."""
+    """A function ``(k, 3) points -> (k,)``: ``reach - d`` with ``d`` the distance of each point
+    (mesh units) to the nearest mid-surface vertex that a load or support selects and ``reach =
+    PROTECT_MARGIN x thickness`` plus the longest mesh edge (positive within reach; -reach
+    beyond 2 reach); None when nothing is selected. ``min(phi_shell, this)`` is the protected
+    wall, kept whatever the design: a load then acts on material in the optimized part, its
+    un-engraved start and their solid checks alike (on a hole the check moves the force onto what
+    remains, and e/e0 then compares different loads)."""
     V, F = model.domain.V, model.domain.F
     picked = np.zeros(len(V), dtype=bool)
     items = [(f"supports[{i}] '{s.name}'", s.selector) for i, s in enumerate(problem.supports)]
@@ -363,7 +368,12 @@ def protected_region(problem, model, thickness: float):
     E = mesh_edges(F)[0]
     reach = PROTECT_MARGIN * float(thickness) + float(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1).max())
     tree = cKDTree(V[picked])
-    return lambda points: np.isfinite(tree.query(np.asarray(points, dtype=np.float64), distance_upper_bound=reach)[0])
+
+    def margin(points):
+        d = tree.query(np.asarray(points, dtype=np.float64), distance_upper_bound=2.0 * reach)[0]
+        return reach - np.minimum(d, 2.0 * reach)
+
+    return margin
 
 
 def layout_subset(layout: VoronoiLayout, keep: np.ndarray) -> VoronoiLayout:
@@ -691,8 +701,7 @@ def engraved_solid(design: PatternDesign, x: np.ndarray, grid_mesh: HexGrid, n: 
     phi = phi_s.copy()
     phi[near] = design.field_at(x, bg.points[near], phi_s[near]).phi
     if guard is not None:
-        held = guard(bg.points[near])
-        phi[np.flatnonzero(near)[held]] = phi_s[near][held]
+        phi[near] = np.maximum(phi[near], np.minimum(phi_s[near], guard(bg.points[near])))
     # exact zeros would put marching-cubes vertices on lattice nodes (degenerate triangles)
     phi[phi == 0.0] = -1e-12 * thickness
     fine_shape = tuple(int(s) for s in grid_mesh.shape * m + 1)
@@ -700,26 +709,34 @@ def engraved_solid(design: PatternDesign, x: np.ndarray, grid_mesh: HexGrid, n: 
     vol[bg.lattice] = phi
     vol = np.pad(vol.reshape(fine_shape), 1, constant_values=-0.5 * thickness)
     h = float(grid_mesh.spacing[0]) / m
-    verts, faces, _, _ = marching_cubes(vol, level=0.0, spacing=(h, h, h))
-    Vs = np.asarray(verts, dtype=np.float64) + grid_mesh.origin - h
-    Fs = np.asarray(faces, dtype=np.int64)
-    Vs, Fs, _ = merge_duplicate_vertices(Vs, Fs, tol=0.0)
-    Fs = remove_degenerate_faces(Vs, Fs)[0]
-    if len(Fs) == 0:
-        raise UnsolvableError("engrave: the engraved design has no material left at the zero level")
-    comp = connected_components_faces(Fs)
-    sizes = np.bincount(comp)
-    if len(sizes) > 1:
-        notes.append(f"the engraved solid had {len(sizes)} pieces; kept the largest ({sizes.max()} of "
-                     f"{len(Fs)} triangles)")
+    for offset in SOLID_LEVEL_OFFSETS:
+        # two sheets meeting at a saddle of the trilinear interpolant share a lattice edge and give a
+        # non-manifold edge (2 of 525k on the catenoid); a level nudged by 1e-6 t separates them
+        verts, faces, _, _ = marching_cubes(vol, level=offset * thickness, spacing=(h, h, h))
+        Vs = np.asarray(verts, dtype=np.float64) + grid_mesh.origin - h
+        Fs = np.asarray(faces, dtype=np.int64)
+        Vs, Fs, _ = merge_duplicate_vertices(Vs, Fs, tol=0.0)
+        Fs = remove_degenerate_faces(Vs, Fs)[0]
+        if len(Fs) == 0:
+            raise UnsolvableError("engrave: the engraved design has no material left at the zero level")
+        comp = connected_components_faces(Fs)
+        sizes = np.bincount(comp)
+        pieces = len(sizes)
         Fs = Fs[comp == np.argmax(sizes)]
-    used = np.unique(Fs)
-    remap = np.full(len(Vs), -1, dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    Vs, Fs = Vs[used], remap[Fs]
+        used = np.unique(Fs)
+        remap = np.full(len(Vs), -1, dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        Vs, Fs = Vs[used], remap[Fs]
+        tight = is_watertight(Fs)
+        if tight:
+            break
+    if offset != 0.0:
+        notes.append(f"marching cubes at level {offset:g} t instead of 0: the zero level had non-manifold edges")
+    if pieces > 1:
+        notes.append(f"the engraved solid had {pieces} pieces; kept the largest ({len(Fs)} of "
+                     f"{int(sizes.sum())} triangles)")
     if signed_volume(Vs, Fs) < 0:
         Fs = Fs[:, ::-1].copy()
-    tight = is_watertight(Fs)
     if not tight:
         notes.append("the marching-cubes solid is not watertight (open or non-manifold edges)")
     return Vs, Fs, tight
@@ -825,15 +842,19 @@ def optimize(problem, progress=None) -> EngraveResult:
     design = PatternDesign(opts, layout, t, min_feature, bg_points[near], phi_shell[near], alpha0, strut_weight)
 
     guard = protected_region(problem, model, t) if opts.protect else None
-    held = guard(bg_points[near]) if guard is not None else np.zeros(int(near.sum()), dtype=bool)
-    if held.any():
+    # the protected wall: phi_shell cut off at the protected region's edge (continuous, so the
+    # engraved surface has no seam there); max with the design keeps it wherever it is the larger
+    kept = (np.minimum(phi_shell[near], guard(bg_points[near])) if guard is not None
+            else np.full(int(near.sum()), -np.inf))
+    if np.any(kept > 0):
         notes.append(f"protect: no pattern within {PROTECT_MARGIN:g} t + one mesh edge of the loads and supports "
-                     f"({held.mean():.1%} of the shell's grid points); set protect = false to engrave there too")
+                     f"({np.mean(kept > -eta):.1%} of the shell's grid points); set protect = false to engrave "
+                     "there too")
 
     def implicit(x):
         fld = design.field(x)
         phi = phi_shell.copy()
-        phi[near] = np.where(held, phi_shell[near], fld.phi)
+        phi[near] = np.maximum(fld.phi, kept)
         return phi, fld
 
     # the uniform start: every pattern at the same fraction of its range, at the target volume
@@ -888,7 +909,7 @@ def optimize(problem, progress=None) -> EngraveResult:
         it_times["solve"] += times["solve"]
         t2 = time.perf_counter()
         dH = heaviside_derivative(phi[near], eta, HEAVISIDE_FLOOR)
-        dH[held] = 0.0                       # the protected points do not depend on the design
+        dH[kept > fld.phi] = 0.0             # where the protected wall is the larger, phi does not depend on x
         dC_dphi = analysis.compliance_gradient_H(disp, hbar)[near] * dH
         dV_dphi = analysis.dV_dH[near] * dH
         gC = design.gradient(fld, dC_dphi)
