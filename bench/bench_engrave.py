@@ -6,7 +6,7 @@ Per case, in a subprocess each (so the peak RSS is its own):
    mean time per iteration split into evaluate Phi / assemble (K and the multigrid hierarchy) /
    solve (GMG-CG) / gradients (from result.json's history), MMA steps, iterations, peak memory,
    the predicted e/e0 (super-element grid) and the verified e/e0 (P2 solids, engraved part over
-   the un-engraved shell);
+   the un-engraved shell) and the same-weight uniform wall's compliance over the part's;
 2. ``large``: the chair at super elements of 0.55 mm (t / 3.6) with 1:27 background cubes (about 3M
    background elements), ``--no-verify``, ``max_iterations`` from ``--iterations`` (default 60;
    0 times only the un-engraved analysis and the start). Issue targets: under 15 s per analysis,
@@ -85,6 +85,7 @@ def child(case: str, iterations: int, no_verify: bool = False) -> None:
         "optimize_s": tim.get("optimize"), "solid_s": tim.get("solid"), "total_s": tim.get("total"),
         "verify_s": ver.get("time_s"), "e_pred": me["e_over_e0"], "e_verified": ver.get("e_over_e0"),
         "volume_over_solid": (ver.get("mesh") or {}).get("volume_over_solid"),
+        "same_weight_ratio": (me.get("same_weight_uniform") or {}).get("compliance_ratio"),
         "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6}))
 
 
@@ -113,7 +114,8 @@ def _f(v, fmt: str) -> str:
 def table(rows: list[dict], iterations: int) -> str:
     head = ("| case | pattern | super elements / background | iterations | evaluate s | assemble s | solve s "
             "(CG its) | gradients s | MMA s | analysis s | optimize s | verify s | total s | peak RSS GB | "
-            "e/e0 predicted | e/e0 verified | checked / solid volume |\n" + "|---" * 17 + "|")
+            "e/e0 predicted | e/e0 verified | checked / solid volume | same-weight wall c / part c |\n"
+            + "|---" * 18 + "|")
     out = [head]
     for r in rows:
         s = r["per_iteration"]
@@ -124,7 +126,7 @@ def table(rows: list[dict], iterations: int) -> str:
             f"{s['assemble']:.2f} | {s['solve']:.2f} ({r['cg_iterations']:.0f}) | {s['gradient']:.2f} | "
             f"{r['mma_s']:.2f} | {r['analysis_s']:.2f} | {_f(r['optimize_s'], '.0f')} | {_f(r['verify_s'], '.0f')} | "
             f"{r['wall_s']:.0f} | {r['peak_rss_gb']:.1f} | {r['e_pred']:.3f} | {_f(r['e_verified'], '.3f')} | "
-            f"{_f(r['volume_over_solid'], '.3f')} |")
+            f"{_f(r['volume_over_solid'], '.3f')} | {_f(r.get('same_weight_ratio'), '.3f')} |")
     out += [f"\n- {r['case']}: `stressform run` {r['error']} (this row: --no-verify)" for r in rows if r.get("error")]
     return "\n".join(out)
 
