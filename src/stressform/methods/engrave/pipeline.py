@@ -56,7 +56,7 @@ from ...geometry.distance import TriangleGrid, shell_implicit
 from ...geometry.selectors import SelectionError, select
 from ...geometry.topology import edges as mesh_edges
 from ...geometry.topology import face_areas, face_normals, signed_volume, vertex_normals
-from ...linalg.multigrid import GridMultigrid
+from ...linalg.multigrid import MAX_LEVELS, GridMultigrid
 from ..thickness.mma import MMA
 from . import patterns as pt
 from .layout import (
@@ -122,7 +122,6 @@ SUPPORT_WALL_FRACTION = 0.8
 #: (``linalg.multigrid.COARSEST_DIRECT_MAX_DOFS``). Chair example at t/2: 2 levels, 39 CG
 #: iterations, 1.3 s per solve; with a third level of 2 t cells 145 iterations, 4.7 s.
 GMG_COARSEST_CELL_THICKNESS = 1.0
-GMG_MAX_LEVELS = 12
 
 #: ``protect``: no pattern within this many thicknesses (plus one mesh edge) of a load or support.
 PROTECT_MARGIN = 1.0
@@ -589,7 +588,7 @@ class GridAnalysis:
                  thickness_si: float | None = None):
         self.grid, self.bg, self.n, self.eta = grid_si, bg, n, float(eta)
         # the coarsest multigrid cells no coarser than about the wall (GMG_COARSEST_CELL_THICKNESS)
-        self.gmg_levels = GMG_MAX_LEVELS if thickness_si is None else 1 + max(1, int(np.ceil(
+        self.gmg_levels = MAX_LEVELS if thickness_si is None else 1 + max(1, int(np.ceil(
             np.log2(GMG_COARSEST_CELL_THICKNESS * thickness_si / float(grid_si.spacing.max())) - 1e-9)))
         self.stiffness = SuperElementStiffness(grid_si, n, youngs_modulus, poisson_ratio, incompatible=incompatible)
         self.loads = {k: np.asarray(v, dtype=np.float64) for k, v in loads.items()}
