@@ -353,7 +353,7 @@ def cmd_engrave(args, problem, con: "Console", t_start: float) -> int:
     --no-verify) the P2 solid check of the engraved part and of the un-engraved shell (e / e0)."""
     from .methods.engrave.outputs import write_engrave_outputs
     from .methods.engrave.pipeline import optimize
-    from .verify import uniform_shell_thickness, verify_height_field, verify_uniform_shell_sampled
+    from .verify import baseline_entry, uniform_shell_thickness, verify_height_field, verify_uniform_shell_sampled
 
     out = _out_dir(args, problem.name)
     con.step(f"problem {problem.path.name}: engrave (paper 000) of {problem.mesh_path.name}")
@@ -387,17 +387,12 @@ def cmd_engrave(args, problem, con: "Console", t_start: float) -> int:
         e = ver.metrics["compliance"] / full.metrics["compliance"]
         extra = {"verification": {"metrics": dict(ver.metrics), "mesh": ver.mesh, "order": 2,
                                   "e_over_e0": e, "time_s": time.perf_counter() - t0},
-                 "baseline": {"kind": "full-shell", "metrics": dict(full.metrics), "mesh": full.mesh,
-                              "compliance_ratio": full.metrics["compliance"] / ver.metrics["compliance"],
-                              "max_stress_ratio": full.metrics["max_von_mises"] / ver.metrics["max_von_mises"]}}
+                 "baseline": baseline_entry("full-shell", None, full, ver)}
         if ver.notes:
             res.notes.extend(ver.notes)
         if same is not None:
             # a ratio above 1: the engraved part is stiffer than thinning the whole wall to its weight
-            res.method["same_weight_uniform"] = {
-                "thickness": t_same, "metrics": dict(same.metrics),
-                "compliance_ratio": same.metrics["compliance"] / ver.metrics["compliance"],
-                "max_stress_ratio": same.metrics["max_von_mises"] / ver.metrics["max_von_mises"]}
+            res.method["same_weight_uniform"] = baseline_entry("uniform-shell", t_same * problem.length_to_si, same, ver)
     result = write_engrave_outputs(out, problem, res, verification=extra)
     me = result["method"]
     con.out(f"  engrave    pattern {me.get('pattern')}, {me.get('cells')} cells, predicted e/e0 "
@@ -406,7 +401,8 @@ def cmd_engrave(args, problem, con: "Console", t_start: float) -> int:
         con.out(f"  verified   e/e0 = {extra['verification']['e_over_e0']:.3f} (engraved / un-engraved shell, P2 solids)")
         sw = me.get("same_weight_uniform")
         if sw:
-            con.out(f"  baseline   uniform wall of the same weight ({sw['thickness']:.3g} {problem.units}): "
+            con.out(f"  baseline   uniform wall of the same weight ({sw['thickness'] / problem.length_to_si:.3g} "
+                    f"{problem.units}): "
                     f"{sw['compliance_ratio']:.3f}x the engraved part's compliance")
     con.out(f"  outputs    {out}/: engraved.stl, engrave-grid.vtu, report.html, result.json")
     if args.json:

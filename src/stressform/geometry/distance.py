@@ -276,12 +276,14 @@ def shell_implicit(V: np.ndarray, F: np.ndarray, thickness: float, points: np.nd
 
 
 def _flat_edged(V, F, boundary, thickness, P, foot, face, dist) -> np.ndarray:
-    """``min(t/2 - |a|, g)`` of ``shell_implicit(edges="flat")`` for points ``P`` (k, 3) with feet
-    ``foot`` on faces ``face`` at distances ``dist``."""
+    """phi of ``shell_implicit(edges="flat")`` (k,) for points ``P`` (k, 3) with feet ``foot`` on
+    faces ``face`` at distances ``dist``: ``min(t/2 - dist, g)``, or ``min(t/2 - |a|, -b)`` beyond
+    the boundary."""
     from scipy.spatial import cKDTree
 
-    n = np.cross(V[F[face, 1]] - V[F[face, 0]], V[F[face, 2]] - V[F[face, 0]])
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    from .topology import face_normals
+
+    n = face_normals(V, F)[face]
     d = P - foot
     a = np.abs(np.einsum("ij,ij->i", d, n))
     overshoot = np.sqrt(np.maximum(dist ** 2 - a ** 2, 0.0))        # in-plane offset: > 0 only beyond the boundary

@@ -63,7 +63,8 @@ def _summary(problem, result) -> dict:
     }
     sw = me.get("same_weight_uniform")
     if sw:
-        summary["Same weight"] = (f"a uniform wall of {sw['thickness']:.3g} {problem.units} (the engraved part's volume) "
+        summary["Same weight"] = (f"a uniform wall of {sw['thickness'] / problem.length_to_si:.3g} {problem.units} "
+                                  "(the engraved part's volume) "
                                   f"is {sw['compliance_ratio']:.3f}x as compliant as the engraved part (P2 solids)")
     return summary
 

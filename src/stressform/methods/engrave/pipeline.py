@@ -375,6 +375,12 @@ def protected_region(problem, model, thickness: float):
     return margin
 
 
+def protected_wall(guard, points: np.ndarray, phi_shell: np.ndarray) -> np.ndarray:
+    """``min(phi_shell, guard(points))`` (k,): the wall ``protected_region`` keeps, cut off at the
+    region's edge; ``max`` of it with a design's Phi keeps the wall whole near loads and supports."""
+    return np.minimum(phi_shell, guard(points))
+
+
 def layout_subset(layout: VoronoiLayout, keep: np.ndarray) -> VoronoiLayout:
     """The cells ``keep (c,) bool`` of a layout, renumbered; Delaunay edges and boundary struts of
     dropped cells go with them."""
@@ -599,14 +605,14 @@ class GridAnalysis:
         ndof = full.shape[0]
         keys = np.repeat(np.arange(ndof, dtype=np.int64), np.diff(full.indptr)) * ndof + full.indices
         S = sp.coo_matrix(supports)
-        at = np.searchsorted(keys, S.row.astype(np.int64) * ndof + S.col)
-        if np.any(at >= keys.size) or np.any(keys[np.minimum(at, keys.size - 1)] != S.row.astype(np.int64) * ndof + S.col):
+        wanted = S.row.astype(np.int64) * ndof + S.col
+        at = np.searchsorted(keys, wanted)
+        if np.any(at >= keys.size) or np.any(keys[np.minimum(at, keys.size - 1)] != wanted):
             raise InputError("support springs reach outside the grid's stiffness pattern")
         diag = S.diagonal()
         scale = SUPPORT_PENALTY * float(np.median(full.diagonal())) / float(diag.max())
         self._springs = np.bincount(at, weights=S.data * scale, minlength=full.nnz)
         self.n_supported_nodes = int(np.count_nonzero(diag.reshape(-1, 3).any(axis=1)))
-        self._zero = self._diag = None
         self.v_b = grid_si.cell_volume / n ** 3
         # dV/dH at the background nodes (eq. 24, 28): constant
         self.dV_dH = subcube_density_adjoint(np.full((grid_si.n_elements, n ** 3), self.v_b), bg)
@@ -700,7 +706,7 @@ def engraved_solid(design: PatternDesign, x: np.ndarray, grid_mesh: HexGrid, n: 
     phi = phi_s.copy()
     phi[near] = design.field_at(x, bg.points[near], phi_s[near]).phi
     if guard is not None:
-        phi[near] = np.maximum(phi[near], np.minimum(phi_s[near], guard(bg.points[near])))
+        phi[near] = np.maximum(phi[near], protected_wall(guard, bg.points[near], phi_s[near]))
     # exact zeros would put marching-cubes vertices on lattice nodes (degenerate triangles)
     phi[phi == 0.0] = -1e-12 * thickness
     fine_shape = tuple(int(s) for s in grid_mesh.shape * m + 1)
@@ -843,7 +849,7 @@ def optimize(problem, progress=None) -> EngraveResult:
     guard = protected_region(problem, model, t) if opts.protect else None
     # the protected wall: phi_shell cut off at the protected region's edge (continuous, so the
     # engraved surface has no seam there); max with the design keeps it wherever it is the larger
-    kept = (np.minimum(phi_shell[near], guard(bg_points[near])) if guard is not None
+    kept = (protected_wall(guard, bg_points[near], phi_shell[near]) if guard is not None
             else np.full(int(near.sum()), -np.inf))
     if np.any(kept > 0):
         notes.append(f"protect: no pattern within {PROTECT_MARGIN:g} t + one mesh edge of the loads and supports "
