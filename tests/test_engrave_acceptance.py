@@ -102,13 +102,16 @@ def test_three_initial_pattern_sizes_converge_to_the_same_compliance(tmp_path):
     """Paper Fig. 9: the 40 x 16 mm cantilever with 8 regular patterns at 80 % started from every
     pattern at 10 %, 50 % and 90 % of its size range (volume fractions 0.95, 0.84, 0.68 of the
     shell: two starts violate the budget, one is far below it). The three optimized compliances
-    lie within 5 % of each other and meet the budget. Measured 2026-12-13 at 20 iterations (super elements
-    of t/2, the default): e/e0 = 1.232, 1.234, 1.233 (spread 0.1 %)."""
+    lie within 5 % of each other and meet the budget, and each run converges (the stop rule, not the
+    cap of 120 iterations, ends it). Measured 2026-12-14 (GCMMA, super elements of t/2, the
+    default): e/e0 = 1.229, 1.230, 1.229 (spread 0.2 %), converged in 22, 22, 20
+    iterations (38, 31, 47 analyses)."""
     results = []
     for size in (0.1, 0.5, 0.9):
         problem = _plate_problem(tmp_path, 40.0, 16.0, 2.0, f'pattern = "regular"\ncells = 8\nvolume_fraction = 0.8\n'
-                                 f'max_iterations = 20\nratio = 2\ninitial_size = {size}\n')
+                                 f'max_iterations = 120\nratio = 2\ninitial_size = {size}\n')
         res = pl.optimize(problem)
+        assert res.method["status"] == "converged"
         assert res.method["initial_size"] == pytest.approx(size)
         assert res.final["volume"] <= res.method["volume_target"] * (1 + pl.VOLUME_SLACK)
         results.append(res.method["e_over_e0"])

@@ -45,7 +45,7 @@ def cantilever():
 
 
 @pytest.mark.parametrize("smoother, coarsest_dofs, levels", [("chebyshev", 5000, 2), ("jacobi", 5000, 2),
-                                                              ("chebyshev", 300, 3)])
+                                                              ("chebyshev", 600, 3)])
 def test_converges_and_matches_direct_solve(cantilever, smoother, coarsest_dofs, levels):
     """40 x 10 x 10 masked cantilever (14k DOFs): rtol 1e-8 in < 40 CG iterations (measured 9 with 2
     levels), and the solution agrees with a sparse direct solve
@@ -87,12 +87,11 @@ def test_vcycle_is_symmetric(cantilever):
 
 
 @pytest.mark.parametrize("offset", [0, 1])
-def test_coarse_levels_of_a_thin_masked_plate_stay_positive_definite(offset):
+def test_prolongation_of_a_thin_masked_plate_reproduces_linear_fields(offset):
     """A plate two cells thick starting at an even or odd lattice layer, a third of its cells
-    masked out at random, held at x = 0 by springs: every prolongation holds an identity block (each
-    coarse DOF injects into its own fine DOF: a column maximum of 1, hence full column rank) and
-    every coarse Galerkin operator is positive definite. Taking every coarse node that received
-    a weight (columns of only half-weights) made the chair example's coarsest level singular."""
+    masked out at random, held at x = 0 by springs: every prolongation reproduces linear fields
+    (some coarse vector g has P g = x_fine for each coordinate, to rounding), every coarse Galerkin
+    operator is positive definite here, and GMG-CG converges."""
     rng = np.random.default_rng(11 + offset)
     shape = (24, 10, 2 + offset)
     active = rng.uniform(size=shape) > 0.33
@@ -105,13 +104,39 @@ def test_coarse_levels_of_a_thin_masked_plate_stay_positive_definite(offset):
     A = (K + sp.diags(np.where(held, 10.0 * K.diagonal().mean(), 0.0))).tocsr()
     mg = GridMultigrid(A, grid.node_shape, grid.node_index, 3, coarsest_dofs=200)
     assert len(mg.levels) >= 3
+    field = grid.points.ravel()                                # u = x, node-major (x, y, z) per node
     for level in mg.levels[:-1]:
-        assert np.all(level.P.max(axis=0).toarray() == 1.0)
+        P = level.P.toarray()
+        g = np.linalg.lstsq(P, field, rcond=None)[0]
+        assert np.abs(P @ g - field).max() <= 1e-10 * np.abs(field).max()
+        field = g
     for level in mg.levels[1:]:
         assert np.linalg.eigvalsh(level.A.toarray()).min() > 0.0
     b = np.random.default_rng(3).normal(size=A.shape[0])
     _, info = mg.solve(b, rtol=1e-8)
     assert info.converged
+
+
+def test_inclined_thin_slab_converges_in_few_iterations():
+    """A cantilever slab two cells thick at 22 degrees to the lattice (a curved shell's wall, as
+    engrave meshes it), tip load, three levels: GMG-CG to 1e-8 in under 45 iterations (measured
+    30). A prolongation that kept only the coarse nodes injected into active fine nodes, weights
+    renormalized, was piecewise constant at the wall's faces and took 111."""
+    shape = (48, 6, 24)
+    centres = np.stack(np.meshgrid(*[np.arange(k) + 0.5 for k in shape], indexing="ij"), axis=-1)
+    active = np.abs(centres[..., 2] - 2.0 - 0.4 * centres[..., 0]) < 1.0
+    grid = hex_grid([0, 0, 0], 1.0, shape, active)
+    K = SuperElementStiffness(grid, 1, 1.0, 0.3).matrix(np.ones((grid.n_elements, 1)))
+    held = np.repeat(grid.points[:, 0] == 0.0, 3)
+    A = (K + sp.diags(np.where(held, 10.0 * K.diagonal().mean(), 0.0))).tocsr()
+    b = np.zeros(A.shape[0])
+    tip = np.flatnonzero(grid.points[:, 0] == grid.points[:, 0].max())
+    b[3 * tip + 2] = -1.0
+    mg = GridMultigrid(A, grid.node_shape, grid.node_index, 3, coarsest_dofs=200, max_levels=3)
+    assert len(mg.levels) == 3
+    x, info = mg.solve(b, rtol=1e-8)
+    assert info.converged and info.iterations < 45
+    np.testing.assert_allclose(A @ x, b, atol=1e-7 * np.linalg.norm(b))
 
 
 def test_coarse_operators_are_galerkin_products(cantilever):

@@ -373,8 +373,13 @@ def cmd_engrave(args, problem, con: "Console", t_start: float) -> int:
         try:
             full = verify_uniform_shell_sampled(problem, t, model, ver, progress=con.step)
         except InputError as e:                 # e.g. the shell self-intersects when extruded at t
-            res.notes.append(f"the un-engraved shell could not be checked ({e}); e/e0 is the prediction only")
-            full = None
+            # the un-engraved shell as the part was made: marching cubes of phi_shell, where the
+            # walls that would cross merge as they do in the engraved part
+            Vf, Ff, _ = res.shell_solid()
+            full = verify_height_field(problem, Vf, Ff, V, F, 0.75 * t, min_feature, shell_model=model,
+                                       progress=con.step, sampling=ver.sampling)
+            res.notes.append(f"the un-engraved shell's extrusion failed ({e}); e0 was checked on the marching-cubes "
+                             "solid of phi_shell instead, made as the engraved part is")
         # the same-weight alternative: a uniform wall thinned to the engraved part's volume
         t_same = uniform_shell_thickness(res.method["solid"]["volume"], model) / problem.length_to_si
         con.step(f"verifying the uniform shell of the same weight (t = {t_same:.3g} {problem.units})")

@@ -6,9 +6,8 @@ coarsens the lattice by two along every axis that still has at least ``MIN_CELLS
 (coarse node ``I`` sits on fine node ``2 I``), with
 
 - trilinear prolongation ``P`` (a fine node between coarse nodes takes the mean of its two, four or
-  eight neighbours), restricted to the active fine nodes; a coarse node exists where its fine node
-  ``2 I`` is active, and a fine node whose coarse neighbours are partly missing interpolates from
-  the others, weights renormalized (so ``P`` has full column rank);
+  eight neighbours), restricted to the active fine nodes, over every coarse node that receives a
+  weight, so ``P`` reproduces linear fields on the whole active lattice;
 - supports by elimination: ``A`` is the matrix of the free DOFs (``free_dofs``), ``P``'s rows are
   the free fine DOFs, and coarse DOFs whose column is empty (all their fine DOFs fixed) are dropped;
 - Galerkin coarse operators ``A_c = P^T A P``, so every level is SPD and the V-cycle needs no
@@ -19,7 +18,7 @@ coarsens the lattice by two along every axis that still has at least ``MIN_CELLS
   Lanczos run), or damped Jacobi; the same smoother before and after keeps the V-cycle symmetric,
   as CG requires;
 - a sparse direct solve (SuperLU, ``stressform.linalg.solvers.SuperLUSolver``) on the coarsest
-  level, once it has at most ``COARSEST_DOFS`` unknowns. PARDISO factorizes such a level as fast,
+  level, shifted by ``COARSEST_SHIFT`` of its diagonal (a coarse level can be singular), once it has at most ``COARSEST_DOFS`` unknowns. PARDISO factorizes such a level as fast,
   but each of its back-substitutions took 30 ms alone and 190 ms when interleaved with numba
   parallel loops (two OpenMP runtimes competing for 2 cores), against 6 ms for SuperLU at 5k DOFs.
 
@@ -55,6 +54,11 @@ GMG_MAX_ITERATIONS = 500
 #: The coarsest level is solved directly once it has at most this many unknowns: SuperLU factorizes
 #: 5k DOFs of 3D hex elasticity in ~0.4 s and back-substitutes in ~6 ms per cycle.
 COARSEST_DOFS = 5000
+
+#: Relative diagonal shift of the coarsest level before its factorization (a singular coarse level
+#: where columns of the prolongation are parallel; harmless to the coarse correction, see
+#: ``_assemble_levels``).
+COARSEST_SHIFT = 1e-9
 
 #: An axis is coarsened only while it has at least this many cells (a 1-cell axis stays as is:
 #: semi-coarsening of thin plates and shells).
@@ -247,24 +251,16 @@ class GridMultigrid:
             cidx = np.where(bits[None], hi[:, None, :], lo[:, None, :])          # (nf, 8, 3)
             cw = np.where(bits[None], w_hi[:, None, :], w_lo[:, None, :]).prod(axis=2)
             clat = np.ravel_multi_index(tuple(np.moveaxis(cidx, 2, 0)), tuple(coarse_shape))
-            # coarse node I exists only where its fine node (2 I on the coarsened axes) is active, so
-            # P holds an identity block and has full column rank (A_c = P^T A P stays SPD); a fine
-            # node interpolates from those of its coarse neighbours that exist, weights renormalized
-            # to sum 1 (rigid translations stay exact). Taking every coarse node that receives any
-            # weight made columns parallel on thin plates: an exactly singular coarse level.
-            injected = np.all(~coarsen | (ijk % 2 == 0), axis=1)
-            coarse_lattice = np.ravel_multi_index(tuple(np.where(coarsen, ijk // 2, ijk)[injected].T),
-                                                  tuple(coarse_shape))
-            coarse_lattice = np.unique(coarse_lattice)
-            pos = np.searchsorted(coarse_lattice, clat).clip(0, max(coarse_lattice.size - 1, 0))
-            exists = (cw > 0.0) & (coarse_lattice[pos] == clat)
-            cw = np.where(exists, cw, 0.0)
-            total = cw.sum(axis=1, keepdims=True)
-            cw = np.divide(cw, total, out=np.zeros_like(cw), where=total > 0.0)
-            rows = np.broadcast_to(np.arange(lattice.size)[:, None], cw.shape)
+            # every coarse node that receives a weight exists, so P is the full trilinear
+            # interpolation and reproduces linear fields (bending) up to the wall's surface. Keeping
+            # only the coarse nodes injected into active fine nodes and renormalizing the others'
+            # weights made P piecewise constant there: GMG-CG took 124-138 iterations instead of
+            # 19-20 on the chair at 0.7 mm. Parallel columns (coarse nodes that share the same one
+            # or two fine nodes) can make a coarse level singular: see COARSEST_SHIFT.
             nz = cw > 0.0
-            cols = pos[nz]
-            P_nodes = sp.csr_matrix((cw[nz], (rows[nz], cols)), shape=(lattice.size, coarse_lattice.size))
+            coarse_lattice, cols = np.unique(clat[nz], return_inverse=True)
+            rows = np.broadcast_to(np.arange(lattice.size)[:, None], cw.shape)[nz]
+            P_nodes = sp.csr_matrix((cw[nz], (rows, cols.ravel())), shape=(lattice.size, coarse_lattice.size))
             P = sp.kron(P_nodes, sp.identity(d, format="csr"), format="csr")[keep]
             used = np.flatnonzero(np.diff(P.tocsc().indptr) > 0)
             P = P[:, used].tocsr()
@@ -292,7 +288,10 @@ class GridMultigrid:
         coarse = levels[-1].A
         if self._coarse is None:
             self._coarse = SuperLUSolver()
-        self._coarse.factorize(coarse)
+        # a coarse level may be singular where columns of P are parallel; its null space is P's,
+        # which the prolongation annihilates, and the restricted residual is orthogonal to it, so a
+        # tiny diagonal shift factorizes it without changing the coarse correction P A_c^-1 R r
+        self._coarse.factorize(coarse + sp.diags(COARSEST_SHIFT * coarse.diagonal(), format="csr"))
 
     def update(self, A) -> None:
         """Re-use the prolongations for a new fine matrix ``A`` of the same DOFs (an optimization

@@ -1,5 +1,5 @@
 """The ``engrave`` method end to end (paper 000): layout, implicit engraving, super-element analysis,
-MMA on the pattern parameters, and the printable solid.
+GCMMA on the pattern parameters, and the printable solid.
 
 ``optimize(problem)`` returns an :class:`EngraveResult`. Steps (paper sections in brackets):
 
@@ -15,9 +15,10 @@ MMA on the pattern parameters, and the printable solid.
    (eq. 18), sub-cube densities Hbar (eq. 24-25), super-element stiffness (eq. 25-26), GMG-CG
    warm-started from the previous displacement, compliance and volume (eq. 22, 24), exact
    gradients by eq. 27-28 chained through the sub-cube averaging, H'(Phi) and dPhi/dtheta of
-   the active pattern, then one MMA step under V <= volume_fraction x V_shell, with the bounds of
-   eq. 11. The paper uses GCMMA; this uses the project's MMA (methods/thickness/mma.py) with a
-   move limit and keeps the best feasible iterate.
+   the active pattern, then one GCMMA outer iteration (``MMA.conservative_step``,
+   methods/thickness/mma.py, as the paper) under V <= volume_fraction x V_shell with the bounds of
+   eq. 11 and a move limit: candidates, one analysis each, until the approximations are
+   conservative. The best feasible iterate is kept.
 4. The solid: Phi of the final design sampled on the background lattice (or one
    ``OUTPUT_REFINE`` times finer), marching cubes, the largest connected piece, checked watertight.
 
@@ -71,6 +72,12 @@ log = logging.getLogger(__name__)
 
 #: Move limit of an MMA step, in units of each variable's range.
 MOVE_LIMIT = 0.1
+
+#: GCMMA also takes a non-conservative candidate that lowers the compliance without a worse volume
+#: violation (``MMA.conservative_step``): the pattern minimum (eq. 12) and the Heaviside have
+#: kinks that strict conservativity answers with ever smaller steps (the I-WP stopped at e/e0 1.535
+#: after 14 iterations and 110 analyses, most of them rejected candidates).
+ACCEPT_DESCENT = True
 
 #: Relative slack on the volume constraint for an iterate to count as feasible.
 VOLUME_SLACK = 2e-3
@@ -149,7 +156,9 @@ class EngraveResult:
     strain_energy : (m,) J per super element; solid_vertices, solid_faces : the engraved part (mesh
     units); initial / final / full_shell : metrics dicts (SI) of the uniform start, the optimized
     design and the un-engraved shell on the same grid (e0); history : one dict per iteration;
-    method : the result.json "method" entry.
+    method : the result.json "method" entry; shell_solid : callable returning (V, F, watertight) of
+    the un-engraved shell made as the part is (marching cubes of phi_shell), for a solid check
+    where the extruded shell self-intersects.
     """
 
     layout: VoronoiLayout
@@ -169,6 +178,7 @@ class EngraveResult:
     watertight: bool = False
     timings: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
+    shell_solid: object = None
 
 
 # ------------------------------------------------------------------------------------------------
@@ -689,7 +699,8 @@ def engraved_solid(design: PatternDesign, x: np.ndarray, grid_mesh: HexGrid, n: 
                    ) -> tuple[np.ndarray, np.ndarray, bool]:
     """The engraved part (mesh units): Phi of design ``x`` on the background lattice refined
     ``OUTPUT_REFINE`` times (while it fits in ``OUTPUT_MAX_NODES``), marching cubes at 0,
-    the largest connected piece, outward oriented. Returns V, F and whether it is watertight."""
+    the largest connected piece, outward oriented. Returns V, F and whether it is watertight.
+    ``design = None``: the un-engraved shell, phi_shell alone, on the same lattice."""
     from skimage.measure import marching_cubes
 
     from ...geometry.intersect import is_watertight
@@ -704,8 +715,9 @@ def engraved_solid(design: PatternDesign, x: np.ndarray, grid_mesh: HexGrid, n: 
     phi_s = shell_implicit(V, F, thickness, bg.points, band=0.5 * thickness + eta + grid_mesh.spacing[0] / m)
     near = phi_s > -eta
     phi = phi_s.copy()
-    phi[near] = design.field_at(x, bg.points[near], phi_s[near]).phi
-    if guard is not None:
+    if design is not None:
+        phi[near] = design.field_at(x, bg.points[near], phi_s[near]).phi
+    if guard is not None and design is not None:
         phi[near] = np.maximum(phi[near], protected_wall(guard, bg.points[near], phi_s[near]))
     # exact zeros would put marching-cubes vertices on lattice nodes (degenerate triangles)
     phi[phi == 0.0] = -1e-12 * thickness
@@ -895,14 +907,10 @@ def optimize(problem, progress=None) -> EngraveResult:
     step(f"uniform start: size fraction {lam:.3f} of each pattern's range"
          + (" (optimize.initial_size)" if opts.initial_size is not None else ""))
 
-    mma = MMA(np.zeros(design.n), np.ones(design.n))
-    history: list[dict] = []
     it_times = {"evaluate": 0.0, "assemble": 0.0, "solve": 0.0, "gradient": 0.0, "mma": 0.0}
-    best = None
-    initial = None
-    streak, status = 0, "max_iterations"
-    prev_c = None
-    for it in range(opts.max_iterations + 1):
+
+    def evaluate(x):
+        """Compliance, volume and their gradients at design x (one analysis, eq. 22-28)."""
         t0 = time.perf_counter()
         phi, fld = implicit(x)
         vol, _, hbar = analysis.volume(phi)
@@ -912,26 +920,49 @@ def optimize(problem, progress=None) -> EngraveResult:
         comp, disp = analysis.solve(hbar, times)
         it_times["assemble"] += times["assemble"]
         it_times["solve"] += times["solve"]
+        return {"x": x, "compliance": comp, "volume": vol, "phi": phi, "fld": fld, "hbar": hbar, "disp": disp,
+                "cg_iterations": analysis.solver["iterations"], "time_evaluate": t1 - t0,
+                "time_assemble": times["assemble"], "time_solve": times["solve"]}
+
+    def with_gradients(state):
+        """Adds dC/dx and dV/dx (eq. 27-28) to an evaluated state: only for accepted iterates."""
         t2 = time.perf_counter()
+        phi, fld = state["phi"], state["fld"]
         dH = heaviside_derivative(phi[near], eta, HEAVISIDE_FLOOR)
         dH[kept > fld.phi] = 0.0             # where the protected wall is the larger, phi does not depend on x
-        dC_dphi = analysis.compliance_gradient_H(disp, hbar)[near] * dH
+        dC_dphi = analysis.compliance_gradient_H(state["disp"], state["hbar"])[near] * dH
         dV_dphi = analysis.dV_dH[near] * dH
-        gC = design.gradient(fld, dC_dphi)
-        gV = design.gradient(fld, dV_dphi)
-        it_times["gradient"] += time.perf_counter() - t2
+        state["gC"] = design.gradient(fld, dC_dphi)
+        state["gV"] = design.gradient(fld, dV_dphi)
+        state["time_gradient"] = time.perf_counter() - t2
+        it_times["gradient"] += state["time_gradient"]
+        return state
+
+    # GCMMA (paper 000 §5.2.2, Svanberg 2002): each outer iteration tries candidates until the
+    # convex approximations of compliance and volume are conservative there; every candidate costs
+    # one analysis (the history's "analyses"), the gradients only the accepted one
+    mma = MMA(np.zeros(design.n), np.ones(design.n))
+    history: list[dict] = []
+    best = None
+    initial = None
+    streak, status = 0, "max_iterations"
+    prev_c = None
+    state = with_gradients(evaluate(x))
+    analyses, inner = 1, 1
+    for it in range(opts.max_iterations + 1):
+        comp, vol = state["compliance"], state["volume"]
         feasible = vol <= v_target * (1 + VOLUME_SLACK)
         entry = {"iteration": it, "compliance": comp, "e_over_e0": comp / e0, "volume": vol,
-                 "volume_fraction": vol / v_shell, "feasible": bool(feasible),
-                 "cg_iterations": analysis.solver["iterations"],
-                 "time_evaluate": t1 - t0, "time_assemble": times["assemble"], "time_solve": times["solve"],
-                 "time_gradient": time.perf_counter() - t2}
+                 "volume_fraction": vol / v_shell, "feasible": bool(feasible), "analyses": inner,
+                 **{k: state[k] for k in ("cg_iterations", "time_evaluate", "time_assemble", "time_solve",
+                                          "time_gradient")}}
         history.append(entry)
         if initial is None:
-            initial = {"x": x.copy(), "metrics": _metrics(comp, vol, mat.density, disp)}
+            initial = {"x": x.copy(), "metrics": _metrics(comp, vol, mat.density, state["disp"])}
         if feasible and (best is None or comp < best[0]):
-            best = (comp, vol, x.copy(), hbar, disp)
-        step(f"iteration {it}: e/e0 {comp / e0:.4f}, volume {vol / v_shell:.4f} of the shell")
+            best = (comp, vol, x.copy(), state["hbar"], state["disp"])
+        step(f"iteration {it}: e/e0 {comp / e0:.4f}, volume {vol / v_shell:.4f} of the shell"
+             + (f" ({inner} analyses)" if inner > 1 else ""))
         if prev_c is not None and abs(prev_c - comp) <= opts.tolerance * comp and feasible:
             streak += 1
         else:
@@ -943,17 +974,26 @@ def optimize(problem, progress=None) -> EngraveResult:
         if it == opts.max_iterations:
             break
         t3 = time.perf_counter()
-        r = np.array([vol / v_target])
-        J = (gV / v_target)[None, :]
-        x_new, _ = mma.step(x, gC / abs(comp), r, J, np.full(design.n, MOVE_LIMIT))
-        x = np.clip(x_new, 0.0, 1.0)
-        it_times["mma"] += time.perf_counter() - t3
+        spent = sum(it_times[k] for k in ("evaluate", "assemble", "solve", "gradient"))
+
+        def candidate(y):
+            out = evaluate(np.clip(y, 0.0, 1.0))
+            return out["compliance"], np.array([out["volume"] / v_target]), out
+
+        _, (_, _, state), inner, _ = mma.conservative_step(
+            x, comp, state["gC"], np.array([vol / v_target]), (state["gV"] / v_target)[None, :],
+            np.full(design.n, MOVE_LIMIT), candidate, accept_descent=ACCEPT_DESCENT)
+        state = with_gradients(state)
+        x = state["x"]
+        analyses += inner
+        spent = sum(it_times[k] for k in ("evaluate", "assemble", "solve", "gradient")) - spent
+        it_times["mma"] += time.perf_counter() - t3 - spent
     timings["optimize"] = sum(it_times.values())
     timings["iterations"] = dict(it_times)
 
     if best is None:
         notes.append("no iterate met the volume budget; the outputs are the last design")
-        best = (comp, vol, x.copy(), hbar, disp)
+        best = (comp, vol, x.copy(), state["hbar"], state["disp"])
         status = "infeasible"
     comp_f, vol_f, x_f, hbar_f, disp_f = best
     final = _metrics(comp_f, vol_f, mat.density, disp_f)
@@ -983,7 +1023,7 @@ def optimize(problem, progress=None) -> EngraveResult:
         "min_feature": min_feature, "parameter_ranges": sizes,
         "solid": {"vertices": len(Vs), "triangles": len(Fs), "watertight": bool(tight),
                   "volume": solid_volume, "volume_over_predicted": solid_volume / vol_f},
-        "solver": analysis.solver, "lloyd_iterations": int(layout.iterations),
+        "analyses": analyses, "solver": analysis.solver, "lloyd_iterations": int(layout.iterations),
     }
     if opts.pattern == "regular":
         method["superellipsoid"] = {"n": opts.n_ellipsoids, "p": opts.p}
@@ -993,4 +1033,5 @@ def optimize(problem, progress=None) -> EngraveResult:
                          density=hbar_f.mean(axis=1), displacement=u_first.reshape(-1, 3),
                          strain_energy=energy, solid_vertices=Vs, solid_faces=Fs,
                          initial=initial["metrics"], final=final, full_shell=full_shell, history=history,
-                         method=method, model=model, watertight=tight, timings=timings, notes=notes)
+                         method=method, model=model, watertight=tight, timings=timings, notes=notes,
+                         shell_solid=lambda: engraved_solid(None, None, grid_mesh, n, V, F, t, eta, []))
