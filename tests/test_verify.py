@@ -166,3 +166,33 @@ def _toml(d: dict) -> str:
                 lines.append(f"[[{k}]]")
                 lines += [f"{kk} = {val(vv)}" for kk, vv in item.items()]
     return "\n".join(lines) + "\n"
+
+
+def test_height_field_check_that_misses_volume_says_so(tmp_path):
+    """A 40 x 16 x 2 mm plate drilled with 119 holes of 1.2 mm, checked on a sampling of at most
+    2,000 triangles (edges ~1 mm: coarser than the ligaments between the holes) keeps only part of
+    the volume (measured 0.37) and its notes say the figures are not reliable; the undrilled plate
+    on the same sampling keeps it all (the ratio within 2 %) and has no such note."""
+    import manifold3d as m3
+
+    from stressform.analysis import build_model
+    from stressform.verify import CHECKED_VOLUME_WARN, verify_height_field
+    from test_engrave_acceptance import _plate_problem
+
+    problem = _plate_problem(tmp_path, 40.0, 16.0, 2.0, 'pattern = "regular"\n')
+    model = build_model(problem)
+    plate = m3.Manifold.cube([40, 16, 2]).translate([0, 0, -1])
+    holes = [m3.Manifold.cylinder(4, 0.6, 0.6, 16).translate([x, y, -2])
+             for x in np.arange(4, 38, 2.0) for y in np.arange(2, 15, 2.0)]
+    results = {}
+    for name, solid in (("drilled", plate - m3.Manifold.batch_boolean(holes, m3.OpType.Add)), ("plain", plate)):
+        mesh = solid.to_mesh()
+        Vs = np.asarray(mesh.vert_properties)[:, :3].astype(np.float64)
+        Fs = np.asarray(mesh.tri_verts).astype(np.int64)
+        results[name] = verify_height_field(problem, Vs, Fs, model.domain.V, model.elements, 1.5, 0.4,
+                                            shell_model=model, max_triangles=2000)
+    drilled, plain = results["drilled"], results["plain"]
+    assert drilled.mesh["volume_over_solid"] < CHECKED_VOLUME_WARN
+    assert any("not reliable" in n for n in drilled.notes)
+    assert abs(plain.mesh["volume_over_solid"] - 1.0) < 0.02
+    assert not any("not reliable" in n for n in plain.notes)

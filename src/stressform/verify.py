@@ -289,6 +289,10 @@ def verify_mesh(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, refi
     return ver
 
 
+#: A height-field check that holds less than this share of the solid's volume says so in its notes
+#: (the dual catenoid's thin islands and struts: 0.77).
+CHECKED_VOLUME_WARN = 0.9
+
 #: Most triangles of the sampling mesh of :func:`verify_height_field` (each becomes a column of
 #: layered P2 prisms; 3 tetrahedra per prism and layer).
 HEIGHT_FIELD_MAX_TRIANGLES = MAX_CHECK_TETRAHEDRA // 3
@@ -477,6 +481,10 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
             "volume_checked": checked * problem.length_to_si**3,
             "volume_solid": solid_volume * problem.length_to_si**3,
             "volume_over_solid": checked / solid_volume if solid_volume > 0 else None}
+    share = mesh["volume_over_solid"]
+    if share is not None and share < CHECKED_VOLUME_WARN:
+        notes.append(f"the solid check holds only {share:.0%} of the part's volume (features finer than its "
+                     "sampling): its compliance and stresses overstate the part's and are not reliable")
     return Verification(a, mesh, notes=notes, sampling=(P, F))
 
 
