@@ -910,7 +910,7 @@ def optimize(problem, progress=None) -> EngraveResult:
     it_times = {"evaluate": 0.0, "assemble": 0.0, "solve": 0.0, "gradient": 0.0, "mma": 0.0}
 
     def evaluate(x):
-        """Compliance, volume and their gradients at design x (one analysis, eq. 22-28)."""
+        """Compliance and volume at design x: one analysis (eq. 22-24); gradients in with_gradients."""
         t0 = time.perf_counter()
         phi, fld = implicit(x)
         vol, _, hbar = analysis.volume(phi)
