@@ -18,9 +18,10 @@ coarsens the lattice by two along every axis that still has at least ``MIN_CELLS
   Lanczos run), or damped Jacobi; the same smoother before and after keeps the V-cycle symmetric,
   as CG requires;
 - a sparse direct solve (SuperLU, ``stressform.linalg.solvers.SuperLUSolver``) on the coarsest
-  level, shifted by ``COARSEST_SHIFT`` of its diagonal (a coarse level can be singular), once it has at most ``COARSEST_DOFS`` unknowns. PARDISO factorizes such a level as fast,
-  but each of its back-substitutions took 30 ms alone and 190 ms when interleaved with numba
-  parallel loops (two OpenMP runtimes competing for 2 cores), against 6 ms for SuperLU at 5k DOFs.
+  level, shifted by ``COARSEST_SHIFT`` of its diagonal (a coarse level can be singular), once it
+  has at most ``COARSEST_DOFS`` unknowns. PARDISO factorizes such a level as fast, but each of
+  its back-substitutions took 30 ms alone and 190 ms when interleaved with numba parallel loops
+  (two OpenMP runtimes competing for 2 cores), against 6 ms for SuperLU at 5k DOFs.
 
 :class:`GridMultigrid` is the object (``solve(b, x0)`` warm-starts from the previous solution),
 :class:`GMGCGSolver` the same behind the :class:`~stressform.linalg.solvers.LinearSolver`
