@@ -94,8 +94,10 @@ def test_bending_frame_loads_keep_the_total(bending):
     np.testing.assert_allclose(total, [0.0, 0.0, -100.0], atol=1e-9)
     nodes = result.truss.graph.nodes
     held = result.truss.fixed[:, :3].all(axis=1)
-    # both end faces are held, and only nodes on them (x = 0 or 120 mm, to round-off)
-    assert np.all(np.minimum(nodes[held, 0], 120.0 - nodes[held, 0]) < 1e-6)
+    # both bottom end edges are held (paper Fig. 10), and only nodes within one mean boundary edge
+    # (3.33 mm on this mesh) of them: frame_supports' rule for selections without faces
+    to_edge = np.hypot(np.minimum(nodes[held, 0], 120.0 - nodes[held, 0]), nodes[held, 2])
+    assert np.all(to_edge <= 20.0 / 6 * 1.5)
     assert np.any(nodes[held, 0] < 1.0) and np.any(nodes[held, 0] > 119.0)
     loaded = np.any(result.truss.loads != 0, axis=1)
     assert np.all(np.abs(nodes[loaded, 0] - 60.0) < 10.0) and np.all(nodes[loaded, 2] > 14.0)
@@ -103,12 +105,16 @@ def test_bending_frame_loads_keep_the_total(bending):
 
 def test_stress_aligned_beats_axis_lattice_at_equal_volume(bending):
     """The issue's claim: at equal volume the stress-aligned truss has a lower frame compliance than
-    the axis-aligned lattice. Measured 1.19 on this mesh (fTetWild meshes of the example: 1.01-1.05)."""
+    the axis-aligned lattice. Measured 3.08 on this mesh, both layouts at their stiffest of 8 lattice
+    phases (1.19 with both ends clamped, the example's earlier supports)."""
     _, result, written, _, _ = bending
     base = written["method"]["axis_baseline"]
     assert base["volume"] == pytest.approx(written["method"]["frame_uniform"]["volume"], rel=1e-12)
     assert base["frame_compliance"] > result.truss.uniform.compliance
-    assert base["compliance_ratio"] > 1.1
+    assert base["compliance_ratio"] > 2.0
+    # each layout kept its stiffest lattice phase (pipeline.lattice_shifts)
+    for phase in (written["method"]["lattice_phase"], base["lattice_phase"]):
+        assert phase["tried"] == 8 and phase["spread"] >= 1.0
     assert written["baseline"]["kind"] == "axis-lattice"
     # the frame field follows the principal stress: mean angle of r1 over well-separated tets
     assert written["method"]["frame_alignment_deg"] < 15.0
@@ -226,3 +232,55 @@ def test_verification_is_reported(bending, tmp_path):
     assert ver["solid_over_frame_compliance"] == pytest.approx(
         result.analysis.metrics["compliance"] / result.truss.sized.compliance, rel=1e-12)
     assert "truss (verified)" in (tmp_path / "verified" / "report.html").read_text()
+
+
+def test_verify_truss_cantilever_matches_beam_theory(tmp_path):
+    """verify.verify_truss on one member (L = 100 mm, r = 2.5 mm, ABS): held at one joint, 10 N
+    across at the other. Reference: Euler-Bernoulli tip compliance F^2 L^3 / (3 E I) plus
+    Timoshenko shear F^2 L / (kappa G A), kappa = 6(1+nu)/(7+6nu) for a round section. Measured
+    0.996 at the default spacing (3,252 P2 tets) and 1.001 at r/3; 1.18 without verify_truss's
+    volume match (the inscribed mesh holds 0.918 of the volume). The root is held over its whole
+    sphere (up to 1.15 R), a little stiffer than a clamp at the node."""
+    from stressform.verify import verify_truss
+
+    problem = bar_problem(tmp_path)
+    E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
+    L, r, F = 100.0, 2.5, 10.0
+    nodes = np.array([[0.0, 0.0, 0.0], [L, 0.0, 0.0]])
+    fixed = np.zeros((2, 6), dtype=bool)
+    fixed[0] = True
+    loads = np.zeros((2, 6))
+    loads[1, 2] = -F
+    ver = verify_truss(problem, nodes, np.array([[0, 1]]), np.array([r]), fixed, loads)
+    Ls, rs = L * 1e-3, r * 1e-3
+    inertia, area = np.pi * rs**4 / 4, np.pi * rs**2
+    kappa = 6 * (1 + nu) / (7 + 6 * nu)
+    reference = F**2 * Ls**3 / (3 * E * inertia) + F**2 * Ls / (kappa * E / (2 * (1 + nu)) * area)
+    ratio = ver.metrics["compliance"] / reference
+    assert ratio == pytest.approx(1.0, abs=0.03)
+    assert ver.mesh["volume"] == pytest.approx(ver.mesh["printed_volume"], rel=0.01)
+    # the nodal force is applied in full and reacted at the held joint
+    np.testing.assert_allclose(ver.analysis.f.reshape(-1, 3).sum(axis=0), [0.0, 0.0, -F], atol=1e-9)
+    assert ver.mesh["mesher"] == "capsule-sdf" and ver.mesh["supported_joints"] == 1
+
+
+def test_truss_and_lattice_are_checked_in_p2(tmp_path):
+    """verify.verify_truss_result on a small truss (resolution 3, 30 % of the volume: thick
+    members; one grid cell per radius to keep the test short): both layouts are checked at one
+    spacing, the solid compliance is near the frame model's (the frame is Euler-Bernoulli on the
+    same members; these stubby members and their joint spheres make the solid stiffer: measured
+    0.90 at 1.5 cells per radius) and the solid agrees with the frame on which layout is stiffer
+    (frame ratio 2.15, solid 2.03 at 1.5 cells per radius)."""
+    from stressform.verify import verify_truss_result
+
+    problem = bar_problem(tmp_path, resolution=3, volume_fraction=0.3)
+    result = optimize(problem)
+    ver, base = verify_truss_result(problem, result, cells_per_radius=1.0)
+    assert ver is not None and base is not None
+    assert ver.mesh["spacing"] == pytest.approx(base.mesh["spacing"], rel=1e-12)
+    solid_over_frame = ver.metrics["compliance"] / result.truss.uniform.compliance
+    assert 0.7 < solid_over_frame < 1.1, solid_over_frame
+    written = write_truss_outputs(tmp_path / "out", problem, result, ver, base)
+    assert written["baseline"]["verified"]["compliance_ratio"] > 1.0
+    assert written["verification"]["solid_over_frame_compliance"] == pytest.approx(solid_over_frame, rel=1e-12)
+    assert result.timings["verify"] > 0 and result.timings["verify_baseline"] > 0

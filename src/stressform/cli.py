@@ -335,13 +335,26 @@ def cmd_truss(args, problem, con: "Console", t_start: float) -> int:
     out = _out_dir(args, problem.name)
     con.step(f"problem {problem.path.name}: truss (paper 004) of {problem.mesh_path.name}")
     res = optimize(problem, progress=con.step)
-    result = write_truss_outputs(out, problem, res)
+    ver = base_ver = None
+    if res.options.verify and not getattr(args, "no_verify", False):
+        from .verify import verify_truss_result
+
+        ver, base_ver = verify_truss_result(problem, res, progress=con.step)
+    result = write_truss_outputs(out, problem, res, ver, base_ver)
     me = result["method"]
     counts = me.get("counts", {})
     con.out(f"  truss      {counts.get('nodes')} nodes, {counts.get('members')} members, {me.get('sizing')} sizing")
     if "axis_baseline" in me:
         con.out(f"  baseline   axis-aligned lattice of the same volume: compliance ratio "
-                f"{me['axis_baseline']['compliance_ratio']:.3f}")
+                f"{me['axis_baseline']['compliance_ratio']:.3f} (frame model)")
+    if ver is not None:
+        v = result["verification"]
+        con.out(f"  verified   compliance {_fmt(v['metrics']['compliance'], 'J')} (P2 solid, "
+                f"{v['solid_over_frame_compliance']:.3f} x the frame model's), max von Mises "
+                f"{_fmt(v['metrics']['max_von_mises'], 'Pa')}")
+    if base_ver is not None:
+        con.out(f"  baseline   axis-aligned lattice, P2 solid: compliance ratio "
+                f"{result['baseline']['verified']['compliance_ratio']:.3f}")
     con.out(f"  outputs    {out}/: truss.stl, truss.vtu, report.html, result.json")
     if args.json:
         print(json.dumps(result, indent=2))

@@ -564,3 +564,153 @@ def baseline_entry(kind: str, thickness_si: float | None, base: Verification, pa
     if thickness_si is not None:
         out["thickness"] = thickness_si
     return out
+
+
+# ----------------------------------------------------------------------------------------------
+# trusses (paper 004): the union of member capsules, meshed from its distance field
+# ----------------------------------------------------------------------------------------------
+
+#: Background grid cells per smallest member radius of the truss check mesh
+#: (geometry.capsule_tets): P2 tets about r / 1.5 across represent a round member's axial and
+#: bending stiffness (see docs/methods/truss.md for the measured mesh convergence).
+TRUSS_CELLS_PER_RADIUS = 1.5
+
+#: Boundary vertices within this factor of a node's sphere radius carry that node's support or
+#: load (the frame model's supports and loads act at its nodes; on the printed truss they act on
+#: the joint's sphere).
+TRUSS_NODE_PATCH = 1.15
+
+
+def truss_check_tetrahedra(nodes_mesh: np.ndarray, edges_: np.ndarray, radii_mesh: np.ndarray,
+                           spacing: float | None = None) -> tuple[int, float]:
+    """Estimated tetrahedra of :func:`verify_truss`'s mesh and its grid spacing (mesh units).
+
+    The member volume Σ π r² l over the Kuhn tet volume h³/6, times 1.5 for the clipped tets along
+    the surface and the joints' spheres (measured 1.2-1.4 on lattices).
+    """
+    h = spacing if spacing is not None else float(np.min(radii_mesh)) / TRUSS_CELLS_PER_RADIUS
+    lengths = np.linalg.norm(nodes_mesh[edges_[:, 1]] - nodes_mesh[edges_[:, 0]], axis=1)
+    volume = float(np.sum(np.pi * radii_mesh**2 * lengths))
+    return int(1.5 * volume / (h**3 / 6.0)), h
+
+
+def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, radii_mesh: np.ndarray,
+                 fixed: np.ndarray, loads: np.ndarray, spacing: float | None = None,
+                 progress=None) -> Verification:
+    """P2 solid check of a truss: its union of capsules, with the frame model's supports and loads.
+
+    Parameters
+    ----------
+    nodes_mesh : (k, 3) node positions (mesh units); edges_ (e, 2); radii_mesh (e,) (mesh units).
+    fixed : (k, 6) bool, the frame's fixed DOFs; a node with fixed translations holds those
+        components on the boundary vertices of its joint (within ``TRUSS_NODE_PATCH`` × its sphere
+        radius, the largest radius of its members).
+    loads : (k, 6) nodal forces (N); each node's force is spread by area over its joint's boundary
+        faces (moments: none in a truss problem).
+    spacing : background grid spacing (mesh units); default the smallest radius / 1.5.
+
+    The truss solid is meshed from its signed distance field (geometry.capsule_tets: the same union
+    of member cylinders and node spheres as ``truss_solid`` writes to truss.stl, without facets),
+    because fTetWild takes more than ten minutes on such unions. That mesh is inscribed in the round
+    surface; it is made again with every radius scaled by sqrt(printed volume / mesh volume), so
+    that it holds the printed volume (``mesh.inscribed_volume`` is the first one's). Raises
+    InputError when the mesh would exceed the grid limit.
+    """
+    from dataclasses import replace
+
+    from .geometry.capsule_tets import capsule_union_tets
+    from .geometry.topology import signed_volume
+    from .geometry.tubes import truss_solid
+    from .problem import Load, Selector, Support
+
+    step = progress or (lambda msg: None)
+    t0 = time.perf_counter()
+    radii_mesh = np.asarray(radii_mesh, dtype=np.float64)
+    node_radius = np.zeros(len(nodes_mesh))
+    np.maximum.at(node_radius, edges_[:, 0], radii_mesh)
+    np.maximum.at(node_radius, edges_[:, 1], radii_mesh)
+    h = spacing if spacing is not None else float(radii_mesh.min()) / TRUSS_CELLS_PER_RADIUS
+    step(f"solid check: meshing the truss's {len(edges_)} members from their distance field (spacing "
+         f"{h:.3g} {problem.units})")
+    cm = capsule_union_tets(nodes_mesh, edges_, radii_mesh, node_radius, spacing=h)
+    # the mesh is inscribed in the round surface (its boundary vertices lie on it), so it holds 4-10 %
+    # less volume and its members bend ~2x that much more; one re-mesh with the radii scaled to the
+    # printed volume (truss_solid's union, whose facets keep the circle's area) removes that bias
+    target = float(signed_volume(*truss_solid(nodes_mesh, edges_, radii_mesh, node_radius, segments=32)))
+    inscribed_volume = cm.volume
+    if target > 0 and cm.volume > 0:
+        grow = float(np.sqrt(target / cm.volume))
+        cm = capsule_union_tets(nodes_mesh, edges_, radii_mesh * grow, node_radius * grow, spacing=h)
+    boundary = np.unique(cm.boundary)
+    tree = cKDTree(cm.points[boundary])
+
+    def joint(i: int) -> np.ndarray:
+        ids = boundary[tree.query_ball_point(nodes_mesh[i], TRUSS_NODE_PATCH * node_radius[i])]
+        if ids.size == 0:                                           # pragma: no cover - a sphere has vertices
+            ids = boundary[tree.query(nodes_mesh[i], k=4)[1]]
+        return np.asarray(ids, dtype=np.int64)
+
+    supports = []
+    held = np.flatnonzero(fixed[:, :3].any(axis=1))
+    for pattern in sorted({tuple(np.flatnonzero(fixed[i, :3])) for i in held}):
+        nodes_here = [i for i in held if tuple(np.flatnonzero(fixed[i, :3])) == pattern]
+        ids = np.unique(np.concatenate([joint(i) for i in nodes_here]))
+        supports.append(Support(f"truss joints fixing {''.join('xyz'[d] for d in pattern)}",
+                                Selector("vertices", {"ids": tuple(int(v) for v in ids)}, text="truss joints"),
+                                tuple(int(d) for d in pattern)))
+    truss_loads = []
+    for i in np.flatnonzero(np.any(loads[:, :3] != 0, axis=1)):
+        truss_loads.append(Load(f"truss node {i}", Selector("vertices", {"ids": tuple(int(v) for v in joint(i))},
+                                                           text=f"truss node {i}"),
+                                "force", tuple(float(v) for v in loads[i, :3])))
+    derived = replace(problem, supports=tuple(supports), loads=tuple(truss_loads), probes=())
+    mesh_time = time.perf_counter() - t0
+    solid = solid_model(cm.points, cm.tets, problem.length_to_si, order=2)
+    solid.timings["mesh"] = mesh_time
+    step(f"solid check: {len(cm.tets)} P2 tetrahedra, {solid.ndof} DOFs")
+    a = analyze_model(derived, solid, progress)
+    to_si = problem.length_to_si
+    lengths = np.linalg.norm(nodes_mesh[edges_[:, 1]] - nodes_mesh[edges_[:, 0]], axis=1)
+    mesh = {"mesher": "capsule-sdf", "tetrahedra": len(cm.tets), "nodes": len(a.model.points),
+            "dofs": int(a.model.ndof), "order": 2, "spacing": h * to_si,
+            "volume": cm.volume * to_si**3, "printed_volume": target * to_si**3,
+            "inscribed_volume": inscribed_volume * to_si**3,
+            "member_volume": float(np.sum(np.pi * radii_mesh**2 * lengths)) * to_si**3,
+            "supported_joints": int(held.size), "loaded_joints": len(truss_loads)}
+    ver = Verification(a, mesh)
+    ver.notes.append("the truss check holds and loads the joints' spheres where the frame model holds and "
+                     "loads its nodes (the frame's boundary conditions, not the problem's selectors)")
+    return ver
+
+
+def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: float = TRUSS_CELLS_PER_RADIUS
+                        ) -> tuple[Verification | None, Verification | None]:
+    """P2 solid checks of a truss run (``methods.truss.pipeline.TrussResult``): the truss and its
+    axis-lattice baseline, each when its mesh stays within ``MAX_CHECK_TETRAHEDRA`` (a note in
+    ``res.notes`` says why one is skipped; no baseline check without the truss's). Both are meshed
+    at one spacing (the smaller of their smallest radii / ``cells_per_radius``), so that their
+    ratio compares the layouts, not the meshes. Times go to ``res.timings``."""
+    step = progress or (lambda msg: None)
+    to_si = problem.length_to_si
+    layouts = [("truss", res.truss, res.truss.sized.radii)]
+    if res.axis is not None:
+        layouts.append(("axis lattice", res.axis, res.axis.uniform.radii))
+    h = min(float(r.min()) for _, _, r in layouts) / to_si / cells_per_radius
+    out: list[Verification | None] = []
+    for what, lay, radii in layouts:
+        if out and out[0] is None:                  # no baseline ratio without the truss's own check
+            out.append(None)
+            continue
+        est, _ = truss_check_tetrahedra(lay.graph.nodes, lay.edges, radii / to_si, h)
+        if est > MAX_CHECK_TETRAHEDRA:
+            res.notes.append(f"P2 check of the {what} skipped: about {est:,} tetrahedra at spacing {h:.3g} "
+                             f"{problem.units} (limit {MAX_CHECK_TETRAHEDRA:,}); its frame-model figures stand. "
+                             "A lower optimize.resolution (fewer, thicker members) can be checked")
+            out.append(None)
+            continue
+        step(f"verifying the {what} (P2 solid of its members and joints)")
+        t0 = time.perf_counter()
+        out.append(verify_truss(problem, lay.graph.nodes, lay.edges, radii / to_si, lay.fixed, lay.loads,
+                                spacing=h, progress=step))
+        res.timings["verify" if what == "truss" else "verify_baseline"] = time.perf_counter() - t0
+    return out[0], (out[1] if len(out) > 1 else None)

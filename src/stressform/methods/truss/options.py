@@ -27,6 +27,10 @@ DEFAULT_MIN_RADIUS_M = 0.4e-3
 #: Paper 004 §4.4.3: feature edges at dihedral angles above arccos(0.9) = 25.8 deg; 30 deg here.
 DEFAULT_FEATURE_ANGLE = 30.0
 
+#: Lattice translations tried (pipeline.lattice_shifts); the stiffest is kept. 1 = the paper's
+#: normalisation alone.
+DEFAULT_PHASE_SEARCH = 8
+
 #: Facets around a member tube (geometry.tubes.truss_solid).
 DEFAULT_SEGMENTS = 12
 
@@ -52,12 +56,14 @@ class TrussOptions:
     frame_rounds: int = 30                       # Algorithm 1 rounds
     segments: int = DEFAULT_SEGMENTS
     baseline: bool = True                        # also build the axis-aligned lattice
+    phase_search: int = DEFAULT_PHASE_SEARCH     # lattice translations tried, the stiffest kept
+    verify: bool = True                          # P2 solid check of the truss (and of the baseline)
 
 
 _KEYS = {
     "method", "resolution", "regularity", "field", "radius", "sizing", "volume_fraction", "skin",
     "min_radius", "max_radius", "feature_angle", "edge_length", "max_volume", "max_stress",
-    "safety_factor", "frame_rounds", "segments", "baseline",
+    "safety_factor", "frame_rounds", "segments", "baseline", "phase_search", "verify",
 }
 
 
@@ -94,6 +100,8 @@ def parse_options(raw: dict, file: str) -> TrussOptions:
         frame_rounds=integer(raw, "frame_rounds", file, 30),
         segments=integer(raw, "segments", file, DEFAULT_SEGMENTS, low=3),
         baseline=boolean(raw, "baseline", file, True),
+        phase_search=integer(raw, "phase_search", file, DEFAULT_PHASE_SEARCH, low=1),
+        verify=boolean(raw, "verify", file, True),
     )
     if opts.edge_length is not None and opts.max_volume is not None:
         raise InputError(f"{file}: optimize.max_volume: give either edge_length or max_volume for the tet mesh, "

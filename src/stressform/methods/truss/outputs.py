@@ -59,7 +59,7 @@ def frame_metrics(problem, layout: TrussLayout, printed_volume: float) -> dict:
             "safety_factor": float(ys / s.max_stress) if ys is not None and s.max_stress > 0 else None}
 
 
-def truss_result(problem, result: TrussResult, outputs: dict, verification=None) -> dict:
+def truss_result(problem, result: TrussResult, outputs: dict, verification=None, baseline_verification=None) -> dict:
     """The result.json dictionary of a truss run (contract of DESIGN.md; SI units)."""
     a = result.analysis
     model = result.model
@@ -91,7 +91,14 @@ def truss_result(problem, result: TrussResult, outputs: dict, verification=None)
         vm = verification.metrics
         out["verification"] = {"metrics": {k: vm[k] for k in METRIC_KEYS}, "mesh": verification.mesh, "order": 2,
                                "frame_prediction_compliance": final["compliance"],
-                               "solid_over_frame_compliance": vm["compliance"] / final["compliance"]}
+                               "solid_over_frame_compliance": vm["compliance"] / final["compliance"],
+                               "notes": list(verification.notes)}
+        if baseline_verification is not None and "baseline" in out:
+            bm = baseline_verification.metrics
+            out["baseline"]["verified"] = {
+                "metrics": {k: bm[k] for k in METRIC_KEYS}, "mesh": baseline_verification.mesh,
+                "compliance_ratio": bm["compliance"] / vm["compliance"],
+                "max_stress_ratio": bm["max_von_mises"] / vm["max_von_mises"]}
     if result.notes:
         out["notes"] = list(dict.fromkeys(result.notes))
     return json_safe(out)
@@ -121,15 +128,17 @@ def _pictures(problem, result: TrussResult) -> list[dict]:
     return pics
 
 
-def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None) -> dict:
+def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None, baseline_verification=None
+                        ) -> dict:
     """Write truss.stl, truss.vtu, result.json and report.html into ``out_dir``; return result.json's
-    dict. ``verification`` (a :class:`stressform.verify.Verification` of truss.stl) adds its metrics."""
+    dict. ``verification`` (a :class:`stressform.verify.Verification` of the truss, verify_truss)
+    adds its metrics; ``baseline_verification`` (the axis lattice's) the solid compliance ratio."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_mesh(out / "truss.stl", result.solid_vertices, result.solid_faces)
     write_truss_vtu(out / "truss.vtu", problem, result.truss)
     outputs = {"mesh": "truss.stl", "vtu": "truss.vtu", "report": "report.html"}
-    res = truss_result(problem, result, outputs, verification)
+    res = truss_result(problem, result, outputs, verification, baseline_verification)
     m = res["method"]
     summary = {"Problem": f"{problem.name} ({problem.path.name})",
                "Mesh": f"{problem.mesh_path.name}: {m['vertices']} vertices, {m['tets']} tets, units {problem.units}",
@@ -142,6 +151,8 @@ def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None
         table["axis lattice (frame)"] = res["baseline"]["metrics"]
     if "verification" in res:
         table["truss (verified)"] = res["verification"]["metrics"]
+    if "verified" in res.get("baseline", {}):
+        table["axis lattice (verified)"] = res["baseline"]["verified"]["metrics"]
     write_report(out / "report.html", title=f"stressform truss: {problem.name}", problem_summary=summary,
                  metrics_table=table, pictures=_pictures(problem, result), history=res.get("history") or None,
                  timings=res["timings"], notes=res.get("notes"))

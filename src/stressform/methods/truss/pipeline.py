@@ -374,6 +374,64 @@ def frame_conditions(problem, model: Model, graph: TrussGraph, notes: list[str]
 # one layout
 # ----------------------------------------------------------------------------------------------
 
+def lattice_shifts(count: int) -> np.ndarray:
+    """``count`` translations (count, 3) of the lattice, in cells: zero first (the paper's
+    normalisation, min φ̃ = 0), then the Halton points of bases 2, 3, 5 in [0, 1)^3.
+
+    §4.3: a translation of φ keeps its physical information (only its gradients have a meaning),
+    but which lattice lines cross the part, and where they meet the supports and loads, moves the
+    frame compliance by up to ±40 % on the bars; :func:`build_layout` keeps the stiffest one.
+    """
+    out = np.zeros((count, 3))
+    for k, base in enumerate((2, 3, 5)):
+        for i in range(1, count):
+            f, q, x = 1.0, i, 0.0
+            while q:
+                f /= base
+                x += f * (q % base)
+                q //= base
+            out[i, k] = x
+    return out
+
+
+@dataclass
+class _Phase:
+    """One lattice translation's truss, frame and uniform solution (SI)."""
+
+    shift: np.ndarray
+    graph: TrussGraph
+    edges: np.ndarray
+    family: np.ndarray
+    fixed: np.ndarray
+    loads: np.ndarray
+    frame: FrameModel
+    radius: float
+    solution: object
+    compliance_at_budget: float
+
+
+def _phase(problem, model: Model, points_mesh, tets, phi, shift, opts: TrussOptions, budget: float,
+           fixed_radius: float | None) -> _Phase:
+    """Extract the truss of ``phi + shift`` and solve its frame at one radius.
+
+    The phases are ranked by their compliance at the volume ``budget`` (m^3): with a
+    ``fixed_radius`` (m) the truss is solved at that radius, and its compliance is scaled to the
+    budget as a stretch-dominated frame's is (C ∝ 1/V), which is only used to rank.
+    """
+    E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
+    graph = extract_truss(points_mesh, tets, phi + shift, feature_angle_deg=opts.feature_angle, straighten=True)
+    edges, family, fixed, loads = frame_conditions(problem, model, graph, [])
+    fm = FrameModel(graph.nodes * problem.length_to_si, edges, E, nu)
+    if fixed_radius is None:
+        radius = uniform_radius_for_volume(fm.lengths, budget)
+    else:
+        radius = fixed_radius
+    sol = fm.solve(np.full(len(edges), radius), fixed, loads, problem.solver)
+    volume = member_volume(fm.lengths, np.full(len(edges), radius))
+    return _Phase(np.asarray(shift, dtype=np.float64), graph, edges, family, fixed, loads, fm, radius, sol,
+                  sol.compliance * volume / budget)
+
+
 def build_layout(problem, model: Model, points_mesh: np.ndarray, tets: np.ndarray, stress: np.ndarray,
                  opts: TrussOptions, field_kind: str, budget: float, notes: list[str], step,
                  frame_field: FrameField | None = None) -> TrussLayout:
@@ -404,29 +462,40 @@ def build_layout(problem, model: Model, points_mesh: np.ndarray, tets: np.ndarra
                                 resolution=opts.resolution, solver=problem.solver)
     timings["tex"] = time.perf_counter() - t0
 
-    step(f"truss extraction{tag}")
-    t0 = time.perf_counter()
-    graph = extract_truss(points_mesh, tets, param.phi, feature_angle_deg=opts.feature_angle, straighten=True)
-    timings["extract"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    edges, family, fixed, loads = frame_conditions(problem, model, graph, notes if not tag else [])
-    nodes = graph.nodes * to_si
     cell = cell_size(points_mesh, opts.resolution) * to_si
     min_r = opts.min_radius * to_si if opts.min_radius is not None else DEFAULT_MIN_RADIUS_M
     max_r = opts.max_radius * to_si if opts.max_radius is not None else max(MAX_RADIUS_PER_CELL * cell, min_r)
-    fm = FrameModel(nodes, edges, E, nu)
-    if opts.radius is not None and field_kind == opts.field:
-        r0 = opts.radius * to_si
-        budget = member_volume(fm.lengths, np.full(len(edges), r0))
-    else:
-        r0 = uniform_radius_for_volume(fm.lengths, budget)
+    fixed_radius = opts.radius * to_si if opts.radius is not None and field_kind == opts.field else None
+
+    step(f"truss extraction{tag}: {opts.phase_search} lattice phase(s)")
+    t0 = time.perf_counter()
+    phases: list[_Phase | None] = []
+    failure: UnsolvableError | None = None
+    for shift in lattice_shifts(opts.phase_search):
+        try:
+            phases.append(_phase(problem, model, points_mesh, tets, param.phi, shift, opts, budget, fixed_radius))
+        except UnsolvableError as e:
+            phases.append(None)
+            failure = failure or e
+    found = [ph for ph in phases if ph is not None]
+    if not found:
+        raise failure
+    best = min(found, key=lambda ph: ph.compliance_at_budget)
+    graph, edges, family, fixed, loads, fm, sol = (best.graph, best.edges, best.family, best.fixed, best.loads,
+                                                    best.frame, best.solution)
+    timings["extract"] = time.perf_counter() - t0
+    if not tag:
+        frame_conditions(problem, model, graph, notes)                 # the chosen phase's notes
+    t0 = time.perf_counter()
+    nodes = graph.nodes * to_si
+    r0 = best.radius
+    if fixed_radius is not None:
+        budget = member_volume(fm.lengths, np.full(len(edges), fixed_radius))
     if r0 < min_r and not tag:
         notes.append(f"the uniform radius of the volume budget, {r0 / to_si:.3g} {problem.units}, is below "
                      f"min_radius; lower the resolution or raise volume_fraction to print it")
     step(f"frame model{tag}: {len(nodes)} nodes, {len(edges)} members, radius {r0 / to_si:.3g} {problem.units}")
     radii = np.full(len(edges), r0)
-    sol = fm.solve(radii, fixed, loads, problem.solver)
     stresses, axial = fm.stresses(radii, sol.displacements)
     uniform = SizingResult(radii=radii, compliance=sol.compliance, max_stress=float(stresses.max(initial=0.0)),
                            stresses=stresses, axial_forces=axial, volume=member_volume(fm.lengths, radii),
@@ -453,6 +522,10 @@ def build_layout(problem, model: Model, points_mesh: np.ndarray, tets: np.ndarra
               "members_extracted": len(graph.edges), "bad_tet_curves": int(graph.stats.get("bad_tet_curves", 0))}
     stats = {"counts": counts, "cell_size": cell, "min_radius": min_r, "max_radius": max_r,
              "parametrization_residual": param.residual,
+             "lattice_phase": {"shift": [float(v) for v in best.shift], "tried": len(phases),
+                               "compliance_at_budget": [None if ph is None else ph.compliance_at_budget
+                                                        for ph in phases],
+                               "spread": max(ph.compliance_at_budget for ph in found) / best.compliance_at_budget},
              "fixed_nodes": int(np.count_nonzero(fixed[:, :3].any(axis=1))),
              "loaded_nodes": int(np.count_nonzero(np.any(loads != 0, axis=1)))}
     return TrussLayout(field_kind, frames, frame_field, param, graph, edges, family, fixed, loads, budget,
@@ -560,6 +633,7 @@ def optimize(problem, progress=None) -> TrussResult:
         "field": opts.field, "sizing": opts.sizing, "resolution": opts.resolution, "regularity": opts.regularity,
         "volume_fraction": opts.volume_fraction, "volume_budget": truss.budget, "solid_volume": solid_volume,
         "counts": truss.stats["counts"],
+        "lattice_phase": truss.stats["lattice_phase"],
         "radius": _radius_stats(s.radii),
         "volume": s.volume, "printed_volume": printed_volume,
         "volume_over_solid": s.volume / solid_volume,
