@@ -408,6 +408,7 @@ class _Phase:
     radius: float
     solution: object
     compliance_at_budget: float
+    notes: list
 
 
 def _phase(problem, model: Model, points_mesh, tets, phi, shift, opts: TrussOptions, budget: float,
@@ -420,7 +421,8 @@ def _phase(problem, model: Model, points_mesh, tets, phi, shift, opts: TrussOpti
     """
     E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
     graph = extract_truss(points_mesh, tets, phi + shift, feature_angle_deg=opts.feature_angle, straighten=True)
-    edges, family, fixed, loads = frame_conditions(problem, model, graph, [])
+    notes: list[str] = []
+    edges, family, fixed, loads = frame_conditions(problem, model, graph, notes)
     fm = FrameModel(graph.nodes * problem.length_to_si, edges, E, nu)
     if fixed_radius is None:
         radius = uniform_radius_for_volume(fm.lengths, budget)
@@ -429,7 +431,7 @@ def _phase(problem, model: Model, points_mesh, tets, phi, shift, opts: TrussOpti
     sol = fm.solve(np.full(len(edges), radius), fixed, loads, problem.solver)
     volume = member_volume(fm.lengths, np.full(len(edges), radius))
     return _Phase(np.asarray(shift, dtype=np.float64), graph, edges, family, fixed, loads, fm, radius, sol,
-                  sol.compliance * volume / budget)
+                  sol.compliance * volume / budget, notes)
 
 
 def build_layout(problem, model: Model, points_mesh: np.ndarray, tets: np.ndarray, stress: np.ndarray,
@@ -485,7 +487,7 @@ def build_layout(problem, model: Model, points_mesh: np.ndarray, tets: np.ndarra
                                                     best.frame, best.solution)
     timings["extract"] = time.perf_counter() - t0
     if not tag:
-        frame_conditions(problem, model, graph, notes)                 # the chosen phase's notes
+        notes.extend(best.notes)                                       # the chosen phase's notes
     t0 = time.perf_counter()
     nodes = graph.nodes * to_si
     r0 = best.radius
