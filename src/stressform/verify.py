@@ -581,17 +581,19 @@ TRUSS_CELLS_PER_RADIUS = 1.5
 TRUSS_NODE_PATCH = 1.15
 
 
-def truss_check_tetrahedra(nodes_mesh: np.ndarray, edges_: np.ndarray, radii_mesh: np.ndarray,
-                           spacing: float | None = None) -> tuple[int, float]:
-    """Estimated tetrahedra of :func:`verify_truss`'s mesh and its grid spacing (mesh units).
+def _member_volume(nodes_mesh: np.ndarray, edges_: np.ndarray, radii_mesh: np.ndarray) -> float:
+    """Σ π r² l of the members (mesh units³)."""
+    from .methods.truss.sizing import member_volume
 
-    The member volume Σ π r² l over the Kuhn tet volume h³/6, times 1.5 for the clipped tets along
-    the surface and the joints' spheres (measured 1.2-1.4 on lattices).
-    """
-    h = spacing if spacing is not None else float(np.min(radii_mesh)) / TRUSS_CELLS_PER_RADIUS
-    lengths = np.linalg.norm(nodes_mesh[edges_[:, 1]] - nodes_mesh[edges_[:, 0]], axis=1)
-    volume = float(np.sum(np.pi * radii_mesh**2 * lengths))
-    return int(1.5 * volume / (h**3 / 6.0)), h
+    return member_volume(np.linalg.norm(nodes_mesh[edges_[:, 1]] - nodes_mesh[edges_[:, 0]], axis=1), radii_mesh)
+
+
+def truss_check_tetrahedra(nodes_mesh: np.ndarray, edges_: np.ndarray, radii_mesh: np.ndarray,
+                           spacing: float) -> int:
+    """Estimated tetrahedra of :func:`verify_truss`'s mesh at grid ``spacing`` (mesh units): the
+    member volume Σ π r² l over the Kuhn tet volume h³/6, times 1.5 for the clipped tets along the
+    surface and the joints' spheres (measured 1.2-1.4 on lattices)."""
+    return int(1.5 * _member_volume(nodes_mesh, edges_, radii_mesh) / (spacing**3 / 6.0))
 
 
 def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, radii_mesh: np.ndarray,
@@ -620,15 +622,13 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
 
     from .geometry.capsule_tets import capsule_union_tets
     from .geometry.topology import signed_volume
-    from .geometry.tubes import truss_solid
+    from .geometry.tubes import largest_member_radius, truss_solid
     from .problem import Load, Selector, Support
 
     step = progress or (lambda msg: None)
     t0 = time.perf_counter()
     radii_mesh = np.asarray(radii_mesh, dtype=np.float64)
-    node_radius = np.zeros(len(nodes_mesh))
-    np.maximum.at(node_radius, edges_[:, 0], radii_mesh)
-    np.maximum.at(node_radius, edges_[:, 1], radii_mesh)
+    node_radius = largest_member_radius(len(nodes_mesh), edges_, radii_mesh)
     h = spacing if spacing is not None else float(radii_mesh.min()) / TRUSS_CELLS_PER_RADIUS
     step(f"solid check: meshing the truss's {len(edges_)} members from their distance field (spacing "
          f"{h:.3g} {problem.units})")
@@ -670,12 +670,11 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
     step(f"solid check: {len(cm.tets)} P2 tetrahedra, {solid.ndof} DOFs")
     a = analyze_model(derived, solid, progress)
     to_si = problem.length_to_si
-    lengths = np.linalg.norm(nodes_mesh[edges_[:, 1]] - nodes_mesh[edges_[:, 0]], axis=1)
     mesh = {"mesher": "capsule-sdf", "tetrahedra": len(cm.tets), "nodes": len(a.model.points),
             "dofs": int(a.model.ndof), "order": 2, "spacing": h * to_si,
             "volume": cm.volume * to_si**3, "printed_volume": target * to_si**3,
             "inscribed_volume": inscribed_volume * to_si**3,
-            "member_volume": float(np.sum(np.pi * radii_mesh**2 * lengths)) * to_si**3,
+            "member_volume": _member_volume(nodes_mesh, edges_, radii_mesh) * to_si**3,
             "supported_joints": int(held.size), "loaded_joints": len(truss_loads)}
     ver = Verification(a, mesh)
     ver.notes.append("the truss check holds and loads the joints' spheres where the frame model holds and "
@@ -701,7 +700,7 @@ def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: 
         if out and out[0] is None:                  # no baseline ratio without the truss's own check
             out.append(None)
             continue
-        est, _ = truss_check_tetrahedra(lay.graph.nodes, lay.edges, radii / to_si, h)
+        est = truss_check_tetrahedra(lay.graph.nodes, lay.edges, radii / to_si, h)
         if est > MAX_CHECK_TETRAHEDRA:
             res.notes.append(f"P2 check of the {what} skipped: about {est:,} tetrahedra at spacing {h:.3g} "
                              f"{problem.units} (limit {MAX_CHECK_TETRAHEDRA:,}); its frame-model figures stand. "

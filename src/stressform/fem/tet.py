@@ -43,15 +43,12 @@ from numba import njit, prange
 
 from stressform.errors import InputError
 from stressform.fem.assembly import AssemblyPattern, assemble_vector, node_dofs
+from stressform.geometry.topology import TET_FACES, tet_boundary_faces
 
 DOFS_PER_NODE = 3
 
 #: Local corner pairs of the six tetra10 mid-edge nodes (local nodes 4..9), VTK/meshio order.
 TET10_EDGES = np.array([[0, 1], [1, 2], [0, 2], [0, 3], [1, 3], [2, 3]], dtype=np.int64)
-
-#: Local corners of the four faces of a positively oriented tet, ordered so that the right-hand
-#: rule gives the outward normal. Face f is opposite corner f.
-TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]], dtype=np.int64)
 
 #: Barycentric points and weights (summing to 1, multiply by the volume) of the quadrature rules.
 #: P1: the centroid (degree 1; the P1 integrand is constant). P2: the symmetric 4-point rule of
@@ -161,26 +158,13 @@ def boundary_faces(tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         If a face is shared by more than two tets (non-manifold mesh).
     """
     tets = _as_tets(tets)
-    m = tets.shape[0]
-    corners = tets[:, TET_FACES].reshape(-1, 3)                       # (4m, 3), face f of tet t at 4t+f
-    key = np.sort(corners, axis=1)
-    order = np.lexsort(key.T[::-1])
-    sorted_key = key[order]
-    new_group = np.concatenate([[True], np.any(sorted_key[1:] != sorted_key[:-1], axis=1)])
-    group_start = np.flatnonzero(new_group)
-    group_size = np.diff(np.append(group_start, key.shape[0]))
-    if np.any(group_size > 2):
-        raise InputError(f"tet mesh is non-manifold: {int(np.sum(group_size > 2))} faces are shared by "
-                         "more than two tets; repair the mesh (analysis.repair = true)")
-    single = np.sort(order[group_start[group_size == 1]])
-    owner, local_face = single // 4, single % 4
-    faces = corners[single]
+    faces, owner, local_face = tet_boundary_faces(tets)
     if tets.shape[1] == 10:
         mid = _tet10_mid_node_table()                                  # (4, 4) local corner pair -> node
         face_local = TET_FACES[local_face]                              # (k, 3)
         mids = mid[face_local[:, TRI6_EDGES[:, 0]], face_local[:, TRI6_EDGES[:, 1]]]
         faces = np.concatenate([faces, tets[owner[:, None], mids]], axis=1)
-    return faces, owner.astype(np.int64)
+    return faces, owner
 
 
 # --------------------------------------------------------------------------------------------

@@ -70,8 +70,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from stressform.errors import InputError
-from stressform.fem.tet import TET_FACES, boundary_faces
-from stressform.geometry.topology import boundary_loops
+from stressform.geometry.topology import TET_FACES, boundary_loops, tet_boundary_faces
+from stressform.geometry.tubes import largest_member_radius
 
 __all__ = ["MAX_GRID_CELLS", "CapsuleMesh", "capsule_union_tets", "tet_quality"]
 
@@ -217,8 +217,7 @@ def _check_input(nodes, edges, radii, node_radius, spacing, snap):
         bad = int(np.flatnonzero(~(np.isfinite(radii) & (radii > 0)))[0])
         raise InputError(f"capsule member {bad} has radius {radii[bad]!r}: radii must be finite and > 0")
     if node_radius is None:
-        node_radius = np.zeros(len(nodes))
-        np.maximum.at(node_radius, edges.ravel(), np.repeat(radii, 2))
+        node_radius = largest_member_radius(len(nodes), edges, radii)
     else:
         node_radius = np.asarray(node_radius, dtype=np.float64)
         if node_radius.shape != (len(nodes),):
@@ -1102,7 +1101,7 @@ def capsule_union_tets(nodes, edges, radii, node_radius=None, spacing=None, *, s
         points = points[used2]
 
     # 6. pinches and tunnels narrower than the grid
-    boundary, _owner = boundary_faces(tets)
+    boundary, _owner, _local = tet_boundary_faces(tets)
     n_pinch = n_cap = 0
     cand = _pinched_vertices(boundary, len(points))
     for _ in range(PINCH_ROUNDS):
@@ -1110,11 +1109,11 @@ def capsule_union_tets(nodes, edges, radii, node_radius=None, spacing=None, *, s
             break
         points, tets, split = _split_pinches(points, tets, cand, h)
         if split:
-            boundary, _owner = boundary_faces(tets)
+            boundary, _owner, _local = tet_boundary_faces(tets)
             cand = _pinched_vertices(boundary, len(points))
         tets, capped = _cap_tunnels(points, tets, cand)
         if capped:
-            boundary, _owner = boundary_faces(tets)
+            boundary, _owner, _local = tet_boundary_faces(tets)
             cand = _pinched_vertices(boundary, len(points))
         n_pinch += split
         n_cap += capped

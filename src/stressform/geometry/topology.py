@@ -15,6 +15,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from stressform.errors import InputError
+
 #: A face whose doubled area ``|(b - a) x (c - a)|`` is at most this fraction of its squared
 #: longest edge counts as zero-area: the cross product of float64 vectors carries a rounding error
 #: of about 4e-16 of ``|b - a| |c - a|``, so 1e-12 (about 2,000 times that) is only ever reached
@@ -23,6 +25,8 @@ ZERO_AREA_RTOL = 1e-12
 
 __all__ = [
     "ZERO_AREA_RTOL",
+    "TET_FACES",
+    "tet_boundary_faces",
     "face_areas",
     "face_normals",
     "vertex_normals",
@@ -640,3 +644,30 @@ def face_to_vertex_average(F: np.ndarray, values: np.ndarray, weights: np.ndarra
     num = np.bincount(F.ravel(), weights=np.repeat(values, F.shape[1]) * w, minlength=n)
     den = np.bincount(F.ravel(), weights=w, minlength=n)
     return num / np.maximum(den, 1e-300)
+
+
+#: Local corners of the four faces of a tet, face f opposite corner f, each ordered so that its
+#: right-hand normal points out of a positively oriented tet.
+TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]], dtype=np.int64)
+
+
+def tet_boundary_faces(tets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Faces used by exactly one tet of ``tets`` (m, >= 4; the first four columns are corners).
+
+    Returns ``faces (k, 3)`` (outward for positively oriented tets), ``owner (k,)`` (its tet) and
+    ``local_face (k,)`` (its row of :data:`TET_FACES`), in order of owner then local face. Raises
+    InputError when a face is shared by more than two tets (a non-manifold mesh).
+    """
+    tets = np.asarray(tets, dtype=np.int64)
+    corners = tets[:, TET_FACES].reshape(-1, 3)                       # (4m, 3), face f of tet t at 4t+f
+    key = np.sort(corners, axis=1)
+    order = np.lexsort(key.T[::-1])
+    sorted_key = key[order]
+    new_group = np.concatenate([[True], np.any(sorted_key[1:] != sorted_key[:-1], axis=1)])
+    group_start = np.flatnonzero(new_group)
+    group_size = np.diff(np.append(group_start, key.shape[0]))
+    if np.any(group_size > 2):
+        raise InputError(f"tet mesh is non-manifold: {int(np.sum(group_size > 2))} faces are shared by "
+                         "more than two tets; repair the mesh (analysis.repair = true)")
+    single = np.sort(order[group_start[group_size == 1]])
+    return corners[single], (single // 4).astype(np.int64), (single % 4).astype(np.int64)

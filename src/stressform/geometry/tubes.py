@@ -80,6 +80,14 @@ def _perpendicular_frames(directions: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return a, np.cross(directions, a)
 
 
+def largest_member_radius(n_nodes: int, edges: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Largest radius (n_nodes,) of the members (edges (e, 2), radii (e,)) at each node; 0 at nodes
+    without members: the default node-sphere radius of a truss solid."""
+    out = np.zeros(n_nodes)
+    np.maximum.at(out, np.asarray(edges).ravel(), np.repeat(np.asarray(radii, dtype=np.float64), 2))
+    return out
+
+
 def truss_members(nodes: np.ndarray, edges: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """Indices (m,) of the members that :func:`truss_solid` builds: positive radius, nonzero length."""
     nodes, edges, radii, _ = _check_arrays(nodes, edges, radii, None)
@@ -138,8 +146,7 @@ def truss_solid(nodes: np.ndarray, edges: np.ndarray, radii: np.ndarray, node_ra
         logger.info("truss solid: dropped %d zero-length or zero-radius members", len(edges) - kept.size)
     edges, radii = edges[kept], radii[kept]
     if node_radius is None:
-        node_radius = np.zeros(len(nodes))
-        np.maximum.at(node_radius, edges.ravel(), np.repeat(radii, 2))
+        node_radius = largest_member_radius(len(nodes), edges, radii)
     start, end = nodes[edges[:, 0]], nodes[edges[:, 1]]
     delta = end - start
     lengths = np.linalg.norm(delta, axis=1)
