@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from conftest import shared_mesh
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from stressform.fields.cross import (
     boundary_aligned_constraints,
@@ -20,7 +23,14 @@ from stressform.fields.cross import (
 from stressform.geometry import primitives, repair, topology
 from stressform.geometry.mesh_io import read_mesh
 from stressform.param.extract import integer_isoline_cells
-from stressform.param.layout import layout_from_cells, quad_layout
+from stressform.param.layout import (
+    SLIVER_EDGE_OVER_H,
+    WELD_RTOL,
+    Layout,
+    layout_from_cells,
+    quad_layout,
+    weld_layout,
+)
 from stressform.param.seamless import parametric_areas, seamless_parametrization
 
 #: Acceptance thresholds of the issue.
@@ -213,13 +223,19 @@ def _load(name, split):
     return V, F
 
 
-def test_acceptance_beetle():
-    """Beetle car body (2k triangles, 23 pieces, holes, non-manifold edges split on load),
-    H for ~2000 cells."""
+@pytest.fixture(scope="module")
+def beetle_layout():
+    """The beetle (2k triangles, 23 pieces, holes, non-manifold edges split on load), its
+    boundary-aligned field, H for ~2000 cells and the layout: ``V, F, d, H, L``."""
     V, F = _load("beetle.obj", True)
     d = _field(V, F)
     H = float(np.sqrt(topology.face_areas(V, F).sum() / 2000.0))
-    L = quad_layout(V, F, d, H)
+    return V, F, d, H, quad_layout(V, F, d, H)
+
+
+def test_acceptance_beetle(beetle_layout):
+    """Beetle car body, H for ~2000 cells."""
+    V, F, d, H, L = beetle_layout
     st = _check(L, d, V, F, H)
     _assert_acceptance(st)
 
@@ -232,3 +248,150 @@ def test_acceptance_bunny():
     L = quad_layout(V, F, d, H)
     st = _check(L, d, V, F, H)
     _assert_acceptance(st)
+
+
+# ----------------------------------------------------------------------------------------------
+# welding coincident corners, collapsing slivers (weld_layout)
+# ----------------------------------------------------------------------------------------------
+
+def _cell_components(L) -> tuple[int, np.ndarray]:
+    """Components of the cells joined through shared corners: count and label per cell."""
+    cell = np.repeat(np.arange(L.n_cells), L.cell_sizes())
+    A = sp.csr_matrix((np.ones(len(cell)), (cell, L.cell_vertices)), shape=(L.n_cells, len(L.vertices)))
+    return connected_components(A @ A.T, directed=False)
+
+
+def _polygon_layout(points, cells, cell_area) -> Layout:
+    """A Layout of planar polygons (corner lists into ``points``), one piece per edge on face 0,
+    one sub-polygon per cell on face 0; edges used by one cell are boundary edges."""
+    X = np.column_stack([np.asarray(points, dtype=float), np.zeros(len(points))])
+    offsets = np.concatenate([[0], np.cumsum([len(c) for c in cells])]).astype(np.int64)
+    cv = np.concatenate(cells).astype(np.int64)
+    nxt = np.arange(len(cv)) + 1
+    nxt[offsets[1:] - 1] = offsets[:-1]
+    key = np.sort(np.column_stack([cv, cv[nxt]]), axis=1)
+    E, count = np.unique(key, axis=0, return_counts=True)
+    nc = len(cells)
+    return Layout(vertices=X, cell_offsets=offsets, cell_vertices=cv, cell_area=np.asarray(cell_area, float),
+                  edges=E, edge_boundary=count == 1, edge_length=np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1),
+                  piece_edge=np.arange(len(E)), piece_face=np.zeros(len(E), np.int64),
+                  piece_points=np.stack([X[E[:, 0]], X[E[:, 1]]], axis=1), subpoly_face=np.zeros(nc, np.int64),
+                  subpoly_cell=np.arange(nc), subpoly_area=np.asarray(cell_area, float),
+                  singular_vertices=np.zeros(0, np.int64), singular_index=np.zeros(0, np.int64),
+                  singular_layout_vertices=np.zeros(0, np.int64), folds=0)
+
+
+def test_weld_merges_copies_and_closes_slits():
+    """Two unit squares with their own copies of the shared side's corners (8 vertices), and a
+    slit into the first one walked out and back along two coincident copies of its mouth: the
+    copies become one vertex (2 + 1 welded), the squares share a side, the slit's spike leaves
+    the corner list and its two edges are dropped."""
+    pts = [(0, 0), (1, 0), (1, 1), (0, 1),                  # left square, 0-3
+           (1, 0), (2, 0), (2, 1), (1, 1),                  # right square, 4-7 (4 = 1, 7 = 2)
+           (0.5, 1), (0.5, 0.5), (0.5, 1)]                  # slit mouth 8 = 10, tip 9
+    L = _polygon_layout(pts, [[0, 1, 2, 8, 9, 10, 3], [4, 5, 6, 7]], [1.0, 1.0])
+    W = weld_layout(L)
+    assert W.info["welded_vertices"] == 3 and W.info["dropped_vertices"] == 1 and W.info["merged_cells"] == 0
+    assert len(W.vertices) == 7                              # 8 distinct points less the slit tip
+    # old ids 0..10 -> 0 1 2 3 1 4 5 2 6 (tip 9 dropped) 6
+    np.testing.assert_array_equal(W.cell_offsets, [0, 5, 9])
+    np.testing.assert_array_equal(W.cell_vertices, [0, 1, 2, 6, 3, 1, 4, 5, 2])
+    np.testing.assert_array_equal(W.vertices[:, :2], [(0, 0), (1, 0), (1, 1), (0, 1), (2, 0), (2, 1), (0.5, 1)])
+    # edges: 4 + 4 sides less the shared one, the top side of the left square in two pieces
+    assert len(W.edges) == 8 and len(W.piece_edge) == 8
+    keys = {tuple(sorted(e)) for e in W.edges.tolist()}
+    assert (1, 2) in keys and (2, 6) in keys and (3, 6) in keys and all(9 not in k for k in keys)
+    shared = [i for i, e in enumerate(W.edges.tolist()) if sorted(e) == [1, 2]]
+    assert len(shared) == 1 and W.edge_boundary[shared[0]]   # two boundary copies, welded
+    np.testing.assert_array_equal(W.cell_area, [1.0, 1.0])
+
+
+def test_weld_collapses_a_sliver_edge_and_merges_a_sliver_cell():
+    """A pentagon with a side of 1e-3 H, a triangle cell of 1e-3 H sides in the corner and a
+    pentagon beside them: with the cell size the three sliver corners become the boundary
+    corner (1, 0), the triangle joins the larger neighbour (area kept), both others are quads."""
+    pts = [(0, 0), (1, 0), (1, 1e-3), (1, 1), (0, 1),      # 0-4
+           (1.0008, 0), (2, 0), (2, 1)]                    # 5-7
+    cells = [[0, 1, 2, 3, 4], [1, 5, 2], [5, 6, 7, 3, 2]]
+    area = [1.0, 4e-7, 0.9992]
+    L = _polygon_layout(pts, cells, area)
+    assert weld_layout(L).n_cells == 3                      # without the cell size: nothing to do
+    W = weld_layout(L, cell_size=1.0)
+    assert W.info == {"welded_vertices": 0, "sliver_vertices": 2, "dropped_vertices": 0, "merged_cells": 1}
+    assert W.n_cells == 2 and np.all(W.cell_sizes() == 4)
+    np.testing.assert_array_equal(W.cell_vertices, [0, 1, 2, 3, 1, 4, 5, 2])
+    np.testing.assert_array_equal(W.vertices[1, :2], (1, 0))  # the boundary corner is kept
+    np.testing.assert_allclose(W.cell_area, [1.0 + 4e-7, 0.9992], rtol=1e-15)
+    np.testing.assert_array_equal(W.subpoly_cell, [0, 0, 1])
+    assert len(W.edges) == 7 and W.edge_boundary.sum() == 6
+    assert SLIVER_EDGE_OVER_H * 1.0 > 1e-3
+
+
+def test_two_touching_plates_weld_into_one_grid():
+    """Two 200 x 250 plates side by side as separate meshes (the shared side's vertices twice),
+    field along x, H = 25: their layouts meet on x = 200 with corners computed on each side; welded
+    it is the single plate's 16 x 10 grid, one connected, conforming layout."""
+    V1, F1 = primitives.rectangle_mesh(200.0, 250.0, 20, 25)
+    V = np.vstack([V1, V1 + [200.0, 0.0, 0.0]])
+    F = np.vstack([F1, F1 + len(V1)])
+    d = np.tile([1.0, 0.0, 0.0], (len(F), 1))
+    L = quad_layout(V, F, d, 25.0)
+    assert L.info["welded_vertices"] == 11
+    assert L.n_cells == 160 and np.all(L.cell_sizes() == 4)
+    assert len(L.vertices) == 17 * 11 and len(L.edges) == 16 * 11 + 10 * 17
+    assert _cell_components(L)[0] == 1
+    st = L.stats(d, V, F, 25.0)
+    assert st["t_junctions"] == 0 and st["area_error"] < 1e-12
+
+
+def test_two_touching_plates_weld_across_round_off():
+    """The same plates, field at 30 degrees, H = 20: iso-lines cross the common side between mesh
+    vertices, each side computes the crossings from its own map (they differ by ~5e-14 of the
+    diagonal); welded, the layout is one conforming piece with no two corners within the weld
+    distance."""
+    V1, F1 = primitives.rectangle_mesh(200.0, 250.0, 20, 25)
+    V = np.vstack([V1, V1 + [200.0, 0.0, 0.0]])
+    F = np.vstack([F1, F1 + len(V1)])
+    a = np.radians(30.0)
+    d = np.tile([np.cos(a), np.sin(a), 0.0], (len(F), 1))
+    L = quad_layout(V, F, d, 20.0)
+    assert L.info["welded_vertices"] > 5
+    assert _cell_components(L)[0] == 1
+    diag = float(np.linalg.norm(L.vertices.max(axis=0) - L.vertices.min(axis=0)))
+    assert cKDTree(L.vertices).query(L.vertices, k=2)[0][:, 1].min() > WELD_RTOL * diag
+    st = L.stats(d, V, F, 20.0)
+    assert st["t_junctions"] == 0 and st["area_error"] < 1e-12
+
+
+def test_beetle_layout_is_welded_and_connected(beetle_layout):
+    """The beetle's split non-manifold edges give coincident mesh vertices; the layout has no two
+    corners within the weld distance, and its cells are connected as the mesh is with its
+    coincident vertices joined, except for pieces smaller than a cell that touch the rest
+    between two of its corners."""
+    V, F, _, H, L = beetle_layout
+    X = L.vertices
+    diag = float(np.linalg.norm(X.max(axis=0) - X.min(axis=0)))
+    assert L.info["welded_vertices"] > 0
+    dist, _ = cKDTree(X).query(X, k=2)
+    assert dist[:, 1].min() > WELD_RTOL * diag
+    assert np.all(L.cell_sizes() >= 3)
+    # surface components: faces joined through vertices, coincident vertices as one
+    pairs = cKDTree(V).query_pairs(WELD_RTOL * diag, output_type="ndarray")
+    _, vclass = connected_components(sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
+                                                   shape=(len(V), len(V))), directed=False)
+    Fw = vclass[F]
+    m = len(F)
+    A = sp.csr_matrix((np.ones(3 * m), (np.repeat(np.arange(m), 3), Fw.ravel())), shape=(m, len(V)))
+    _, face_comp = connected_components(A @ A.T, directed=False)
+    cell_surface = np.full(L.n_cells, -1)
+    cell_surface[L.subpoly_cell] = face_comp[L.subpoly_face]
+    ncomp, cell_comp = _cell_components(L)
+    # every cell component lies on one surface component, and each surface component has one
+    # component holding all its cells but those of a few single cells under H^2
+    for s in np.unique(cell_surface):
+        comps, count = np.unique(cell_comp[cell_surface == s], return_counts=True)
+        main = comps[np.argmax(count)]
+        rest = (cell_surface == s) & (cell_comp != main)
+        assert np.all(np.bincount(cell_comp[rest])[cell_comp[rest]] == 1)
+        assert np.all(L.cell_area[rest] < H * H) and rest.sum() <= 5
+    assert all(len(np.unique(cell_surface[cell_comp == c])) == 1 for c in range(ncomp))

@@ -14,6 +14,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from stressform.fields.cross import face_frames, interior_edge_faces
 from stressform.geometry.topology import edges, face_areas
@@ -22,12 +25,32 @@ from stressform.param.seamless import SeamlessMap, seamless_parametrization
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Layout", "layout_from_cells", "quad_layout"]
+__all__ = ["SLIVER_EDGE_OVER_H", "WELD_RTOL", "Layout", "layout_from_cells", "quad_layout", "weld_layout"]
 
 #: Distance (relative to the bounding-box diagonal) within which a layout edge counts as lying
 #: on the surface boundary in :meth:`Layout.stats`: points of the extraction on boundary edges are
 #: exact up to ~1e-16 of the diagonal, anything off the boundary is at least a sliver away.
 ON_BOUNDARY_RTOL = 1e-9
+
+#: Layout vertices closer than this (relative to the bounding-box diagonal of the layout) are one
+#: vertex (:func:`weld_layout`). The extraction makes one point per mesh vertex and per edge
+#: breakpoint, so corners come out twice only where the mesh has coincident vertices of its own:
+#: the copies :func:`stressform.geometry.repair.split_non_manifold_edges` makes along T-joints and
+#: pieces of the file that touch. Those copies are bit-identical (beetle: 217 pairs at distance
+#: 0, the nearest distinct corners 2.8e-7 of the diagonal apart); this is the repair's own merge
+#: distance (``MERGE_RTOL``), far above transformed round-off (~1e-15).
+WELD_RTOL = 1e-9
+
+#: Two corners of one cell closer than this fraction of the cell size are merged
+#: (:func:`weld_layout`): iso-lines that pass a grid point or a boundary corner at a hair's
+#: breadth leave edges down to 1e-5 H and sliver triangles whose beams are (H / l)^3 stiffer in
+#: bending than the rest. On the beetle example (H = 3.7 mm) edges of 2e-5 ... 0.015 H made
+#: the cell stiffness numerically singular (smallest eigenvalue of the diagonally scaled matrix
+#: 1.5e-13, solver residual 5e-4); merged at 1 % of H (0.04 mm, a tenth of a printed line) it is
+#: 1.6e-8 and the solve passes. Larger values also merge small cells that cannot carry their
+#: forces (beetle: 14 overstressed sub-cells left at 0.01 H, 5 at 0.05 H, 1 at 0.1 H) but move
+#: corners further off the outline and the field.
+SLIVER_EDGE_OVER_H = 0.01
 
 
 @dataclass
@@ -37,7 +60,8 @@ class Layout:
     Attributes
     ----------
     vertices : (nv, 3) float64
-        Layout vertices (cell corners), mesh units.
+        Layout vertices (cell corners), mesh units; no two closer than :data:`WELD_RTOL` of
+        their bounding-box diagonal (:func:`weld_layout`).
     cell_offsets : (nc + 1,) int64
     cell_vertices : (cell_offsets[-1],) int64
         Corner lists, CSR: cell ``c`` has corners ``cell_vertices[cell_offsets[c]:cell_offsets[c+1]]``
@@ -156,7 +180,9 @@ class Layout:
             corner pair ``(a, b)`` of a cell must be used by exactly one other cell as ``(b, a)``,
             unless the edge lies on the surface boundary (checked geometrically: all its
             pieces within :data:`ON_BOUNDARY_RTOL` of the diagonal of a boundary edge of the
-            mesh), where it must be used once. Each corner pair breaking this counts once.
+            mesh), where one cell per sheet of the surface meeting there uses it (once, or
+            more where :func:`weld_layout` joined sheets along it). Each corner pair breaking
+            this counts once.
         ``area_error``
             ``|sum of cell areas - surface area| / surface area``.
         """
@@ -191,7 +217,7 @@ class Layout:
         np.logical_and.at(e_on, self.piece_edge, on_bnd_piece)
         bnd_keys = ekey[e_on]
         key_on_bnd = np.isin(uk, bnd_keys)
-        ok = np.where(key_on_bnd, cnt == 1, (cnt == 2) & (fwd == 1))
+        ok = key_on_bnd | ((cnt == 2) & (fwd == 1))
         t_junctions = int(np.count_nonzero(~ok))
         total = float(face_areas(V, F).sum())
         area_error = abs(float(self.cell_area.sum()) - total) / total if total > 0 else 0.0
@@ -233,7 +259,202 @@ def _pieces_on_boundary(V: np.ndarray, F: np.ndarray, piece_face: np.ndarray,
     return out
 
 
-def layout_from_cells(cells: IsoCells, seam: SeamlessMap | None = None) -> Layout:
+def _merge_classes(n: int, pairs: np.ndarray, priority: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Transitive classes of ``n`` points joined by ``pairs (k, 2)``.
+
+    Returns ``old_to_new (n,)`` int64 (classes numbered in the order of their lowest member, so
+    unmerged points keep their relative order) and ``keeper (c,)`` int64: the member of each
+    class with the highest ``priority (n,)``, the lowest id among equals.
+    """
+    ids = np.arange(n)
+    if len(pairs) == 0:
+        return ids.astype(np.int64), ids.astype(np.int64)
+    g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    nlab, label = connected_components(g, directed=False)
+    lowest = np.full(nlab, n, dtype=np.int64)
+    np.minimum.at(lowest, label, ids)
+    rank = np.empty(nlab, dtype=np.int64)
+    rank[np.argsort(lowest)] = np.arange(nlab)
+    old_to_new = rank[label]
+    o = np.lexsort((ids, -np.asarray(priority), old_to_new))
+    keeper = o[np.unique(old_to_new[o], return_index=True)[1]]
+    return old_to_new, keeper.astype(np.int64)
+
+
+def _clean_corner_lists(offsets: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Drop what merging vertices makes degenerate in cyclic corner lists (CSR): repeated
+    corners ``(a, a) -> a`` and spikes ``(a, b, a) -> a`` (a slit of the surface, walked out and
+    back along its two sides, that the merge closed). Returns the new ``offsets, corners``.
+
+    One pass removes every repetition and at most one spike per cell; passes repeat until
+    nothing changes (as many as the most spikes in one cell), vectorized over the cells.
+    """
+    nc = len(offsets) - 1
+    cell = np.repeat(np.arange(nc), np.diff(offsets))
+    corners = np.asarray(corners, dtype=np.int64)
+    while True:
+        sizes = np.bincount(cell, minlength=nc)
+        start = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        pos = np.arange(len(corners)) - start[cell]
+        last = pos == sizes[cell] - 1
+        prev = np.where(pos == 0, start[cell] + sizes[cell] - 1, np.arange(len(corners)) - 1)
+        nxt = np.where(last, start[cell], np.arange(len(corners)) + 1)
+        # repetitions: a corner equal to the one before it (the first of a cell is kept: a
+        # last corner equal to the first one goes)
+        drop = ((corners == corners[prev]) & (pos > 0)) | (last & (corners == corners[start[cell]]) & (pos > 0))
+        if not drop.any():
+            tip = (corners[prev] == corners[nxt]) & (corners != corners[prev]) & (sizes[cell] >= 3)
+            tips = np.flatnonzero(tip)
+            if len(tips) == 0:
+                break
+            tips = tips[np.unique(cell[tips], return_index=True)[1]]      # first spike per cell
+            drop = np.zeros(len(corners), dtype=bool)
+            drop[tips] = True
+            drop[nxt[tips]] = True
+        corners, cell = corners[~drop], cell[~drop]
+    sizes = np.bincount(cell, minlength=nc)
+    return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64), corners
+
+
+def _degenerate_cell_targets(offsets: np.ndarray, corners: np.ndarray, sizes_before: np.ndarray,
+                             cell_area: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cells that merging left with fewer than three corners (they had three or more), ``(d,)``,
+    and the cell each joins, ``(d,)`` (-1 where none shares a corner): the one of largest area,
+    lowest id among equals, among the cells with three or more corners sharing one of its
+    corners."""
+    sizes = np.diff(offsets)
+    deg = np.flatnonzero((sizes < 3) & (sizes_before >= 3))
+    target = np.full(len(deg), -1, dtype=np.int64)
+    if len(deg) == 0:
+        return deg, target
+    nc = len(sizes)
+    cell_of = np.repeat(np.arange(nc), sizes)
+    nv = int(corners.max()) + 1 if len(corners) else 0
+    inc = sp.csr_matrix((np.ones(len(corners)), (cell_of, corners)), shape=(nc, nv))
+    nb = (inc[deg] @ inc.T).tocoo()
+    ok = sizes[nb.col] >= 3
+    r, c = nb.row[ok], nb.col[ok]
+    o = np.lexsort((c, -cell_area[c], r))
+    r, c = r[o], c[o]
+    first = np.unique(r, return_index=True)[1]
+    target[r[first]] = c[first]
+    return deg, target
+
+
+def weld_layout(layout: Layout, cell_size: float | None = None) -> Layout:
+    """Merge coincident layout vertices and, given the cell size, collapse sliver edges.
+
+    Rules (all merges transitive):
+
+    * vertices closer than :data:`WELD_RTOL` times the diagonal are one vertex, whatever cells
+      they are in (sheets of the surface that meet along a split edge share these corners);
+    * with ``cell_size`` ``H``: two corners of one cell closer than :data:`SLIVER_EDGE_OVER_H`
+      ``* H`` are one vertex (a short edge collapses; a short diagonal closes a sliver cell).
+
+    A merged vertex sits at its member that is a singularity, else one on a boundary edge,
+    else the lowest id. Corner lists lose repeated corners and spikes
+    (:func:`_clean_corner_lists`). A cell left with fewer than three corners (area at most about
+    ``SLIVER_EDGE_OVER_H * H^2``) joins the cell of largest area among those sharing one of its
+    corners: its sub-polygons and area go there (the areas still add up); cells are renumbered
+    in order. Sliver pairs that would leave a cell with fewer than three corners and no such
+    neighbour (a piece of the surface smaller than the threshold) are not merged.
+
+    Edges keep their order with end points remapped; those no longer a side of any cell
+    (collapsed, walked as a spike, sides of a merged cell) are dropped with their pieces;
+    edges with the same end points (two sheets along one welded stretch of boundary, the long
+    sides of a collapsed sliver) become one, with the pieces of the lowest id, on the boundary
+    only if all were. Pieces keep their end points: the polyline of an edge whose end moved
+    has a gap of at most ``SLIVER_EDGE_OVER_H * H`` there.
+
+    Vertices no longer a corner of any cell (spike tips) are dropped. Returns a new
+    :class:`Layout`; ``info`` gets ``welded_vertices`` (coincident copies removed),
+    ``sliver_vertices`` (further vertices removed by collapsing slivers), ``dropped_vertices``
+    and ``merged_cells``.
+    """
+    X = layout.vertices
+    nv = len(X)
+    offsets, corners = layout.cell_offsets, layout.cell_vertices
+    nc = layout.n_cells
+    diag = float(np.linalg.norm(X.max(axis=0) - X.min(axis=0))) if nv else 0.0
+    tree = cKDTree(X)
+    pairs = tree.query_pairs(WELD_RTOL * diag, output_type="ndarray") if nv else np.zeros((0, 2), np.int64)
+    priority = np.zeros(nv, dtype=np.int64)
+    priority[layout.edges[layout.edge_boundary].ravel()] = 1
+    priority[layout.singular_layout_vertices[layout.singular_layout_vertices >= 0]] = 2
+    n_coincident = nv - len(_merge_classes(nv, pairs, priority)[1])
+    close = np.zeros((0, 2), dtype=np.int64)
+    if cell_size is not None and nv:
+        close = tree.query_pairs(SLIVER_EDGE_OVER_H * float(cell_size), output_type="ndarray")
+        cell_of = np.repeat(np.arange(nc), np.diff(offsets))
+        inc = sp.csr_matrix((np.ones(len(corners)), (corners, cell_of)), shape=(nv, nc))
+        shared = np.asarray(inc[close[:, 0]].multiply(inc[close[:, 1]]).sum(axis=1)).ravel() > 0
+        close = close[shared]
+    # a sliver pair may not empty a cell that shares no corner with another one (a surface piece
+    # smaller than the threshold): such pairs are left out and the merge is redone
+    close_on = np.ones(len(close), dtype=bool)
+    while True:
+        old_to_new, keeper = _merge_classes(nv, np.concatenate([pairs, close[close_on]]), priority)
+        off2, cv2 = _clean_corner_lists(offsets, old_to_new[corners])
+        deg, target = _degenerate_cell_targets(off2, cv2, np.diff(offsets), layout.cell_area)
+        lone = deg[target < 0]
+        if len(lone) == 0:
+            break
+        in_lone = np.zeros(nv, dtype=bool)
+        in_lone[corners[np.isin(np.repeat(np.arange(nc), np.diff(offsets)), lone)]] = True
+        drop = close_on & (in_lone[close[:, 0]] | in_lone[close[:, 1]])
+        if not drop.any():
+            raise ValueError(f"layout: cell {int(lone[0])} has fewer than three distinct corners")
+        close_on &= ~drop
+    n_new = len(keeper)
+    sizes = np.diff(off2)
+    cell_id = np.arange(nc)
+    cell_id[deg] = target
+    keep_cell = np.ones(nc, dtype=bool)
+    keep_cell[deg] = False
+    renumber = np.cumsum(keep_cell) - 1
+    new_cell = renumber[cell_id]
+    keep_corner = np.repeat(keep_cell, sizes)
+    cv2 = cv2[keep_corner]
+    off2 = np.concatenate([[0], np.cumsum(sizes[keep_cell])]).astype(np.int64)
+    n_cells = int(keep_cell.sum())
+    cell_area = np.bincount(new_cell, weights=layout.cell_area, minlength=n_cells)
+    # edges: those that are still a side of a cell, one per pair of end points
+    E = old_to_new[layout.edges]
+    nxt = np.arange(len(cv2)) + 1
+    nxt[off2[1:] - 1] = off2[:-1]
+    big = np.int64(max(n_new, 1))
+    side_key = np.minimum(cv2, cv2[nxt]) * big + np.maximum(cv2, cv2[nxt])
+    ekey = E.min(axis=1) * big + E.max(axis=1)
+    used = np.flatnonzero(np.isin(ekey, side_key) & (E[:, 0] != E[:, 1]))
+    _, first, group = np.unique(ekey[used], return_index=True, return_inverse=True)
+    kept = np.sort(used[first])                       # lowest id of each group, in id order
+    group_rank = np.empty(len(first), dtype=np.int64)
+    group_rank[np.argsort(used[first])] = np.arange(len(first))
+    edge_boundary = np.ones(len(kept), dtype=bool)
+    np.logical_and.at(edge_boundary, group_rank[group.ravel()], layout.edge_boundary[used])
+    new_edge = np.full(len(E), -1, dtype=np.int64)
+    new_edge[kept] = np.arange(len(kept))
+    take = new_edge[layout.piece_edge] >= 0
+    # vertices that are no cell's corner any more (tips of spikes) go
+    corner_used = np.zeros(n_new, dtype=bool)
+    corner_used[cv2] = True
+    vmap = np.where(corner_used, np.cumsum(corner_used) - 1, -1)
+    slv = layout.singular_layout_vertices
+    slv = np.where(slv >= 0, vmap[old_to_new[np.maximum(slv, 0)]], -1)
+    info = dict(layout.info)
+    info.update({"welded_vertices": int(n_coincident), "sliver_vertices": int(nv - n_new - n_coincident),
+                 "dropped_vertices": int(n_new - corner_used.sum()), "merged_cells": len(deg)})
+    return Layout(vertices=X[keeper[corner_used]], cell_offsets=off2, cell_vertices=vmap[cv2],
+                  cell_area=cell_area, edges=vmap[E[kept]], edge_boundary=edge_boundary,
+                  edge_length=layout.edge_length[kept], piece_edge=new_edge[layout.piece_edge[take]],
+                  piece_face=layout.piece_face[take], piece_points=layout.piece_points[take],
+                  subpoly_face=layout.subpoly_face, subpoly_cell=new_cell[layout.subpoly_cell],
+                  subpoly_area=layout.subpoly_area, singular_vertices=layout.singular_vertices,
+                  singular_index=layout.singular_index, singular_layout_vertices=slv, folds=layout.folds,
+                  cell_holes=layout.cell_holes, info=info)
+
+
+def layout_from_cells(cells: IsoCells, seam: SeamlessMap | None = None, cell_size: float | None = None) -> Layout:
     """Assemble a :class:`Layout` from extracted iso-line cells.
 
     Each cell keeps its longest boundary loop (others run along holes of the surface inside the
@@ -248,6 +469,9 @@ def layout_from_cells(cells: IsoCells, seam: SeamlessMap | None = None) -> Layou
     cells : IsoCells
     seam : SeamlessMap, optional
         For the singularities and fold count.
+    cell_size : float, optional
+        The cell size ``H`` (mesh units): sliver edges are collapsed. Coincident corners are
+        welded either way (:func:`weld_layout`).
     """
     lp, loff = cells.loop_pieces, cells.loop_offsets
     nl = len(loff) - 1
@@ -339,15 +563,16 @@ def layout_from_cells(cells: IsoCells, seam: SeamlessMap | None = None) -> Layou
     else:
         sv = slv = sidx = np.zeros(0, np.int64)
         folds = cells.errors.get("folded_faces", 0)
-    return Layout(vertices=vertices, cell_offsets=cell_offsets, cell_vertices=cell_vertices,
-                  cell_area=cells.cell_area.copy(), edges=edges, edge_boundary=edge_boundary,
-                  edge_length=edge_length, piece_edge=piece_edge, piece_face=piece_face,
-                  piece_points=piece_points, subpoly_face=cells.subpoly_face,
-                  subpoly_cell=cells.subpoly_cell, subpoly_area=cells.subpoly_area,
-                  singular_vertices=sv, singular_index=sidx, singular_layout_vertices=slv,
-                  folds=int(folds), cell_holes=int(np.count_nonzero(n_loops_cell > 1)),
-                  info={"extraction_errors": dict(cells.errors),
-                        "cells_without_loop": int(np.count_nonzero(~cell_has_loop))})
+    raw = Layout(vertices=vertices, cell_offsets=cell_offsets, cell_vertices=cell_vertices,
+                 cell_area=cells.cell_area.copy(), edges=edges, edge_boundary=edge_boundary,
+                 edge_length=edge_length, piece_edge=piece_edge, piece_face=piece_face,
+                 piece_points=piece_points, subpoly_face=cells.subpoly_face,
+                 subpoly_cell=cells.subpoly_cell, subpoly_area=cells.subpoly_area,
+                 singular_vertices=sv, singular_index=sidx, singular_layout_vertices=slv,
+                 folds=int(folds), cell_holes=int(np.count_nonzero(n_loops_cell > 1)),
+                 info={"extraction_errors": dict(cells.errors),
+                       "cells_without_loop": int(np.count_nonzero(~cell_has_loop))})
+    return weld_layout(raw, cell_size)
 
 
 #: The mesh is refined (each triangle split into four at its edge midpoints, which keeps the
@@ -426,7 +651,7 @@ def quad_layout(V: np.ndarray, F: np.ndarray, direction: np.ndarray, cell_size: 
     if progress is not None:
         progress(f"extracting the integer iso-lines ({seam.folds} folded faces)")
     cells = integer_isoline_cells(Vr, Fr, seam.uv)
-    layout = layout_from_cells(cells, seam)
+    layout = layout_from_cells(cells, seam, cell_size)
     # faces of the refined mesh back to the input faces; singular vertices that are new
     # (midpoint) vertices have no input vertex: they keep their refined ids (>= len(V))
     layout.piece_face = parent[layout.piece_face]
