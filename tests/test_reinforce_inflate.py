@@ -2,8 +2,9 @@
 lines the coherence post-processing walks along.
 
 Reference: on a regular grid of square cells with one width ``w`` and height ``h`` for every
-block, each grid line is one box-shaped stream (width ``2w`` inside, ``w`` along the boundary,
-where only the inner side has a cell), so the union's volume is exact by inclusion-exclusion:
+block, each side of a grid line is one box-shaped tube, so that a line is ``2w`` wide inside and
+``w`` along the boundary (where only the inner side has a cell), and the union's volume is exact
+by inclusion-exclusion:
 ``h [sum_lines width L - sum_crossings overlap]`` with overlaps ``(2w)^2`` inside, ``2w x w`` where
 an inner line meets the boundary and ``w^2`` at the corners.
 """
@@ -37,7 +38,8 @@ def test_uniform_grid_union_volume_is_exact_and_watertight():
     widths = np.where(cm.diagonal, 0.0, w)
     heights = np.full(widths.shape, h)
     inf = inflate(V, cm.triangles, cm.diagonal, widths, heights)
-    assert inf.streams == (NX + 1) + (NY + 1)            # one stream per grid line
+    # one tube per side of every grid line: two on inner lines, one on the boundary's
+    assert inf.streams == 2 * ((NX - 1) + (NY - 1)) + 4
     assert is_watertight(inf.faces)
     assert len(self_intersections(inf.vertices, inf.faces)) == 0
     lines = 2 * w * ((NX - 1) * NY * H + (NY - 1) * NX * H) + w * 2 * (NX * H + NY * H)
@@ -60,7 +62,8 @@ def test_random_blocks_and_base_shell_give_one_closed_manifold():
     assert vol > NX * NY * H * H * 0.5                    # at least the base shell
     # each stream alone is closed and outward (positive volume)
     meshes, lengths, k, _ = stream_solids(V, cm.triangles, cm.diagonal, widths, heights)
-    assert lengths.sum() == k
+    assert lengths.sum() == np.count_nonzero((widths > 0) & (heights > 0))   # each block in one tube
+    assert k <= lengths.sum()                                                  # edges with material
     assert all(is_watertight(F) and signed_volume(P, F) > 0 for P, F in meshes)
 
 
@@ -83,3 +86,29 @@ def test_block_continuations_follow_the_grid_lines():
         if prev >= 0:
             assert b[prev] == a[blk]
     assert np.all(cont[diag] == -1)
+
+
+def test_each_side_of_an_edge_keeps_its_own_width_and_height():
+    """A tall narrow rib beside a wide thin wall: the union is the two blocks, not one tube of the
+    summed width at the mean height (which would add (w1 + w2)(h1 + h2)/2 - w1 h1 - w2 h2 per length).
+
+    Reference: the cross-section of the union is w1 h1 + w2 h2 plus the two overlaps across the
+    centre line, where the lower tube's SIDE_OVERLAP strip sits inside the taller one's height."""
+    from stressform.methods.reinforce.inflate import SIDE_OVERLAP
+
+    V, cm = _grid()
+    T = cm.triangles
+    x0 = 3 * H
+    a, b = T, np.roll(T, -1, axis=1)
+    on_line = (V[a, 0] == x0) & (V[b, 0] == x0)
+    west = (V[T, 0].mean(axis=1) < x0)[:, None] & on_line
+    east = ~(V[T, 0].mean(axis=1) < x0)[:, None] & on_line
+    w1, h1, w2, h2 = 0.4, 4.0, 4.5, 0.8
+    widths = np.where(west, w1, np.where(east, w2, 0.0))
+    heights = np.where(west, h1, np.where(east, h2, 0.0))
+    inf = inflate(V, T, cm.diagonal, widths, heights)
+    assert inf.streams == 2
+    assert is_watertight(inf.faces)
+    e1, e2 = SIDE_OVERLAP * w1, SIDE_OVERLAP * w2
+    section = w1 * h1 + w2 * h2 + e2 * (max(h1, h2) - h1) + e1 * (max(h1, h2) - h2)
+    assert signed_volume(inf.vertices, inf.faces) == pytest.approx(NY * H * section, rel=1e-9)

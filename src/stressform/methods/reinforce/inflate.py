@@ -3,19 +3,23 @@
 Every block is a strip of width ``w`` beside a cell edge, of height ``h`` centred on the
 mid-surface. Meshing each block alone leaves steps between neighbours (Fig. 14a); instead every
 *stream* of aligned edges (edges that continue each other through a vertex, the layout's edge
-lines) becomes one solid that interpolates the height and the two side widths along it (Fig. 14b):
+lines) becomes solids that interpolate the height and the width along it (Fig. 14b), one per side
+of the stream:
 
-* per stream vertex, the height is the mean over the adjacent half-edges with material, and each
-  side's width the mean of that side's widths of the (one or two) stream edges at the vertex;
-* the frame at a vertex is the surface normal ``n`` and the stream tangent ``t`` (the mean of the
-  two edge directions); the cross-section is the rectangle ``[-w_right, w_left] x [-h/2, h/2]``
-  in the (``n x t``, ``n``) plane;
-* consecutive edges share their cross-section, so a stream is one closed tube (capped where it
-  ends); diagonals of polygonal cells (inner beams) are streams of their own.
+* per stream vertex, a side's height and width are the means of that side's blocks on the (one
+  or two) stream edges at the vertex: each side keeps its own height, so a tall narrow rib does
+  not lift its neighbour's wide thin wall (one section over both sides would);
+* the frame at a vertex is the normal ``n`` of the side's sub-cell (the mean of the two sub-cells'
+  where the side goes on through the vertex) and the stream tangent ``t`` (the mean of the two
+  edge directions); a side's cross-section is the rectangle ``[0, w] x [-h/2, h/2]`` in the
+  (``n x t``, ``n``) plane, on its side of the edge, reaching ``SIDE_OVERLAP w`` across the
+  centre line where the other side has material too (so the two overlap rather than touch);
+* consecutive edges share their cross-sections, so a side is one closed tube (capped where it
+  ends); diagonals of polygonal cells (inner beams) are tubes of their own.
 
-The stream solids and the base shell (``extrude_shell`` of the mid-surface at the base thickness,
-if any) are merged by one manifold3d union into a watertight manifold mesh (the paper uses the
-mesh arrangements of Zhou et al. 2016 for this step).
+The tubes and the base shell (``extrude_shell`` of the mid-surface at the base thickness, if any)
+are merged by one manifold3d union into a watertight manifold mesh (the paper uses the mesh
+arrangements of Zhou et al. 2016 for this step).
 
 Edges continue each other at a vertex when their directions are within ``STREAM_ANGLE_DEG`` of
 straight and each is the other's straightest continuation (mutual best).
@@ -30,7 +34,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ...geometry.booleans import union_meshes
-from ...geometry.topology import boundary_edges, vertex_normals
+from ...geometry.topology import boundary_edges
 
 #: Largest turn (degrees) between two edges that continue one stream through a vertex. A quad
 #: layout's edge lines turn by a few degrees per vertex; at a cross vertex the other edges are ~90°.
@@ -38,6 +42,19 @@ STREAM_ANGLE_DEG = 35.0
 
 #: Open stream ends inside the surface reach this fraction of their edge past their vertex.
 CAP_OVERLAP = 0.02
+
+#: Blocks that rise less than this fraction of the base shell's thickness above it are not
+#: inflated: far below a printed layer, their tubes would only add the sagitta between the flat
+#: sub-cells and the curved base shell.
+RIB_MIN_RISE = 0.1
+
+#: Without a base shell, blocks lower than this fraction of the tallest are not inflated
+#: (numerical remainders of the local step, whose tubes would be slivers in the union).
+RIB_MIN_HEIGHT_FRACTION = 0.01
+
+#: Where an edge has material on both sides, each side's tube reaches this fraction of its width
+#: across the edge's centre line into the other's.
+SIDE_OVERLAP = 0.02
 
 # corner order of a cross-section seen in the frame of the opposite orientation (s -> -s swaps
 # the two widths: corners (-wR,-h) (wL,-h) (wL,h) (-wR,h) become 1, 0, 3, 2)
@@ -49,8 +66,8 @@ class Inflation:
     """The printable solid and what it is made of.
 
     vertices (n, 3), faces (m, 3): the closed manifold mesh (mesh units)
-    streams : number of stream solids (tubes), edges : material edges, diagonals : of them inner
-    stream_length : (streams,) edges per stream
+    streams : number of tubes (one per side of a stream), edges : material edges, diagonals : of
+    them inner; stream_length : (streams,) edges per tube
     """
 
     vertices: np.ndarray
@@ -64,9 +81,9 @@ class Inflation:
 def _material_edges(T, diagonal, widths, heights, min_height):
     """Undirected edges with material on at least one side, and their per-side values.
 
-    Returns ends (k, 2) (low, high vertex id), is_diagonal (k,), w (k, 2), h (k, 2) with column 0
-    the side left of low -> high (the triangle whose half-edge runs low -> high) and column 1 the
-    other side; 0 where a side has no material.
+    Returns ends (k, 2) (low, high vertex id), is_diagonal (k,), w (k, 2), h (k, 2), face (k, 2)
+    with column 0 the side left of low -> high (the triangle whose half-edge runs low -> high) and
+    column 1 the other side; w, h 0 and face -1 where a side has no material.
     """
     a = T.ravel()
     b = np.roll(T, -1, axis=1).ravel()
@@ -84,11 +101,13 @@ def _material_edges(T, diagonal, widths, heights, min_height):
     mat = has[take]
     W[edge[mat], side[mat]] = w[take][mat]
     Hh[edge[mat], side[mat]] = h[take][mat]
+    face = np.full((k, 2), -1, dtype=np.int64)
+    face[edge[mat], side[mat]] = (np.flatnonzero(take) // 3)[mat]
     ends = np.zeros((k, 2), dtype=np.int64)
     ends[edge, 0], ends[edge, 1] = lo[take], hi[take]
     is_diag = np.zeros(k, dtype=bool)
     is_diag[edge] = diagonal.ravel()[take]
-    return ends, is_diag, W, Hh
+    return ends, is_diag, W, Hh, face
 
 
 def _stream_links(V, ends, is_diag, max_turn_deg):
@@ -174,25 +193,24 @@ def _unit(x):
         return x / np.linalg.norm(x, axis=-1, keepdims=True)
 
 
-def stream_solids(V, T, diagonal, widths, heights, normals=None, min_height=0.0,
-                  max_turn_deg=STREAM_ANGLE_DEG):
-    """The stream tubes as separate closed meshes (list of (V, F)) and the stream sizes.
+def stream_solids(V, T, diagonal, widths, heights, min_height=0.0, max_turn_deg=STREAM_ANGLE_DEG):
+    """The side tubes as separate closed meshes (list of (V, F)) and their sizes.
 
     V (n, 3), T (m, 3) triangular sub-cells, diagonal (m, 3) bool, widths/heights (m, 3) per block
     (block ``3 f + k`` beside the side ``T[f, k] -> T[f, (k + 1) % 3]``), same length unit as V.
     Blocks with ``h <= min_height`` (inside a base shell that thick) are left out.
+
+    Returns (meshes, edges per tube (tubes,), material edges k, diagonals among them).
     """
     V = np.asarray(V, dtype=np.float64)
     T = np.asarray(T, dtype=np.int64)
-    if normals is None:
-        normals = vertex_normals(V, T)
-    ends, is_diag, W, Hh = _material_edges(T, np.asarray(diagonal, bool), np.asarray(widths, float),
+    ends, is_diag, W, Hh, Fside = _material_edges(T, np.asarray(diagonal, bool), np.asarray(widths, float),
                                            np.asarray(heights, float), min_height)
     k = len(ends)
     if k == 0:
         return [], np.zeros(0, dtype=np.int64), 0, 0
-    partner = _stream_links(V, ends, is_diag, max_turn_deg)
-    tangent = _unit(V[ends[:, 1]] - V[ends[:, 0]])            # low -> high
+    partner = _stream_links(V, ends, is_diag, max_turn_deg)       # edge ends 2 e + j
+    tangent = _unit(V[ends[:, 1]] - V[ends[:, 0]])                # low -> high
     # boundary vertices, and those where the boundary runs on straight (no corner)
     be = boundary_edges(T)
     boundary_vertex = np.zeros(len(V), dtype=bool)
@@ -206,86 +224,108 @@ def stream_solids(V, T, diagonal, widths, heights, normals=None, min_height=0.0,
     lo_hi = ends[:, 0] * (len(V) + 1) + ends[:, 1]
     b_key = np.minimum(be[:, 0], be[:, 1]) * (len(V) + 1) + np.maximum(be[:, 0], be[:, 1])
     on_boundary = np.isin(lo_hi, b_key)
-    edge_of = np.arange(2 * k) // 2
-    end_of = np.arange(2 * k) % 2
-    # a linked pair's section belongs to its lower end id; the other end sees it reversed when the
-    # two edges' low -> high directions disagree along the stream (both start or both end there)
-    owner = np.where((partner >= 0) & (partner < np.arange(2 * k)), partner, np.arange(2 * k))
-    mate = np.where(partner >= 0, partner, np.arange(2 * k))
-    agree = end_of != end_of[mate]                              # one ends, the other starts at v
+
+    # side tubes: element q = 2 e + σ is the material on side σ of edge e (0: left of low -> high);
+    # its ends are 2 q + j (j = 0 at the low vertex). An end continues into the partner edge's
+    # matching side: the same σ when the two edges run the same way through the vertex (one ends
+    # where the other starts), the other side when they run against each other.
+    present = (W > 0).ravel()
+    el = np.flatnonzero(present)
+    n_el = len(el)
+    q_end = np.repeat(el, 2)                                      # element of each element end
+    j_end = np.tile(np.array([0, 1]), n_el)
+    e_end, s_end = q_end // 2, q_end % 2
+    p = partner[2 * e_end + j_end]
+    e2, j2 = p // 2, p % 2
+    agree = j_end != j2
+    s2 = np.where(agree, s_end, 1 - s_end)
+    q2 = 2 * e2 + s2
+    slot = np.full(2 * k, -1, dtype=np.int64)                     # element id -> compact index
+    slot[el] = np.arange(n_el)
+    linked = (p >= 0) & present[np.where(p >= 0, q2, 0)]
+    mate = np.where(linked, 2 * slot[np.where(linked, q2, 0)] + j2, np.arange(2 * n_el))
+    owner = np.minimum(mate, np.arange(2 * n_el))
     sign = np.where(agree, 1.0, -1.0)
-    # values of every end's section in its own edge's frame, averaged with the partner's
-    hsum = Hh.sum(axis=1)
-    hcnt = (Hh > 0).sum(axis=1)
-    e, m_e = edge_of, edge_of[mate]
-    linked = partner >= 0
-    h_sec = np.where(linked, (hsum[e] + hsum[m_e]) / np.maximum(hcnt[e] + hcnt[m_e], 1),
-                     hsum[e] / np.maximum(hcnt[e], 1))
-    wl_m = np.where(agree, W[m_e, 0], W[m_e, 1])
-    wr_m = np.where(agree, W[m_e, 1], W[m_e, 0])
-    wl = np.where(linked, 0.5 * (W[e, 0] + wl_m), W[e, 0])
-    wr = np.where(linked, 0.5 * (W[e, 1] + wr_m), W[e, 1])
-    t = np.where(linked[:, None], _unit(tangent[e] + sign[:, None] * tangent[m_e]), tangent[e])
-    vert = ends.ravel()
+    # this end's section, averaged with the partner's where linked (widths and heights per side)
+    w_own, h_own = W[e_end, s_end], Hh[e_end, s_end]
+    w_sec = np.where(linked, 0.5 * (w_own + W[e2, s2]), w_own)
+    h_sec = np.where(linked, 0.5 * (h_own + Hh[e2, s2]), h_own)
+    # the two sides of an edge overlap by SIDE_OVERLAP of their width across its centre line, so that
+    # they do not touch along a face in the union; a one-sided edge stops at the line
+    both = (W[e_end] > 0).all(axis=1)
+    eps = np.where(both, SIDE_OVERLAP * w_sec, 0.0)
+    s_min = np.where(s_end == 0, -eps, -w_sec)
+    s_max = np.where(s_end == 0, w_sec, eps)
+    t = np.where(linked[:, None], _unit(tangent[e_end] + sign[:, None] * tangent[e2]), tangent[e_end])
+    vert = ends[e_end, j_end]
     # an open end pokes CAP_OVERLAP of its edge past its vertex (inside the surface: away from the
     # boundary, or along a straight stretch of it): a cap flush with a neighbour's side face would
     # leave the two touching along a face in the union (a zero-thickness contact), not overlapping
-    seg = np.linalg.norm(V[ends[:, 1]] - V[ends[:, 0]], axis=1)[edge_of]
-    may_poke = ~boundary_vertex[vert] | (on_boundary[edge_of] & straight[vert])
+    seg = np.linalg.norm(V[ends[e_end, 1]] - V[ends[e_end, 0]], axis=1)
+    may_poke = ~boundary_vertex[vert] | (on_boundary[e_end] & straight[vert])
     poke = np.where(~linked & may_poke, CAP_OVERLAP * seg, 0.0)
-    outward = np.where(end_of == 1, 1.0, -1.0)[:, None] * tangent[e]
+    outward = np.where(j_end == 1, 1.0, -1.0)[:, None] * tangent[e_end]
     centre = V[vert] + poke[:, None] * outward
-    n = normals[vert] - np.einsum("ij,ij->i", normals[vert], t)[:, None] * t
-    n = _unit(n)
+    # the section stands on the side's own sub-cell (its plane, as the block of the model does; a
+    # vertex normal would tilt a wide block off a curved surface by about w^2 / 2R)
+    fn = _unit(np.cross(V[T[:, 1]] - V[T[:, 0]], V[T[:, 2]] - V[T[:, 0]]))
+    n_face = fn[Fside[e_end, s_end]]
+    n_mate = fn[Fside[e2, s2]]
+    n = np.where(linked[:, None], n_face + n_mate, n_face)
+    n = _unit(n - np.einsum("ij,ij->i", n, t)[:, None] * t)
     s = np.cross(n, t)
     half = 0.5 * h_sec[:, None]
-    corners = np.stack([centre - wr[:, None] * s - half * n, centre + wl[:, None] * s - half * n,
-                        centre + wl[:, None] * s + half * n, centre - wr[:, None] * s + half * n],
-                       axis=1)                                  # (2k, 4, 3), used where owner == self
-    section_corner = owner[:, None] * 4 + np.arange(4)[None, :]   # (2k, 4) ids into corners
-    reversed_ = owner != np.arange(2 * k)
+    lo_s, hi_s = s_min[:, None] * s, s_max[:, None] * s
+    corners = np.stack([centre + lo_s - half * n, centre + hi_s - half * n,
+                        centre + hi_s + half * n, centre + lo_s + half * n],
+                       axis=1)                                  # (2 n_el, 4, 3), used where owner == self
+    section_corner = owner[:, None] * 4 + np.arange(4)[None, :]   # (2 n_el, 4) ids into corners
+    reversed_ = owner != np.arange(2 * n_el)
     section_corner = np.where(reversed_[:, None] & ~agree[:, None], section_corner[:, _REVERSED],
                               section_corner)
-    A = section_corner[0::2]                                    # (k, 4) at the low end
-    B = section_corner[1::2]                                    # (k, 4) at the high end
+    A = section_corner[0::2]                                    # (n_el, 4) at the low end
+    B = section_corner[1::2]                                    # (n_el, 4) at the high end
     tris = []
     for i in range(4):                                          # the four sides of every segment
         j = (i + 1) % 4
         tris.append(np.stack([A[:, i], A[:, j], B[:, j]], axis=1))
         tris.append(np.stack([A[:, i], B[:, j], B[:, i]], axis=1))
-    side_tris = np.stack(tris, axis=1)                          # (k, 8, 3)
+    side_tris = np.stack(tris, axis=1)                          # (n_el, 8, 3)
     cap_lo = np.stack([A[:, [0, 2, 1]], A[:, [0, 3, 2]]], axis=1)
     cap_hi = np.stack([B[:, [0, 1, 2]], B[:, [0, 2, 3]]], axis=1)
-    open_lo, open_hi = partner[0::2] < 0, partner[1::2] < 0
-    # streams: edges joined through links
+    open_lo, open_hi = ~linked[0::2], ~linked[1::2]
+    # tubes: elements joined through links
     li = np.flatnonzero(linked)
-    G = sp.coo_matrix((np.ones(len(li)), (edge_of[li], edge_of[partner[li]])), shape=(k, k))
-    n_streams, label = connected_components(G, directed=False)
+    G = sp.coo_matrix((np.ones(len(li)), (li // 2, mate[li] // 2)), shape=(n_el, n_el))
+    n_tubes, label = connected_components(G, directed=False)
     faces = np.concatenate([side_tris.reshape(-1, 3), cap_lo[open_lo].reshape(-1, 3),
                             cap_hi[open_hi].reshape(-1, 3)])
-    face_stream = np.concatenate([np.repeat(label, 8), np.repeat(label[open_lo], 2),
-                                  np.repeat(label[open_hi], 2)])
+    face_tube = np.concatenate([np.repeat(label, 8), np.repeat(label[open_lo], 2),
+                                np.repeat(label[open_hi], 2)])
     P = corners.reshape(-1, 3)
-    order = np.argsort(face_stream, kind="stable")
-    bounds = np.searchsorted(face_stream[order], np.arange(n_streams + 1))
+    order = np.argsort(face_tube, kind="stable")
+    bounds = np.searchsorted(face_tube[order], np.arange(n_tubes + 1))
     meshes = []
-    for c in range(n_streams):                                  # a loop over streams (solids)
+    for c in range(n_tubes):                                    # a loop over tubes (solids)
         Fc = faces[order[bounds[c]:bounds[c + 1]]]
         used, inv = np.unique(Fc, return_inverse=True)
         meshes.append((P[used], inv.reshape(-1, 3)))
-    return meshes, np.bincount(label, minlength=n_streams), k, int(is_diag.sum())
+    return meshes, np.bincount(label, minlength=n_tubes), k, int(is_diag.sum())
 
 
-def inflate(V, T, diagonal, widths, heights, base=None, normals=None, max_turn_deg=STREAM_ANGLE_DEG
-            ) -> Inflation:
+def inflate(V, T, diagonal, widths, heights, base=None, max_turn_deg=STREAM_ANGLE_DEG) -> Inflation:
     """One watertight manifold solid of the stream tubes and the base shell.
 
     base : (Vb, Fb, thickness) — the closed base shell solid and its thickness (blocks no taller
-    than it are inside it), or None for ribs only.
+    than it are inside it), or None for ribs only. Blocks rising less than ``RIB_MIN_RISE`` of the
+    base's thickness above it (lower than ``RIB_MIN_HEIGHT_FRACTION`` of the tallest block without
+    a base) are left out.
     """
     t_base = 0.0 if base is None else float(base[2])
-    meshes, lengths, k, n_diag = stream_solids(V, T, diagonal, widths, heights, normals,
-                                               min_height=t_base, max_turn_deg=max_turn_deg)
+    tallest = float(np.max(heights, initial=0.0))
+    rise = RIB_MIN_RISE * t_base if t_base > 0 else RIB_MIN_HEIGHT_FRACTION * tallest
+    meshes, lengths, k, n_diag = stream_solids(V, T, diagonal, widths, heights, min_height=t_base + rise,
+                                               max_turn_deg=max_turn_deg)
     parts = list(meshes)
     if base is not None:
         parts.append((base[0], base[1]))

@@ -233,7 +233,7 @@ def write_run_report(path: Path, problem, res, result: dict) -> None:
                          vmin=0, vmax=4, markers=markers, per_face=True)
     me = result["method"]
     pictures.append({"title": "the printable part (reinforced.stl)", "image": img,
-                     "caption": f"{me['streams']} rib streams + {me['diagonal_beams']} inner beams"
+                     "caption": f"{me['streams']} rib tubes (one per side of a stream) + {me['diagonal_beams']} inner beams"
                                 f"{' on a base shell of ' + _number(me['shell_thickness'] * 1e3) + ' mm' if me['shell_thickness'] > 0 else ''}; "
                                 f"{me['solid_triangles']} triangles, watertight."})
     hmax_block = np.where(c.widths > 0, c.heights, 0.0).max(axis=1) * 1e3
