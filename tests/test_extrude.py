@@ -521,3 +521,63 @@ def test_shared_bunny():
     assert info.n_side == 2 * len(info.boundary_edges) > 0
     # Volume ~ area * t, less where thinned.
     assert 0.9 < info.volume / (face_areas(V, F).sum() * t) < 1.0
+
+
+def test_prism_union_thickens_a_surface_that_crosses_itself():
+    """Two 2 x 4 strips crossing at right angles along their centre lines (x = 0, z = 0) form a
+    mid-surface no offset can thicken (extrude_shell refuses: ExtrusionError.mid_surface). The
+    prism union is the union of the two slabs: 2 (2 x 4 x t) - 4 t^2 (their common t x t x 4
+    bar), exact for flat strips; one closed manifold."""
+    from stressform.geometry.extrude import prism_union_shell
+    from stressform.geometry.topology import signed_volume
+
+    t = 0.1
+    Va, Fa = rectangle_mesh(2.0, 4.0, 5, 8)                 # z = 0, x in [0, 2], y in [0, 4]
+    Va = Va - [1.0, 0.0, 0.0]
+    Vb = np.c_[np.zeros(len(Va)), Va[:, 1], Va[:, 0]]       # the same strip turned into x = 0
+    V = np.vstack([Va, Vb])
+    F = np.vstack([Fa, Fa + len(Va)])
+    with pytest.raises(ExtrusionError) as err:
+        extrude_shell(V, F, t)
+    assert err.value.mid_surface
+    Vs, Fs = prism_union_shell(V, F, t)
+    assert is_watertight(Fs)
+    assert signed_volume(Vs, Fs) == pytest.approx(2 * (2 * 4 * t) - 4 * t * t, rel=1e-9)
+
+
+def test_prism_union_of_a_curved_patch_matches_its_extrusion():
+    """On a surface extrude_shell accepts, the prism union is the same solid: volume within 1e-9,
+    one closed manifold without self-intersections (neighbouring prisms glued along shared
+    sides, not left touching)."""
+    from stressform.geometry.extrude import prism_union_shell
+    from stressform.geometry.topology import signed_volume
+
+    V, F = cylinder_patch_mesh(1.0, 2.0, 40.0, 12, 8)
+    Ve, Fe, _ = extrude_shell(V, F, 0.05)
+    Vs, Fs = prism_union_shell(V, F, 0.05)
+    assert is_watertight(Fs)
+    assert len(self_intersections(Vs, Fs)) == 0
+    assert signed_volume(Vs, Fs) == pytest.approx(signed_volume(Ve, Fe), rel=1e-9)
+
+
+def test_valid_prism_columns_rejects_touching_and_crossing_sheets():
+    """Columns of layered_prism_tets between two offset sheets: a regular column passes (either
+    sheet order, any layer count); a column whose sheets meet at a corner (zero-volume tets) or
+    whose top corner dips below the bottom (a crossing) fails."""
+    from stressform.geometry.shell_tets import layered_prism_tets, valid_prism_columns
+
+    V, F = rectangle_mesh(1.0, 1.0, 3, 3)
+    top = V + [0.0, 0.0, 0.2]
+    for layers in (1, 2, 3):
+        assert valid_prism_columns(V, top, F, layers).all()
+        assert valid_prism_columns(top, V, F, layers).all()
+        _, tets = layered_prism_tets(V, top, F, layers)
+        assert len(tets) == 3 * layers * len(F)
+    pinched = top.copy()
+    pinched[5] = V[5]                                      # the sheets touch at vertex 5
+    ok = valid_prism_columns(V, pinched, F, 1)
+    assert not ok[(F == 5).any(axis=1)].any() and ok[~(F == 5).any(axis=1)].all()
+    crossed = top.copy()
+    crossed[5, 2] = -0.1                                   # the top sheet dips through the bottom
+    ok = valid_prism_columns(V, crossed, F, 1)
+    assert not ok[(F == 5).any(axis=1)].any() and ok[~(F == 5).any(axis=1)].all()

@@ -25,7 +25,7 @@ from scipy.spatial import cKDTree
 
 from .analysis import Analysis, analyze_model, build_model, load_vectors, solid_model
 from .errors import InputError
-from .geometry.shell_tets import layered_prism_tets
+from .geometry.shell_tets import layered_prism_tets, valid_prism_columns
 from .geometry.topology import edges, face_areas, face_normals, vertex_normals
 from .problem import Problem
 
@@ -440,6 +440,10 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
     keep = inside[F].all(axis=1)
     if not keep.any():
         raise InputError("the part does not cover its mid-surface anywhere (no sampled point is inside it)")
+    # where the part overlaps itself (a mid-surface that crosses itself) the sampled sheets can touch
+    # or cross within a column: such columns are left out, and said
+    folded = keep & ~valid_prism_columns(bottom, top, F, DEFAULT_LAYERS)
+    keep &= ~folded
     from .analysis import shell_model as make_shell_model
     from .analysis import support_dofs
     from .geometry.topology import connected_components_faces
@@ -447,6 +451,9 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
     # pieces of the sampled part that no support holds (slivers of ribs narrower than the sampling
     # where it ran out of budget) would leave the check singular: they are left out, and said
     notes = []
+    if folded.any():
+        notes.append(f"the solid check left out {int(folded.sum())} sampled columns whose two sheets touch or cross "
+                     "(the part overlaps itself there)")
     Fkeep = F[keep]
     piece = connected_components_faces(Fkeep)
     held = np.zeros(piece.max() + 1, dtype=bool)
@@ -508,10 +515,10 @@ def verify_uniform_shell_sampled(problem: Problem, thickness_mesh: float, shell_
                                  progress=None) -> Verification:
     """The uniform shell of ``thickness_mesh`` (mesh units) checked on the sampling mesh of a
     ``verify_height_field`` check (``part``), so both see the same supports and loads."""
-    from .geometry.extrude import extrude_shell
+    from .geometry.extrude import thicken_shell
 
     V, F = shell_model.domain.V, shell_model.elements
-    Vs, Fs, _ = extrude_shell(V, F, thickness_mesh)
+    Vs, Fs, _ = thicken_shell(V, F, thickness_mesh)         # a self-intersecting scan: a prism union
     return verify_height_field(problem, Vs, Fs, V, F, 0.75 * thickness_mesh, thickness_mesh,
                                shell_model=shell_model, progress=progress, sampling=part.sampling)
 

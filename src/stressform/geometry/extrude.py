@@ -92,6 +92,8 @@ __all__ = [
     "ExtrusionInfo",
     "extrude_shell",
     "max_thickness",
+    "prism_union_shell",
+    "thicken_shell",
     "offset_stretch",
 ]
 
@@ -666,3 +668,72 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
         thickness=t_used, n_clamped=n_clamped, n_relaxed=n_relaxed, n_split=n_split,
         volume=float(volume))
     return Vs, Fs, info
+
+
+def prism_union_shell(V: np.ndarray, F: np.ndarray, thickness: float) -> tuple[np.ndarray, np.ndarray]:
+    """Thicken a mid-surface that intersects itself: the union of one prism per triangle.
+
+    Where :func:`extrude_shell` must refuse (the mid-surface crosses or touches itself, as a
+    scanned surface does where the repair split its non-manifold edges or where it folds through
+    itself: ``ExtrusionError.mid_surface``), the printable skin is still the set of points
+    swept by the surface's normals over ``±t/2``. Coincident vertices are merged first (the
+    surface need not be manifold), then each triangle becomes the prism between its
+    vertices offset by ``±t/2`` along the vertex normals (stretched by :func:`offset_stretch`),
+    and one manifold3d union merges them. Neighbouring prisms share their side faces exactly (each
+    side quad is split along the diagonal from the lower-numbered vertex's bottom corner to the
+    other's top corner, the same in both prisms), so the union glues them into one solid; where
+    the sheets cross, the prisms overlap.
+
+    Parameters
+    ----------
+    V : (n, 3) float64, F : (m, 3) int64
+        The mid-surface (mesh units).
+    thickness : float
+        Wall thickness (mesh units), > 0.
+
+    Returns
+    -------
+    V_solid (k, 3) float64, F_solid (l, 3) int64
+        One closed, outward, manifold mesh.
+    """
+    from stressform.geometry.booleans import union_meshes
+
+    from stressform.geometry.repair import merge_duplicate_vertices
+
+    # the repair's copies along split edges are one point again: their prisms then share sides
+    V, F = merge_duplicate_vertices(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))[:2]
+    m = len(F)
+    normals = vertex_normals(V, F)
+    offset = (0.5 * float(thickness) * offset_stretch(V, F, normals))[:, None] * normals
+    corners = np.concatenate([(V - offset)[F], (V + offset)[F]], axis=1)      # (m, 6, 3): bottom 0-2, top 3-5
+    i = np.array([0, 1, 2])
+    j = (i + 1) % 3
+    low_first = F[:, i] < F[:, j]                                              # (m, 3) per side
+    side_a = np.where(low_first[..., None], np.stack([i, j, j + 3], 1)[None], np.stack([i, j, i + 3], 1)[None])
+    side_b = np.where(low_first[..., None], np.stack([i, j + 3, i + 3], 1)[None], np.stack([j, j + 3, i + 3], 1)[None])
+    caps = np.broadcast_to(np.array([[0, 2, 1], [3, 4, 5]]), (m, 2, 3))
+    faces = np.concatenate([caps, side_a, side_b], axis=1)                    # (m, 8, 3), outward
+    # a face turned against its vertices' offsets (a fold of the scan) has its prism inside out
+    n_face = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    inverted = np.einsum("ij,ij->i", n_face, offset[F].sum(axis=1)) < 0
+    faces = np.where(inverted[:, None, None], faces[..., ::-1], faces)
+    prisms = [(corners[k], faces[k]) for k in range(m)]      # manifold3d takes one object per solid
+    return union_meshes(prisms, what="prism of the shell")
+
+
+def thicken_shell(V: np.ndarray, F: np.ndarray, thickness: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """A closed solid of the mid-surface at one thickness: :func:`extrude_shell`, or where the
+    mid-surface itself intersects, :func:`prism_union_shell`.
+
+    Returns (V_solid, F_solid, k): k the number of intersecting mid-surface face pairs that
+    called for the prism union (0 for the plain extrusion). Other extrusion failures (a thickness
+    too large for the surface's curvature) are raised.
+    """
+    try:
+        Vs, Fs, _ = extrude_shell(V, F, thickness)
+        return Vs, Fs, 0
+    except ExtrusionError as e:
+        if not e.mid_surface:
+            raise
+        Vs, Fs = prism_union_shell(V, F, thickness)
+        return Vs, Fs, len(e.pairs)

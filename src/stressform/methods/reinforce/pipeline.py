@@ -62,7 +62,7 @@ def _cell_loads(problem, model: Model, notes: list[str]):
 
 def optimize(problem, progress=None) -> ReinforceResult:
     """Field, layout, cell optimization and inflation of a reinforce problem (mesh units out)."""
-    from ...geometry.extrude import extrude_shell
+    from ...geometry.extrude import thicken_shell
 
     step = progress or (lambda msg: None)
     fl = field_and_layout(problem, progress=step)
@@ -118,7 +118,10 @@ def optimize(problem, progress=None) -> ReinforceResult:
     t0 = time.perf_counter()
     base = None
     if t_s > 0:
-        Vb, Fb, _ = extrude_shell(fl.mesh_vertices, fl.mesh_faces, t_s)
+        Vb, Fb, crossings = thicken_shell(fl.mesh_vertices, fl.mesh_faces, t_s)
+        if crossings:
+            notes.append(f"the mid-surface intersects itself at {crossings} face pairs: the base shell is the union "
+                         "of one prism per triangle (it overlaps itself there)")
         base = (Vb, Fb, t_s)
     # K = K^B + K^S adds the blocks' stiffness to the base shell's (paper §4.2): the printed rib is the
     # block stacked on the shell, h + h_s thick where it has material, so the part is at least as
