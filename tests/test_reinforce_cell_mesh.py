@@ -100,3 +100,21 @@ def test_non_convex_cell_is_cut_at_convex_corners_only():
         assert np.all(signed > 0)
         area = 0.5 * np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
         assert signed.sum() == pytest.approx(area, rel=1e-12)
+
+
+def test_a_nearly_flat_corner_does_not_make_a_sliver():
+    """Quad A (0,0), B (1,0.02), C (2,0), D (1,5): B lies almost on AC. The shorter diagonal AC
+    (2 < 4.98) would cut off the sliver ABC (angles 1.1, 1.1, 177.7 degrees); BD gives two
+    triangles with angles of at least 11.3 degrees, the better of the two cuts, so it is taken."""
+    from stressform.methods.reinforce.cell_mesh import MIN_ANGLE_DEG, _min_angle_deg
+
+    V = np.array([[0, 0, 0], [1, 0.02, 0], [2, 0, 0], [1, 5, 0]], dtype=float)
+    cm = triangulate_cells(V, np.array([0, 4]), np.array([0, 1, 2, 3]))
+    T = cm.triangles
+    assert len(T) == 2
+    assert (T == 1).any(axis=1).all() and (T == 3).any(axis=1).all()       # both hold B and D
+    assert _min_angle_deg(V[T[:, 0]], V[T[:, 1]], V[T[:, 2]]).min() == pytest.approx(11.31, abs=0.01)
+    # a 2 x 1 rectangle's triangles (26.6, 63.4, 90 degrees) are no slivers
+    R = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0]], dtype=float)
+    cm = triangulate_cells(R, np.array([0, 4]), np.array([0, 1, 2, 3]))
+    assert _min_angle_deg(*(R[cm.triangles[:, c]] for c in range(3))).min() >= MIN_ANGLE_DEG

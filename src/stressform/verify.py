@@ -391,7 +391,8 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
     selectors pick more vertices on a finer mesh: a coarser baseline would be held differently).
     """
     from .geometry.distance import surface_distance
-    from .geometry.topology import signed_volume
+    from .geometry.repair import split_non_manifold_edges
+    from .geometry.topology import non_manifold_edges, signed_volume
 
     def on_surface(P):
         if surface is None:
@@ -402,6 +403,10 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
     step = progress or (lambda msg: None)
     shell_model = shell_model or build_model(problem)
     F, P = np.asarray(F_mid, np.int64), np.asarray(V_mid, np.float64)
+    if sampling is None and len(non_manifold_edges(F)):
+        # columns over an edge of three or more triangles would share faces between more than two
+        # tets: the sheets meeting there are sampled apart (they stay joined where they share faces)
+        P, F = split_non_manifold_edges(P, F, pairing="flat")
     level = 0
     if sampling is not None:
         P, F = np.asarray(sampling[0], np.float64), np.asarray(sampling[1], np.int64)

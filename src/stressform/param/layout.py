@@ -46,11 +46,11 @@ WELD_RTOL = 1e-9
 #: breadth leave edges down to 1e-5 H and sliver triangles whose beams are (H / l)^3 stiffer in
 #: bending than the rest. On the beetle example (H = 3.7 mm) edges of 2e-5 ... 0.015 H made
 #: the cell stiffness numerically singular (smallest eigenvalue of the diagonally scaled matrix
-#: 1.5e-13, solver residual 5e-4); merged at 1 % of H (0.04 mm, a tenth of a printed line) it is
-#: 1.6e-8 and the solve passes. Larger values also merge small cells that cannot carry their
-#: forces (beetle: 14 overstressed sub-cells left at 0.01 H, 5 at 0.05 H, 1 at 0.1 H) but move
-#: corners further off the outline and the field.
-SLIVER_EDGE_OVER_H = 0.01
+#: 1.5e-13, solver residual 5e-4; 1.6e-8 once merged at 0.01 H). Cells much smaller than H cannot
+#: carry what passes through them either: at 0.01 H, 13 sub-cells of the beetle (sides 0.05-0.7 mm)
+#: stayed above sigma_0 at full height (up to 4.6 sigma_0); at 0.1 H (0.37 mm, about a printed
+#: line) none does. Merges that would pinch a cell are not made.
+SLIVER_EDGE_OVER_H = 0.1
 
 
 @dataclass
@@ -390,20 +390,29 @@ def weld_layout(layout: Layout, cell_size: float | None = None) -> Layout:
         shared = np.asarray(inc[close[:, 0]].multiply(inc[close[:, 1]]).sum(axis=1)).ravel() > 0
         close = close[shared]
     # a sliver pair may not empty a cell that shares no corner with another one (a surface piece
-    # smaller than the threshold): such pairs are left out and the merge is redone
+    # smaller than the threshold) nor pinch a cell: such pairs are left out and the merge is redone
     close_on = np.ones(len(close), dtype=bool)
     while True:
         old_to_new, keeper = _merge_classes(nv, np.concatenate([pairs, close[close_on]]), priority)
         off2, cv2 = _clean_corner_lists(offsets, old_to_new[corners])
         deg, target = _degenerate_cell_targets(off2, cv2, np.diff(offsets), layout.cell_area)
         lone = deg[target < 0]
-        if len(lone) == 0:
+        # a merge that makes a cell touch itself (a corner twice, not in a row: a figure eight)
+        # is undone too, where a sliver pair made it
+        sizes2 = np.diff(off2)
+        cell2 = np.repeat(np.arange(nc), sizes2)
+        pair_key = np.unique(cell2 * np.int64(nv + 1) + cv2)
+        pinched = np.flatnonzero(np.bincount(pair_key // np.int64(nv + 1), minlength=nc) < sizes2)
+        undo = np.union1d(lone, pinched)
+        if len(undo) == 0:
             break
-        in_lone = np.zeros(nv, dtype=bool)
-        in_lone[corners[np.isin(np.repeat(np.arange(nc), np.diff(offsets)), lone)]] = True
-        drop = close_on & (in_lone[close[:, 0]] | in_lone[close[:, 1]])
+        in_undo = np.zeros(nv, dtype=bool)
+        in_undo[corners[np.isin(np.repeat(np.arange(nc), np.diff(offsets)), undo)]] = True
+        drop = close_on & (in_undo[close[:, 0]] | in_undo[close[:, 1]])
         if not drop.any():
-            raise ValueError(f"layout: cell {int(lone[0])} has fewer than three distinct corners")
+            if len(lone):
+                raise ValueError(f"layout: cell {int(lone[0])} has fewer than three distinct corners")
+            break                                   # pinched by coincident copies alone: kept
         close_on &= ~drop
     n_new = len(keeper)
     sizes = np.diff(off2)

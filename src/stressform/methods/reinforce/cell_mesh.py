@@ -3,8 +3,14 @@
 The cell optimization works on triangles: every polygonal cell of the layout is split into
 triangles by diagonals, the shorter one by default (Fig. 18: the longer diagonal as an option).
 Quads take one diagonal; larger polygons are cut by ear clipping, always taking the shortest
-(or longest) diagonal that cuts off one convex corner (seen from the polygon's Newell normal). Vectorized per polygon size: a loop over the
-``n - 3`` clipping steps of the n-gons, not over cells.
+(or longest) diagonal that cuts off one convex corner (seen from the polygon's Newell normal).
+Cuts that would make a sliver (a triangle with an angle under ``MIN_ANGLE_DEG``: a cell corner that
+lies almost on the straight line of its neighbours, as where an iso-line passes near a grid point)
+are not taken while another cut avoids it, and where none does the cut with the largest smallest
+angle is; in a quad both triangles of each diagonal count. A
+sliver's blocks are too narrow to carry what passes through them (on the beetle example one such
+sub-cell, 0.58 x 2.8 x 3.3 mm, stayed at 1.24 sigma_0 at full height). Vectorized per polygon
+size: a loop over the ``n - 3`` clipping steps of the n-gons, not over cells.
 """
 
 from __future__ import annotations
@@ -14,6 +20,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import InputError
+
+#: Cuts making a triangle with a smaller angle (degrees) are avoided where another cut is possible
+#: (beetle example: at 10, one sub-cell of angles 13, 28, 139 degrees stayed at 1.015 sigma_0).
+MIN_ANGLE_DEG = 15.0
+
+
+def _min_angle_deg(A, B, C):
+    """Smallest angle (degrees) of the triangles (A, B, C), each (..., 3)."""
+    def angle(P, Q, R):                                          # at P
+        u, v = Q - P, R - P
+        c = np.einsum("...j,...j->...", u, v) / np.maximum(np.linalg.norm(u, axis=-1) * np.linalg.norm(v, axis=-1),
+                                                            1e-300)
+        return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+    return np.minimum(np.minimum(angle(A, B, C), angle(B, C, A)), angle(C, A, B))
 
 
 @dataclass
@@ -77,7 +97,14 @@ def triangulate_cells(vertices: np.ndarray, offsets: np.ndarray, corners: np.nda
             turn = np.cross(V[poly] - V[prev], V[nxt] - V[poly])
             convex = np.einsum("pkj,pj->pk", turn, normal) > 0
             convex &= ~_ear_holds_a_corner(V, poly, prev, nxt, normal)
-            score = np.where(convex, sign * d, np.inf)
+            quality = _min_angle_deg(V[prev], V[poly], V[nxt])              # the ear's triangle
+            if k == 4:                                                       # and the one left over
+                quality = np.minimum(quality, _min_angle_deg(V[nxt], V[np.roll(poly, -2, axis=1)], V[prev]))
+            # the preferred (short or long) cut among those that make no sliver; where every cut
+            # makes one, the cut of the best-shaped triangles; where no corner is an ear, any
+            fine = convex & (quality >= MIN_ANGLE_DEG)
+            score = np.where(fine, sign * d, np.inf)
+            score = np.where(fine.any(axis=1, keepdims=True), score, np.where(convex, -quality, np.inf))
             score = np.where(convex.any(axis=1, keepdims=True), score, sign * d)
             i = np.argmin(score, axis=1)
             r = np.arange(len(poly))
