@@ -401,3 +401,20 @@ def test_scale_invariance():
     for s in (1e-4, 1e4):
         rs = optimal_blocks(s * l, s**2 * gm, s**3 * gb, max_height=s * HMAX, stress_bound=SIGMA0)
         np.testing.assert_allclose(rs.volume, s**3 * r.volume, rtol=1e-9)
+
+
+def test_a_needle_cell_narrower_than_min_width_is_filled_by_its_least_widths():
+    """A 3.4 x 3.4 x 0.37 sliver (heights over its sides about 0.37, 0.37, 3.4) with a 0.4 printer
+    line: the least widths alone overfill it (0.4 / 0.37 twice > 1). With vanishing forces the
+    least material is the cell filled by those widths scaled to fit (sum y = 1, proportions kept:
+    every width 0.4 / sum(0.4 / a_i)) at no height, volume 0, not the solid cell at h_max that an
+    infeasible cell gets."""
+    lengths = np.array([[3.4, 3.4, 0.37]])
+    ls = optimal_blocks(lengths, np.full((1, 3), 1e-30), np.zeros((1, 3)), max_height=1.85, stress_bound=20.0,
+                        min_width=0.4, n_runners_up=0)
+    _, heights = triangle_heights(lengths)
+    assert (0.4 / heights[0]).sum() > 1.0
+    assert ls.feasible[0] and ls.case[0] != -1
+    assert ls.volume[0] == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(ls.widths[0], 0.4 / (0.4 / heights[0]).sum(), rtol=1e-9)
+    assert (ls.widths[0] / heights[0]).sum() == pytest.approx(1.0, rel=1e-9)

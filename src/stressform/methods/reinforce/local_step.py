@@ -20,7 +20,9 @@ Bounds. Besides ``h <= h_max`` (``z >= z_min``) this module takes the optional l
 best made as thin as the bound allows. So each block's search range is ``[zlo_i, z_max]`` with
 ``zlo_i = max(z_min, phi_i^-1(min_width / a_i))`` (and ``zlo_i = z_max`` when even that is not
 enough to reach the minimal width: the block is *fixed* at ``(min_width, min_height)``). On that
-range ``y_i = phi_i(z_i)`` again. With no lower bounds this is exactly eq. 16.
+range ``y_i = phi_i(z_i)`` again. With no lower bounds this is exactly eq. 16. A cell where the
+least widths alone overfill it (``sum min_width / a_i > 1``) gets least widths scaled to fill
+it exactly.
 
 Candidates (Proposition 1, generalized to the bounds). Group the blocks of a minimizer into
 classes of equal ``z``. Moving one class together keeps the ordering and, by concavity, one
@@ -130,7 +132,12 @@ class _Cells:
         self.area, self.a = triangle_heights(lengths)
         self.cm = gm / (stress_bound * self.a)             # y = cm z + cb z^2   (eq. 17)
         self.cb = 6.0 * gb / (stress_bound * self.a)
-        self.ymin = min_width / self.a
+        # a cell too narrow for min_width on every side (sum min_width / a_i > 1: a needle of the
+        # layout) is filled by its least widths in the same proportion, as the narrow-beam model
+        # does, rather than declared unable to carry its (often vanishing) forces
+        ymin = min_width / self.a
+        total = ymin.sum(axis=1, keepdims=True)
+        self.ymin = np.where(total > 1.0, ymin / np.where(total > 1.0, total, 1.0), ymin)
         self.zmin = 1.0 / max_height
         self.zmax = 1.0 / min_height if min_height > 0 else np.inf
         zero = (self.cm == 0) & (self.cb == 0)
