@@ -10,6 +10,11 @@ Per case, in a subprocess each (peak RSS is its own):
 2. the same problem with ``volume_model = "convex"`` (narrow beams, sum w h l), no verification:
    its block volume against the exact model's (paper Fig. 24: up to 44% more material).
 
+``bowl-10k`` (named explicitly, not in the default set) is the issue's performance case: the bowl
+example's problem on ``bowl_mesh(50, 1.75)`` (10,282 triangles) at ``cell_size = 2.5`` (about 1,450
+cells) with the default ``max_height`` (half a cell); targets: local-global under 10 s, the whole
+``run`` under 3 min.
+
 Usage: .venv/bin/python bench/bench_reinforce.py [case ...]   (appends to bench/results/reinforce.md)
 """
 
@@ -17,6 +22,7 @@ from __future__ import annotations
 
 import json
 import platform
+import re
 import resource
 import subprocess
 import sys
@@ -28,6 +34,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 EXAMPLES = HERE.parent / "src" / "stressform" / "examples"
 CASES = ("shelf", "bowl", "pipe", "beetle")
+PERFORMANCE_CASE = "bowl-10k"
 CASE_TIMEOUT_S = 1800
 
 
@@ -35,9 +42,15 @@ def run_case(example: str, volume_model: str) -> dict:
     from stressform.cli import main
 
     with tempfile.TemporaryDirectory() as tmp:
-        src = (EXAMPLES / f"{example}.toml").read_text()
+        perf = example == PERFORMANCE_CASE
+        src = (EXAMPLES / ("bowl" if perf else example)).with_suffix(".toml").read_text()
+        if perf:
+            from stressform.geometry.mesh_io import write_mesh
+            from stressform.geometry.primitives import bowl_mesh
+            write_mesh(Path(tmp) / "bowl.obj", *bowl_mesh(50.0, 1.75))
+            src = re.sub(r"^cell_size = .*$", "cell_size = 2.5", src, flags=re.M)
+            src = re.sub(r"^max_height = .*\n", "", src, flags=re.M)
         # meshes named relative to the examples folder (the beetle's shared mesh) keep resolving
-        import re
         src = re.sub(r'^mesh = "(\.\./[^"]+)"', lambda m: f'mesh = "{(EXAMPLES / m.group(1)).resolve()}"', src,
                      flags=re.M)
         args = []

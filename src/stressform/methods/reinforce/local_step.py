@@ -78,12 +78,14 @@ log = logging.getLogger(__name__)
 #: Relative slack on ``sum y <= 1`` when accepting a candidate: rounding of the closed-form roots.
 FILL_RTOL = 1e-12
 #: Points of the uniform scan of each 1-D family before the golden-section refinement.
-SCAN_POINTS_1D = 48
-#: Golden-section iterations: shrink the bracket (2 scan steps) by 0.618^60 ~ 3e-13.
-GOLDEN_ITERATIONS = 60
-#: Grid points per axis on the filled face for case 2, then compass-search iterations.
-SCAN_POINTS_2D = 24
-COMPASS_ITERATIONS = 80
+SCAN_POINTS_1D = 32
+#: Golden-section iterations: shrink the bracket (2 scan steps) by 0.618^40 ~ 4e-9.
+GOLDEN_ITERATIONS = 40
+#: Grid points per axis on the filled face for case 2, then compass-search iterations. With 48 / 60
+#: / 24 / 80 (the earlier values) the 10k-triangle bowl's 25 local steps took 1.6x as long and gave
+#: the same design to 1e-12 (274.004 mm^3); the grid-search tests hold either way.
+SCAN_POINTS_2D = 12
+COMPASS_ITERATIONS = 50
 #: Candidates whose widths and heights agree to this (relative to a_i and h_max) are one.
 DUPLICATE_RTOL = 1e-7
 #: Cells per vectorized batch (bounds the memory of the scans to a few tens of MB).
