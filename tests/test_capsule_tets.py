@@ -24,7 +24,6 @@ from stressform.geometry.capsule_tets import (
     MAX_GRID_CELLS,
     _orient,
     _prism,
-    _tet_volumes,
     capsule_union_tets,
     tet_quality,
 )
@@ -33,6 +32,7 @@ from stressform.geometry.topology import (
     euler_characteristic,
     non_manifold_vertices,
     signed_volume,
+    tet_signed_volumes,
 )
 from stressform.geometry.tubes import truss_solid
 
@@ -79,7 +79,7 @@ def assert_valid(mesh):
     """Positive tets, faces in one or two tets (interior ones oppositely oriented), and a
     boundary equal to the faces used once."""
     assert mesh.tets.dtype == np.int64 and mesh.boundary.dtype == np.int64
-    vol = _tet_volumes(mesh.points, mesh.tets)
+    vol = tet_signed_volumes(mesh.points, mesh.tets)
     assert vol.min() > 0.0
     assert mesh.volume == pytest.approx(vol.sum(), rel=1e-12)
     assert np.unique(mesh.tets).size == len(mesh.points)              # no unused point
@@ -248,7 +248,7 @@ def test_prism_split(bits):
     for k in range(n):
         _orient(pieces, k, pos)
     tets = pieces[:n]
-    vol = _tet_volumes(pos, tets)
+    vol = tet_signed_volumes(pos, tets)
     assert vol.min() > 0
     def area(a, b, c):
         return 0.5 * np.linalg.norm(np.cross(pos[b] - pos[a], pos[c] - pos[a]))

@@ -106,7 +106,11 @@ def test_a_nearly_flat_corner_does_not_make_a_sliver():
     """Quad A (0,0), B (1,0.02), C (2,0), D (1,5): B lies almost on AC. The shorter diagonal AC
     (2 < 4.98) would cut off the sliver ABC (angles 1.1, 1.1, 177.7 degrees); BD gives two
     triangles with angles of at least 11.3 degrees, the better of the two cuts, so it is taken."""
-    from stressform.methods.reinforce.cell_mesh import MIN_ANGLE_DEG, _min_angle_deg
+    from stressform.geometry.topology import triangle_min_angles
+    from stressform.methods.reinforce.cell_mesh import MIN_ANGLE_DEG
+
+    def _min_angle_deg(A, B, C):
+        return np.degrees(triangle_min_angles(A, B, C))
 
     V = np.array([[0, 0, 0], [1, 0.02, 0], [2, 0, 0], [1, 5, 0]], dtype=float)
     cm = triangulate_cells(V, np.array([0, 4]), np.array([0, 1, 2, 3]))

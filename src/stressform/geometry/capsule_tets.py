@@ -70,7 +70,12 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from stressform.errors import InputError
-from stressform.geometry.topology import TET_FACES, boundary_loops, tet_boundary_faces
+from stressform.geometry.topology import (
+    TET_FACES,
+    boundary_loops,
+    tet_boundary_faces,
+    tet_signed_volumes,
+)
 from stressform.geometry.tubes import largest_member_radius
 
 __all__ = ["MAX_GRID_CELLS", "CapsuleMesh", "capsule_union_tets", "tet_quality"]
@@ -741,11 +746,6 @@ def _phi_points(P, prims, origin, size, nb, start, items):
     return out
 
 
-def _tet_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    x = points[tets]
-    return np.einsum("ij,ij->i", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0]) / 6.0
-
-
 def tet_quality(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
     """Shape quality ``6 sqrt(2) V / l_rms^3`` of each tet: 1 regular, 0 flat, negative inverted.
 
@@ -939,7 +939,7 @@ def _cap_tunnels(points, tets, cand):
             for apex in range(n):
                 ring = np.roll(loop, -apex)
                 cap = np.column_stack([np.full(n - 2, w), np.full(n - 2, ring[0]), ring[1:-1], ring[2:]])
-                vol = _tet_volumes(points, cap)
+                vol = tet_signed_volumes(points, cap)
                 cap[vol < 0] = cap[vol < 0][:, [0, 1, 3, 2]]
                 q = tet_quality(points, cap).min()
                 if q >= TUNNEL_MIN_QUALITY:
@@ -1090,7 +1090,7 @@ def capsule_union_tets(nodes, edges, radii, node_radius=None, spacing=None, *, s
     used, inverse = np.unique(tets, return_inverse=True)
     tets = inverse.reshape(-1, 4).astype(np.int64)
     points = _positions(used, n_nodes, origin, h, dims, snapped, snapped_pos, cuts, t_cut, steiner_pos)
-    vol = _tet_volumes(points, tets)
+    vol = tet_signed_volumes(points, tets)
     bad = vol <= 0.0
     n_bad = int(bad.sum())
     if n_bad:
@@ -1120,7 +1120,7 @@ def capsule_union_tets(nodes, edges, radii, node_radius=None, spacing=None, *, s
         if not (split or capped):
             break
     if n_pinch or n_cap:
-        vol = _tet_volumes(points, tets)
+        vol = tet_signed_volumes(points, tets)
     step(f"capsule mesh: {len(tets)} tets, {len(points)} points, {n_pinch} pinched vertices split, {n_cap} tunnel tets")
     return CapsuleMesh(points=points, tets=tets, boundary=np.ascontiguousarray(boundary, dtype=np.int64),
                        spacing=h, volume=float(vol.sum()), sdf_volume_estimate=sdf_estimate,

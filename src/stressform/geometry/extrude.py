@@ -697,7 +697,6 @@ def prism_union_shell(V: np.ndarray, F: np.ndarray, thickness: float) -> tuple[n
         One closed, outward, manifold mesh.
     """
     from stressform.geometry.booleans import union_meshes
-
     from stressform.geometry.repair import merge_duplicate_vertices
 
     # the repair's copies along split edges are one point again: their prisms then share sides

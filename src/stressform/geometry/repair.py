@@ -33,6 +33,7 @@ from stressform.geometry.topology import (
     boundary_loops,
     edges,
     non_manifold_edges,
+    triangle_min_angles,
 )
 
 log = logging.getLogger(__name__)
@@ -672,15 +673,6 @@ def split_non_manifold_vertices(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarra
 # Hole filling
 # ----------------------------------------------------------------------------------------------
 
-def _smallest_angles(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Smallest interior angle of each 2-D triangle ``(a, b, c)``, all ``(k, 2)``: ``(k,)``."""
-    def angle(u, v):
-        cos = np.einsum("ij,ij->i", u, v) / np.maximum(
-            np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), np.finfo(float).tiny)
-        return np.arccos(np.clip(cos, -1.0, 1.0))
-    return np.minimum(np.minimum(angle(b - a, c - a), angle(a - b, c - b)), angle(a - c, b - c))
-
-
 def _cross2(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """z of the 2-D cross product of one vector ``u (2,)`` with many ``v (k, 2)``."""
     return u[0] * v[:, 1] - u[1] * v[:, 0]
@@ -717,7 +709,7 @@ def _ear_clip(P: np.ndarray, ring: np.ndarray, taken: set) -> np.ndarray:
         prev, nxt = np.roll(idx, 1), np.roll(idx, -1)
         a, b, cc = q[prev], q[idx], q[nxt]
         turn = (b - a)[:, 0] * (cc - b)[:, 1] - (b - a)[:, 1] * (cc - b)[:, 0]
-        quality = _smallest_angles(a, b, cc)
+        quality = triangle_min_angles(a, b, cc)
         order = np.lexsort((-quality, ~(turn > 0)))      # convex first, then best shaped
         chosen = None
         for i in order:

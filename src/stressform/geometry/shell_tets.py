@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from stressform.geometry.topology import tet_signed_volumes
+
 
 def _unoriented_prism_tets(bottom, top, F, layers):
     """Points and tets of :func:`layered_prism_tets` before orienting: (layers * 3 * m, 4), by
@@ -57,15 +59,10 @@ def layered_prism_tets(bottom: np.ndarray, top: np.ndarray, F: np.ndarray,
         Positively oriented tetrahedra.
     """
     points, tets = _unoriented_prism_tets(bottom, top, F, layers)
-    vol = _tet_volumes6(points, tets)
+    vol = tet_signed_volumes(points, tets)
     neg = vol < 0
     tets[neg] = tets[neg][:, [0, 2, 1, 3]]
     return points, tets
-
-
-def _tet_volumes6(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    x = points[tets]
-    return np.einsum("ij,ij->i", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0])
 
 
 #: A prism column whose smallest tetrahedron is below this fraction of the column's mean one (or
@@ -78,7 +75,7 @@ def valid_prism_columns(bottom: np.ndarray, top: np.ndarray, F: np.ndarray, laye
     one orientation and a volume of at least ``COLUMN_MIN_TET_RATIO`` times their mean (a column
     whose sheets touch at a vertex or cross each other gives tets the FE cannot take)."""
     points, tets = _unoriented_prism_tets(bottom, top, F, layers)
-    vol = _tet_volumes6(points, tets).reshape(-1, len(F))                 # (3 layers, m)
+    vol = tet_signed_volumes(points, tets).reshape(-1, len(F))                 # (3 layers, m)
     vol[1::3] *= -1.0                          # the second split's vertex order is the mirror one
     one_sign = np.all(np.sign(vol) == np.sign(vol[:1]), axis=0)
     size = np.abs(vol)

@@ -27,6 +27,8 @@ __all__ = [
     "ZERO_AREA_RTOL",
     "TET_FACES",
     "tet_boundary_faces",
+    "tet_signed_volumes",
+    "triangle_min_angles",
     "face_areas",
     "face_normals",
     "vertex_normals",
@@ -644,6 +646,23 @@ def face_to_vertex_average(F: np.ndarray, values: np.ndarray, weights: np.ndarra
     num = np.bincount(F.ravel(), weights=np.repeat(values, F.shape[1]) * w, minlength=n)
     den = np.bincount(F.ravel(), weights=w, minlength=n)
     return num / np.maximum(den, 1e-300)
+
+
+def triangle_min_angles(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Smallest interior angle (radians) of each triangle ``(a, b, c)``: corners ``(..., d)``
+    (2-D or 3-D points, any leading shape), result ``(...)``."""
+    def angle(u, v):
+        cos = np.einsum("...j,...j->...", u, v) / np.maximum(
+            np.linalg.norm(u, axis=-1) * np.linalg.norm(v, axis=-1), np.finfo(float).tiny)
+        return np.arccos(np.clip(cos, -1.0, 1.0))
+    return np.minimum(np.minimum(angle(b - a, c - a), angle(a - b, c - b)), angle(a - c, b - c))
+
+
+def tet_signed_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Signed volume (m,) of each tet ``(a, b, c, d)`` of ``tets (m, 4)``: positive when ``d`` lies
+    on the side of ``(a, b, c)``'s right-hand normal."""
+    x = points[tets]
+    return np.einsum("ij,ij->i", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0]) / 6.0
 
 
 #: Local corners of the four faces of a tet, face f opposite corner f, each ordered so that its

@@ -20,20 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import InputError
+from ...geometry.topology import triangle_min_angles
 
 #: Cuts making a triangle with a smaller angle (degrees) are avoided where another cut is possible
 #: (beetle example: at 10, one sub-cell of angles 13, 28, 139 degrees stayed at 1.015 sigma_0).
 MIN_ANGLE_DEG = 15.0
-
-
-def _min_angle_deg(A, B, C):
-    """Smallest angle (degrees) of the triangles (A, B, C), each (..., 3)."""
-    def angle(P, Q, R):                                          # at P
-        u, v = Q - P, R - P
-        c = np.einsum("...j,...j->...", u, v) / np.maximum(np.linalg.norm(u, axis=-1) * np.linalg.norm(v, axis=-1),
-                                                            1e-300)
-        return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
-    return np.minimum(np.minimum(angle(A, B, C), angle(B, C, A)), angle(C, A, B))
 
 
 @dataclass
@@ -97,9 +88,10 @@ def triangulate_cells(vertices: np.ndarray, offsets: np.ndarray, corners: np.nda
             turn = np.cross(V[poly] - V[prev], V[nxt] - V[poly])
             convex = np.einsum("pkj,pj->pk", turn, normal) > 0
             convex &= ~_ear_holds_a_corner(V, poly, prev, nxt, normal)
-            quality = _min_angle_deg(V[prev], V[poly], V[nxt])              # the ear's triangle
-            if k == 4:                                                       # and the one left over
-                quality = np.minimum(quality, _min_angle_deg(V[nxt], V[np.roll(poly, -2, axis=1)], V[prev]))
+            quality = np.degrees(triangle_min_angles(V[prev], V[poly], V[nxt]))      # the ear's triangle
+            if k == 4:                                                              # and the one left over
+                rest = triangle_min_angles(V[nxt], V[np.roll(poly, -2, axis=1)], V[prev])
+                quality = np.minimum(quality, np.degrees(rest))
             # the preferred (short or long) cut among those that make no sliver; where every cut
             # makes one, the cut of the best-shaped triangles; where no corner is an ear, any
             fine = convex & (quality >= MIN_ANGLE_DEG)

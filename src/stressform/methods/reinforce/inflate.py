@@ -34,7 +34,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ...geometry.booleans import union_meshes
-from ...geometry.topology import boundary_edges
+from ...geometry.topology import boundary_edges, face_normals
 
 #: Largest turn (degrees) between two edges that continue one stream through a vertex. A quad
 #: layout's edge lines turn by a few degrees per vertex; at a cross vertex the other edges are ~90°.
@@ -268,7 +268,7 @@ def stream_solids(V, T, diagonal, widths, heights, min_height=0.0, max_turn_deg=
     centre = V[vert] + poke[:, None] * outward
     # the section stands on the side's own sub-cell (its plane, as the block of the model does; a
     # vertex normal would tilt a wide block off a curved surface by about w^2 / 2R)
-    fn = _unit(np.cross(V[T[:, 1]] - V[T[:, 0]], V[T[:, 2]] - V[T[:, 0]]))
+    fn = face_normals(V, T)
     n_face = fn[Fside[e_end, s_end]]
     n_mate = fn[Fside[e2, s2]]
     n = np.where(linked[:, None], n_face + n_mate, n_face)

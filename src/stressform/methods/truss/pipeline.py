@@ -28,6 +28,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
+from scipy.stats import qmc
 
 from ...analysis import Analysis, Model, analyze_model, load_vectors, solid_model
 from ...errors import InputError, UnsolvableError
@@ -382,16 +383,7 @@ def lattice_shifts(count: int) -> np.ndarray:
     but which lattice lines cross the part, and where they meet the supports and loads, moves the
     frame compliance by up to ±40 % on the bars; :func:`build_layout` keeps the stiffest one.
     """
-    out = np.zeros((count, 3))
-    for k, base in enumerate((2, 3, 5)):
-        for i in range(1, count):
-            f, q, x = 1.0, i, 0.0
-            while q:
-                f /= base
-                x += f * (q % base)
-                q //= base
-            out[i, k] = x
-    return out
+    return qmc.Halton(d=3, scramble=False).random(count)
 
 
 @dataclass
