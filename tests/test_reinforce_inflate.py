@@ -48,14 +48,11 @@ def test_uniform_grid_union_volume_is_exact_and_watertight():
 
 
 def test_random_blocks_and_base_shell_give_one_closed_manifold():
-    from stressform.geometry.extrude import extrude_shell
-
     V, cm = _grid()
     rng = np.random.default_rng(3)
     widths = rng.uniform(0.2, 2.0, cm.triangles.shape) * (rng.random(cm.triangles.shape) > 0.2)
     heights = rng.uniform(1.0, 4.0, cm.triangles.shape)
-    Vb, Fb, _ = extrude_shell(V, cm.triangles, 0.5)
-    inf = inflate(V, cm.triangles, cm.diagonal, widths, heights, base=(Vb, Fb, 0.5))
+    inf = inflate(V, cm.triangles, cm.diagonal, widths, heights, base=(V, cm.triangles, 0.5))
     assert is_watertight(inf.faces)
     assert len(self_intersections(inf.vertices, inf.faces)) == 0
     vol = signed_volume(inf.vertices, inf.faces)
@@ -112,3 +109,42 @@ def test_each_side_of_an_edge_keeps_its_own_width_and_height():
     e1, e2 = SIDE_OVERLAP * w1, SIDE_OVERLAP * w2
     section = w1 * h1 + w2 * h2 + e2 * (max(h1, h2) - h1) + e1 * (max(h1, h2) - h2)
     assert signed_volume(inf.vertices, inf.faces) == pytest.approx(NY * H * section, rel=1e-9)
+
+
+def test_walls_on_a_curved_shell_print_the_volume_the_model_holds():
+    """Wide blocks are thickness of the base shell, not flat tubes (inflate's walls).
+
+    Reference: the model's own volume, base shell ``A t`` plus eq. 1 of the blocks (the printed
+    heights are stacked on the shell). A wall of 0.3 mm on a 0.4 mm skin over cells of 20 degrees
+    of a 25 mm cylinder (chords 8.7 mm, sagitta 0.38 mm): as flat tubes on the sub-cells (the
+    former inflation) the part holds 1.20 times the model; as shell thickness 1.002 times.
+    """
+    from stressform.geometry.extrude import extrude_shell
+    from stressform.geometry.primitives import cylinder_patch_mesh
+    from stressform.geometry.topology import face_areas
+    from stressform.methods.reinforce.cells import block_volume, triangle_heights
+
+    nx, ny, k = 3, 5, 16
+    Vm, Fm = cylinder_patch_mesh(25.0, 40.0, 60.0, k * nx, k * ny)
+    Vc, _ = cylinder_patch_mesh(25.0, 40.0, 60.0, nx, ny)           # cell corners: a subset of Vm
+    i, j = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"))
+    idx = lambda a, b: a * (ny + 1) + b  # noqa: E731
+    cells = np.stack([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1), idx(i, j + 1)], axis=1)
+    cm = triangulate_cells(Vc, np.arange(len(cells) + 1) * 4, cells.ravel())
+    T = cm.triangles
+    lengths = np.linalg.norm(Vc[np.roll(T, -1, axis=1)] - Vc[T], axis=2)
+    _, a = triangle_heights(lengths)
+    t, h = 0.4, 0.3
+    widths = a / 3.0                                               # sum y = 1: filled cells
+    heights = np.full(T.shape, h)
+    model = face_areas(Vm, Fm).sum() * t + block_volume(lengths, widths, heights).sum()
+    inf = inflate(Vc, T, cm.diagonal, widths, heights + t, base=(Vm, Fm, t))
+    assert inf.walls == T.size and inf.streams == 0
+    assert is_watertight(inf.faces)
+    assert signed_volume(inf.vertices, inf.faces) == pytest.approx(model, rel=0.02)
+    # the same blocks as tubes on the flat sub-cells, with the plain skin
+    meshes, *_ = stream_solids(Vc, T, cm.diagonal, widths, heights + t, min_height=t)
+    Vb, Fb, _ = extrude_shell(Vm, Fm, t)
+    from stressform.geometry.booleans import union_meshes
+    Vt, Ft = union_meshes(meshes + [(Vb, Fb)])
+    assert signed_volume(Vt, Ft) > 1.1 * model

@@ -14,8 +14,10 @@ from stressform.methods.reinforce.cells import (
     block_volume,
     block_volume_gradient,
     narrow_beam_volume,
+    normalized_block_volume,
     triangle_heights,
 )
+from stressform.methods.reinforce import local_step
 from stressform.methods.reinforce.local_step import optimal_blocks
 
 #: Relative slack on eq. 2 and on the stress bound (rounding of closed-form roots only).
@@ -418,3 +420,132 @@ def test_a_needle_cell_narrower_than_min_width_is_filled_by_its_least_widths():
     assert ls.volume[0] == pytest.approx(0.0, abs=1e-12)
     np.testing.assert_allclose(ls.widths[0], 0.4 / (0.4 / heights[0]).sum(), rtol=1e-9)
     assert (ls.widths[0] / heights[0]).sum() == pytest.approx(1.0, rel=1e-9)
+
+
+# ---------------------------------------------------------------- numba searches vs numpy
+# The vectorized numpy code that ``local_step`` ran before its numba kernels (commit 7b6b834:
+# ``_Cells.volume``, ``_structure_two_free`` / ``_family_points``, ``_structure_three_free`` /
+# ``_face_points``), on the same setup (``_Cells``, ``_family``, ``_face``): the oracle.
+
+def reference_volume(c, z):
+    """Exact volume (eq. 1, ``normalized_block_volume``) of z (k, n, 3), inf where infeasible."""
+    y = np.maximum(c.ymin[:, None], local_step._quadratic(c.cb[:, None], c.cm[:, None], z))
+    with np.errstate(divide="ignore"):
+        h = 1.0 / z
+    ok = np.all((z >= c.zlo[:, None] * (1 - 1e-14)) & (z <= c.zmax) & np.isfinite(y), axis=-1)
+    ok &= np.sum(y, axis=-1) <= 1.0 + local_step.FILL_RTOL
+    with np.errstate(invalid="ignore"):
+        v = normalized_block_volume(c.area[:, None], np.where(ok[..., None], y, 0.0),
+                                    np.where(ok[..., None], h, 0.0))
+    return np.where(ok, v, np.inf)
+
+
+def reference_two_free(c, part, kinds):
+    """Best z (k, 3) of a two-free-class family: scan + golden section, all cells at once."""
+    z0, cls, qa_a, qb_a, qa_b, qb_b, rest, lo_a, lo_b, u0, u1, ok = local_step._family(c, part, kinds)
+    ma, mb = np.flatnonzero(cls == 0), np.flatnonzero(cls == 1)
+
+    def evaluate(t):                                   # t (k, n) in [0, 1] along the family
+        u = u0[:, None] + (u1 - u0)[:, None] * t
+        z = np.repeat(z0[:, None, :], u.shape[1], axis=1)
+        s = local_step._inverse(qa_a[:, None], qb_a[:, None], u)
+        r = local_step._inverse(qa_b[:, None], qb_b[:, None], np.maximum(rest[:, None] - u, 0.0))
+        z[:, :, ma] = np.clip(s, lo_a[:, None], c.zmax)[:, :, None]
+        z[:, :, mb] = np.clip(r, lo_b[:, None], c.zmax)[:, :, None]
+        return z, reference_volume(c, z)
+
+    n = local_step.SCAN_POINTS_1D
+    grid = np.broadcast_to(np.linspace(0.0, 1.0, n), (u0.shape[0], n))
+    zs, vs = evaluate(grid)
+    j = np.argmin(vs, axis=1)
+    rows = np.arange(u0.shape[0])
+    best_z, best_v = zs[rows, j], vs[rows, j]
+    lo = np.maximum(grid[rows, j] - 1.0 / (n - 1), 0.0)
+    hi = np.minimum(grid[rows, j] + 1.0 / (n - 1), 1.0)
+    g = local_step._GOLDEN
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1, f2 = evaluate(x1[:, None])[1][:, 0], evaluate(x2[:, None])[1][:, 0]
+    for _ in range(local_step.GOLDEN_ITERATIONS):
+        left = f1 <= f2
+        hi, lo = np.where(left, x2, hi), np.where(left, lo, x1)
+        xn = np.where(left, hi - g * (hi - lo), lo + g * (hi - lo))
+        zn, fn = (r[:, 0] for r in evaluate(xn[:, None]))
+        x1, x2 = np.where(left, xn, x2), np.where(left, x1, xn)
+        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
+        better = fn < best_v
+        best_v, best_z = np.where(better, fn, best_v), np.where(better[:, None], zn, best_z)
+    return np.where(ok[:, None], best_z, np.nan)
+
+
+def reference_three_free(c):
+    """Best z (k, 3) of case 2: grid on the filled face + compass search, all cells at once."""
+    ylo, yhi, ok = local_step._face(c)
+    k = c.area.shape[0]
+
+    def evaluate(p, q):
+        a0 = np.maximum(ylo[:, 0], 1.0 - yhi[:, 1] - yhi[:, 2])[:, None]
+        b0 = np.minimum(yhi[:, 0], 1.0 - ylo[:, 1] - ylo[:, 2])[:, None]
+        y0 = a0 + (b0 - a0) * p
+        a1 = np.maximum(ylo[:, 1, None], 1.0 - y0 - yhi[:, 2, None])
+        b1 = np.minimum(yhi[:, 1, None], 1.0 - y0 - ylo[:, 2, None])
+        y1 = a1 + (b1 - a1) * q
+        y = np.stack([y0, y1, np.maximum(1.0 - y0 - y1, 0.0)], axis=-1)
+        z = np.clip(local_step._inverse(c.cb[:, None, :], c.cm[:, None, :], y), c.zlo[:, None, :], c.zmax)
+        return z, reference_volume(c, z)
+
+    g = np.linspace(0.0, 1.0, local_step.SCAN_POINTS_2D)
+    pp, qq = [np.broadcast_to(x.ravel(), (k, x.size)) for x in np.meshgrid(g, g, indexing="ij")]
+    zs, vs = evaluate(pp, qq)
+    j = np.argmin(vs, axis=1)
+    rows = np.arange(k)
+    p, q, best_v, best_z = pp[rows, j], qq[rows, j], vs[rows, j], zs[rows, j]
+    step = np.full(k, 1.0 / (local_step.SCAN_POINTS_2D - 1))
+    dirs = local_step._COMPASS
+    for _ in range(local_step.COMPASS_ITERATIONS):
+        pn = np.clip(p[:, None] + step[:, None] * dirs[:, 0], 0.0, 1.0)
+        qn = np.clip(q[:, None] + step[:, None] * dirs[:, 1], 0.0, 1.0)
+        zn, vn = evaluate(pn, qn)
+        jn = np.argmin(vn, axis=1)
+        vb = vn[rows, jn]
+        better = vb < best_v
+        p, q = np.where(better, pn[rows, jn], p), np.where(better, qn[rows, jn], q)
+        best_z = np.where(better[:, None], zn[rows, jn], best_z)
+        best_v = np.where(better, vb, best_v)
+        step = np.where(better, step, 0.5 * step)
+    return np.where(ok[:, None], best_z, np.nan)
+
+
+@pytest.mark.parametrize("hmin, wmin", [(0.0, 0.0), (0.03, 0.02)])
+def test_numba_searches_match_the_numpy_reference(monkeypatch, hmin, wmin):
+    """On 2000 random cells the numba searches of the 1-D families and of case 2 give the z of
+    the numpy reference above (1e-12, NaN where there is none) for every structure, and
+    ``optimal_blocks`` the same widths, heights, volumes (1e-12 relative) and cases as with
+    the reference searches patched in; the volume kernel agrees with the reference volume on
+    random points in and around each cell's z range (and NaN)."""
+    rng = np.random.default_rng(21)
+    l = random_cells(rng, 2000)
+    gm, gb = random_forces(rng, 2000)
+    c = local_step._Cells(l, gm, gb, SIGMA0, HMAX, hmin, wmin)
+    z = c.zlo[:, None] * rng.uniform(0.9, 30.0, (2000, 50, 3))
+    z[:, :5] = np.nan
+    z[:, 5:10] = c.zlo[:, None]
+    np.testing.assert_allclose(c.volume(z), reference_volume(c, z), rtol=1e-12, atol=0)
+    two_free = [(part, kinds) for part, kinds in local_step.STRUCTURES if kinds.count("F") == 2]
+    for part, kinds in two_free:
+        np.testing.assert_allclose(local_step._structure_two_free(c, part, kinds),
+                                   reference_two_free(c, part, kinds), rtol=1e-12, atol=0)
+    z3 = local_step._structure_three_free(c)
+    assert np.sum(np.isfinite(z3[:, 0])) > 100
+    np.testing.assert_allclose(z3, reference_three_free(c), rtol=1e-12, atol=0)
+
+    kw = dict(max_height=HMAX, stress_bound=SIGMA0, min_height=hmin, min_width=wmin)
+    r = optimal_blocks(l, gm, gb, **kw)
+    with monkeypatch.context() as m:
+        m.setattr(local_step, "_structure_two_free", reference_two_free)
+        m.setattr(local_step, "_structure_three_free", reference_three_free)
+        ref = optimal_blocks(l, gm, gb, **kw)
+    np.testing.assert_allclose(r.volume, ref.volume, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(r.widths, ref.widths, rtol=1e-12, atol=1e-12 * l.max())
+    np.testing.assert_allclose(r.heights, ref.heights, rtol=1e-12, atol=1e-12 * HMAX)
+    np.testing.assert_allclose(r.runner_volumes, ref.runner_volumes, rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(r.case, ref.case)

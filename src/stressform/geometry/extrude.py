@@ -670,7 +670,7 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
     return Vs, Fs, info
 
 
-def prism_union_shell(V: np.ndarray, F: np.ndarray, thickness: float) -> tuple[np.ndarray, np.ndarray]:
+def prism_union_shell(V: np.ndarray, F: np.ndarray, thickness) -> tuple[np.ndarray, np.ndarray]:
     """Thicken a mid-surface that intersects itself: the union of one prism per triangle.
 
     Where :func:`extrude_shell` must refuse (the mid-surface crosses or touches itself, as a
@@ -688,8 +688,9 @@ def prism_union_shell(V: np.ndarray, F: np.ndarray, thickness: float) -> tuple[n
     ----------
     V : (n, 3) float64, F : (m, 3) int64
         The mid-surface (mesh units).
-    thickness : float
-        Wall thickness (mesh units), > 0.
+    thickness : float or (n,) float64
+        Wall thickness (mesh units), > 0: one value or one per vertex (merged vertices take the
+        largest of theirs).
 
     Returns
     -------
@@ -700,10 +701,13 @@ def prism_union_shell(V: np.ndarray, F: np.ndarray, thickness: float) -> tuple[n
     from stressform.geometry.repair import merge_duplicate_vertices
 
     # the repair's copies along split edges are one point again: their prisms then share sides
-    V, F = merge_duplicate_vertices(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))[:2]
+    t_in = np.broadcast_to(np.asarray(thickness, dtype=np.float64), (len(V),))
+    V, F, old_to_new = merge_duplicate_vertices(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))
+    t = np.zeros(len(V))
+    np.maximum.at(t, old_to_new, t_in)
     m = len(F)
     normals = vertex_normals(V, F)
-    offset = (0.5 * float(thickness) * offset_stretch(V, F, normals))[:, None] * normals
+    offset = (0.5 * t * offset_stretch(V, F, normals))[:, None] * normals
     corners = np.concatenate([(V - offset)[F], (V + offset)[F]], axis=1)      # (m, 6, 3): bottom 0-2, top 3-5
     i = np.array([0, 1, 2])
     j = (i + 1) % 3
@@ -720,9 +724,9 @@ def prism_union_shell(V: np.ndarray, F: np.ndarray, thickness: float) -> tuple[n
     return union_meshes(prisms, what="prism of the shell")
 
 
-def thicken_shell(V: np.ndarray, F: np.ndarray, thickness: float) -> tuple[np.ndarray, np.ndarray, int]:
-    """A closed solid of the mid-surface at one thickness: :func:`extrude_shell`, or where the
-    mid-surface itself intersects, :func:`prism_union_shell`.
+def thicken_shell(V: np.ndarray, F: np.ndarray, thickness) -> tuple[np.ndarray, np.ndarray, int]:
+    """A closed solid of the mid-surface at a thickness (float or (n,) per vertex, mesh units):
+    :func:`extrude_shell`, or where the mid-surface itself intersects, :func:`prism_union_shell`.
 
     Returns (V_solid, F_solid, k): k the number of intersecting mid-surface face pairs that
     called for the prism union (0 for the plain extrusion). Other extrusion failures (a thickness

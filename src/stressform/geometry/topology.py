@@ -35,6 +35,7 @@ __all__ = [
     "signed_volume",
     "half_edges",
     "edges",
+    "midpoint_subdivision",
     "edge_face_counts",
     "boundary_edges",
     "boundary_loops",
@@ -690,3 +691,19 @@ def tet_boundary_faces(tets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
                          "more than two tets; repair the mesh (analysis.repair = true)")
     single = np.sort(order[group_start[group_size == 1]])
     return corners[single], (single // 4).astype(np.int64), (single % 4).astype(np.int64)
+
+
+def midpoint_subdivision(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split every triangle into four at its edge midpoints.
+
+    Returns ``V2 (n + e, 3)``, ``F2 (4m, 3)`` (same orientation) and ``parent (4m,)``: the face
+    of ``F`` each new face lies in (planar split: the surface is unchanged).
+    """
+    E, face_edge = edges(F)
+    n = len(V)
+    V2 = np.vstack([V, 0.5 * (V[E[:, 0]] + V[E[:, 1]])])
+    a, b, c = F[:, 0], F[:, 1], F[:, 2]
+    ab, bc, ca = (n + face_edge[:, k] for k in range(3))
+    F2 = np.concatenate([np.column_stack([a, ab, ca]), np.column_stack([ab, b, bc]),
+                         np.column_stack([ca, bc, c]), np.column_stack([ab, bc, ca])])
+    return V2, F2.astype(np.int64), np.tile(np.arange(len(F), dtype=np.int64), 4)

@@ -19,7 +19,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from stressform.fields.cross import face_frames, interior_edge_faces
-from stressform.geometry.topology import edges, face_areas
+from stressform.geometry.topology import edges, face_areas, midpoint_subdivision
 from stressform.param.extract import IsoCells, integer_isoline_cells
 from stressform.param.seamless import SeamlessMap, seamless_parametrization
 
@@ -48,9 +48,11 @@ WELD_RTOL = 1e-9
 #: the cell stiffness numerically singular (smallest eigenvalue of the diagonally scaled matrix
 #: 1.5e-13, solver residual 5e-4; 1.6e-8 once merged at 0.01 H). Cells much smaller than H cannot
 #: carry what passes through them either: at 0.01 H, 13 sub-cells of the beetle (sides 0.05-0.7 mm)
-#: stayed above sigma_0 at full height (up to 4.6 sigma_0); at 0.1 H (0.37 mm, about a printed
-#: line) none does. Merges that would pinch a cell are not made.
-SLIVER_EDGE_OVER_H = 0.1
+#: stayed above sigma_0 at full height (up to 4.6 sigma_0). At 0.1 H one quad kept a 0.371 mm
+#: (0.1003 H) side whose block could not carry its force even filled (1.026 sigma_0, and the repair
+#: then stops short on four more); at 0.15 H (0.56 mm, about a printed line) every block ends
+#: within sigma_0. Merges that would pinch a cell are not made.
+SLIVER_EDGE_OVER_H = 0.15
 
 
 @dataclass
@@ -596,24 +598,8 @@ REFINE_EDGE_OVER_H = 1.0
 MAX_REFINE_LEVELS = 3
 
 
-def _midpoint_subdivision(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Split every triangle into four at its edge midpoints.
-
-    Returns ``V2 (n + e, 3)``, ``F2 (4m, 3)`` (same orientation) and ``parent (4m,)``: the face
-    of ``F`` each new face lies in (planar split: the surface is unchanged).
-    """
-    E, face_edge = edges(F)
-    n = len(V)
-    V2 = np.vstack([V, 0.5 * (V[E[:, 0]] + V[E[:, 1]])])
-    a, b, c = F[:, 0], F[:, 1], F[:, 2]
-    ab, bc, ca = (n + face_edge[:, k] for k in range(3))
-    F2 = np.concatenate([np.column_stack([a, ab, ca]), np.column_stack([ab, b, bc]),
-                         np.column_stack([ca, bc, c]), np.column_stack([ab, bc, ca])])
-    return V2, F2.astype(np.int64), np.tile(np.arange(len(F), dtype=np.int64), 4)
-
-
 def _refine_for_cell_size(V: np.ndarray, F: np.ndarray, H: float):
-    """Subdivide (:func:`_midpoint_subdivision`) until the median edge is at most
+    """Subdivide (:func:`midpoint_subdivision`) until the median edge is at most
     ``REFINE_EDGE_OVER_H * H``; returns ``V, F, parent, levels``."""
     parent = np.arange(len(F), dtype=np.int64)
     levels = 0
@@ -621,7 +607,7 @@ def _refine_for_cell_size(V: np.ndarray, F: np.ndarray, H: float):
         E, _ = edges(F)
         if len(E) == 0 or np.median(np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)) <= REFINE_EDGE_OVER_H * H:
             break
-        V, F, p = _midpoint_subdivision(V, F)
+        V, F, p = midpoint_subdivision(V, F)
         parent = parent[p]
         levels += 1
     return V, F, parent, levels

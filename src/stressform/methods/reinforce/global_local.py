@@ -78,7 +78,7 @@ log = logging.getLogger(__name__)
 #: force barely changes lands just below the bound instead of asymptotically approaching it.
 REPAIR_OVERSHOOT = 1e-3
 #: Rounds of the repair (solve, widen the violators) before giving up.
-REPAIR_GLOBAL_ROUNDS = 4
+REPAIR_GLOBAL_ROUNDS = 8
 #: Widths below this fraction of the cell height ``a_i`` are set to 0 after every local step
 #: (when ``min_width == 0``): blocks whose forces shrink them geometrically towards zero (they are
 #: strained by compatibility, not needed) would otherwise stay as numerically present slivers

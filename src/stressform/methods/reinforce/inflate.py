@@ -34,7 +34,10 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ...geometry.booleans import union_meshes
-from ...geometry.topology import boundary_edges, face_normals
+from ...geometry.distance import TriangleGrid
+from ...geometry.extrude import thicken_shell
+from ...geometry.topology import boundary_edges, edges, face_normals, midpoint_subdivision
+from .cells import triangle_heights
 
 #: Largest turn (degrees) between two edges that continue one stream through a vertex. A quad
 #: layout's edge lines turn by a few degrees per vertex; at a cross vertex the other edges are ~90°.
@@ -52,6 +55,15 @@ RIB_MIN_RISE = 0.1
 #: (numerical remainders of the local step, whose tubes would be slivers in the union).
 RIB_MIN_HEIGHT_FRACTION = 0.01
 
+#: With a base shell, blocks at least this many mid-surface edges wide are walls: thickness of the
+#: shell rather than tubes (:func:`inflate`).
+WALL_MIN_WIDTH_OVER_EDGE = 2.0
+#: The mid-surface carrying walls is split until its median edge is at most this fraction of the
+#: median sub-cell side, at most ``MAX_WALL_LEVELS`` times and not beyond ``MAX_WALL_TRIANGLES``.
+WALL_EDGE_OVER_CELL = 0.2
+MAX_WALL_LEVELS = 3
+MAX_WALL_TRIANGLES = 250_000
+
 #: Where an edge has material on both sides, each side's tube reaches this fraction of its width
 #: across the edge's centre line into the other's.
 SIDE_OVERLAP = 0.02
@@ -67,7 +79,8 @@ class Inflation:
 
     vertices (n, 3), faces (m, 3): the closed manifold mesh (mesh units)
     streams : number of tubes (one per side of a stream), edges : material edges, diagonals : of
-    them inner; stream_length : (streams,) edges per tube
+    them inner; stream_length : (streams,) edges per tube; walls : blocks made thickness of the
+    base shell; crossings : mid-surface face pairs that intersect (base shell as a prism union)
     """
 
     vertices: np.ndarray
@@ -76,6 +89,8 @@ class Inflation:
     edges: int
     diagonals: int
     stream_length: np.ndarray
+    walls: int = 0
+    crossings: int = 0
 
 
 def _material_edges(T, diagonal, widths, heights, min_height):
@@ -313,21 +328,81 @@ def stream_solids(V, T, diagonal, widths, heights, min_height=0.0, max_turn_deg=
     return meshes, np.bincount(label, minlength=n_tubes), k, int(is_diag.sum())
 
 
+def wall_thickness(points, V, T, widths, heights, walls, base_thickness, band):
+    """Thickness of the base shell with the wall blocks on it, at mid-surface points (q, 3).
+
+    A point's foot on the sub-cells (V (n, 3), T (m, 3); the nearest point within ``band``) has
+    barycentric coordinates ``lambda``; block ``k`` of its sub-cell (beside side ``T[f, k] ->
+    T[f, (k + 1) % 3]``, width ``w`` = ``y a`` of eq. 1) covers it where the coordinate of the
+    opposite corner is at most ``y``, its distance from the side being ``lambda a``. Returns (q,)
+    the largest height (stacked on the shell: ``heights`` include it) of the covering blocks
+    flagged in ``walls`` (m, 3), at least ``base_thickness`` (also off the sub-cells).
+    """
+    _, foot, face = TriangleGrid(V, T, band).query(points)
+    thickness = np.full(len(points), float(base_thickness))
+    on = face >= 0
+    f = face[on]
+    a, b, c = (V[T[f, k]] for k in range(3))
+    e0, e1, e2 = b - a, c - a, foot[on] - a
+    d00, d01, d11 = (np.einsum("ij,ij->i", u, v) for u, v in ((e0, e0), (e0, e1), (e1, e1)))
+    d20, d21 = np.einsum("ij,ij->i", e2, e0), np.einsum("ij,ij->i", e2, e1)
+    den = d00 * d11 - d01 * d01
+    l1 = (d11 * d20 - d01 * d21) / den
+    l2 = (d00 * d21 - d01 * d20) / den
+    lam = np.column_stack([1.0 - l1 - l2, l1, l2])
+    _, alt = triangle_heights(np.linalg.norm(V[np.roll(T, -1, axis=1)] - V[T], axis=2))
+    y = widths[f] / alt[f]
+    covered = walls[f] & (lam[:, [2, 0, 1]] <= y)        # block k: distance from side k = lambda_(k+2) a_k
+    thickness[on] = np.maximum(thickness[on], np.where(covered, heights[f], 0.0).max(axis=1))
+    return thickness
+
+
 def inflate(V, T, diagonal, widths, heights, base=None, max_turn_deg=STREAM_ANGLE_DEG) -> Inflation:
     """One watertight manifold solid of the stream tubes and the base shell.
 
-    base : (Vb, Fb, thickness) — the closed base shell solid and its thickness (blocks no taller
-    than it are inside it), or None for ribs only. Blocks rising less than ``RIB_MIN_RISE`` of the
-    base's thickness above it (lower than ``RIB_MIN_HEIGHT_FRACTION`` of the tallest block without
-    a base) are left out.
+    base : (V_mid, F_mid, thickness) — the mid-surface and the base shell's thickness (blocks no
+    taller than it are inside it), or None for ribs only. Blocks rising less than
+    ``RIB_MIN_RISE`` of the base's thickness above it (lower than ``RIB_MIN_HEIGHT_FRACTION`` of
+    the tallest block without a base) are left out.
+
+    With a base shell, *walls* -- blocks at least ``WALL_MIN_WIDTH_OVER_EDGE`` mid-surface edges
+    wide -- are not tubes but thickness of the shell (:func:`wall_thickness`, on the mid-surface
+    split at edge midpoints until its median edge is at most ``WALL_EDGE_OVER_CELL`` of the
+    median sub-cell side, within ``MAX_WALL_TRIANGLES``): a wide block on a flat sub-cell would stand off a curved shell by the
+    sagitta ``l^2 / 8R`` (a third of a millimetre on a 25 mm pipe with 8 mm cells), more than a
+    thin wall's own rise, and print that much more material than the model holds.
     """
+    widths = np.asarray(widths, dtype=np.float64)
+    heights = np.asarray(heights, dtype=np.float64)
     t_base = 0.0 if base is None else float(base[2])
     tallest = float(np.max(heights, initial=0.0))
     rise = RIB_MIN_RISE * t_base if t_base > 0 else RIB_MIN_HEIGHT_FRACTION * tallest
-    meshes, lengths, k, n_diag = stream_solids(V, T, diagonal, widths, heights, min_height=t_base + rise,
+    raised = (widths > 0) & (heights > t_base + rise)
+    walls = np.zeros_like(raised)
+    crossings = 0
+    if base is not None:
+        Vm, Fm = np.asarray(base[0], dtype=np.float64), np.asarray(base[1], dtype=np.int64)
+        thickness = t_base
+        if raised.any():
+            side = float(np.median(np.linalg.norm(V[np.roll(T, -1, axis=1)] - V[T], axis=2)))
+            Vs, Fs = Vm, Fm
+            for level in range(MAX_WALL_LEVELS + 1):
+                E, _ = edges(Fs)
+                edge = float(np.median(np.linalg.norm(Vs[E[:, 1]] - Vs[E[:, 0]], axis=1)))
+                if (edge <= WALL_EDGE_OVER_CELL * side or level == MAX_WALL_LEVELS
+                        or 4 * len(Fs) > MAX_WALL_TRIANGLES):
+                    break
+                Vs, Fs = midpoint_subdivision(Vs, Fs)[:2]
+            walls = raised & (widths >= WALL_MIN_WIDTH_OVER_EDGE * edge)
+            if walls.any():
+                Vm, Fm = Vs, Fs
+                thickness = wall_thickness(Vm, V, T, widths, heights, walls, t_base, band=0.5 * side)
+        Vb, Fb, crossings = thicken_shell(Vm, Fm, thickness)
+    ribs = np.where(walls, 0.0, widths)
+    meshes, lengths, k, n_diag = stream_solids(V, T, diagonal, ribs, heights, min_height=t_base + rise,
                                                max_turn_deg=max_turn_deg)
     parts = list(meshes)
     if base is not None:
-        parts.append((base[0], base[1]))
+        parts.append((Vb, Fb))
     Vs, Fs = union_meshes(parts, what="reinforced part")
-    return Inflation(Vs, Fs, len(meshes), k, n_diag, lengths)
+    return Inflation(Vs, Fs, len(meshes), k, n_diag, lengths, int(walls.sum()), crossings)

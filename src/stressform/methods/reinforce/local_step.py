@@ -39,9 +39,12 @@ fill constraint ``sum y = 1`` (eq. 18) becomes active. The minimum is thus among
 The 1-D families are parametrized by ``u = Y_A(z_A)``, the filled share of the first free class,
 over the interval where both classes stay in their ranges (the other class follows in closed form
 from eq. 18). They are searched by a uniform scan plus a golden-section refinement of the best
-bracket, all cells and all families at once; the 2-D problem by a grid on the filled face plus
-compass (pattern) refinement. Each candidate is re-evaluated with the exact volume of eq. 1 and
-the feasibility of eq. 2, so a search that stops short can only lose volume, never feasibility.
+bracket; the 2-D problem by a grid on the filled face plus compass (pattern) refinement. The
+setup of every structure (pinned blocks, class sums, ranges) is vectorized over the cells; the
+searches, the exact volume of eq. 1 and the choice among the candidates run per cell in numba
+kernels (``_family_search``, ``_face_search``, ``_volumes``, ``_select``). Each candidate is
+re-evaluated with the exact volume of eq. 1 and the feasibility of eq. 2, so a search that stops
+short can only lose volume, never feasibility.
 
 Case labels of the chosen structure (sorting blocks by ``z``, the thickest first):
 
@@ -69,6 +72,7 @@ import itertools
 import logging
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from .cells import normalized_block_volume, triangle_heights
@@ -88,10 +92,12 @@ SCAN_POINTS_2D = 12
 COMPASS_ITERATIONS = 50
 #: Candidates whose widths and heights agree to this (relative to a_i and h_max) are one.
 DUPLICATE_RTOL = 1e-7
-#: Cells per vectorized batch (bounds the memory of the scans to a few tens of MB).
+#: Cells per batch (bounds the memory of the candidate arrays, (cells, 57, 3), to a few MB).
 CHUNK_CELLS = 2048
 
 _GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
+#: Compass directions of the case-2 refinement, in the order tried: +p, -p, +q, -q.
+_COMPASS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 
 _PARTITIONS = (((0,), (1,), (2,)), ((0, 1), (2,)), ((0, 2), (1,)), ((1, 2), (0,)), ((0, 1, 2),))
 #: (partition into tie classes, class kinds) for every structure: 57 in all, fewest free
@@ -157,18 +163,11 @@ class _Cells:
         return np.maximum(self.ymin.reshape(shape), self.phi(z))
 
     def volume(self, z):
-        """Exact volume (eq. 1) of z (k, ..., 3), inf where infeasible (eq. 2 or the z range)."""
-        shape = (z.shape[0],) + (1,) * (z.ndim - 2) + (3,)
-        y = self.y(z)
-        with np.errstate(divide="ignore"):
-            h = 1.0 / z
-        ok = np.all((z >= self.zlo.reshape(shape) * (1 - 1e-14)) & (z <= self.zmax) & np.isfinite(y),
-                    axis=-1)
-        ok &= np.sum(y, axis=-1) <= 1.0 + FILL_RTOL
-        area = self.area.reshape(shape[:-1])
-        with np.errstate(invalid="ignore"):
-            v = normalized_block_volume(area, np.where(ok[..., None], y, 0.0), np.where(ok[..., None], h, 0.0))
-        return np.where(ok, v, np.inf)
+        """Exact volume (eq. 1) of z (k, ..., 3), inf where infeasible (eq. 2 or the z range) or
+        NaN (``_point_volume`` per point)."""
+        flat = np.ascontiguousarray(z, dtype=np.float64).reshape(z.shape[0], -1, 3)
+        v = _volumes(self.area, self.cb, self.cm, self.ymin, self.zlo, self.zmax, flat)
+        return v.reshape(z.shape[:-1])
 
 
 def _quadratic(qa, qb, s):
@@ -221,112 +220,326 @@ def _structure_one_free(c, part, kinds):
     return z
 
 
-def _family_points(c, z0, ma, mb, qa_a, qb_a, qa_b, qb_b, rest, lo_a, lo_b, u):
-    """z (k, n, 3) on a 1-D family at filled shares u (k, n) of class A (class B gets the rest)."""
-    z = np.repeat(z0[:, None, :], u.shape[1], axis=1)
-    s = _inverse(qa_a[:, None], qb_a[:, None], u)
-    t = _inverse(qa_b[:, None], qb_b[:, None], np.maximum(rest[:, None] - u, 0.0))
-    z[:, :, ma] = np.clip(s, lo_a[:, None], c.zmax)[:, :, None]      # clip: rounding only
-    z[:, :, mb] = np.clip(t, lo_b[:, None], c.zmax)[:, :, None]
-    return z
+def _family(c, part, kinds):
+    """Setup of a one-parametric family (two free classes A and B, the rest pinned), per cell.
 
-
-def _structure_two_free(c, part, kinds):
-    """Best z (k, 3) of a one-parametric family (two free classes) and its volume (k,)."""
+    Returns ``z0`` (k, 3) (pinned blocks set, NaN for free ones), ``cls`` (3,) int64 (0 for
+    the members of A, 1 for B, -1 pinned), the class sums ``qa_a, qb_a, qa_b, qb_b`` (k,) of
+    the coefficients of eq. 17, the fill left to A and B ``rest`` (k,) (eq. 18), their lowest
+    ``z`` ``lo_a, lo_b`` (k,), the range ``[u0, u1]`` (k,) of ``u = Y_A(z_A)`` over which both
+    classes stay in range and ``ok`` (k,) bool (the family exists; ``u0 = u1 = 0`` where not).
+    """
     z0, rest = _pinned(c, part, kinds)
     ia, ib = [i for i, kind in enumerate(kinds) if kind == "F"]
-    ma, mb = list(part[ia]), list(part[ib])
-    lo_a, ok_a = _free_range(c, ma)
-    lo_b, ok_b = _free_range(c, mb)
-    qa_a, qb_a = _class_sums(c, ma)
-    qa_b, qb_b = _class_sums(c, mb)
+    cls = np.full(3, -1, np.int64)
+    cls[list(part[ia])], cls[list(part[ib])] = 0, 1
+    lo_a, ok_a = _free_range(c, part[ia])
+    lo_b, ok_b = _free_range(c, part[ib])
+    qa_a, qb_a = _class_sums(c, part[ia])
+    qa_b, qb_b = _class_sums(c, part[ib])
     ya_lo, ya_hi = _quadratic(qa_a, qb_a, lo_a), _quadratic(qa_a, qb_a, c.zmax)
     yb_lo, yb_hi = _quadratic(qa_b, qb_b, lo_b), _quadratic(qa_b, qb_b, c.zmax)
     u0 = np.maximum(ya_lo, rest - yb_hi)
     u1 = np.minimum(ya_hi, rest - yb_lo)
     ok = ok_a & ok_b & (u1 >= u0) & (rest >= 0)
     u0, u1 = np.where(ok, u0, 0.0), np.where(ok, u1, 0.0)
-    args = (c, z0, ma, mb, qa_a, qb_a, qa_b, qb_b, rest, lo_a, lo_b)
-
-    def evaluate(t):                                   # t (k, n) in [0, 1] along the family
-        zz = _family_points(*args, u0[:, None] + (u1 - u0)[:, None] * t)
-        return zz, c.volume(zz)
-
-    grid = np.broadcast_to(np.linspace(0.0, 1.0, SCAN_POINTS_1D), (u0.shape[0], SCAN_POINTS_1D))
-    zs, vs = evaluate(grid)
-    j = np.argmin(vs, axis=1)
-    rows = np.arange(u0.shape[0])
-    best_z, best_v = zs[rows, j], vs[rows, j]
-    step = 1.0 / (SCAN_POINTS_1D - 1)
-    lo = np.maximum(grid[rows, j] - step, 0.0)
-    hi = np.minimum(grid[rows, j] + step, 1.0)
-    x1, x2 = hi - _GOLDEN * (hi - lo), lo + _GOLDEN * (hi - lo)
-    z1, f1 = (r[:, 0] for r in evaluate(x1[:, None]))
-    z2, f2 = (r[:, 0] for r in evaluate(x2[:, None]))
-    for _ in range(GOLDEN_ITERATIONS):
-        left = f1 <= f2                                 # minimum in [lo, x2]
-        hi = np.where(left, x2, hi)
-        lo = np.where(left, lo, x1)
-        xn = np.where(left, hi - _GOLDEN * (hi - lo), lo + _GOLDEN * (hi - lo))
-        zn, fn = evaluate(xn[:, None])
-        zn, fn = zn[:, 0], fn[:, 0]
-        x1, x2 = np.where(left, xn, x2), np.where(left, x1, xn)
-        z1, z2 = np.where(left[:, None], zn, z2), np.where(left[:, None], z1, zn)
-        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
-        better = fn < best_v
-        best_v = np.where(better, fn, best_v)
-        best_z = np.where(better[:, None], zn, best_z)
-    best_z = np.where(ok[:, None], best_z, np.nan)
-    return best_z
+    return z0, cls, qa_a, qb_a, qa_b, qb_b, rest, lo_a, lo_b, u0, u1, ok
 
 
-def _face_points(c, p, q, ylo, yhi):
-    """z (k, n, 3) on the filled face with all classes free, from (p, q) (k, n) in [0, 1]²."""
-    a0 = np.maximum(ylo[:, 0], 1.0 - yhi[:, 1] - yhi[:, 2])[:, None]
-    b0 = np.minimum(yhi[:, 0], 1.0 - ylo[:, 1] - ylo[:, 2])[:, None]
-    y0 = a0 + (b0 - a0) * p
-    a1 = np.maximum(ylo[:, 1, None], 1.0 - y0 - yhi[:, 2, None])
-    b1 = np.minimum(yhi[:, 1, None], 1.0 - y0 - ylo[:, 2, None])
-    y1 = a1 + (b1 - a1) * q
-    y = np.stack([y0, y1, np.maximum(1.0 - y0 - y1, 0.0)], axis=-1)
-    z = _inverse(c.cb[:, None, :], c.cm[:, None, :], y)
-    return np.clip(z, c.zlo[:, None, :], c.zmax)                     # clip: rounding only
+def _structure_two_free(c, part, kinds):
+    """Best z (k, 3) of a one-parametric family (two free classes), NaN where there is none:
+    a uniform scan of ``SCAN_POINTS_1D`` points of ``t`` in [0, 1] (``u = u0 + (u1 - u0) t``)
+    plus ``GOLDEN_ITERATIONS`` golden-section steps on the best point's two neighbouring
+    intervals, every point at its exact volume (eq. 1)."""
+    return _family_search(c.area, c.cb, c.cm, c.ymin, c.zlo, c.zmax, *_family(c, part, kinds),
+                          np.linspace(0.0, 1.0, SCAN_POINTS_1D), GOLDEN_ITERATIONS)
 
 
-def _structure_three_free(c):
-    """Best z (k, 3) of case 2 (filled, all blocks free and distinct) by grid + compass search."""
+def _face(c):
+    """Setup of case 2 (all three blocks free on the filled face): the normalized widths at the
+    ends of the ranges ``ylo = y(zlo)``, ``yhi = phi(z_max)`` (k, 3) and ``ok`` (k,) bool (no
+    block fixed and the face meets the box of the ranges)."""
     k = c.area.shape[0]
     ylo = c.y(c.zlo)
     yhi = c.phi(np.full((k, 3), c.zmax))
     ok = (~np.any(c.fixed, axis=1)
           & (np.maximum(ylo[:, 0], 1.0 - yhi[:, 1] - yhi[:, 2])
              <= np.minimum(yhi[:, 0], 1.0 - ylo[:, 1] - ylo[:, 2])))
+    return ylo, yhi, ok
 
-    def evaluate(p, q):
-        zz = _face_points(c, p, q, ylo, yhi)
-        return zz, c.volume(zz)
 
-    g = np.linspace(0.0, 1.0, SCAN_POINTS_2D)
-    pp, qq = [np.broadcast_to(x.ravel(), (k, x.size)) for x in np.meshgrid(g, g, indexing="ij")]
-    zs, vs = evaluate(pp, qq)
-    j = np.argmin(vs, axis=1)
-    rows = np.arange(k)
-    p, q, best_v, best_z = pp[rows, j], qq[rows, j], vs[rows, j], zs[rows, j]
-    step = np.full(k, 1.0 / (SCAN_POINTS_2D - 1))
-    dirs = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-    for _ in range(COMPASS_ITERATIONS):
-        pn = np.clip(p[:, None] + step[:, None] * dirs[:, 0], 0.0, 1.0)
-        qn = np.clip(q[:, None] + step[:, None] * dirs[:, 1], 0.0, 1.0)
-        zn, vn = evaluate(pn, qn)
-        jn = np.argmin(vn, axis=1)
-        vb = vn[rows, jn]
-        better = vb < best_v
-        p = np.where(better, pn[rows, jn], p)
-        q = np.where(better, qn[rows, jn], q)
-        best_z = np.where(better[:, None], zn[rows, jn], best_z)
-        best_v = np.where(better, vb, best_v)
-        step = np.where(better, step, 0.5 * step)
-    return np.where(ok[:, None], best_z, np.nan)
+def _structure_three_free(c):
+    """Best z (k, 3) of case 2 (filled, all blocks free and distinct), NaN where impossible: a
+    ``SCAN_POINTS_2D``² grid on the filled face plus ``COMPASS_ITERATIONS`` compass steps."""
+    return _face_search(c.area, c.cb, c.cm, c.ymin, c.zlo, c.zmax, *_face(c),
+                        np.linspace(0.0, 1.0, SCAN_POINTS_2D), COMPASS_ITERATIONS)
+
+
+# --------------------------------------- per-cell kernels (numba): searches, volumes, selection
+# One cell per loop iteration, with scalar twins of ``_quadratic``, ``_inverse`` and of eq. 1
+# (``cells.normalized_block_volume``): the same operations in the same order as the vectorized
+# numpy searches they replaced (numpy's ``maximum`` / ``clip`` NaN rules, ``argmin``'s first
+# minimum), which give the same results to the bit (tests/test_reinforce_local.py keeps them as
+# the oracle). A cell's data travel as tuples of scalars, ``cell = (A, cb, cm, ymin, zlo, z_max)``
+# with the per-block entries as 3-tuples (no array references in the inner loops).
+
+_jit = numba.njit(cache=True, error_model="numpy")
+_jit_parallel = numba.njit(cache=True, error_model="numpy", parallel=True)
+#: for functions taking arrays inside the parallel loops: inlined, so no reference counting
+_jit_inline = numba.njit(cache=True, error_model="numpy", inline="always")
+
+
+@_jit
+def _max1(a, b):
+    """``np.maximum`` of two scalars (NaN propagates, ties give ``a``)."""
+    return a if a >= b or np.isnan(a) else b
+
+
+@_jit
+def _min1(a, b):
+    """``np.minimum`` of two scalars (NaN propagates, ties give ``a``)."""
+    return a if a <= b or np.isnan(a) else b
+
+
+@_jit
+def _clip1(x, lo, hi):
+    """``np.clip`` of a scalar (NaN stays NaN)."""
+    if np.isnan(x):
+        return x
+    x = x if x > lo else lo
+    return x if x < hi else hi
+
+
+@_jit
+def _quadratic1(qa, qb, s):
+    """Scalar ``_quadratic``."""
+    return (qb * s if qb > 0 else 0.0) + (qa * s * s if qa > 0 else 0.0)
+
+
+@_jit
+def _inverse1(qa, qb, target):
+    """Scalar ``_inverse``: 0 at target 0, inf at target inf, NaN for negative or NaN targets."""
+    if target < 0:
+        return np.nan
+    if target == 0:
+        return 0.0
+    if np.isinf(target):
+        return np.inf
+    return 2.0 * target / (qb + np.sqrt(qb * qb + 4.0 * qa * target))
+
+
+@_jit_inline
+def _row(x, i):
+    """Row i of a (k, 3) array as a 3-tuple."""
+    return x[i, 0], x[i, 1], x[i, 2]
+
+
+@_jit_inline
+def _cell(i, area, cb, cm, ymin, zlo, zmax):
+    """The scalar data of cell i (module comment above)."""
+    return area[i], _row(cb, i), _row(cm, i), _row(ymin, i), _row(zlo, i), zmax
+
+
+@_jit
+def _point_volume(cell, z0, z1, z2):
+    """Exact volume (eq. 1, as ``cells.normalized_block_volume``) of one cell at z = (z0, z1, z2),
+    with y = max(ymin, phi(z)); inf where infeasible: a z outside [zlo (1 - 1e-14), z_max] (or
+    NaN), a width not finite, or ``sum y > 1 + FILL_RTOL`` (eq. 2)."""
+    area, cb, cm, ymin, zlo, zmax = cell
+    y0 = _max1(ymin[0], _quadratic1(cb[0], cm[0], z0))
+    y1 = _max1(ymin[1], _quadratic1(cb[1], cm[1], z1))
+    y2 = _max1(ymin[2], _quadratic1(cb[2], cm[2], z2))
+    slack = 1 - 1e-14
+    if not (z0 >= zlo[0] * slack and z1 >= zlo[1] * slack and z2 >= zlo[2] * slack
+            and z0 <= zmax and z1 <= zmax and z2 <= zmax
+            and np.isfinite(y0) and np.isfinite(y1) and np.isfinite(y2)
+            and (y0 + y1) + y2 <= 1.0 + FILL_RTOL):
+        return np.inf
+    h0, h1, h2 = 1.0 / z0, 1.0 / z1, 1.0 / z2
+    if h1 > h0:                              # cells._sort_by_height: non-increasing h
+        h0, h1, y0, y1 = h1, h0, y1, y0
+    if h2 > h1:
+        h1, h2, y1, y2 = h2, h1, y2, y1
+    if h1 > h0:
+        h0, h1, y0, y1 = h1, h0, y1, y0
+    return area * ((2.0 - y0) * y0 * h0 + (2.0 - 2.0 * y0 - y1) * y1 * h1
+                   + (2.0 - 2.0 * (y0 + y1) - y2) * y2 * h2)
+
+
+@_jit
+def _argmin_step(v, best):
+    """Whether ``v`` replaces ``best`` in ``np.argmin`` (strictly less, or the first NaN)."""
+    return v < best or (np.isnan(v) and not np.isnan(best))
+
+
+@_jit
+def _family_point(fam, t):
+    """z of one cell on its 1-D family ``fam`` (``_family``'s per-cell values from z0 to u1, and
+    z_max) at ``t`` in [0, 1]: class A at ``u = u0 + (u1 - u0) t``, class B at the rest of the
+    fill (clipped to the ranges: rounding only)."""
+    z0, cls, qa_a, qb_a, qa_b, qb_b, rest, lo_a, lo_b, u0, u1, zmax = fam
+    u = u0 + (u1 - u0) * t
+    s = _clip1(_inverse1(qa_a, qb_a, u), lo_a, zmax)
+    r = _clip1(_inverse1(qa_b, qb_b, _max1(rest - u, 0.0)), lo_b, zmax)
+    return (s if cls[0] == 0 else r if cls[0] == 1 else z0[0],
+            s if cls[1] == 0 else r if cls[1] == 1 else z0[1],
+            s if cls[2] == 0 else r if cls[2] == 1 else z0[2])
+
+
+@_jit_inline
+def _family_cell(cell, fam, grid, iterations):
+    """Best z of one cell on its 1-D family: the scan of ``grid`` (n,) points of t (the first
+    least volume), then golden-section steps on the best point's two neighbouring intervals."""
+    n = grid.shape[0]
+    best_t, best_v = 0.0, 0.0
+    for j in range(n):
+        v = _point_volume(cell, *_family_point(fam, grid[j]))
+        if j == 0 or _argmin_step(v, best_v):
+            best_t, best_v = grid[j], v
+    step = 1.0 / (n - 1)
+    lo, hi = _max1(best_t - step, 0.0), _min1(best_t + step, 1.0)
+    x1, x2 = hi - _GOLDEN * (hi - lo), lo + _GOLDEN * (hi - lo)
+    f1 = _point_volume(cell, *_family_point(fam, x1))
+    f2 = _point_volume(cell, *_family_point(fam, x2))
+    for _ in range(iterations):
+        left = f1 <= f2                              # minimum in [lo, x2]
+        if left:
+            hi = x2
+            xn = hi - _GOLDEN * (hi - lo)
+        else:
+            lo = x1
+            xn = lo + _GOLDEN * (hi - lo)
+        fn = _point_volume(cell, *_family_point(fam, xn))
+        if left:
+            x1, x2, f1, f2 = xn, x1, fn, f1
+        else:
+            x1, x2, f1, f2 = x2, xn, f2, fn
+        if fn < best_v:
+            best_t, best_v = xn, fn
+    return _family_point(fam, best_t)
+
+
+@_jit_parallel
+def _family_search(area, cb, cm, ymin, zlo, zmax, z0, cls, qa_a, qb_a, qa_b, qb_b, rest, lo_a, lo_b,
+                   u0, u1, ok, grid, iterations):
+    """Best z (k, 3) on each cell's 1-D family (see ``_family``, ``_family_cell``), NaN where
+    not ok."""
+    out = np.full((area.shape[0], 3), np.nan)
+    members = (cls[0], cls[1], cls[2])
+    for i in numba.prange(area.shape[0]):
+        if ok[i]:
+            fam = (_row(z0, i), members, qa_a[i], qb_a[i], qa_b[i], qb_b[i], rest[i], lo_a[i], lo_b[i],
+                   u0[i], u1[i], zmax)
+            za, zb, zc = _family_cell(_cell(i, area, cb, cm, ymin, zlo, zmax), fam, grid, iterations)
+            out[i, 0], out[i, 1], out[i, 2] = za, zb, zc
+    return out
+
+
+@_jit
+def _face_point(cell, ylo, yhi, p, q):
+    """z of one cell on the filled face (all classes free) at (p, q) in [0, 1]²: y_0 over its
+    range at p, y_1 over the range left at q, y_2 the rest (clipped to the ranges: rounding)."""
+    _, cb, cm, _, zlo, zmax = cell
+    a0 = _max1(ylo[0], 1.0 - yhi[1] - yhi[2])
+    b0 = _min1(yhi[0], 1.0 - ylo[1] - ylo[2])
+    y0 = a0 + (b0 - a0) * p
+    a1 = _max1(ylo[1], 1.0 - y0 - yhi[2])
+    b1 = _min1(yhi[1], 1.0 - y0 - ylo[2])
+    y1 = a1 + (b1 - a1) * q
+    y2 = _max1(1.0 - y0 - y1, 0.0)
+    return (_clip1(_inverse1(cb[0], cm[0], y0), zlo[0], zmax),
+            _clip1(_inverse1(cb[1], cm[1], y1), zlo[1], zmax),
+            _clip1(_inverse1(cb[2], cm[2], y2), zlo[2], zmax))
+
+
+@_jit_inline
+def _face_cell(cell, ylo, yhi, grid, iterations):
+    """Best z of case 2 in one cell: the ``grid`` (n,)² scan of (p, q) (p the slower index, the
+    first least volume), then compass steps in the order +p, -p, +q, -q (the first best one is
+    taken where it improves; the step halves where none does)."""
+    n = grid.shape[0]
+    p, q, best_v = 0.0, 0.0, 0.0
+    for a in range(n):
+        for b in range(n):
+            v = _point_volume(cell, *_face_point(cell, ylo, yhi, grid[a], grid[b]))
+            if (a == 0 and b == 0) or _argmin_step(v, best_v):
+                p, q, best_v = grid[a], grid[b], v
+    step = 1.0 / (n - 1)
+    for _ in range(iterations):
+        pb, qb, vb = 0.0, 0.0, 0.0
+        for d in range(4):
+            pn = _clip1(p + step * _COMPASS[d, 0], 0.0, 1.0)
+            qn = _clip1(q + step * _COMPASS[d, 1], 0.0, 1.0)
+            v = _point_volume(cell, *_face_point(cell, ylo, yhi, pn, qn))
+            if d == 0 or _argmin_step(v, vb):
+                pb, qb, vb = pn, qn, v
+        if vb < best_v:
+            p, q, best_v = pb, qb, vb
+        else:
+            step = 0.5 * step
+    return _face_point(cell, ylo, yhi, p, q)
+
+
+@_jit_parallel
+def _face_search(area, cb, cm, ymin, zlo, zmax, ylo, yhi, ok, grid, iterations):
+    """Best z (k, 3) of case 2 per cell (see ``_face``, ``_face_cell``), NaN where not ok."""
+    out = np.full((area.shape[0], 3), np.nan)
+    for i in numba.prange(area.shape[0]):
+        if ok[i]:
+            za, zb, zc = _face_cell(_cell(i, area, cb, cm, ymin, zlo, zmax), _row(ylo, i), _row(yhi, i),
+                                    grid, iterations)
+            out[i, 0], out[i, 1], out[i, 2] = za, zb, zc
+    return out
+
+
+@_jit_parallel
+def _volumes(area, cb, cm, ymin, zlo, zmax, z):
+    """``_point_volume`` of z (k, n, 3) per cell and point: (k, n), inf where infeasible."""
+    out = np.empty(z.shape[:2])
+    for i in numba.prange(z.shape[0]):
+        cell = _cell(i, area, cb, cm, ymin, zlo, zmax)
+        for j in range(z.shape[1]):
+            out[i, j] = _point_volume(cell, z[i, j, 0], z[i, j, 1], z[i, j, 2])
+    return out
+
+
+@_jit_parallel
+def _select(cb, cm, ymin, a, z, v, labels, order, tol_h, m):
+    """The best ``m`` distinct candidates per cell, in ``order`` (k, C) (increasing volume): a
+    candidate of finite volume v (k, C) is kept unless its widths and heights, from z (k, C, 3),
+    are within ``DUPLICATE_RTOL a_i`` and ``tol_h`` of a kept one's. Returns volumes (k, m) (inf
+    where fewer), widths and heights (k, m, 3) (NaN there) and labels (k, m) (0 there)."""
+    k, n_cand = v.shape
+    sel_v = np.full((k, m), np.inf)
+    sel_w, sel_h = np.full((k, m, 3), np.nan), np.full((k, m, 3), np.nan)
+    sel_c = np.zeros((k, m), np.int64)
+    for i in numba.prange(k):
+        count = 0
+        for jj in range(n_cand):
+            j = order[i, jj]
+            if count == m:
+                break
+            if not np.isfinite(v[i, j]):
+                continue
+            w0 = _max1(ymin[i, 0], _quadratic1(cb[i, 0], cm[i, 0], z[i, j, 0])) * a[i, 0]
+            w1 = _max1(ymin[i, 1], _quadratic1(cb[i, 1], cm[i, 1], z[i, j, 1])) * a[i, 1]
+            w2 = _max1(ymin[i, 2], _quadratic1(cb[i, 2], cm[i, 2], z[i, j, 2])) * a[i, 2]
+            h0, h1, h2 = 1.0 / z[i, j, 0], 1.0 / z[i, j, 1], 1.0 / z[i, j, 2]
+            seen = False
+            for s in range(count):
+                if (abs(sel_w[i, s, 0] - w0) <= DUPLICATE_RTOL * a[i, 0]
+                        and abs(sel_w[i, s, 1] - w1) <= DUPLICATE_RTOL * a[i, 1]
+                        and abs(sel_w[i, s, 2] - w2) <= DUPLICATE_RTOL * a[i, 2]
+                        and abs(sel_h[i, s, 0] - h0) <= tol_h and abs(sel_h[i, s, 1] - h1) <= tol_h
+                        and abs(sel_h[i, s, 2] - h2) <= tol_h):
+                    seen = True
+                    break
+            if not seen:
+                sel_v[i, count], sel_c[i, count] = v[i, j], labels[i, j]
+                sel_w[i, count, 0], sel_w[i, count, 1], sel_w[i, count, 2] = w0, w1, w2
+                sel_h[i, count, 0], sel_h[i, count, 1], sel_h[i, count, 2] = h0, h1, h2
+                count += 1
+    return sel_v, sel_w, sel_h, sel_c
 
 
 def _label(c, part, kinds, z):
@@ -362,10 +575,7 @@ def _candidates(c):
         zs.append(z)
         labels.append(_label(c, part, kinds, z))
     z = np.stack(zs, axis=1)
-    with np.errstate(invalid="ignore"):
-        v = c.volume(np.where(np.isnan(z), c.zmax, z))
-    v = np.where(np.any(np.isnan(z), axis=-1), np.inf, v)
-    return z, v, np.stack(labels, axis=1)
+    return z, c.volume(z), np.stack(labels, axis=1)
 
 
 def optimal_blocks(lengths, membrane_force, bending_force, *, max_height, stress_bound=1.0,
@@ -411,32 +621,12 @@ def optimal_blocks(lengths, membrane_force, bending_force, *, max_height, stress
 def _solve_batch(lengths, gm, gb, stress_bound, max_height, min_height, min_width, n_runners_up):
     c = _Cells(lengths, gm, gb, stress_bound, max_height, min_height, min_width)
     z, v, labels = _candidates(c)
-    k, n_cand = v.shape
-    with np.errstate(divide="ignore", invalid="ignore"):
-        y = c.y(np.where(np.isnan(z), c.zmax, z))
-        h = np.where(np.isnan(z), np.nan, 1.0 / z)
-    w = y * c.a[:, None, :]
+    k = v.shape[0]
     # by increasing volume, keep the best 1 + r candidates that differ from all kept ones
     vmin = np.min(v, axis=1, keepdims=True)
     order = np.argsort(np.where(v <= vmin * (1 + EQUAL_VOLUME_RTOL), vmin, v), axis=1, kind="stable")
-    v, w, h, labels = (np.take_along_axis(x, order[..., None] if x.ndim == 3 else order, axis=1)
-                       for x in (v, w, h, labels))
-    m = 1 + n_runners_up
-    rows = np.arange(k)
-    sel_v = np.full((k, m), np.inf)
-    sel_w, sel_h = np.full((k, m, 3), np.nan), np.full((k, m, 3), np.nan)
-    sel_c = np.zeros((k, m), np.int64)
-    count = np.zeros(k, np.int64)
-    tol_w, tol_h = DUPLICATE_RTOL * c.a[:, None, :], DUPLICATE_RTOL * max_height
-    for j in range(n_cand):                   # over the 57 structures, all cells at once
-        with np.errstate(invalid="ignore"):
-            seen = np.any(np.all((np.abs(sel_w - w[:, j, None]) <= tol_w)
-                                 & (np.abs(sel_h - h[:, j, None]) <= tol_h), axis=-1), axis=1)
-        add = np.isfinite(v[:, j]) & ~seen & (count < m)
-        r_add, slot = rows[add], count[add]
-        sel_v[r_add, slot], sel_w[r_add, slot], sel_h[r_add, slot] = v[add, j], w[add, j], h[add, j]
-        sel_c[r_add, slot] = labels[add, j]
-        count += add
+    sel_v, sel_w, sel_h, sel_c = _select(c.cb, c.cm, c.ymin, c.a, z, v, labels.astype(np.int64), order,
+                                         DUPLICATE_RTOL * max_height, 1 + n_runners_up)
     sel_keep = np.isfinite(sel_v)
 
     feasible = sel_keep[:, 0]

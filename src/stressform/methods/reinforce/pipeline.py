@@ -62,7 +62,6 @@ def _cell_loads(problem, model: Model, notes: list[str]):
 
 def optimize(problem, progress=None) -> ReinforceResult:
     """Field, layout, cell optimization and inflation of a reinforce problem (mesh units out)."""
-    from ...geometry.extrude import thicken_shell
 
     step = progress or (lambda msg: None)
     fl = field_and_layout(problem, progress=step)
@@ -116,18 +115,15 @@ def optimize(problem, progress=None) -> ReinforceResult:
     timings["optimization"] = time.perf_counter() - t0
     step(f"inflation: stream solids{' + base shell' if t_s > 0 else ''}, one manifold union")
     t0 = time.perf_counter()
-    base = None
-    if t_s > 0:
-        Vb, Fb, crossings = thicken_shell(fl.mesh_vertices, fl.mesh_faces, t_s)
-        if crossings:
-            notes.append(f"the mid-surface intersects itself at {crossings} face pairs: the base shell is the union "
-                         "of one prism per triangle (it overlaps itself there)")
-        base = (Vb, Fb, t_s)
+    base = (fl.mesh_vertices, fl.mesh_faces, t_s) if t_s > 0 else None
     # K = K^B + K^S adds the blocks' stiffness to the base shell's (paper §4.2): the printed rib is the
     # block stacked on the shell, h + h_s thick where it has material, so the part is at least as
     # stiff and strong as the model (I of the sum exceeds the sum of the I's)
     heights = np.where(cells.heights > 0, cells.heights / to_si + t_s, 0.0)
     inf = inflate(cm.vertices, T, cm.diagonal[active], cells.widths / to_si, heights, base=base)
+    if inf.crossings:
+        notes.append(f"the mid-surface intersects itself at {inf.crossings} face pairs: the base shell is the union "
+                     "of one prism per triangle (it overlaps itself there)")
     timings["inflation"] = time.perf_counter() - t0
     unloaded = ~loaded[piece]
     if unloaded.any():
