@@ -11,7 +11,7 @@ Per case, in a subprocess each (peak RSS is its own):
    its block volume against the exact model's (paper Fig. 24: up to 44% more material).
 
 ``bowl-10k`` (named explicitly, not in the default set) is the issue's performance case: the bowl
-example's problem on ``bowl_mesh(50, 1.75)`` (10,282 triangles) at ``cell_size = 2.5`` (about 1,450
+example's problem on ``bowl_mesh(50, 1.75)`` (10,282 triangles) at ``cell_size = 2.0`` (about 2,300
 cells) with the default ``max_height`` (half a cell); targets: local-global under 10 s, the whole
 ``run`` under 3 min.
 
@@ -48,7 +48,7 @@ def run_case(example: str, volume_model: str) -> dict:
             from stressform.geometry.mesh_io import write_mesh
             from stressform.geometry.primitives import bowl_mesh
             write_mesh(Path(tmp) / "bowl.obj", *bowl_mesh(50.0, 1.75))
-            src = re.sub(r"^cell_size = .*$", "cell_size = 2.5", src, flags=re.M)
+            src = re.sub(r"^cell_size = .*$", "cell_size = 2.0", src, flags=re.M)
             src = re.sub(r"^max_height = .*\n", "", src, flags=re.M)
         # meshes named relative to the examples folder (the beetle's shared mesh) keep resolving
         src = re.sub(r'^mesh = "(\.\./[^"]+)"', lambda m: f'mesh = "{(EXAMPLES / m.group(1)).resolve()}"', src,

@@ -92,8 +92,9 @@ SCAN_POINTS_2D = 12
 COMPASS_ITERATIONS = 50
 #: Candidates whose widths and heights agree to this (relative to a_i and h_max) are one.
 DUPLICATE_RTOL = 1e-7
-#: Cells per batch (bounds the memory of the candidate arrays, (cells, 57, 3), to a few MB).
-CHUNK_CELLS = 2048
+#: Cells per batch (bounds the memory of the candidate arrays, (cells, 57, 3), to some 20 MB; the
+#: searches are per-cell kernels, so larger batches only save the per-structure Python overhead).
+CHUNK_CELLS = 16384
 
 _GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
 #: Compass directions of the case-2 refinement, in the order tried: +p, -p, +q, -q.
