@@ -27,7 +27,14 @@ def to_manifold(V: np.ndarray, F: np.ndarray, what: str = "mesh"):
         raise InputError(f"{what} has non-finite vertex coordinates")
     if F.size and (F.min() < 0 or F.max() >= len(V)):
         raise InputError(f"{what} has faces referring to vertices outside 0..{len(V) - 1}")
-    mani = manifold3d.Manifold(manifold3d.Mesh64(vert_properties=V, tri_verts=F.astype(np.uint64)))
+    # manifold3d < 4 returns a Manifold with an error status; 4.x raises ManifoldError instead
+    error = getattr(manifold3d, "ManifoldError", None)
+    try:
+        mani = manifold3d.Manifold(manifold3d.Mesh64(vert_properties=V, tri_verts=F.astype(np.uint64)))
+    except Exception as exc:
+        if error is None or not isinstance(exc, error):
+            raise
+        raise InputError(f"{what} is not a closed oriented 2-manifold (manifold3d: {exc}); repair it first") from None
     status = mani.status()
     if status != manifold3d.Error.NoError:
         raise InputError(f"{what} is not a closed oriented 2-manifold (manifold3d: {status.name}); repair it first")

@@ -17,9 +17,12 @@ of the stream:
 * consecutive edges share their cross-sections, so a side is one closed tube (capped where it
   ends); diagonals of polygonal cells (inner beams) are tubes of their own.
 
-The tubes and the base shell (``extrude_shell`` of the mid-surface at the base thickness, if any)
-are merged by one manifold3d union into a watertight manifold mesh (the paper uses the mesh
-arrangements of Zhou et al. 2016 for this step).
+With a base shell, blocks wide enough to be resolved on the (subdivided) mid-surface are *walls*:
+not tubes but thickness of the shell (:func:`wall_thickness`), so that on a curved surface they
+follow the skin instead of standing off it on their flat sub-cells. The tubes and the base shell
+(``thicken_shell`` of the mid-surface at the base thickness plus the walls, if any) are merged by
+one manifold3d union into a watertight manifold mesh (the paper uses the mesh arrangements of
+Zhou et al. 2016 for this step).
 
 Edges continue each other at a vertex when their directions are within ``STREAM_ANGLE_DEG`` of
 straight and each is the other's straightest continuation (mutual best).
