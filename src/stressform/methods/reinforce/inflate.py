@@ -371,9 +371,10 @@ def inflate(V, T, diagonal, widths, heights, base=None, max_turn_deg=STREAM_ANGL
     With a base shell, *walls* -- blocks at least ``WALL_MIN_WIDTH_OVER_EDGE`` mid-surface edges
     wide -- are not tubes but thickness of the shell (:func:`wall_thickness`, on the mid-surface
     split at edge midpoints until its median edge is at most ``WALL_EDGE_OVER_CELL`` of the
-    median sub-cell side, within ``MAX_WALL_TRIANGLES``): a wide block on a flat sub-cell would stand off a curved shell by the
-    sagitta ``l^2 / 8R`` (a third of a millimetre on a 25 mm pipe with 8 mm cells), more than a
-    thin wall's own rise, and print that much more material than the model holds.
+    median sub-cell side, within ``MAX_WALL_TRIANGLES``): a wide block on a flat sub-cell would
+    stand off a curved shell by the sagitta ``l^2 / 8R`` (a third of a millimetre on a 25 mm pipe
+    with 8 mm cells), more than a thin wall's own rise, and print that much more material than
+    the model holds.
     """
     widths = np.asarray(widths, dtype=np.float64)
     heights = np.asarray(heights, dtype=np.float64)

@@ -62,7 +62,6 @@ def _cell_loads(problem, model: Model, notes: list[str]):
 
 def optimize(problem, progress=None) -> ReinforceResult:
     """Field, layout, cell optimization and inflation of a reinforce problem (mesh units out)."""
-
     step = progress or (lambda msg: None)
     fl = field_and_layout(problem, progress=step)
     opts = fl.options
