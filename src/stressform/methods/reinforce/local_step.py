@@ -329,6 +329,12 @@ def _inverse1(qa, qb, target):
     return 2.0 * target / (qb + np.sqrt(qb * qb + 4.0 * qa * target))
 
 
+@_jit
+def _share1(ymin, cb, cm, z):
+    """Scalar ``_Cells.y``: the normalized width max(ymin, phi(z)) of one block (eq. 17)."""
+    return _max1(ymin, _quadratic1(cb, cm, z))
+
+
 @_jit_inline
 def _row(x, i):
     """Row i of a (k, 3) array as a 3-tuple."""
@@ -347,9 +353,9 @@ def _point_volume(cell, z0, z1, z2):
     with y = max(ymin, phi(z)); inf where infeasible: a z outside [zlo (1 - 1e-14), z_max] (or
     NaN), a width not finite, or ``sum y > 1 + FILL_RTOL`` (eq. 2)."""
     area, cb, cm, ymin, zlo, zmax = cell
-    y0 = _max1(ymin[0], _quadratic1(cb[0], cm[0], z0))
-    y1 = _max1(ymin[1], _quadratic1(cb[1], cm[1], z1))
-    y2 = _max1(ymin[2], _quadratic1(cb[2], cm[2], z2))
+    y0 = _share1(ymin[0], cb[0], cm[0], z0)
+    y1 = _share1(ymin[1], cb[1], cm[1], z1)
+    y2 = _share1(ymin[2], cb[2], cm[2], z2)
     slack = 1 - 1e-14
     if not (z0 >= zlo[0] * slack and z1 >= zlo[1] * slack and z2 >= zlo[2] * slack
             and z0 <= zmax and z1 <= zmax and z2 <= zmax
@@ -522,9 +528,9 @@ def _select(cb, cm, ymin, a, z, v, labels, order, tol_h, m):
                 break
             if not np.isfinite(v[i, j]):
                 continue
-            w0 = _max1(ymin[i, 0], _quadratic1(cb[i, 0], cm[i, 0], z[i, j, 0])) * a[i, 0]
-            w1 = _max1(ymin[i, 1], _quadratic1(cb[i, 1], cm[i, 1], z[i, j, 1])) * a[i, 1]
-            w2 = _max1(ymin[i, 2], _quadratic1(cb[i, 2], cm[i, 2], z[i, j, 2])) * a[i, 2]
+            w0 = _share1(ymin[i, 0], cb[i, 0], cm[i, 0], z[i, j, 0]) * a[i, 0]
+            w1 = _share1(ymin[i, 1], cb[i, 1], cm[i, 1], z[i, j, 1]) * a[i, 1]
+            w2 = _share1(ymin[i, 2], cb[i, 2], cm[i, 2], z[i, j, 2]) * a[i, 2]
             h0, h1, h2 = 1.0 / z[i, j, 0], 1.0 / z[i, j, 1], 1.0 / z[i, j, 2]
             seen = False
             for s in range(count):
