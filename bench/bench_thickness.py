@@ -109,9 +109,9 @@ def run_case(case: str) -> dict:
                "saved": res.method["volume_saved_fraction"], "max_stress_ratio": res.method["max_stress_ratio"],
                "gradient_norm": res.method["thickness_gradient_norm"], "solves": res.method["solves"]}
         if case == "bunny-69k":   # the shipped example's [check] table (tests/test_examples.py skips it)
-            checks = problem.check or {}
-            bad = [f"{k}={res.method[k.split('.', 1)[1]]:.4g} (expected {v['expected']})" for k, v in checks.items()
-                   if abs(res.method[k.split(".", 1)[1]] - v["expected"]) > v.get("rel_tol", 1e-6) * abs(v["expected"])]
+            from stressform.problem import check_failures
+
+            bad = check_failures({"method": res.method}, problem.check or {})
             out["check"] = "ok" if not bad else "FAILED " + ", ".join(bad)
         if verify:
             from stressform.verify import extruded_sheets, verify_extruded

@@ -8,15 +8,12 @@ import json
 import pytest
 
 from stressform.cli import EXAMPLES_DIR, list_examples, main
-from stressform.problem import tomllib
+from stressform.problem import check_failures, tomllib
 
-
-def lookup(result: dict, dotted: str):
-    """Value at a dotted path of result.json; integer parts index lists."""
-    x = result
-    for part in dotted.split("."):
-        x = x[int(part)] if isinstance(x, list) else x[part]
-    return x
+#: Examples whose run takes minutes even without the solid check (measured in the full suite,
+#: 2026-12-21, 2 cores: catenoid 325 s, dome 206 s, iwp 138 s, chair 135 s): bench/bench_example_checks.py
+#: runs them and checks the same tables (the suite stays near 15 minutes).
+SLOW_EXAMPLES = {"engrave-catenoid", "engrave-dome", "engrave-iwp", "engrave-chair"}
 
 
 @pytest.mark.parametrize("name", list_examples())
@@ -26,19 +23,17 @@ def test_example_checks(name, tmp_path):
     checks = data.get("check", {})
     assert checks, f"example {name} has no [check] table"
     if (EXAMPLES_DIR / data["geometry"]["mesh"]).resolve().parent != EXAMPLES_DIR.resolve():
-        pytest.skip(f"example {name} reads a shared mesh and takes minutes: bench/bench_thickness.py runs it "
+        pytest.skip(f"example {name} reads a shared mesh and takes minutes: bench/bench_example_checks.py runs it "
                     "and checks the same table")
     # --no-verify: the solid checks of the optimized examples take minutes (bench/bench_thickness.py,
     # bench/bench_reinforce.py, tests/test_thickness.py and tests/test_reinforce_run.py verify
     # optimized parts); analysis-only examples ignore it
+    if name in SLOW_EXAMPLES:
+        pytest.skip(f"example {name} takes minutes: bench/bench_example_checks.py runs it and checks the same table")
     rc = main(["run", str(EXAMPLES_DIR / f"{name}.toml"), "-o", str(tmp_path), "--quiet", "--no-verify"])
     assert rc == 0
     result = json.loads((tmp_path / "result.json").read_text())
-    for key, spec in checks.items():
-        assert spec.get("source"), f"{name}: check {key} must name its source"
-        got = lookup(result, key)
-        assert got == pytest.approx(spec["expected"], rel=spec.get("rel_tol", 1e-6),
-                                    abs=spec.get("abs_tol", 0.0)), (key, got)
+    assert check_failures(result, checks) == []
 
 
 def test_demo_runs(tmp_path, capsys):
@@ -60,3 +55,20 @@ def test_demo_runs(tmp_path, capsys):
     truss = json.loads((tmp_path / "demo" / "truss" / "result.json").read_text())
     assert (tmp_path / "demo" / "truss" / "truss.stl").is_file()
     assert truss["method"]["axis_baseline"]["compliance_ratio"] > 1.0
+
+
+def test_check_failures_names_what_misses():
+    """check_failures on a hand-made result.json: a held value, one outside its tolerance, a missing
+    key, an unsourced entry, an index into a list."""
+    result = {"method": {"ratio": 1.0004, "history": [{"volume": 2.0}]}}
+    checks = {
+        "method.ratio": {"expected": 1.0, "abs_tol": 1e-3, "source": "hand-made"},
+        "method.history.0.volume": {"expected": 2.5, "rel_tol": 0.1, "source": "hand-made"},
+        "method.missing": {"expected": 0, "source": "hand-made"},
+        "method.ratio ": {"expected": 1.0004},
+    }
+    failures = check_failures(result, checks)
+    assert len(failures) == 3
+    assert failures[0].startswith("method.history.0.volume = 2.0")
+    assert "not in result.json" in failures[1] and "must name its source" in failures[2]
+    assert check_failures(result, {"method.ratio": {"expected": 1.0004, "source": "hand-made"}}) == []

@@ -15,10 +15,9 @@ import numpy as np
 import pytest
 
 from stressform.cli import EXAMPLES_DIR, main
-from stressform.problem import tomllib
+from stressform.problem import check_failures, tomllib
 
 from conftest import shared_mesh
-from test_examples import lookup
 
 
 def _assert_acceptance(st: dict) -> None:
@@ -45,11 +44,9 @@ def test_beetle_michell_layout(tmp_path):
     _assert_acceptance(me["layout"])
     with open(toml, "rb") as fh:
         checks = tomllib.load(fh)["check"]
-    for key, spec in checks.items():
-        if not key.startswith("method.layout."):
-            continue                     # the cell optimization's checks: bench/bench_reinforce.py
-        assert lookup(result, key) == pytest.approx(spec["expected"], rel=spec.get("rel_tol", 1e-6),
-                                                    abs=spec.get("abs_tol", 0.0)), key
+    # the cell optimization's checks: bench/bench_reinforce.py, bench/bench_example_checks.py
+    layout_checks = {k: v for k, v in checks.items() if k.startswith("method.layout.")}
+    assert layout_checks and check_failures(result, layout_checks) == []
     assert me["michell_volume"] > 0 and me["michell_solver"]["status"] in ("Solved", "AlmostSolved")
     # pieces without load (wheels) are reported, not rejected
     assert any("carry no load" in n for n in result["notes"])

@@ -515,3 +515,30 @@ def load_problem(path: str | Path) -> Problem:
     except OSError as e:
         raise InputError(f"{path.name}: cannot be read: {e.strerror}") from None
     return parse_problem(data, path)
+
+
+def check_failures(result: dict, checks: dict) -> list[str]:
+    """The entries of an example's ``[check]`` table that ``result`` (result.json as a dict) misses.
+
+    Every entry is ``"dotted.path" = {expected, rel_tol (default 1e-6), abs_tol (default 0), source}``;
+    a value passes when ``|got - expected| <= max(rel_tol |expected|, abs_tol)`` (pytest.approx's
+    rule). Integer parts of a path index lists. Returns one line per failing, missing or unsourced
+    entry (empty: all hold).
+    """
+    failures = []
+    for key, spec in checks.items():
+        if not spec.get("source"):
+            failures.append(f"{key}: the check must name its source")
+            continue
+        value = result
+        try:
+            for part in key.split("."):
+                value = value[int(part)] if isinstance(value, list) else value[part]
+        except (KeyError, IndexError, ValueError, TypeError):
+            failures.append(f"{key}: not in result.json")
+            continue
+        expected = spec["expected"]
+        tol = max(spec.get("rel_tol", 1e-6) * abs(expected), spec.get("abs_tol", 0.0))
+        if not abs(value - expected) <= tol:
+            failures.append(f"{key} = {value!r}, expected {expected!r} within {tol:.3g}")
+    return failures

@@ -450,7 +450,7 @@ class BeamStiffness:
                      self.n_edges, self.ndof, self.nnz, self._P.nnz)
 
     # -------------------------------------------------------------- design variables
-    def _edge_sections(self, w, h, blocks: bool) -> tuple[np.ndarray, np.ndarray]:
+    def edge_sections(self, w, h, blocks: bool) -> tuple[np.ndarray, np.ndarray]:
         """Per-edge ``A_e``, ``I_e`` from per-edge or per-block ``w``, ``h`` (summed over blocks)."""
         k = self.n_blocks if blocks else self.n_edges
         w, h = np.asarray(w, dtype=np.float64), np.asarray(h, dtype=np.float64)
@@ -465,13 +465,17 @@ class BeamStiffness:
             I = np.bincount(self.block_edge, weights=I, minlength=self.n_edges)
         return A, I
 
-    def update(self, w, h, blocks: bool = False) -> sp.csr_matrix:
+    def update(self, w, h, blocks: bool = False, extra_sections=None) -> sp.csr_matrix:
         """``K^B(w, h)`` (+ ``base``), CSR (ndof, ndof) on the fixed pattern (N/m), paper 001 eq. 5.
 
         ``w``, ``h`` (m) are one per edge (ne,) or, with ``blocks=True``, one per block (3m,)
-        (an edge's section is the sum of its blocks'). One sparse matrix-vector product.
+        (an edge's section is the sum of its blocks'). ``extra_sections = (A, I)``, (ne,) each
+        (m^2, m^4), is added to every edge's section (an ersatz stiffness for void blocks; K is
+        linear in A and I). One sparse matrix-vector product.
         """
-        A, I = self._edge_sections(w, h, blocks)
+        A, I = self.edge_sections(w, h, blocks)
+        if extra_sections is not None:
+            A, I = A + extra_sections[0], I + extra_sections[1]
         data = self._P @ np.concatenate([self._El * A, self._El * I])
         if self._base is not None:
             data += self._base

@@ -38,7 +38,9 @@ Iteration (paper §7.1, "Optimization algorithm"):
   ``REPAIR_LOCAL_ROUNDS`` such rounds, with an exponent that grows on blocks that stay
   overstressed, then at most ``REPAIR_GLOBAL_ROUNDS`` rounds that scale every block's width by
   the largest stress ratio (exact without base shell: every strain divides by the same factor),
-  skipped when a cell is already at its limit (see :func:`_repair`).
+  skipped when a cell is already at its limit (see :func:`_repair`). Once a cell is at its
+  limit the design is infeasible, and the repair stops as soon as a round shrinks the violators'
+  total excess ``sum (r - 1)`` by less than ``REPAIR_STALL_FRACTION``.
 
 Convex (narrow-beam) model (``volume_model="convex"``, paper §3-§4.1, the low-volume truss
 model of previous work): with ``V = sum w h l`` and eq. 17, a block's volume is
@@ -88,6 +90,12 @@ VOID_WIDTH_RTOL = 1e-4
 REPAIR_LOCAL_ROUNDS = 20
 #: Growth of the local rounds' exponent per round: ``w <- w (r (1 + overshoot))^(1 + 0.25 k)``.
 REPAIR_ACCELERATION = 0.25
+#: Once a violating cell is at its limit (eq. 2 full at ``h_max``: the design is infeasible), the
+#: repair stops when a round shrinks the total excess ``sum (r - 1)`` over the violating blocks by
+#: less than this fraction (blocks held by a cell that cannot stiffen relax only slowly; on the
+#: 10k-triangle bowl the 20 local rounds took the excess down 1-3 % each, the largest ratio from
+#: 2.73 to 2.51, at a tenth of the optimization's time).
+REPAIR_STALL_FRACTION = 0.05
 #: Stress ratio accepted by the repair: ``sigma <= sigma_0 (1 + REPAIR_RTOL)``.
 REPAIR_RTOL = 1e-12
 #: Bins of the stress-ratio histogram (paper Fig. 20): 10 bins on [0, 1]; ratios above 1 are
@@ -199,15 +207,14 @@ class _Global:
         shell = None
         if shell_thickness > 0:
             shell = shell_stiffness(V, F, shell_thickness, youngs_modulus, poisson_ratio)
-        beams = BeamStiffness(V, F, youngs_modulus, dofs_per_node=d)
+        beams = self.beams = BeamStiffness(V, F, youngs_modulus, dofs_per_node=d, base=shell)
         m = len(F)
         lengths = self.lengths = beams.lengths[beams.block_edge].reshape(m, 3)
         _, self.a = triangle_heights(lengths)
-        base = shell
+        self.void_sections = None
         if void_stiffness > 0:                               # ersatz stiffness, fixed
-            Kv = void_stiffness * beams.update((self.a / 3.0).ravel(), np.full(3 * m, max_height), blocks=True)
-            base = Kv if shell is None else (Kv + shell).tocsr()
-        self.beams = beams if base is None else BeamStiffness(V, F, youngs_modulus, dofs_per_node=d, base=base)
+            A_v, I_v = beams.edge_sections((self.a / 3.0).ravel(), np.full(3 * m, float(max_height)), True)
+            self.void_sections = (void_stiffness * A_v, void_stiffness * I_v)
         used = np.zeros(n, bool)
         used[np.unique(F)] = True
         constrained = fixed.copy()
@@ -229,7 +236,7 @@ class _Global:
 
     def solve(self, w, h):
         """Displacements (L, ndof) of blocks w, h (3m,) (m)."""
-        K = self.beams.update(w, h, blocks=True)
+        K = self.beams.update(w, h, blocks=True, extra_sections=self.void_sections)
         nf = len(self.free)
         Kf = sp.csr_matrix((K.data[self.sub_take], *self.sub_pattern), shape=(nf, nf))
         self.solver.factorize(Kf)
@@ -298,13 +305,16 @@ def _repair(g, w, h, U, gm, gb, r, sigma0, max_height, record, first):
     (at least the old one), then under-stressed lower blocks of the cell give up width
     (:func:`_take_from_donors`); in every round what still overfills is scaled to the room left
     (:func:`_fit_cells`; such a cell is at its limit and the status reports infeasible cells if
-    the bound is still violated at the end). Heights never decrease; widths only in
+    the bound is still violated at the end; once such a cell exists, a round that shrinks the
+    violators' total excess ``sum (r - 1)`` by less than ``REPAIR_STALL_FRACTION`` ends the
+    repair). Heights never decrease; widths only in
     :func:`_take_from_donors`, which keeps every cell's volume from decreasing. Returns
     ``w, h, U, r, rounds, infeasible``.
     """
     m = w.shape[0]
     infeasible = False
     rounds = 0
+    excess_before = np.inf
     while True:
         ratio = np.where(w.ravel() > 0, r, 0.0).reshape(m, 3)
         bad = ratio > 1.0 + REPAIR_RTOL
@@ -312,6 +322,10 @@ def _repair(g, w, h, U, gm, gb, r, sigma0, max_height, record, first):
             break
         if rounds >= REPAIR_LOCAL_ROUNDS and infeasible:
             break                                # a cell at its limit: scaling all cannot help
+        excess = float((ratio[bad] - 1.0).sum())
+        if infeasible and excess > (1.0 - REPAIR_STALL_FRACTION) * excess_before:
+            break                                # stalled behind cells at their limit
+        excess_before = excess
         rounds += 1
         G_m, G_b = gm.reshape(m, 3), gb.reshape(m, 3)
         grow = 1.0 + REPAIR_OVERSHOOT

@@ -173,7 +173,7 @@ class _Cells:
 
 def _quadratic(qa, qb, s):
     """``qa s^2 + qb s`` with qa, qb >= 0 and s possibly inf (0 where both are 0)."""
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):
         return np.where(qb > 0, qb * s, 0.0) + np.where(qa > 0, qa * s * s, 0.0)
 
 

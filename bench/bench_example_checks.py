@@ -1,0 +1,94 @@
+"""The shipped examples that tests/test_examples.py skips for time, against their [check] tables.
+
+The suite skips examples that read a shared mesh and those in its ``SLOW_EXAMPLES`` (minutes each
+even without the solid check). This script runs them as the test would
+(``stressform run --no-verify``), each in a subprocess, and checks the same tables
+(:func:`stressform.problem.check_failures`); it prints one row per example (seconds, peak RSS,
+checks held / failed) and appends the table to bench/results/examples.md.
+
+Usage: .venv/bin/python bench/bench_example_checks.py [example ...]   (default: every skipped one)
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+CASE_TIMEOUT_S = 3600
+
+
+def skipped_by_the_suite() -> list[str]:
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_examples import SLOW_EXAMPLES
+
+    from stressform.cli import EXAMPLES_DIR, list_examples
+    from stressform.problem import tomllib
+
+    out = []
+    for name in list_examples():
+        with open(EXAMPLES_DIR / f"{name}.toml", "rb") as fh:
+            mesh = tomllib.load(fh)["geometry"]["mesh"]
+        if name in SLOW_EXAMPLES or (EXAMPLES_DIR / mesh).resolve().parent != EXAMPLES_DIR.resolve():
+            out.append(name)
+    return out
+
+
+def _child(name: str) -> dict:
+    from stressform.cli import EXAMPLES_DIR, main
+    from stressform.problem import check_failures, tomllib
+
+    with open(EXAMPLES_DIR / f"{name}.toml", "rb") as fh:
+        checks = tomllib.load(fh).get("check", {})
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        rc = main(["run", str(EXAMPLES_DIR / f"{name}.toml"), "-o", tmp, "--quiet", "--no-verify"])
+        seconds = time.perf_counter() - t0
+        failures = check_failures(json.loads((Path(tmp) / "result.json").read_text()), checks) if rc == 0 else []
+    return {"rc": rc, "seconds": seconds, "checks": len(checks), "failures": failures,
+            "rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}
+
+
+def run(name: str) -> dict:
+    p = subprocess.run([sys.executable, __file__, "--child", name], capture_output=True, text=True,
+                       timeout=CASE_TIMEOUT_S, check=False)
+    lines = [x for x in p.stdout.splitlines() if x.startswith("{")]
+    if not lines:
+        return {"rc": p.returncode, "seconds": float("nan"), "checks": 0,
+                "failures": [p.stderr.strip().splitlines()[-1] if p.stderr.strip() else "no output"], "rss_gb": 0.0}
+    return json.loads(lines[-1])
+
+
+def main(argv: list[str]) -> int:
+    if argv[:1] == ["--child"]:
+        print(json.dumps(_child(argv[1])))
+        return 0
+    names = argv or skipped_by_the_suite()
+    lines = [f"\n## Example checks skipped by the suite (bench_example_checks.py), "
+             f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC ({platform.node()}, Python {platform.python_version()})\n",
+             "| example | run s (--no-verify) | peak RSS GB | checks | result |", "|---|---|---|---|---|"]
+    print("\n".join(lines[1:]), flush=True)
+    bad = 0
+    for name in names:
+        r = run(name)
+        ok = r["rc"] == 0 and not r["failures"]
+        bad += not ok
+        verdict = "ok" if ok else (f"exit {r['rc']}" if r["rc"] else "FAILED: " + "; ".join(r["failures"]))
+        row = f"| {name} | {r['seconds']:.0f} | {r['rss_gb']:.1f} | {r['checks']} | {verdict} |"
+        lines.append(row)
+        print(row, flush=True)
+    with open(HERE / "results" / "examples.md", "a") as fh:
+        fh.write("\n".join(lines) + "\n")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
