@@ -697,3 +697,26 @@ def test_3mf_reads(tmp_path):
     path.write_bytes(scene.export(file_type="3mf"))
     mesh = read_mesh(path)
     assert mesh.faces.shape == (24, 3) and len(mesh.group_names) == 2
+
+
+def test_elbow_mesh_area_rings_and_outward_normals():
+    """elbow_mesh: lateral area 2 pi r (2 s + pi R / 2) (Pappus) times the inscribed 52-gon's
+    perimeter ratio sin(pi/52) / (pi/52) = 0.99939 (measured 0.99923: the bend's chords lose the
+    rest), every ring at distance r from its centre, two boundary loops, normals pointing away from the centre line."""
+    from stressform.geometry.primitives import elbow_mesh
+
+    r, R, s = 25.0, 60.0, 30.0
+    V, F = elbow_mesh(r, R, s, 52, 51)
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    area = 0.5 * np.linalg.norm(n, axis=1).sum()
+    exact = 2 * np.pi * r * (2 * s + 0.5 * np.pi * R)
+    assert area == pytest.approx(exact * np.sin(np.pi / 52) / (np.pi / 52), rel=3e-4)
+    rings = V.reshape(52, 52, 3)
+    centres = rings.mean(axis=1)
+    assert np.allclose(np.linalg.norm(rings - centres[:, None], axis=2), r, rtol=1e-12)
+    assert np.allclose(centres[0], 0) and np.allclose(centres[-1], [R + s, s + R, 0])
+    assert len(topology.boundary_loops(F)) == 2
+    face_centres = V[F].mean(axis=1)
+    ring_of_face = F.min(axis=1) // 52
+    out = face_centres - 0.5 * (centres[ring_of_face] + centres[ring_of_face + 1])
+    assert np.all(np.einsum("ij,ij->i", n, out) > 0)

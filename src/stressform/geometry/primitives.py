@@ -69,6 +69,36 @@ def pipe_mesh(radius: float, length: float, n_around: int, n_along: int) -> tupl
     return _weld([cylinder_patch_mesh(radius, length, 360.0, n_around, n_along)])
 
 
+def elbow_mesh(radius: float, bend_radius: float, straight: float, n_around: int,
+               n_along: int) -> tuple[np.ndarray, np.ndarray]:
+    """Open 90-degree pipe elbow (no end caps), normals outward.
+
+    The centre line runs straight along +y from the origin for ``straight``, bends by 90 degrees
+    with ``bend_radius`` about (bend_radius, straight, 0) in the x-y plane, and runs straight along
+    +x to (bend_radius + straight, straight + bend_radius, 0). ``n_along + 1`` rings equally
+    spaced in arc length along it, of ``n_around`` points each (angle from the side facing the
+    centre of the bend towards +z); every quad between two rings split into two triangles.
+    """
+    arc = 0.5 * np.pi * bend_radius
+    s = np.linspace(0.0, 2.0 * straight + arc, n_along + 1)
+    t = np.clip((s - straight) / bend_radius, 0.0, 0.5 * np.pi)          # bend angle reached
+    past = np.maximum(s - straight - arc, 0.0)                          # along the second run
+    before = np.minimum(s, straight)
+    centres = np.column_stack([bend_radius * (1.0 - np.cos(t)) + past,
+                               before + bend_radius * np.sin(t), np.zeros_like(s)])
+    inward = np.column_stack([np.cos(t), -np.sin(t), np.zeros_like(s)])   # towards the bend's centre
+    phi = 2.0 * np.pi * np.arange(n_around) / n_around
+    up = np.array([0.0, 0.0, 1.0])
+    V = (centres[:, None, :] + radius * (np.cos(phi)[None, :, None] * inward[:, None, :]
+                                         + np.sin(phi)[None, :, None] * up)).reshape(-1, 3)
+    ring = np.arange(n_along)[:, None] * n_around
+    j = np.arange(n_around)[None, :]
+    j1 = (j + 1) % n_around
+    a = np.stack([ring + n_around + j1, ring + j1, ring + j], axis=-1).reshape(-1, 3)
+    b = np.stack([ring + n_around + j, ring + n_around + j1, ring + j], axis=-1).reshape(-1, 3)
+    return V, np.concatenate([a, b]).astype(np.int64)
+
+
 def bowl_mesh(radius: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
     """Hemispherical bowl (z <= 0) with near-uniform edges: rings of points a ``spacing`` apart,
     Delaunay-triangulated in the azimuthal equidistant projection and lifted back."""

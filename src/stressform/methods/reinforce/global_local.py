@@ -35,8 +35,8 @@ Iteration (paper §7.1, "Optimization algorithm"):
   to a taller block and never decreases the cell's eq. 1 volume); what still overfills is
   scaled to the room left (the cell cannot carry its forces; the status says so).
   Heights never decrease, nor does any cell's volume. Then re-solve; at most
-  ``REPAIR_LOCAL_ROUNDS`` such rounds, with an exponent that grows on blocks that stay
-  overstressed, then at most ``REPAIR_GLOBAL_ROUNDS`` rounds that scale every block's width by
+  ``REPAIR_LOCAL_ROUNDS`` such rounds, with an exponent on blocks that stay overstressed taken
+  from how much their last move lowered their stress (a secant step), then at most ``REPAIR_GLOBAL_ROUNDS`` rounds that scale every block's width by
   the largest stress ratio (exact without base shell: every strain divides by the same factor),
   skipped when a cell is already at its limit (see :func:`_repair`). Once a cell is at its
   limit the design is infeasible, and the repair stops as soon as a round shrinks the violators'
@@ -88,8 +88,11 @@ REPAIR_GLOBAL_ROUNDS = 8
 VOID_WIDTH_RTOL = 1e-4
 #: Rounds that widen only the violating blocks before the uniform scaling rounds (``_repair``).
 REPAIR_LOCAL_ROUNDS = 20
-#: Growth of the local rounds' exponent per round: ``w <- w (r (1 + overshoot))^(1 + 0.25 k)``.
-REPAIR_ACCELERATION = 0.25
+#: Largest exponent of the local rounds' update ``w <- w (r (1 + overshoot))^p`` (p = 1 / the
+#: block's measured response to its last move), and the largest factor by which a round's
+#: ``(r (1 + overshoot))^(p - 1)`` may exceed the eq. 17 step ``r (1 + overshoot)``.
+REPAIR_MAX_POWER = 50.0
+REPAIR_MAX_STEP = 1.25
 #: Once a violating cell is at its limit (eq. 2 full at ``h_max``: the design is infeasible), the
 #: repair stops when a round shrinks the total excess ``sum (r - 1)`` over the violating blocks by
 #: less than this fraction (blocks held by a cell that cannot stiffen relax only slowly; on the
@@ -296,10 +299,13 @@ def _repair(g, w, h, U, gm, gb, r, sigma0, max_height, record, first):
     """Post-processing (3) of §7.1: add material until no block with material is overstressed.
 
     Rounds ``k = 1 .. REPAIR_LOCAL_ROUNDS``: the violating blocks only, ``w <- w s`` with
-    ``s = (r (1 + overshoot))^p``, ``p = 1 + REPAIR_ACCELERATION (k - 1)`` (``p = 1`` is eq. 17 at
-    fixed block forces; the growing exponent is for blocks whose strain the neighbours hold). Later rounds (for blocks whose strain
-    is held by their neighbours, which widening alone lowers only slowly): every block with
-    material, ``s = r_max (1 + overshoot)`` (without base shell this scales ``K^B`` and divides
+    ``s = (r (1 + overshoot))^p`` (``p = 1`` is eq. 17 at fixed block forces, the first move of
+    every block). A block still violating after a move of factor ``f`` that took its ratio from
+    ``r'`` to ``r`` responded with ``q = log(r' / r) / log f`` (1 where its forces stay, near 0
+    where its neighbours hold its strain, e.g. beside a clamped edge); its next exponent is
+    ``p = 1 / q``, at most ``REPAIR_MAX_POWER``, the extra factor over eq. 17 at most
+    ``REPAIR_MAX_STEP`` (a secant step on ``log r`` against ``log w``). Later rounds: every block
+    with material, ``s = r_max (1 + overshoot)`` (without base shell this scales ``K^B`` and divides
     every strain by ``s``). In the local rounds, in cells that widening would overfill (eq. 2),
     the moved blocks get ``h <- min(h_max, s h)`` instead and the eq. 17 width at the new height
     (at least the old one), then under-stressed lower blocks of the cell give up width
@@ -315,6 +321,8 @@ def _repair(g, w, h, U, gm, gb, r, sigma0, max_height, record, first):
     infeasible = False
     rounds = 0
     excess_before = np.inf
+    moved_ratio = np.zeros((m, 3))                # ratio before, and log of the factor of, the last move
+    moved_log = np.zeros((m, 3))
     while True:
         ratio = np.where(w.ravel() > 0, r, 0.0).reshape(m, 3)
         bad = ratio > 1.0 + REPAIR_RTOL
@@ -332,8 +340,16 @@ def _repair(g, w, h, U, gm, gb, r, sigma0, max_height, record, first):
         if rounds <= REPAIR_LOCAL_ROUNDS:
             # blocks still violating after several rounds are held by their neighbours'
             # strain: grow them faster (exponent 1, 1.25, 1.5, ...)
-            power = 1.0 + REPAIR_ACCELERATION * (rounds - 1)
-            movable, factor = bad, np.where(bad, (ratio * grow) ** power, 1.0)
+            # exponent from the measured response of the block to its last move:
+            # log r fell by s log(factor); s = 1 for a stress-limited block (eq. 17), ~0 where
+            # the neighbours hold the strain
+            seen = bad & (moved_log > 0)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                response = np.where(seen, (np.log(moved_ratio) - np.log(np.maximum(ratio, 1e-300))) / moved_log, 1.0)
+            power = 1.0 / np.clip(response, 1.0 / REPAIR_MAX_POWER, 1.0)
+            movable = bad
+            base = ratio * grow                  # eq. 17 at fixed forces, times the extra steps
+            factor = np.where(bad, base * np.minimum(base ** (power - 1.0), REPAIR_MAX_STEP), 1.0)
         else:
             movable, factor = w > 0, np.full_like(w, ratio.max() * grow)
         w_new = w * factor
@@ -348,6 +364,7 @@ def _repair(g, w, h, U, gm, gb, r, sigma0, max_height, record, first):
             w_new = _take_from_donors(w_new, g.a, h, ratio * grow, movable)
         w_new, stuck = _fit_cells(w_new, w, g.a, movable)
         infeasible |= bool(stuck.any())
+        moved_ratio, moved_log = ratio, np.where(movable, np.log(factor), 0.0)
         w = w_new
         U = g.solve(w.ravel(), h.ravel())
         gm, gb, r = g.forces_and_ratio(U, w.ravel(), h.ravel(), sigma0)

@@ -331,6 +331,11 @@ def stream_solids(V, T, diagonal, widths, heights, min_height=0.0, max_turn_deg=
     return meshes, np.bincount(label, minlength=n_tubes), k, int(is_diag.sum())
 
 
+def _side_lengths(V, T):
+    """(m, 3) length of side ``T[f, k] -> T[f, (k + 1) % 3]`` (block ``3 f + k``'s edge)."""
+    return np.linalg.norm(V[np.roll(T, -1, axis=1)] - V[T], axis=2)
+
+
 def wall_thickness(points, V, T, widths, heights, walls, base_thickness, band):
     """Thickness of the base shell with the wall blocks on it, at mid-surface points (q, 3).
 
@@ -353,7 +358,7 @@ def wall_thickness(points, V, T, widths, heights, walls, base_thickness, band):
     l1 = (d11 * d20 - d01 * d21) / den
     l2 = (d00 * d21 - d01 * d20) / den
     lam = np.column_stack([1.0 - l1 - l2, l1, l2])
-    _, alt = triangle_heights(np.linalg.norm(V[np.roll(T, -1, axis=1)] - V[T], axis=2))
+    _, alt = triangle_heights(_side_lengths(V, T))
     y = widths[f] / alt[f]
     covered = walls[f] & (lam[:, [2, 0, 1]] <= y)        # block k: distance from side k = lambda_(k+2) a_k
     thickness[on] = np.maximum(thickness[on], np.where(covered, heights[f], 0.0).max(axis=1))
@@ -388,7 +393,7 @@ def inflate(V, T, diagonal, widths, heights, base=None, max_turn_deg=STREAM_ANGL
         Vm, Fm = np.asarray(base[0], dtype=np.float64), np.asarray(base[1], dtype=np.int64)
         thickness = t_base
         if raised.any():
-            side = float(np.median(np.linalg.norm(V[np.roll(T, -1, axis=1)] - V[T], axis=2)))
+            side = float(np.median(_side_lengths(V, T)))
             Vs, Fs = Vm, Fm
             for level in range(MAX_WALL_LEVELS + 1):
                 E, _ = edges(Fs)
