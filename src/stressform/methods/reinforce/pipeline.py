@@ -13,6 +13,7 @@ import numpy as np
 
 from ...analysis import Model, load_cases, shell_model, support_dofs
 from ...errors import InputError
+from ...fem.shell import shell_stresses
 from ...geometry.topology import connected_components_faces, face_areas, signed_volume
 from .cell_mesh import CellMesh, triangulate_cells
 from .field_layout import FieldLayout, field_and_layout
@@ -58,6 +59,26 @@ def _cell_loads(problem, model: Model, notes: list[str]):
     cases = load_cases(problem, model, notes)
     f = np.stack([v.reshape(-1, 6) for v in cases.values()])
     return constrained.reshape(-1, 6), f
+
+
+def base_shell_stress(V, T, thickness, U, fill, material, stress_limit) -> dict:
+    """The base shell's own stress in the beam model's solution (the model bounds only the blocks).
+
+    V (n, 3) m, T (m, 3) sub-cells, thickness (m), U (L, n, 6) displacements, fill (m,) the
+    sub-cells' ``sum y`` (eq. 2; 1 where walls cover the whole sub-cell). Per sub-cell the larger
+    von Mises stress of the shell's two faces (``fem.shell.shell_stresses``), the envelope over
+    load cases, over ``stress_limit`` (Pa). Returns the largest ratio and the count above 1 over
+    the sub-cells not covered by walls (``fill < 1``), and that count of uncovered sub-cells.
+    """
+    ratio = np.zeros(len(T))
+    for u in U:
+        vm = shell_stresses(V, T, thickness, u.reshape(-1), material.youngs_modulus,
+                            material.poisson_ratio)["von_mises"]
+        ratio = np.maximum(ratio, vm.max(axis=1) / stress_limit)
+    open_ = fill < 1.0 - 1e-9
+    r = ratio[open_]
+    return {"max_stress_ratio": float(r.max(initial=0.0)), "overstressed_sub_cells": int((r > 1.0).sum()),
+            "uncovered_sub_cells": int(open_.sum())}
 
 
 def optimize(problem, progress=None) -> ReinforceResult:
@@ -153,6 +174,15 @@ def optimize(problem, progress=None) -> ReinforceResult:
         "compliance": float(np.sum(f[..., :d] * U)), "max_displacement": float(np.linalg.norm(U[..., :3], axis=-1).max()),
         "max_von_mises": method["max_stress_ratio"] * fl.stress_limit, "volume": printed,
         "mass": printed * problem.material.density, "safety_factor": None}
+    if t_s > 0 and d == 6:
+        method["base_shell"] = base_shell_stress(cm.vertices * to_si, T, t_s * to_si, U, cells.fill,
+                                                 problem.material, fl.stress_limit)
+        bs = method["base_shell"]
+        if bs["overstressed_sub_cells"]:
+            notes.append(f"the base shell ({t_s:g} {problem.units}) between the blocks exceeds the stress limit in "
+                         f"{bs['overstressed_sub_cells']} of {bs['uncovered_sub_cells']} sub-cells it is not "
+                         f"covered by walls (largest {bs['max_stress_ratio']:.3g} x, beam model; paper 001 bounds "
+                         "the blocks only): a thicker optimize.shell_thickness or smaller cells help")
     for rec in cells.history:
         if rec["phase"] == "postprocess":
             method["postprocess"] = {k: rec[k] for k in ("coherence_cells_changed", "diagonal_blocks_raised")
