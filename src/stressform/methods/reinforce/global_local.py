@@ -36,8 +36,8 @@ Iteration (paper §7.1, "Optimization algorithm"):
   scaled to the room left (the cell cannot carry its forces; the status says so).
   Heights never decrease, nor does any cell's volume. Then re-solve; at most
   ``REPAIR_LOCAL_ROUNDS`` such rounds, with an exponent on blocks that stay overstressed taken
-  from how much their last move lowered their stress (a secant step), then at most ``REPAIR_GLOBAL_ROUNDS`` rounds that scale every block's width by
-  the largest stress ratio (exact without base shell: every strain divides by the same factor),
+  from how much their last move lowered their stress (a secant step), then at most
+  ``REPAIR_GLOBAL_ROUNDS`` rounds that scale every block's width by the largest stress ratio (exact without base shell: every strain divides by the same factor),
   skipped when a cell is already at its limit (see :func:`_repair`). Once a cell is at its
   limit the design is infeasible, and the repair stops as soon as a round shrinks the violators'
   total excess ``sum (r - 1)`` by less than ``REPAIR_STALL_FRACTION``.
@@ -338,18 +338,16 @@ def _repair(g, w, h, U, gm, gb, r, sigma0, max_height, record, first):
         G_m, G_b = gm.reshape(m, 3), gb.reshape(m, 3)
         grow = 1.0 + REPAIR_OVERSHOOT
         if rounds <= REPAIR_LOCAL_ROUNDS:
-            # blocks still violating after several rounds are held by their neighbours'
-            # strain: grow them faster (exponent 1, 1.25, 1.5, ...)
-            # exponent from the measured response of the block to its last move:
-            # log r fell by s log(factor); s = 1 for a stress-limited block (eq. 17), ~0 where
-            # the neighbours hold the strain
+            # the exponent from each block's response to its last move, log r' - log r =
+            # q log f: q = 1 for a block whose forces stay (eq. 17), ~0 where the neighbours
+            # hold its strain
             seen = bad & (moved_log > 0)
             with np.errstate(divide="ignore", invalid="ignore"):
-                response = np.where(seen, (np.log(moved_ratio) - np.log(np.maximum(ratio, 1e-300))) / moved_log, 1.0)
-            power = 1.0 / np.clip(response, 1.0 / REPAIR_MAX_POWER, 1.0)
+                q = np.where(seen, (np.log(moved_ratio) - np.log(np.maximum(ratio, 1e-300))) / moved_log, 1.0)
+            power = 1.0 / np.clip(q, 1.0 / REPAIR_MAX_POWER, 1.0)
             movable = bad
-            base = ratio * grow                  # eq. 17 at fixed forces, times the extra steps
-            factor = np.where(bad, base * np.minimum(base ** (power - 1.0), REPAIR_MAX_STEP), 1.0)
+            step = ratio * grow                  # eq. 17 at fixed forces, then the extra factor
+            factor = np.where(bad, step * np.minimum(step ** (power - 1.0), REPAIR_MAX_STEP), 1.0)
         else:
             movable, factor = w > 0, np.full_like(w, ratio.max() * grow)
         w_new = w * factor

@@ -75,10 +75,10 @@ def base_shell_stress(V, T, thickness, U, fill, material, stress_limit) -> dict:
         vm = shell_stresses(V, T, thickness, u.reshape(-1), material.youngs_modulus,
                             material.poisson_ratio)["von_mises"]
         ratio = np.maximum(ratio, vm.max(axis=1) / stress_limit)
-    open_ = fill < 1.0 - 1e-9
-    r = ratio[open_]
+    uncovered = fill < 1.0 - 1e-9
+    r = ratio[uncovered]
     return {"max_stress_ratio": float(r.max(initial=0.0)), "overstressed_sub_cells": int((r > 1.0).sum()),
-            "uncovered_sub_cells": int(open_.sum())}
+            "uncovered_sub_cells": int(uncovered.sum())}
 
 
 def optimize(problem, progress=None) -> ReinforceResult:
@@ -179,10 +179,10 @@ def optimize(problem, progress=None) -> ReinforceResult:
                                                  problem.material, fl.stress_limit)
         bs = method["base_shell"]
         if bs["overstressed_sub_cells"]:
-            notes.append(f"the base shell ({t_s:g} {problem.units}) between the blocks exceeds the stress limit in "
-                         f"{bs['overstressed_sub_cells']} of {bs['uncovered_sub_cells']} sub-cells it is not "
-                         f"covered by walls (largest {bs['max_stress_ratio']:.3g} x, beam model; paper 001 bounds "
-                         "the blocks only): a thicker optimize.shell_thickness or smaller cells help")
+            notes.append(f"the base shell ({t_s:g} {problem.units}) exceeds the stress limit in "
+                         f"{bs['overstressed_sub_cells']} of the {bs['uncovered_sub_cells']} sub-cells that walls do "
+                         f"not cover (largest {bs['max_stress_ratio']:.3g} x, beam model; paper 001 bounds the "
+                         "blocks only): a thicker optimize.shell_thickness or smaller cells help")
     for rec in cells.history:
         if rec["phase"] == "postprocess":
             method["postprocess"] = {k: rec[k] for k in ("coherence_cells_changed", "diagonal_blocks_raised")
