@@ -10,6 +10,10 @@ Per case, in a subprocess each (peak RSS is its own):
 2. the same problem with ``volume_model = "convex"`` (narrow beams, sum w h l), no verification:
    its block volume against the exact model's (paper Fig. 24: up to 44% more material).
 
+The default cases are the four shipped examples of the issue (``pipe`` is the elbow held at its
+inlet) and ``pipe-straight``, the straight tube whose hoop membrane bounds what any design can gain
+(Jensen, docs/methods/reinforce.md).
+
 ``bowl-10k`` (named explicitly, not in the default set) is the issue's performance case: the bowl
 example's problem on ``bowl_mesh(50, 1.75)`` (10,282 triangles) at ``cell_size = 2.0`` (about 2,300
 cells) with the default ``max_height`` (half a cell); targets: local-global under 10 s, the whole
@@ -33,7 +37,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 EXAMPLES = HERE.parent / "src" / "stressform" / "examples"
-CASES = ("shelf", "bowl", "pipe", "beetle")
+CASES = ("shelf", "bowl", "pipe", "beetle", "pipe-straight")
 PERFORMANCE_CASE = "bowl-10k"
 CASE_TIMEOUT_S = 1800
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stressform.geometry.primitives import bracelet_mesh, cylinder_patch_mesh, table_mesh
+from stressform.geometry.primitives import bracelet_mesh, cylinder_patch_mesh, elbow_mesh, table_mesh
 
 HERE = Path(__file__).resolve().parents[1] / "src" / "stressform" / "examples"
 
@@ -36,3 +36,9 @@ if __name__ == "__main__":
     V, F = table_mesh(24)
     write_obj(HERE / "table.obj", V, F,
               f"Table (paper 003), 136 x 88 x 42 mm, top and side panels with leg cut-outs, {len(F)} triangles (stressform)")
+
+    # The pipe elbow of reinforce's pipe.toml (paper 001's pipe): radius 25 mm, bend radius 60 mm,
+    # 30 mm straight runs, 52 points around x 51 rings along. (pipe-straight.obj is
+    # pipe_mesh(40, 150, 48, 36), written at full precision.)
+    V, F = elbow_mesh(25.0, 60.0, 30.0, 52, 51)
+    write_obj(HERE / "pipe.obj", V, F, f"Pipe elbow (reinforce), r 25 mm, bend radius 60 mm, {len(F)} triangles (stressform)")

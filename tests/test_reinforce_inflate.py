@@ -148,3 +148,55 @@ def test_walls_on_a_curved_shell_print_the_volume_the_model_holds():
     from stressform.geometry.booleans import union_meshes
     Vt, Ft = union_meshes(meshes + [(Vb, Fb)])
     assert signed_volume(Vt, Ft) > 1.1 * model
+
+
+def test_the_solid_check_reaches_the_inner_faces_of_ribs_on_chords_of_a_curved_skin():
+    """``sampling_reach``: a rib's tube is centred on its sub-cell chord, which stands off a curved
+    skin by the sagitta, so rays along the skin's normals must reach past half the rib's height.
+
+    Reference (analytic): on a 25 mm cylinder with cells of 30 degrees, a chord's midpoint lies
+    ``R (1 - cos 15 deg)`` = 0.852 mm inside the cylinder, and the tube of a hoop rib of height
+    ``h`` is ``h`` thick along the radius through that midpoint. A reach of 0.6 h (the former
+    one) misses the inner face there; ``sampling_reach`` finds the full height.
+    """
+    from stressform.geometry.distance import TriangleGrid
+    from stressform.geometry.primitives import cylinder_patch_mesh
+    from stressform.geometry.topology import boundary_edges
+    from stressform.methods.reinforce.inflate import chord_standoff, sampling_reach
+    from stressform.verify import height_field_sheets
+
+    R, nx, ny, k = 25.0, 2, 3, 16
+    Vm, Fm = cylinder_patch_mesh(R, 60.0, 60.0, k * nx, k * ny)
+    Vc, _ = cylinder_patch_mesh(R, 60.0, 60.0, nx, ny)
+    i, j = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"))
+    idx = lambda a, b: a * (ny + 1) + b  # noqa: E731
+    cells = np.stack([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1), idx(i, j + 1)], axis=1)
+    cm = triangulate_cells(Vc, np.arange(len(cells) + 1) * 4, cells.ravel())
+    T = cm.triangles
+    sagitta = R * (1.0 - np.cos(np.deg2rad(15.0)))
+    standoff = chord_standoff(Vc, T, Vm, Fm, band=5.0)
+    # the skin has a vertex on the cylinder above each chord's midpoint; its facets, 16 per cell,
+    # come a little nearer than that vertex
+    assert standoff == pytest.approx(sagitta, rel=1e-3) and standoff <= sagitta
+    t, h = 0.4, 4.0
+    E = np.sort(np.stack([T, np.roll(T, -1, axis=1)], axis=2), axis=2)       # (m, 3, 2) sides
+    hoop = np.abs(Vc[E[..., 0], 1] - Vc[E[..., 1], 1]) < 1e-9                 # along the arc
+    widths = np.where(hoop, 1.0, 0.0)                                         # 1 mm ribs
+    inf = inflate(Vc, T, cm.diagonal, widths, np.full(T.shape, h + t), base=(Vm, Fm, t))
+    assert is_watertight(inf.faces)
+    # sample the skin's own vertices under the middle of the inner hoop chords (15 and 45 degrees
+    # from the crown, y = 20 and 40): their normals are radial, through the chords' midpoints
+    ang = np.rad2deg(np.arctan2(Vm[:, 0], Vm[:, 2]))
+    under = (np.min(np.abs(ang[:, None] - [15.0, 45.0]), axis=1) < 1e-6) & (
+        np.min(np.abs(Vm[:, 1, None] - [20.0, 40.0]), axis=1) < 1e-6)
+    assert under.sum() == 4
+    reach = sampling_reach(Vc, T, Vm, Fm, h + t)
+    top, bottom, inside = height_field_sheets(inf.vertices, inf.faces, Vm, Fm, reach)
+    rim = np.zeros(len(Vm), bool)
+    rim[boundary_edges(Fm).ravel()] = True         # rays there run along the part's side walls
+    assert inside[~rim].all()
+    # a tube lofted between its end sections (normals 30 degrees apart) is h cos 15 deg to h thick there
+    thick = np.linalg.norm(top - bottom, axis=1)[under]
+    assert np.all((thick > 0.96 * (h + t)) & (thick < (1 + 1e-9) * (h + t)))
+    _, _, inside_short = height_field_sheets(inf.vertices, inf.faces, Vm, Fm, 0.6 * (h + t))
+    assert not inside_short[under].any()

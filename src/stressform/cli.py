@@ -275,6 +275,7 @@ def _write_thickness_outputs(args, problem, res, out: Path, con: Console, t_star
 def cmd_reinforce(args, problem, con: "Console", t_start: float) -> int:
     """``run`` on a reinforce problem: field, layout, cell optimization, inflation, verification
     of the printed part (height-field P2 check) and the uniform shell of the same volume."""
+    from .methods.reinforce.inflate import sampling_reach
     from .methods.reinforce.outputs import run_result, write_run_files, write_run_report
     from .methods.reinforce.pipeline import optimize
     from .report.result import write_result
@@ -294,9 +295,13 @@ def cmd_reinforce(args, problem, con: "Console", t_start: float) -> int:
         T = res.cell_mesh.triangles[res.active]
         widths = res.cells.widths[res.cells.widths > 0] / problem.length_to_si
         feature = float(np.percentile(widths, 10)) if widths.size else h_max
+        surface = (res.layout.mesh_vertices, res.layout.mesh_faces)
+        # 0.6 h alone missed the inner faces of ribs on chords of a 25 mm elbow with 10 mm cells:
+        # 6.7% of the sampled part read as holes, its compliance 1.9x too high
+        reach = sampling_reach(res.cell_mesh.vertices, T, *surface, h_max)
         ver = verify_height_field(problem, res.inflation.vertices, res.inflation.faces, res.cell_mesh.vertices,
-                                  T, 0.6 * h_max, feature, shell_model=res.layout.model, progress=con.step,
-                                  surface=(res.layout.mesh_vertices, res.layout.mesh_faces))
+                                  T, reach, feature, shell_model=res.layout.model, progress=con.step,
+                                  surface=surface)
         t_b = uniform_shell_thickness(ver.metrics["volume"], res.layout.model)
         con.step(f"baseline: uniform shell of the same volume, t = {t_b * 1e3:.4g} mm")
         # on the part's own sampling mesh: the same vertices are held and loaded (box selectors pick

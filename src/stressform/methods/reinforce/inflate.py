@@ -331,6 +331,31 @@ def stream_solids(V, T, diagonal, widths, heights, min_height=0.0, max_turn_deg=
     return meshes, np.bincount(label, minlength=n_tubes), k, int(is_diag.sum())
 
 
+def chord_standoff(V, T, surface_V, surface_F, band) -> float:
+    """Largest distance (mesh units) of the sub-cells' edge midpoints from the mid-surface.
+
+    V (n, 3), T (m, 3): the sub-cells, whose corners lie on the mid-surface ``(surface_V,
+    surface_F)`` and whose edges are its chords; a rib's tube is centred on its chord and so stands
+    off a curved skin by up to this much (the sagitta ``l^2 / 8R``). Distances are exact up to
+    ``band`` (clamped there)."""
+    E, _ = edges(np.asarray(T, dtype=np.int64))
+    if not len(E):
+        return 0.0
+    mid = 0.5 * (V[E[:, 0]] + V[E[:, 1]])
+    d = TriangleGrid(np.asarray(surface_V, dtype=np.float64), np.asarray(surface_F, dtype=np.int64),
+                     band).query(mid)[0]
+    return float(d.max())
+
+
+def sampling_reach(V, T, surface_V, surface_F, total_height) -> float:
+    """How far (mesh units) the solid check's rays along the normals must reach to see the whole
+    part: ``total_height`` (block plus base shell; a tube reaches half of it either side of its
+    chord) plus twice the chords' :func:`chord_standoff` (the sagitta, and the tube's flat section
+    curving off the skin across it). Only the first hit along a ray counts, so a longer reach
+    never picks up another part of the solid."""
+    return float(total_height) + 2.0 * chord_standoff(V, T, surface_V, surface_F, band=total_height)
+
+
 def _side_lengths(V, T):
     """(m, 3) length of side ``T[f, k] -> T[f, (k + 1) % 3]`` (block ``3 f + k``'s edge)."""
     return np.linalg.norm(V[np.roll(T, -1, axis=1)] - V[T], axis=2)
