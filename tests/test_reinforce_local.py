@@ -541,6 +541,7 @@ def test_numba_searches_match_the_numpy_reference(monkeypatch, hmin, wmin):
     kw = dict(max_height=HMAX, stress_bound=SIGMA0, min_height=hmin, min_width=wmin)
     r = optimal_blocks(l, gm, gb, **kw)
     with monkeypatch.context() as m:
+        m.setattr(local_step, "_candidates", local_step._candidates_numpy)
         m.setattr(local_step, "_structure_two_free", reference_two_free)
         m.setattr(local_step, "_structure_three_free", reference_three_free)
         ref = optimal_blocks(l, gm, gb, **kw)
@@ -549,3 +550,21 @@ def test_numba_searches_match_the_numpy_reference(monkeypatch, hmin, wmin):
     np.testing.assert_allclose(r.heights, ref.heights, rtol=1e-12, atol=1e-12 * HMAX)
     np.testing.assert_allclose(r.runner_volumes, ref.runner_volumes, rtol=1e-12, atol=0)
     np.testing.assert_array_equal(r.case, ref.case)
+
+
+@pytest.mark.parametrize("hmin, wmin", [(0.0, 0.0), (0.03, 0.02), (0.0, 0.2)])
+def test_per_cell_candidate_kernel_is_the_structure_by_structure_setup(hmin, wmin):
+    """``_candidate_search`` (one numba kernel over cells, the 57 structures per cell) gives
+    bit for bit the candidates, volumes and labels of ``_candidates_numpy`` (numpy setup per
+    structure, the numba searches per family), on 3000 random cells, with and without bounds."""
+    rng = np.random.default_rng(5)
+    l = random_cells(rng, 3000)
+    gm, gb = random_forces(rng, 3000)
+    c = local_step._Cells(l, gm, gb, SIGMA0, HMAX, hmin, wmin)
+    z, v, label = local_step._candidates(c)
+    z_ref, v_ref, label_ref = local_step._candidates_numpy(c)
+    np.testing.assert_array_equal(z, z_ref)
+    np.testing.assert_array_equal(v, v_ref)
+    np.testing.assert_array_equal(label, label_ref)
+    assert np.isfinite(v).sum() > 5 * len(l)           # not an empty comparison
+

@@ -39,10 +39,14 @@ fill constraint ``sum y = 1`` (eq. 18) becomes active. The minimum is thus among
 The 1-D families are parametrized by ``u = Y_A(z_A)``, the filled share of the first free class,
 over the interval where both classes stay in their ranges (the other class follows in closed form
 from eq. 18). They are searched by a uniform scan plus a golden-section refinement of the best
-bracket; the 2-D problem by a grid on the filled face plus compass (pattern) refinement. The
-setup of every structure (pinned blocks, class sums, ranges) is vectorized over the cells; the
-searches, the exact volume of eq. 1 and the choice among the candidates run per cell in numba
-kernels (``_family_search``, ``_face_search``, ``_volumes``, ``_select``). Each candidate is
+bracket; the 2-D problem by a grid on the filled face plus compass (pattern) refinement. All
+of it -- every structure's setup (pinned blocks, class sums, ranges), its search and the exact
+volume of eq. 1 -- runs per cell in one numba kernel over the cells (``_candidate_search``), and
+the choice among the candidates in another (``_select``). ``_candidates_numpy`` is the earlier
+form, structure by structure with the setup vectorized over the cells and the searches in
+per-family kernels (``_family_search``, ``_face_search``); the tests keep it as the reference,
+and the kernel reproduces it bit for bit (on the 10k-triangle bowl's local steps, 0.17 s -> 0.12 s
+each). Each candidate is
 re-evaluated with the exact volume of eq. 1 and the feasibility of eq. 2, so a search that stops
 short can only lose volume, never feasibility.
 
@@ -92,8 +96,7 @@ SCAN_POINTS_2D = 12
 COMPASS_ITERATIONS = 50
 #: Candidates whose widths and heights agree to this (relative to a_i and h_max) are one.
 DUPLICATE_RTOL = 1e-7
-#: Cells per batch (bounds the memory of the candidate arrays, (cells, 57, 3), to some 20 MB; the
-#: searches are per-cell kernels, so larger batches only save the per-structure Python overhead).
+#: Cells per batch (bounds the memory of the candidate arrays, (cells, 57, 3), to some 20 MB).
 CHUNK_CELLS = 16384
 
 _GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
@@ -549,6 +552,181 @@ def _select(cb, cm, ymin, a, z, v, labels, order, tol_h, m):
     return sel_v, sel_w, sel_h, sel_c
 
 
+#: The 1-D and 2-D searches as called (not inlined) functions for ``_cell_candidates``: inlined
+#: there too, the module's cold compile took 14.9 s instead of 13.6 s and a local step on 4,640
+#: cells was no faster (0.11-0.13 s against 0.10 s).
+_family_cell_called = _jit(_family_cell.py_func)
+_face_cell_called = _jit(_face_cell.py_func)
+
+
+def _structure_tables():
+    """STRUCTURES as arrays for ``_candidate_search``: class of each block (57, 3), kind of each
+    class (57, 3: 0 free, 1 low, 2 high, -1 none), number of classes and of free classes (57,)."""
+    n = len(STRUCTURES)
+    block_class, class_kind = np.full((n, 3), -1, np.int64), np.full((n, 3), -1, np.int64)
+    n_classes, n_free = np.zeros(n, np.int64), np.zeros(n, np.int64)
+    for s, (part, kinds) in enumerate(STRUCTURES):
+        for c, (members, kind) in enumerate(zip(part, kinds)):
+            block_class[s, list(members)] = c
+            class_kind[s, c] = "FLH".index(kind)
+        n_classes[s], n_free[s] = len(part), kinds.count("F")
+    return block_class, class_kind, n_classes, n_free
+
+
+_TABLES = _structure_tables()
+
+
+@_jit_inline
+def _class_max(s, c, block_class, x):
+    """``np.max`` of x (3-tuple) over the members of class c of structure s."""
+    out, first = np.nan, True
+    for j in range(3):
+        if block_class[s, j] == c:
+            out = x[j] if first else _max1(out, x[j])
+            first = False
+    return out
+
+
+@_jit_inline
+def _class_sum(s, c, block_class, x):
+    """Sum of x (3-tuple) over the members of class c (in block order, as ``_class_sums``)."""
+    out = 0.0
+    for j in range(3):
+        if block_class[s, j] == c:
+            out = out + x[j]
+    return out
+
+
+@_jit_inline
+def _class_fixed(s, c, block_class, fixed):
+    """Whether a member of class c is fixed (``_free_range``'s second value, negated)."""
+    for j in range(3):
+        if block_class[s, j] == c and fixed[j]:
+            return True
+    return False
+
+
+@_jit_inline
+def _structure_label(s, z, zmin, block_class, class_kind, n_classes, n_free):
+    """``_label`` of one cell's candidate z (3,) of structure s."""
+    if n_free[s] == 0:
+        return 1 if (z[0] == zmin and z[1] == zmin and z[2] == zmin) else 6
+    if n_free[s] == 3:
+        return 2
+    thick, thin, low_at_zmin = -1, -1, False
+    v_thick, v_thin, size_thick, size_thin = 0.0, 0.0, 0, 0
+    for c in range(n_classes[s]):
+        size, v = 0, np.nan
+        for j in range(3):
+            if block_class[s, j] == c:
+                if size == 0:
+                    v = z[j]
+                size += 1
+        # np.argmin / np.argmax: the first NaN, else the first extreme
+        if thick < 0 or (not np.isnan(v_thick) and (np.isnan(v) or v < v_thick)):
+            thick, v_thick, size_thick = c, v, size
+        if thin < 0 or (not np.isnan(v_thin) and (np.isnan(v) or v > v_thin)):
+            thin, v_thin, size_thin = c, v, size
+        if class_kind[s, c] == 1 and v == zmin:
+            low_at_zmin = True
+    if size_thick >= 2:
+        return 3
+    if size_thin >= 2:
+        return 4
+    return 5 if low_at_zmin else 7
+
+
+@_jit_parallel
+def _candidate_search(area, cb, cm, ymin, zlo, zmax, zmin, fixed, block_class, class_kind, n_classes,
+                      n_free, grid1, iterations1, grid2, iterations2):
+    """Every structure's candidate of every cell (the per-cell form of ``_candidates_numpy``, the
+    same operations in the same order): z (k, S, 3), exact volume (k, S) (inf where infeasible)
+    and case label (k, S)."""
+    k, n_struct = area.shape[0], block_class.shape[0]
+    out_z = np.full((k, n_struct, 3), np.nan)
+    out_v = np.empty((k, n_struct))
+    out_label = np.zeros((k, n_struct), np.int64)
+    for i in numba.prange(k):
+        _cell_candidates(i, area, cb, cm, ymin, zlo, zmax, zmin, fixed, block_class, class_kind, n_classes,
+                         n_free, grid1, iterations1, grid2, iterations2, out_z, out_v, out_label)
+    return out_z, out_v, out_label
+
+
+@_jit
+def _cell_candidates(i, area, cb, cm, ymin, zlo, zmax, zmin, fixed, block_class, class_kind, n_classes,
+                     n_free, grid1, iterations1, grid2, iterations2, out_z, out_v, out_label):
+    """``_candidate_search`` for cell i, into row i of out_z, out_v, out_label (a function of its
+    own: numba's parallel array analysis does not follow the cell tuples)."""
+    n_struct = block_class.shape[0]
+    cell = _cell(i, area, cb, cm, ymin, zlo, zmax)
+    cbi, cmi, ymi, zli = cell[1], cell[2], cell[3], cell[4]
+    fx = (fixed[i, 0], fixed[i, 1], fixed[i, 2])
+    z = np.empty(3)
+    for s in range(n_struct):
+        # pinned classes (``_pinned``): low at their members' largest zlo, high at z_max
+        for j in range(3):
+            z[j] = np.nan
+        for c in range(n_classes[s]):
+            kind = class_kind[s, c]
+            if kind != 0:
+                val = zmax if kind == 2 else _class_max(s, c, block_class, zli)
+                for j in range(3):
+                    if block_class[s, j] == c:
+                        z[j] = val
+        y0 = 0.0 if np.isnan(z[0]) else _share1(ymi[0], cbi[0], cmi[0], z[0])
+        y1 = 0.0 if np.isnan(z[1]) else _share1(ymi[1], cbi[1], cmi[1], z[1])
+        y2 = 0.0 if np.isnan(z[2]) else _share1(ymi[2], cbi[2], cmi[2], z[2])
+        rest = 1.0 - ((y0 + y1) + y2)
+        nf = n_free[s]
+        if nf == 0:
+            if not rest >= -FILL_RTOL:
+                z[0], z[1], z[2] = np.nan, np.nan, np.nan
+        elif nf == 3:                                   # case 2 (``_face``)
+            ylo = (_share1(ymi[0], cbi[0], cmi[0], zli[0]), _share1(ymi[1], cbi[1], cmi[1], zli[1]),
+                   _share1(ymi[2], cbi[2], cmi[2], zli[2]))
+            yhi = (_quadratic1(cbi[0], cmi[0], zmax), _quadratic1(cbi[1], cmi[1], zmax),
+                   _quadratic1(cbi[2], cmi[2], zmax))
+            ok = (not (fx[0] or fx[1] or fx[2])
+                  and _max1(ylo[0], 1.0 - yhi[1] - yhi[2]) <= _min1(yhi[0], 1.0 - ylo[1] - ylo[2]))
+            if ok:
+                z[0], z[1], z[2] = _face_cell_called(cell, ylo, yhi, grid2, iterations2)
+        else:
+            ia, ib = -1, -1
+            for c in range(n_classes[s]):
+                if class_kind[s, c] == 0:
+                    if ia < 0:
+                        ia = c
+                    else:
+                        ib = c
+            lo_a = _class_max(s, ia, block_class, zli)
+            qa_a, qb_a = _class_sum(s, ia, block_class, cbi), _class_sum(s, ia, block_class, cmi)
+            ok_a = not _class_fixed(s, ia, block_class, fx)
+            if nf == 1:                                 # closed form of eq. 18
+                t = _inverse1(qa_a, qb_a, rest)
+                t = _max1(t, lo_a) if (ok_a and t >= lo_a * (1 - 1e-14) and t <= zmax) else np.nan
+                for j in range(3):
+                    if block_class[s, j] == ia:
+                        z[j] = t
+            else:                                       # 1-D family (``_family``)
+                lo_b = _class_max(s, ib, block_class, zli)
+                qa_b, qb_b = _class_sum(s, ib, block_class, cbi), _class_sum(s, ib, block_class, cmi)
+                ok_b = not _class_fixed(s, ib, block_class, fx)
+                u0 = _max1(_quadratic1(qa_a, qb_a, lo_a), rest - _quadratic1(qa_b, qb_b, zmax))
+                u1 = _min1(_quadratic1(qa_a, qb_a, zmax), rest - _quadratic1(qa_b, qb_b, lo_b))
+                if ok_a and ok_b and u1 >= u0 and rest >= 0:
+                    members = (0 if block_class[s, 0] == ia else 1 if block_class[s, 0] == ib else -1,
+                               0 if block_class[s, 1] == ia else 1 if block_class[s, 1] == ib else -1,
+                               0 if block_class[s, 2] == ia else 1 if block_class[s, 2] == ib else -1)
+                    fam = ((z[0], z[1], z[2]), members, qa_a, qb_a, qa_b, qb_b, rest, lo_a, lo_b, u0, u1,
+                           zmax)
+                    z[0], z[1], z[2] = _family_cell_called(cell, fam, grid1, iterations1)
+                else:
+                    z[0], z[1], z[2] = np.nan, np.nan, np.nan
+        out_z[i, s, 0], out_z[i, s, 1], out_z[i, s, 2] = z[0], z[1], z[2]
+        out_v[i, s] = _point_volume(cell, z[0], z[1], z[2])
+        out_label[i, s] = _structure_label(s, z, zmin, block_class, class_kind, n_classes, n_free)
+
+
 def _label(c, part, kinds, z):
     """Case label (k,) of a structure's candidate z (k, 3), see the module docstring."""
     n_free = kinds.count("F")
@@ -566,7 +744,17 @@ def _label(c, part, kinds, z):
 
 
 def _candidates(c):
-    """All structure candidates of a batch: z (k, C, 3), volume (k, C), label (k, C)."""
+    """All structure candidates of a batch: z (k, C, 3), volume (k, C), label (k, C), by the
+    per-cell kernel ``_candidate_search`` (bit-identical to ``_candidates_numpy``)."""
+    return _candidate_search(c.area, c.cb, c.cm, c.ymin, c.zlo, c.zmax, c.zmin, c.fixed, *_TABLES,
+                             np.linspace(0.0, 1.0, SCAN_POINTS_1D), GOLDEN_ITERATIONS,
+                             np.linspace(0.0, 1.0, SCAN_POINTS_2D), COMPASS_ITERATIONS)
+
+
+def _candidates_numpy(c):
+    """All structure candidates of a batch, structure by structure with numpy setup (the form
+    ``_candidate_search`` replaced; kept as the tests' reference): z (k, C, 3), volume (k, C),
+    label (k, C)."""
     zs, labels = [], []
     for part, kinds in STRUCTURES:
         n_free = kinds.count("F")
