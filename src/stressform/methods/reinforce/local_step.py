@@ -45,8 +45,8 @@ volume of eq. 1 -- runs per cell in one numba kernel over the cells (``_candidat
 the choice among the candidates in another (``_select``). ``_candidates_numpy`` is the earlier
 form, structure by structure with the setup vectorized over the cells and the searches in
 per-family kernels (``_family_search``, ``_face_search``); the tests keep it as the reference,
-and the kernel reproduces it bit for bit (on the 10k-triangle bowl's local steps, 0.17 s -> 0.12 s
-each). Each candidate is
+and the kernel reproduces it bit for bit (a local step on 4,640 random cells: 0.10 s against
+0.13-0.14 s). Each candidate is
 re-evaluated with the exact volume of eq. 1 and the feasibility of eq. 2, so a search that stops
 short can only lose volume, never feasibility.
 
