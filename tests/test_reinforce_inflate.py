@@ -22,14 +22,29 @@ from stressform.methods.reinforce.inflate import block_continuations, inflate, s
 NX, NY, H = 6, 4, 10.0
 
 
+def _quad_cells(V, nx, ny):
+    """The nx x ny quad cells of a grid of (nx + 1) x (ny + 1) vertices (vertex i (ny + 1) + j),
+    split into sub-cells (``triangulate_cells``)."""
+    i, j = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"))
+    idx = lambda a, b: a * (ny + 1) + b  # noqa: E731
+    cells = np.stack([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1), idx(i, j + 1)], axis=1)
+    return triangulate_cells(V, np.arange(len(cells) + 1) * 4, cells.ravel())
+
+
 def _grid():
     xs, ys = np.meshgrid(np.arange(NX + 1) * H, np.arange(NY + 1) * H, indexing="ij")
     V = np.c_[xs.ravel(), ys.ravel(), np.zeros(xs.size)]
-    i, j = np.meshgrid(np.arange(NX), np.arange(NY), indexing="ij")
-    i, j = i.ravel(), j.ravel()
-    idx = lambda a, b: a * (NY + 1) + b  # noqa: E731
-    cells = np.stack([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1), idx(i, j + 1)], axis=1)
-    return V, triangulate_cells(V, np.arange(len(cells) + 1) * 4, cells.ravel())
+    return V, _quad_cells(V, NX, NY)
+
+
+def _cylinder_cells(radius, length, half_angle_deg, nx, ny, k):
+    """A cylindrical panel's skin, k x k triangle pairs per cell (Vm, Fm), and its nx x ny quad
+    cells (corners Vc, a subset of Vm) split into sub-cells."""
+    from stressform.geometry.primitives import cylinder_patch_mesh
+
+    Vm, Fm = cylinder_patch_mesh(radius, length, half_angle_deg, k * nx, k * ny)
+    Vc, _ = cylinder_patch_mesh(radius, length, half_angle_deg, nx, ny)
+    return Vm, Fm, Vc, _quad_cells(Vc, nx, ny)
 
 
 def test_uniform_grid_union_volume_is_exact_and_watertight():
@@ -120,17 +135,10 @@ def test_walls_on_a_curved_shell_print_the_volume_the_model_holds():
     former inflation) the part holds 1.20 times the model; as shell thickness 1.002 times.
     """
     from stressform.geometry.extrude import extrude_shell
-    from stressform.geometry.primitives import cylinder_patch_mesh
     from stressform.geometry.topology import face_areas
     from stressform.methods.reinforce.cells import block_volume, triangle_heights
 
-    nx, ny, k = 3, 5, 16
-    Vm, Fm = cylinder_patch_mesh(25.0, 40.0, 60.0, k * nx, k * ny)
-    Vc, _ = cylinder_patch_mesh(25.0, 40.0, 60.0, nx, ny)           # cell corners: a subset of Vm
-    i, j = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"))
-    idx = lambda a, b: a * (ny + 1) + b  # noqa: E731
-    cells = np.stack([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1), idx(i, j + 1)], axis=1)
-    cm = triangulate_cells(Vc, np.arange(len(cells) + 1) * 4, cells.ravel())
+    Vm, Fm, Vc, cm = _cylinder_cells(25.0, 40.0, 60.0, 3, 5, 16)
     T = cm.triangles
     lengths = np.linalg.norm(Vc[np.roll(T, -1, axis=1)] - Vc[T], axis=2)
     _, a = triangle_heights(lengths)
@@ -159,19 +167,12 @@ def test_the_solid_check_reaches_the_inner_faces_of_ribs_on_chords_of_a_curved_s
     ``h`` is ``h`` thick along the radius through that midpoint. A reach of 0.6 h (the former
     one) misses the inner face there; ``sampling_reach`` finds the full height.
     """
-    from stressform.geometry.distance import TriangleGrid
-    from stressform.geometry.primitives import cylinder_patch_mesh
     from stressform.geometry.topology import boundary_edges
     from stressform.methods.reinforce.inflate import chord_standoff, sampling_reach
     from stressform.verify import height_field_sheets
 
-    R, nx, ny, k = 25.0, 2, 3, 16
-    Vm, Fm = cylinder_patch_mesh(R, 60.0, 60.0, k * nx, k * ny)
-    Vc, _ = cylinder_patch_mesh(R, 60.0, 60.0, nx, ny)
-    i, j = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"))
-    idx = lambda a, b: a * (ny + 1) + b  # noqa: E731
-    cells = np.stack([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1), idx(i, j + 1)], axis=1)
-    cm = triangulate_cells(Vc, np.arange(len(cells) + 1) * 4, cells.ravel())
+    R = 25.0
+    Vm, Fm, Vc, cm = _cylinder_cells(R, 60.0, 60.0, 2, 3, 16)
     T = cm.triangles
     sagitta = R * (1.0 - np.cos(np.deg2rad(15.0)))
     standoff = chord_standoff(Vc, T, Vm, Fm, band=5.0)
