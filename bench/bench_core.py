@@ -107,7 +107,7 @@ def run_case(spec: dict) -> dict:
 
 def run_analyze_e2e(n: int) -> dict:
     """Child: write a 100k-triangle roof problem and time `stressform analyze` end to end."""
-    from stressform.cli import main
+    import stressform
     from stressform.geometry.primitives import cylinder_patch_mesh
 
     tmp = Path(tempfile.mkdtemp())
@@ -131,7 +131,8 @@ select = "all"
 gravity = [0, 0, -9.81]
 """)
     t0 = time.perf_counter()
-    rc = main(["analyze", str(tmp / "roof.toml"), "-o", str(tmp / "out"), "--quiet"])
+    stressform.analyze(tmp / "roof.toml", out=tmp / "out")
+    rc = 0
     total = time.perf_counter() - t0
     res = json.loads((tmp / "out" / "result.json").read_text())
     return {"case": f"analyze e2e shell {len(F)} tri", "elements": len(F), "dofs": res["model"]["dofs"],

@@ -59,7 +59,8 @@ def _problem_text(case: str, iterations: int, tolerance: float | None = None) ->
 
 def child(case: str, iterations: int, no_verify: bool = False, tolerance: float | None = None) -> None:
     """Run one case in this process and print its measurements as one JSON line."""
-    from stressform.cli import main
+    import stressform
+    from stressform.errors import StressformError
 
     with tempfile.TemporaryDirectory() as tmp:
         text, flags = _problem_text(case, iterations, tolerance)
@@ -69,7 +70,11 @@ def child(case: str, iterations: int, no_verify: bool = False, tolerance: float 
         toml.write_text(text.replace('mesh = "engrave-', f'mesh = "{EXAMPLES.as_posix()}/engrave-'))
         out = Path(tmp) / "out"
         t0 = time.perf_counter()
-        rc = main(["run", str(toml), "-o", str(out), "--quiet", *flags])
+        try:
+            stressform.run(toml, out=out, verify="--no-verify" not in flags)
+            rc = 0
+        except StressformError as e:
+            rc = e.exit_code
         wall = time.perf_counter() - t0
         if rc != 0:
             print(json.dumps({"case": case, "rc": rc}))

@@ -30,7 +30,7 @@ def skipped_by_the_suite() -> list[str]:
     sys.path.insert(0, str(ROOT / "tests"))
     from test_examples import SLOW_EXAMPLES
 
-    from stressform.cli import EXAMPLES_DIR, list_examples
+    from stressform.examples import EXAMPLES_DIR, list_examples
     from stressform.problem import tomllib
 
     out = []
@@ -43,14 +43,20 @@ def skipped_by_the_suite() -> list[str]:
 
 
 def _child(name: str) -> dict:
-    from stressform.cli import EXAMPLES_DIR, main
+    import stressform
+    from stressform.errors import StressformError
+    from stressform.examples import EXAMPLES_DIR
     from stressform.problem import check_failures, tomllib
 
     with open(EXAMPLES_DIR / f"{name}.toml", "rb") as fh:
         checks = tomllib.load(fh).get("check", {})
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        rc = main(["run", str(EXAMPLES_DIR / f"{name}.toml"), "-o", tmp, "--quiet", "--no-verify"])
+        try:
+            stressform.run(EXAMPLES_DIR / f"{name}.toml", out=tmp, verify=False)
+            rc = 0
+        except StressformError as e:
+            rc = e.exit_code
         seconds = time.perf_counter() - t0
         failures = check_failures(json.loads((Path(tmp) / "result.json").read_text()), checks) if rc == 0 else []
     return {"rc": rc, "seconds": seconds, "checks": len(checks), "failures": failures,

@@ -43,7 +43,8 @@ CASE_TIMEOUT_S = 1800
 
 
 def run_case(example: str, volume_model: str) -> dict:
-    from stressform.cli import main
+    import stressform
+    from stressform.errors import StressformError
 
     with tempfile.TemporaryDirectory() as tmp:
         perf = example == PERFORMANCE_CASE
@@ -67,7 +68,11 @@ def run_case(example: str, volume_model: str) -> dict:
             if mesh.suffix != ".toml":
                 (Path(tmp) / mesh.name).write_bytes(mesh.read_bytes())
         t0 = time.perf_counter()
-        rc = main(["run", str(problem), "-o", str(Path(tmp) / "out"), "--quiet", *args])
+        try:
+            stressform.run(problem, out=Path(tmp) / "out", verify="--no-verify" not in args)
+            rc = 0
+        except StressformError as e:
+            rc = e.exit_code
         wall = time.perf_counter() - t0
         if rc:
             return {"rc": rc}

@@ -28,11 +28,16 @@ CASE_TIMEOUT_S = 1500
 
 
 def run_case(example: str) -> dict:
-    from stressform.cli import main
+    import stressform
+    from stressform.errors import StressformError
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        rc = main(["field", str(EXAMPLES / f"{example}.toml"), "-o", tmp, "--quiet"])
+        try:
+            stressform.field(EXAMPLES / f"{example}.toml", out=tmp)
+            rc = 0
+        except StressformError as e:
+            rc = e.exit_code
         wall = time.perf_counter() - t0
         if rc:
             return {"rc": rc}

@@ -71,7 +71,7 @@ def prepare(case: str, folder: Path) -> tuple[Path, bool]:
 
         from stressform.geometry.mesh_io import read_mesh
         from stressform.geometry.repair import repair_mesh
-        from stressform.verify import subdivide_sheets
+        from stressform.verification import subdivide_sheets
 
         mesh = read_mesh(HERE.parent.parent / "shared" / "meshes" / "stanford-bunny.obj")
         V, F, _ = repair_mesh(mesh.vertices, mesh.faces, kind="shell", split_non_manifold=False, fill=False)
@@ -114,7 +114,7 @@ def run_case(case: str) -> dict:
             bad = check_failures({"method": res.method}, problem.check or {})
             out["check"] = "ok" if not bad else "FAILED " + ", ".join(bad)
         if verify:
-            from stressform.verify import extruded_sheets, verify_extruded
+            from stressform.verification import extruded_sheets, verify_extruded
 
             t1 = time.perf_counter()
             top, bottom = extruded_sheets(res.solid_vertices, res.extrusion, len(res.t_vertex))

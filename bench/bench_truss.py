@@ -119,9 +119,15 @@ def problem_copy(stem: str, folder: Path, sizing: str | None = None, mesh_overri
     return out, (data.get("check", {}) if mesh_override is None else {})
 
 
+#: The child process of run_case: ``stressform.run`` without the solid check, exit code of its error.
+RUN_CHILD = ("import sys, stressform\nfrom stressform.errors import StressformError\n"
+             "try:\n    stressform.run(sys.argv[1], out=sys.argv[2], verify=False)\n"
+             "except StressformError as e:\n    sys.exit(e.exit_code)")
+
+
 def run_case(problem: Path, out: Path, timeout: float) -> tuple[int, float, float, str]:
     """Run one problem in a subprocess; exit code (-9 on timeout), wall s, peak RSS (GB), stderr tail."""
-    cmd = [PYTHON, "-c", "import sys; from stressform.cli import main; sys.exit(main())", "run", str(problem), "-o", str(out), "--quiet", "--no-verify"]
+    cmd = [PYTHON, "-c", RUN_CHILD, str(problem), str(out)]
     err = out.parent / f"{out.name}.stderr"
     t0 = time.perf_counter()
     with open(err, "w") as fe:

@@ -79,7 +79,7 @@ def run(case: str, solid_rho: float | None) -> dict:
         row["stress_error"] = str(e).split(": ")[-1][:80]
 
     if solid_rho is not None:
-        from stressform.verify import verify_truss_result
+        from stressform.verification import verify_truss_result
 
         problem = problem_for(case, resolution=solid_rho)
         low = optimize(problem)

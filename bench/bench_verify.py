@@ -68,12 +68,13 @@ def make_bowl(folder: Path) -> None:
 
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
-        from stressform.cli import main as cli
+        import stressform
 
         folder, outname = Path(sys.argv[2]), sys.argv[3]
         t0 = time.perf_counter()
-        rc = cli(["verify", str(folder / "bowl.toml"), str(folder / "part.stl"), "-o", str(folder / outname),
-                  "--quiet"] + (["--convergence"] if outname == "conv" else []))
+        stressform.verify(folder / "bowl.toml", folder / "part.stl", out=folder / outname,
+                          convergence=outname == "conv")
+        rc = 0
         print("RESULT " + json.dumps({"rc": rc, "wall_s": time.perf_counter() - t0,
                                       "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2}))
         return

@@ -3,10 +3,18 @@ comparison of numba kernels with their numpy references."""
 
 from __future__ import annotations
 
-from pathlib import Path
+import os
 
-import numpy as np
-import pytest
+# MKL's reproducible mode (CNR), before anything loads MKL: PARDISO's threaded factorization is then
+# bitwise repeatable, so the shipped examples' figures can be compared with the values stored in
+# tests/data/example_metrics.json to 1e-9 (README "Dependencies"). A user's runs keep MKL's default.
+os.environ.setdefault("MKL_CBWR", "AUTO")
+os.environ.setdefault("MKL_DYNAMIC", "FALSE")
+
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_MESHES = REPO.parent / "shared" / "meshes"

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from stressform.analysis import analyze
-from stressform.cli import EXAMPLES_DIR, main
+from stressform.cli import main
+from stressform.examples import EXAMPLES_DIR
 from stressform.geometry.primitives import box_tet_mesh, cylinder_patch_mesh, rectangle_mesh
 from stressform.problem import load_problem, parse_problem, tomllib
 

@@ -2,7 +2,7 @@
 (Fig. 9) and the command line's exit code on a self-intersecting outline.
 
 References: the super-element compliance against the P2-tetrahedral compliance of the very
-marching-cubes solid the run writes (``stressform.verify.verify_height_field``, the check
+marching-cubes solid the run writes (``stressform.verification.verify_height_field``, the check
 ``stressform run`` makes), an independent discretization of the same part; the robustness test
 compares three runs of the same problem with each other.
 """
@@ -13,11 +13,12 @@ import numpy as np
 import pytest
 from conftest import write_obj
 
-from stressform.cli import EXAMPLES_DIR, main
+from stressform.cli import main
+from stressform.examples import EXAMPLES_DIR
 from stressform.geometry.primitives import rectangle_mesh
 from stressform.methods.engrave import pipeline as pl
 from stressform.problem import load_problem
-from stressform.verify import verify_height_field
+from stressform.verification import verify_height_field
 
 THICKNESS = 2.0     # mm
 

@@ -22,7 +22,7 @@ from stressform.geometry.repair import merge_duplicate_vertices
 from stressform.methods.engrave import pipeline as pl
 from stressform.methods.engrave.layout import restricted_voronoi
 from stressform.methods.engrave.options import parse_options
-from stressform.methods.engrave.outputs import write_engrave_outputs
+from stressform.workflow.engrave import write_engrave_outputs
 from stressform.problem import load_problem
 
 PLATE = (40.0, 16.0)       # mm
@@ -122,24 +122,33 @@ def _small_setup(pattern: str, dual: bool, tmp_path):
 
 
 @pytest.mark.parametrize("pattern,dual", [("regular", False), ("irregular", False), ("custom", True)])
-def test_compliance_and_volume_gradients_against_finite_differences(pattern, dual, tmp_path, monkeypatch):
+def test_compliance_and_volume_gradients_against_finite_differences(pattern, dual, tmp_path):
     """dC/dx and dV/dx of the whole chain (patterns -> Phi -> H -> Hbar -> K -> U) vs central
-    differences (step 1e-5 of each variable's range) of the same discrete C and V, to 1e-4
+    differences (step 3e-5 of each variable's range) of the same discrete C and V, to 1e-4
     relative (the issue's bound; measured 2026-12-13 with incompatible super elements and CG to
-    1e-12: at most 4e-5 for C, 4e-7 for V). The min/max of eq. 12/16 has kinks where the active
+    1e-12: at most 4e-5 for C, 4e-7 for V; the model is now solved directly, see direct_solve). The min/max of eq. 12/16 has kinks where the active
     pattern changes at a node; a step of 1e-4 already crossed one (3 % error on one strut of the
-    dual design)."""
+    dual design), while 1e-5 and below sit on C's round-off floor (1.4e-4 on one entry of the
+    regular design since 6c86dd5, 4.7e-4 at 1e-6, with the direct solve): 3e-5 is between both."""
     an, design, phi_shell, near, eta = _small_setup(pattern, dual, tmp_path)
     from stressform.fem.superelement import heaviside_derivative
 
-    monkeypatch.setattr(pl, "SOLVE_RTOL", 1e-12)     # CG noise would swamp the differences
+    import scipy.sparse.linalg as spla
+
+    def direct_solve(hbar):
+        """The grid model's compliance and displacements by a sparse LU: a central difference of C
+        changes it by ~1e-8 relative, below the noise of multigrid-CG even at a 1e-12 residual (the
+        shifted coarsest factorization of 6c86dd5 moved that noise to ~2e-4 of the difference)."""
+        lu = spla.splu(an._supported_matrix(hbar).tocsc())
+        disp = {case: lu.solve(b) for case, b in an.loads.items()}
+        return sum(float(b @ disp[case]) for case, b in an.loads.items()), disp
 
     def evaluate(x):
         fld = design.field(x)
         phi = phi_shell.copy()
         phi[near] = fld.phi
         vol, _, hbar = an.volume(phi)
-        comp, disp = an.solve(hbar, {})
+        comp, disp = direct_solve(hbar)
         return comp, vol, fld, phi, disp, hbar
 
     rng = np.random.default_rng(3)
@@ -149,7 +158,7 @@ def test_compliance_and_volume_gradients_against_finite_differences(pattern, dua
     gC = design.gradient(fld, an.compliance_gradient_H(disp, hbar)[near] * dH)
     gV = design.gradient(fld, an.dV_dH[near] * dH)
     assert np.abs(gV).max() > 0 and np.abs(gC).max() > 0
-    h = 1e-5
+    h = 3e-5
     for j in rng.choice(design.n, 5, replace=False):
         xp, xm = x.copy(), x.copy()
         xp[j] += h

@@ -4,16 +4,44 @@ its source). Examples are regression tests (STYLE.md, after scikit-fem's docs/ex
 from __future__ import annotations
 
 import json
+import math
+from pathlib import Path
 
 import pytest
 
-from stressform.cli import EXAMPLES_DIR, list_examples, main
+import stressform
+from stressform.cli import main
+from stressform.examples import DEMO_CASES, EXAMPLES_DIR, list_examples
 from stressform.problem import check_failures, tomllib
 
 #: Examples whose run takes minutes even without the solid check (measured in the full suite,
 #: 2026-12-21, 2 cores: catenoid 325 s, dome 206 s, iwp 138 s, chair 135 s): bench/bench_example_checks.py
 #: runs them and checks the same tables (the suite stays near 15 minutes).
 SLOW_EXAMPLES = {"engrave-catenoid", "engrave-dome", "engrave-iwp", "engrave-chair"}
+
+#: Each small example's result.json figures as the command line computed them before the workflow
+#: layer existed (commit c1a197e, MKL CNR mode: scripts/record_example_metrics.py). The suite runs
+#: in CNR mode (conftest.py), so the same inputs give the same numbers to round-off.
+STORED = json.loads((Path(__file__).parent / "data" / "example_metrics.json").read_text())
+#: Relative tolerance of "behaviour unchanged" (issue 21).
+SAME_RTOL = 1e-9
+
+
+def stored_figure_differences(result: dict, stored: dict) -> list[str]:
+    """Where ``result`` (a result.json) differs from the ``stored`` figures by more than SAME_RTOL."""
+    blocks = {**{k: result.get(k) for k in ("metrics", "initial", "final")},
+              "verification": (result.get("verification") or {}).get("metrics"),
+              "baseline": result.get("baseline")}
+    bad = []
+    for block, figures in stored.items():
+        for key, ref in figures.items():
+            got = (blocks.get(block) or {}).get(key)
+            if ref is None or got is None:
+                if ref != got:
+                    bad.append(f"{block}.{key}: {got!r} != stored {ref!r}")
+            elif not math.isclose(got, ref, rel_tol=SAME_RTOL, abs_tol=0.0):
+                bad.append(f"{block}.{key}: {got!r} != stored {ref!r} (rel {abs(got - ref) / abs(ref):.2g})")
+    return bad
 
 
 @pytest.mark.parametrize("name", list_examples())
@@ -30,10 +58,12 @@ def test_example_checks(name, tmp_path):
     # optimized parts); analysis-only examples ignore it
     if name in SLOW_EXAMPLES:
         pytest.skip(f"example {name} takes minutes: bench/bench_example_checks.py runs it and checks the same table")
-    rc = main(["run", str(EXAMPLES_DIR / f"{name}.toml"), "-o", str(tmp_path), "--quiet", "--no-verify"])
-    assert rc == 0
+    run = stressform.run(EXAMPLES_DIR / f"{name}.toml", out=tmp_path, verify=False)
     result = json.loads((tmp_path / "result.json").read_text())
+    assert result == json.loads(run.to_json())
     assert check_failures(result, checks) == []
+    if name in STORED:
+        assert stored_figure_differences(result, STORED[name]) == []
 
 
 def test_demo_runs(tmp_path, capsys):
@@ -55,6 +85,10 @@ def test_demo_runs(tmp_path, capsys):
     truss = json.loads((tmp_path / "demo" / "truss" / "result.json").read_text())
     assert (tmp_path / "demo" / "truss" / "truss.stl").is_file()
     assert truss["method"]["axis_baseline"]["compliance_ratio"] > 1.0
+    # the demo's verified runs repeat the command line's figures of before the workflow layer
+    for folder, example, _ in DEMO_CASES:
+        result = json.loads((tmp_path / "demo" / folder / "result.json").read_text())
+        assert stored_figure_differences(result, STORED[example + "+verify"]) == [], example
 
 
 def test_check_failures_names_what_misses():

@@ -14,14 +14,13 @@ import numpy as np
 import pytest
 
 from stressform.errors import InputError, UnsolvableError
+from stressform.analysis import FrameAnalysis, solve_frame
 from stressform.fem.frame import (
-    FrameModel,
     frame_compliance_gradient,
     frame_stiffness,
     member_axes,
     member_end_forces,
     member_stresses,
-    solve_frame,
 )
 from stressform.linalg.rigid import rigid_body_modes
 
@@ -162,7 +161,7 @@ def test_compliance_gradient_matches_central_differences():
     f[7] = [300, -200, 500, 20, -10, 5]
     f[6] = [0, 400, -100, 0, 0, 0]
     fixed = np.array([0, 1, 2])
-    model = FrameModel(nodes, edges, E, NU)
+    model = FrameAnalysis(nodes, edges, E, NU)
     u = model.solve(radii, fixed, f).displacements
     gradient = frame_compliance_gradient(nodes, edges, radii, u, E, NU)
     fd = np.empty_like(gradient)

@@ -9,7 +9,7 @@ import pytest
 
 from conftest import shared_mesh
 from stressform.analysis import analyze
-from stressform.cli import EXAMPLES_DIR
+from stressform.examples import EXAMPLES_DIR
 from stressform.geometry.mesh_io import read_mesh
 from stressform.geometry.primitives import bracelet_mesh, table_mesh
 from stressform.geometry.repair import orient_consistently

@@ -57,7 +57,7 @@ def test_mixed_polygons_counts_and_areas():
 def test_layout_of_the_bowl_triangulates():
     """The bowl example's layout: every quad becomes two triangles with one diagonal, and the
     diagonal chosen is never the longer one."""
-    from stressform.cli import EXAMPLES_DIR
+    from stressform.examples import EXAMPLES_DIR
     from stressform.methods.reinforce.field_layout import field_and_layout
     from stressform.problem import load_problem
 

@@ -14,7 +14,8 @@ import meshio
 import numpy as np
 import pytest
 
-from stressform.cli import EXAMPLES_DIR, main
+from stressform.cli import main
+from stressform.examples import EXAMPLES_DIR
 from stressform.problem import check_failures, tomllib
 
 from conftest import shared_mesh

@@ -169,7 +169,7 @@ def test_the_solid_check_reaches_the_inner_faces_of_ribs_on_chords_of_a_curved_s
     """
     from stressform.geometry.topology import boundary_edges
     from stressform.methods.reinforce.inflate import chord_standoff, sampling_reach
-    from stressform.verify import height_field_sheets
+    from stressform.verification import height_field_sheets
 
     R = 25.0
     Vm, Fm, Vc, cm = _cylinder_cells(R, 60.0, 60.0, 2, 3, 16)

@@ -20,7 +20,9 @@ import json
 import numpy as np
 import pytest
 
-from stressform.cli import EXAMPLES_DIR, main
+import stressform
+from stressform.cli import main
+from stressform.examples import EXAMPLES_DIR
 from stressform.geometry.intersect import is_watertight, self_intersections
 from stressform.methods.reinforce.pipeline import optimize
 from stressform.problem import load_problem
@@ -29,8 +31,7 @@ from stressform.problem import load_problem
 @pytest.fixture(scope="module")
 def shelf_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("shelf-small")
-    rc = main(["run", str(EXAMPLES_DIR / "shelf-small.toml"), "-o", str(out), "--quiet"])
-    assert rc == 0
+    stressform.run(EXAMPLES_DIR / "shelf-small.toml", out=out)
     return out, json.loads((out / "result.json").read_text())
 
 

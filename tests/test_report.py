@@ -21,7 +21,7 @@ import pytest
 import trimesh
 
 from stressform.analysis import analyze
-from stressform.cli import EXAMPLES_DIR
+from stressform.examples import EXAMPLES_DIR
 from stressform.geometry.primitives import box_tet_mesh
 from stressform.problem import load_problem
 from stressform.report.html import MISSING, analysis_report, write_report

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+import stressform
 from stressform.cli import main
 from stressform.geometry.primitives import rectangle_mesh
 from stressform.geometry.topology import cotangent_weights
@@ -195,7 +196,7 @@ def test_run_verifies_the_part_and_writes_outputs(tmp_path):
     # End to end on a small cantilever plate: optimize, thicken, verify as a P2 solid, baseline.
     path = _plate_problem(tmp_path, 20e6, "patches = 1\nmin_thickness = 1.0")
     out = tmp_path / "out"
-    assert main(["run", str(path), "-o", str(out), "--quiet"]) == 0
+    stressform.run(path, out=out)
     result = json.loads((out / "result.json").read_text())
     for name in ("thickened.stl", "thickness.vtu", "part.ply", "report.html", "verification.vtu"):
         assert (out / name).is_file(), name
@@ -222,7 +223,7 @@ def test_alternating_scheme_on_the_table(tmp_path):
     # norm is 1 % lower (0.0345 vs 0.0349). With HiGHS and exact sensitivities the joint LP is not
     # unstable (the paper's GLPK was), so the margin is small; with a 0.4 mm minimum the joint
     # design is lighter and smoother (bench/results/thickness.md, issue note).
-    from stressform.cli import EXAMPLES_DIR
+    from stressform.examples import EXAMPLES_DIR
     from stressform.methods.thickness.pipeline import optimize
     from stressform.problem import load_problem
 

@@ -21,7 +21,7 @@ from stressform.geometry.intersect import is_watertight
 from stressform.geometry.primitives import box_tet_mesh
 from stressform.methods.truss import pipeline
 from stressform.methods.truss.options import parse_options
-from stressform.methods.truss.outputs import write_truss_outputs
+from stressform.workflow.truss import write_truss_outputs
 from stressform.methods.truss.pipeline import optimize
 from stressform.methods.truss.shapes import bar_surface, deck_surface
 from stressform.problem import parse_problem, tomllib
@@ -222,7 +222,7 @@ def test_skin_is_the_part_minus_its_inward_offset():
 def test_verification_is_reported(bending, tmp_path):
     """write_truss_outputs puts a solid check's metrics beside the frame's (here the solid's own
     analysis stands in for the check of truss.stl, which takes minutes)."""
-    from stressform.verify import Verification
+    from stressform.verification import Verification
 
     problem, result, _, _, _ = bending
     check = Verification(result.analysis, {"tets": len(result.model.elements)})
@@ -241,7 +241,7 @@ def test_verify_truss_cantilever_matches_beam_theory(tmp_path):
     0.996 at the default spacing (3,252 P2 tets) and 1.001 at r/3; 1.18 without verify_truss's
     volume match (the inscribed mesh holds 0.918 of the volume). The root is held over its whole
     sphere (up to 1.15 R), a little stiffer than a clamp at the node."""
-    from stressform.verify import verify_truss
+    from stressform.verification import verify_truss
 
     problem = bar_problem(tmp_path)
     E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
@@ -271,7 +271,7 @@ def test_truss_and_lattice_are_checked_in_p2(tmp_path):
     same members; these stubby members and their joint spheres make the solid stiffer: measured
     0.90 at 1.5 cells per radius) and the solid agrees with the frame on which layout is stiffer
     (frame ratio 2.15, solid 2.03 at 1.5 cells per radius)."""
-    from stressform.verify import verify_truss_result
+    from stressform.verification import verify_truss_result
 
     problem = bar_problem(tmp_path, resolution=3, volume_fraction=0.3)
     result = optimize(problem)

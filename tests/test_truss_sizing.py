@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from stressform.errors import InputError, UnsolvableError
-from stressform.fem.frame import FrameModel
+from stressform.analysis import FrameAnalysis as FrameModel
 from stressform.methods.truss.sizing import (
     fully_stressed_radius,
     member_volume,

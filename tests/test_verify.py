@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 
 from stressform.analysis import analyze, build_model
-from stressform.cli import EXAMPLES_DIR, main
+import stressform
+from stressform.cli import main
+from stressform.examples import EXAMPLES_DIR
 from stressform.geometry.extrude import extrude_shell
 from stressform.geometry.mesh_io import write_mesh
 from stressform.geometry.primitives import rectangle_mesh
 from stressform.problem import parse_problem, tomllib
-from stressform.verify import DEFAULT_LAYERS, match_extrusion, verify_mesh, verify_uniform_shell
+from stressform.verification import DEFAULT_LAYERS, match_extrusion, verify_mesh, verify_uniform_shell
 
 from conftest import write_obj
 
@@ -91,8 +93,8 @@ def test_match_extrusion_recognises_extruded_shell(tmp_path):
     assert match_extrusion(other, Fs, V, F, 0.1) is None
 
 
-def test_verify_cli_with_baseline(tmp_path, capsys):
-    """`stressform verify PROBLEM MESH --baseline uniform-shell --convergence`: result.json has the
+def test_verify_api_with_baseline(tmp_path):
+    """`stressform.verify(PROBLEM, MESH --baseline uniform-shell --convergence`: result.json has the
     solid model (order 2), the verification block and the baseline with its ratios; a uniform
     part against its own same-volume baseline gives ratios of 1."""
     data = plate_problem(tmp_path, 1.0, 0.05, n=8)
@@ -102,9 +104,8 @@ def test_verify_cli_with_baseline(tmp_path, capsys):
     Vs, Fs, _ = extrude_shell(model.domain.V, model.elements, 0.05)
     write_mesh(tmp_path / "part.stl", Vs, Fs)
     out = tmp_path / "out"
-    rc = main(["verify", str(tmp_path / "plate.toml"), str(tmp_path / "part.stl"), "-o", str(out), "--quiet",
-               "--baseline", "uniform-shell", "--convergence"])
-    assert rc == 0, capsys.readouterr().err
+    stressform.verify(tmp_path / "plate.toml", tmp_path / "part.stl", out=out, baseline="uniform-shell",
+                      convergence=True)
     res = json.loads((out / "result.json").read_text())
     assert res["command"] == "verify" and res["model"]["kind"] == "solid" and res["model"]["order"] == 2
     assert res["verification"]["mesh"]["mesher"] == "layered-prisms"
@@ -176,7 +177,7 @@ def test_height_field_check_that_misses_volume_says_so(tmp_path):
     import manifold3d as m3
 
     from stressform.analysis import build_model
-    from stressform.verify import CHECKED_VOLUME_WARN, verify_height_field
+    from stressform.verification import CHECKED_VOLUME_WARN, verify_height_field
     from test_engrave_acceptance import _plate_problem
 
     problem = _plate_problem(tmp_path, 40.0, 16.0, 2.0, 'pattern = "regular"\n')

@@ -17,6 +17,7 @@ import scipy.sparse as sp
 
 from .errors import InputError, UnsolvableError
 from .fem import shell as shell_fem
+from .fem.frame import FrameModel, FrameSolution, check_frame
 from .fem import tet as tet_fem
 from .fem.stress import principal_stresses, von_mises
 from .geometry.mesh_io import read_mesh
@@ -24,6 +25,7 @@ from .geometry.repair import repair_mesh
 from .geometry.selectors import SelectionDomain, SelectionError, select
 from .geometry.topology import face_areas, face_normals, face_to_vertex_average
 from .linalg import check_supported, rigid_body_modes, solve
+from .linalg.solvers import make_solver
 from .problem import Problem
 
 log = logging.getLogger(__name__)
@@ -565,3 +567,84 @@ def analyze(problem: Problem, progress=None) -> Analysis:
     """Build the model of ``problem`` and analyse it."""
     model = build_model(problem)
     return analyze_model(problem, model, progress)
+
+
+class FrameAnalysis(FrameModel):
+    """A :class:`stressform.fem.frame.FrameModel` that solves: the linear solver of its free DOFs is
+    kept, so that a resize loop re-uses the solver's symbolic analysis (same pattern, new values)."""
+
+    def __init__(self, nodes: np.ndarray, edges: np.ndarray, youngs_modulus: float, poisson_ratio: float):
+        super().__init__(nodes, edges, youngs_modulus, poisson_ratio)
+        self._solver_key, self._free, self._solver = None, None, None
+
+    def solve(self, radii: np.ndarray, fixed, loads: np.ndarray, solver: str = "auto") -> FrameSolution:
+        """Displacements for member radii (e,), supports ``fixed`` and nodal loads (k, 6) (N, N m).
+
+        Raises
+        ------
+        InputError
+            For a load on a node that no member touches, or bad shapes.
+        UnsolvableError
+            If the supports leave a rigid-body motion free (named in the message).
+        """
+        k = len(self.nodes)
+        loads = np.asarray(loads, dtype=np.float64)
+        if loads.shape != (k, 6):
+            raise InputError(f"frame loads must have shape ({k}, 6), got {loads.shape}")
+        if not np.all(np.isfinite(loads)):
+            raise InputError("frame loads have non-finite entries")
+        idle = ~self.used_nodes & np.any(loads != 0, axis=1)
+        if idle.any():
+            raise InputError(f"load on frame node {np.flatnonzero(idle)[0]}, which no member touches")
+        fixed = self.fixed_mask(fixed)
+        free, linear_solver = self._free_dofs_and_solver(fixed, solver)
+        K = self.stiffness(radii)
+        f = loads.ravel()
+        u = np.zeros(self.ndof)
+        if free.size:
+            linear_solver.factorize(K[free][:, free])
+            u[free] = linear_solver.solve(f[free])
+            name, residual = linear_solver.info.name, linear_solver.info.relative_residual
+        else:
+            name, residual = "none", 0.0
+        reactions = (K @ u - f).reshape(k, 6)
+        reactions[~fixed] = 0.0
+        return FrameSolution(u.reshape(k, 6), float(f @ u), reactions, name, residual)
+
+    def _free_dofs_and_solver(self, fixed: np.ndarray, kind: str):
+        """Free DOFs (unfixed DOFs of used nodes) and a linear solver kept for them, so that a
+        resize loop re-uses the solver's symbolic analysis (same pattern, new values)."""
+        constrained = (fixed | ~self.used_nodes[:, None]).ravel()
+        key = (kind, constrained.tobytes())
+        if self._solver_key != key:
+            check_supported(self.nodes, self.edges, 6, constrained)
+            free = np.flatnonzero(~constrained)
+            solver = None
+            if free.size:
+                nnz = self.stiffness(np.ones(len(self.edges)))[free][:, free].nnz
+                solver = make_solver(kind, free.size, nnz, rigid_body_modes(self.nodes, 6)[free])
+            self._solver_key, self._free, self._solver = key, free, solver
+        return self._free, self._solver
+
+
+def solve_frame(nodes: np.ndarray, edges: np.ndarray, radii: np.ndarray, fixed, loads: np.ndarray,
+                youngs_modulus: float, poisson_ratio: float, solver: str = "auto") -> FrameSolution:
+    """Linear static solve of a frame.
+
+    Parameters
+    ----------
+    nodes, edges, radii, youngs_modulus, poisson_ratio
+        As in :func:`frame_stiffness`.
+    fixed : (k, 6) bool, (k,) bool or (m,) int64
+        Fixed DOFs, or clamped nodes (all 6 DOFs). Nodes no member touches are fixed implicitly.
+    loads : (k, 6) float64
+        Nodal forces and moments ``[fx, fy, fz, mx, my, mz]`` (N, N m).
+    solver : str
+        ``kind`` of :func:`stressform.linalg.solvers.solve`.
+
+    Returns
+    -------
+    FrameSolution
+    """
+    check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio)
+    return FrameAnalysis(nodes, edges, youngs_modulus, poisson_ratio).solve(radii, fixed, loads, solver)

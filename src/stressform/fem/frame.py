@@ -1,4 +1,5 @@
-"""Linear 3D Euler-Bernoulli frames of solid circular members: stiffness, solve, stresses, gradient.
+"""Linear 3D Euler-Bernoulli frames of solid circular members: stiffness, stresses, gradient (the
+solve, which needs the linear solvers of the layer below, is :class:`stressform.analysis.FrameAnalysis`).
 
 The mechanical model of the ``truss`` method (paper 004 §5 builds the truss from cylinders of one
 radius; here every member ``i`` has its own radius ``r_i`` and the joints are rigid, as printed).
@@ -107,7 +108,7 @@ def _to_global(K_local: np.ndarray, rotations: np.ndarray) -> np.ndarray:
     return K5.reshape(e, 12, 12)
 
 
-def _check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio):
+def check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio):
     """Validated float/int arrays of a frame; InputError naming the first bad entry."""
     nodes = np.asarray(nodes, dtype=np.float64)
     edges = np.asarray(edges)
@@ -136,7 +137,7 @@ def _check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio):
 
 @dataclass
 class FrameSolution:
-    """Result of :func:`solve_frame` / :meth:`FrameModel.solve`.
+    """Result of :func:`stressform.analysis.solve_frame` / :meth:`stressform.analysis.FrameAnalysis.solve`.
 
     Attributes
     ----------
@@ -178,7 +179,7 @@ class FrameModel:
     """
 
     def __init__(self, nodes: np.ndarray, edges: np.ndarray, youngs_modulus: float, poisson_ratio: float):
-        nodes, edges, _ = _check_frame(nodes, edges, None, youngs_modulus, poisson_ratio)
+        nodes, edges, _ = check_frame(nodes, edges, None, youngs_modulus, poisson_ratio)
         self.nodes, self.edges = nodes, edges
         self.youngs_modulus, self.poisson_ratio = float(youngs_modulus), float(poisson_ratio)
         self.lengths, self.rotations = member_axes(nodes, edges)
@@ -195,7 +196,6 @@ class FrameModel:
         self.used_nodes = np.zeros(len(nodes), dtype=bool)
         self.used_nodes[edges.ravel()] = True
         self._pattern = AssemblyPattern(self.dofs, self.ndof) if len(edges) else None
-        self._solver_key, self._free, self._solver = None, None, None
 
     # -- stiffness -------------------------------------------------------------------------------
     def _radii(self, radii) -> np.ndarray:
@@ -218,7 +218,7 @@ class FrameModel:
             return sp.csr_matrix((self.ndof, self.ndof))
         return self._pattern.matrix(self.element_matrices(radii))
 
-    # -- solve -----------------------------------------------------------------------------------
+    # -- supports --------------------------------------------------------------------------------
     def fixed_mask(self, fixed) -> np.ndarray:
         """Fixed DOFs (k, 6) bool from a (k, 6) bool mask, a (k,) bool node mask or node indices.
 
@@ -240,60 +240,6 @@ class FrameModel:
             return mask
         raise InputError(f"fixed must be a ({k}, 6) bool mask, a ({k},) bool mask or node indices, "
                          f"got {fixed.dtype} {fixed.shape}")
-
-    def solve(self, radii: np.ndarray, fixed, loads: np.ndarray, solver: str = "auto") -> FrameSolution:
-        """Displacements for member radii (e,), supports ``fixed`` and nodal loads (k, 6) (N, N m).
-
-        Raises
-        ------
-        InputError
-            For a load on a node that no member touches, or bad shapes.
-        UnsolvableError
-            If the supports leave a rigid-body motion free (named in the message).
-        """
-        k = len(self.nodes)
-        loads = np.asarray(loads, dtype=np.float64)
-        if loads.shape != (k, 6):
-            raise InputError(f"frame loads must have shape ({k}, 6), got {loads.shape}")
-        if not np.all(np.isfinite(loads)):
-            raise InputError("frame loads have non-finite entries")
-        idle = ~self.used_nodes & np.any(loads != 0, axis=1)
-        if idle.any():
-            raise InputError(f"load on frame node {np.flatnonzero(idle)[0]}, which no member touches")
-        fixed = self.fixed_mask(fixed)
-        free, linear_solver = self._free_dofs_and_solver(fixed, solver)
-        K = self.stiffness(radii)
-        f = loads.ravel()
-        u = np.zeros(self.ndof)
-        if free.size:
-            linear_solver.factorize(K[free][:, free])
-            u[free] = linear_solver.solve(f[free])
-            name, residual = linear_solver.info.name, linear_solver.info.relative_residual
-        else:
-            name, residual = "none", 0.0
-        reactions = (K @ u - f).reshape(k, 6)
-        reactions[~fixed] = 0.0
-        return FrameSolution(u.reshape(k, 6), float(f @ u), reactions, name, residual)
-
-    def _free_dofs_and_solver(self, fixed: np.ndarray, kind: str):
-        """Free DOFs (unfixed DOFs of used nodes) and a linear solver kept for them, so that a
-        resize loop re-uses the solver's symbolic analysis (same pattern, new values)."""
-        # fem sits above linalg in DESIGN.md's layers; the frame solve is asked for here, so the
-        # solver layer is imported where it is used rather than at module level
-        from stressform.linalg.rigid import check_supported, rigid_body_modes
-        from stressform.linalg.solvers import make_solver
-
-        constrained = (fixed | ~self.used_nodes[:, None]).ravel()
-        key = (kind, constrained.tobytes())
-        if self._solver_key != key:
-            check_supported(self.nodes, self.edges, 6, constrained)
-            free = np.flatnonzero(~constrained)
-            solver = None
-            if free.size:
-                nnz = self.stiffness(np.ones(len(self.edges)))[free][:, free].nnz
-                solver = make_solver(kind, free.size, nnz, rigid_body_modes(self.nodes, 6)[free])
-            self._solver_key, self._free, self._solver = key, free, solver
-        return self._free, self._solver
 
     # -- recovery --------------------------------------------------------------------------------
     def local_displacements(self, u: np.ndarray) -> np.ndarray:
@@ -364,31 +310,8 @@ def frame_stiffness(nodes: np.ndarray, edges: np.ndarray, radii: np.ndarray, you
         Symmetric positive semi-definite, 6 rigid-body modes per connected component; DOFs
         ``6 i + [ux, uy, uz, rx, ry, rz]``.
     """
-    _check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio)
+    check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio)
     return FrameModel(nodes, edges, youngs_modulus, poisson_ratio).stiffness(radii)
-
-
-def solve_frame(nodes: np.ndarray, edges: np.ndarray, radii: np.ndarray, fixed, loads: np.ndarray,
-                youngs_modulus: float, poisson_ratio: float, solver: str = "auto") -> FrameSolution:
-    """Linear static solve of a frame.
-
-    Parameters
-    ----------
-    nodes, edges, radii, youngs_modulus, poisson_ratio
-        As in :func:`frame_stiffness`.
-    fixed : (k, 6) bool, (k,) bool or (m,) int64
-        Fixed DOFs, or clamped nodes (all 6 DOFs). Nodes no member touches are fixed implicitly.
-    loads : (k, 6) float64
-        Nodal forces and moments ``[fx, fy, fz, mx, my, mz]`` (N, N m).
-    solver : str
-        ``kind`` of :func:`stressform.linalg.solvers.solve`.
-
-    Returns
-    -------
-    FrameSolution
-    """
-    _check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio)
-    return FrameModel(nodes, edges, youngs_modulus, poisson_ratio).solve(radii, fixed, loads, solver)
 
 
 def member_end_forces(nodes: np.ndarray, edges: np.ndarray, radii: np.ndarray, u: np.ndarray,
@@ -397,7 +320,7 @@ def member_end_forces(nodes: np.ndarray, edges: np.ndarray, radii: np.ndarray, u
 
     See :meth:`FrameModel.end_forces` for the order and signs; axes from :func:`member_axes`.
     """
-    _check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio)
+    check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio)
     return FrameModel(nodes, edges, youngs_modulus, poisson_ratio).end_forces(radii, u)
 
 
@@ -407,7 +330,7 @@ def member_stresses(nodes: np.ndarray, edges: np.ndarray, radii: np.ndarray, u: 
 
     See :meth:`FrameModel.stresses`.
     """
-    _check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio)
+    check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio)
     return FrameModel(nodes, edges, youngs_modulus, poisson_ratio).stresses(radii, u)
 
 
@@ -417,5 +340,5 @@ def frame_compliance_gradient(nodes: np.ndarray, edges: np.ndarray, radii: np.nd
 
     With loads independent of the radii, ``dC/dr_i = -u_i^T dK_i/dr_i u_i`` (adjoint = u).
     """
-    _check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio)
+    check_frame(nodes, edges, radii, youngs_modulus, poisson_ratio)
     return FrameModel(nodes, edges, youngs_modulus, poisson_ratio).compliance_gradient(radii, u)

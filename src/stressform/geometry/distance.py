@@ -229,7 +229,7 @@ def shell_implicit(V: np.ndarray, F: np.ndarray, thickness: float, points: np.nd
     ``thickness / 2 - band`` farther away.
 
     ``edges = "flat"`` (default) cuts the wall square at an open mid-surface's boundary, as the
-    extruded shells of the other methods and the solid checks (``stressform.verify``) end:
+    extruded shells of the other methods and the solid checks (``stressform.verification``) end:
     ``phi = min(t/2 - dist, g)`` with ``g`` the closest point's distance to the boundary polyline;
     beyond the boundary (the closest point on it) ``phi = min(t/2 - |a|, -b)``, ``a`` and ``b`` the
     normal and in-plane parts of the offset from the closest point.

@@ -394,6 +394,13 @@ def write_report(path: str | Path, *, title: str, problem_summary: dict, metrics
 # From an analysis
 # ----------------------------------------------------------------------------------------------
 
+def setup_summary(problem, mesh: str, **method) -> dict:
+    """A report's set-up block (``write_report``'s ``problem_summary``): the problem, ``mesh`` (a
+    line about the mesh), the material, the method's own ``label=text`` entries, supports, loads."""
+    return {"Problem": f"{problem.name} ({problem.path.name})", "Mesh": mesh, "Material": problem.material.name,
+            **method, "Supports": [s.name for s in problem.supports], "Loads": [ld.name for ld in problem.loads]}
+
+
 def problem_markers(problem, model) -> list[dict]:
     """Support and load markers (``render_mesh`` markers, SI positions) of a problem on its model.
 

@@ -77,6 +77,38 @@ def analysis_result(command: str, problem_path: Path, analysis, outputs: dict) -
     return json_safe(result)
 
 
+#: The entries every optimizing run's result.json carries (DESIGN.md), besides the analysis ones.
+RUN_KEYS = ("initial", "final", "history", "outputs", "method")
+
+
+def run_result(problem, *, model: dict, metrics: dict, method: dict, outputs: dict, timings: dict,
+               initial: dict | None, final: dict | None, history: list, verification: dict | None = None,
+               baseline: dict | None = None, notes=(), extra: dict | None = None,
+               command: str = "run") -> dict:
+    """The result.json dictionary of an optimizing run (contract version 1 of DESIGN.md, SI units).
+
+    Every method's workflow builds its result here, so the keys are the same for all four:
+    ``metrics`` (the verified part's when it was checked, else the method's model's), ``initial`` and
+    ``final`` (the part as given and as optimized, in the method's own model), ``history``,
+    ``method`` (with its ``name``), ``outputs`` (``mesh`` the printed part), ``verification`` and
+    ``baseline`` when checked, ``notes`` (each once, in order). ``extra`` holds further top-level
+    entries (probes, reactions, solver, ...), placed after ``metrics``.
+    """
+    result = {"stressform_version": __version__, "command": command, "problem": problem.path.name,
+              "model": model, "metrics": metrics}
+    result.update(extra or {})
+    result.update({"initial": initial, "final": final, "history": list(history), "method": method,
+                   "timings": timings, "outputs": outputs})
+    if verification is not None:
+        result["verification"] = verification
+    if baseline is not None:
+        result["baseline"] = baseline
+    notes = list(dict.fromkeys(notes))
+    if notes:
+        result["notes"] = notes
+    return json_safe(result)
+
+
 def write_result(path: Path, result: dict) -> None:
     """Write result.json atomically, indented for people."""
     write_text_atomic(path, json.dumps(result, indent=2) + "\n")

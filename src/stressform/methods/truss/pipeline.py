@@ -33,7 +33,7 @@ from scipy.stats import qmc
 from ...analysis import Analysis, Model, analyze_model, load_vectors, solid_model
 from ...errors import InputError, UnsolvableError
 from ...fem import tet as tet_fem
-from ...fem.frame import FrameModel
+from ...analysis import FrameAnalysis
 from ...fields.frames3d import FrameField, fit_frame_field, frame_alignment_deg
 from ...geometry.booleans import from_manifold, to_manifold
 from ...geometry.distance import surface_distance
@@ -396,7 +396,7 @@ class _Phase:
     family: np.ndarray
     fixed: np.ndarray
     loads: np.ndarray
-    frame: FrameModel
+    frame: FrameAnalysis
     radius: float
     solution: object
     compliance_at_budget: float
@@ -415,7 +415,7 @@ def _phase(problem, model: Model, points_mesh, tets, phi, shift, opts: TrussOpti
     graph = extract_truss(points_mesh, tets, phi + shift, feature_angle_deg=opts.feature_angle, straighten=True)
     notes: list[str] = []
     edges, family, fixed, loads = frame_conditions(problem, model, graph, notes)
-    fm = FrameModel(graph.nodes * problem.length_to_si, edges, E, nu)
+    fm = FrameAnalysis(graph.nodes * problem.length_to_si, edges, E, nu)
     if fixed_radius is None:
         radius = uniform_radius_for_volume(fm.lengths, budget)
     else:
@@ -647,7 +647,7 @@ def optimize(problem, progress=None) -> TrussResult:
     }
     if opts.sizing == "stress":
         limit = stress_limit(problem, opts.max_stress, opts.safety_factor)
-        fm = FrameModel(truss.graph.nodes * to_si, truss.edges, problem.material.youngs_modulus,
+        fm = FrameAnalysis(truss.graph.nodes * to_si, truss.edges, problem.material.youngs_modulus,
                         problem.material.poisson_ratio)
         r_eq = np.full(len(truss.edges), uniform_radius_for_volume(fm.lengths, s.volume))
         sol = fm.solve(r_eq, truss.fixed, truss.loads, problem.solver)
@@ -671,3 +671,16 @@ def optimize(problem, progress=None) -> TrussResult:
             method["axis_baseline"]["sized_compliance_ratio"] = axis.sized.compliance / s.compliance
     return TrussResult(model, analysis, stress, opts, truss, axis, Vs, Fs, method, timings,
                        notes + list(analysis.notes))
+
+
+def frame_metrics(problem, layout: TrussLayout, printed_volume: float) -> dict:
+    """A result.json metrics dict of the frame model (SI): compliance f.u, the largest nodal
+    displacement, the largest member stress (in the max_von_mises slot: for the frame it is the
+    largest normal stress |N|/A + M r/I), the printed volume and its mass."""
+    s = layout.sized
+    ys = problem.material.yield_strength
+    return {"compliance": s.compliance,
+            "max_displacement": float(np.linalg.norm(s.displacements[:, :3], axis=1).max(initial=0.0)),
+            "max_von_mises": s.max_stress, "volume": printed_volume,
+            "mass": printed_volume * problem.material.density,
+            "safety_factor": float(ys / s.max_stress) if ys is not None and s.max_stress > 0 else None}

@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stressform.errors import InputError, UnsolvableError
-from stressform.fem.frame import FrameModel, bending_moments, stress_from_forces
+from stressform.analysis import FrameAnalysis
+from stressform.fem.frame import bending_moments, stress_from_forces
 
 logger = logging.getLogger(__name__)
 
@@ -175,7 +176,7 @@ def size_for_stress(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarr
     edges : (e, 2) int64
         Members.
     fixed : (k, 6) bool, (k,) bool or (m,) int64
-        Supports, as in :func:`stressform.fem.frame.solve_frame`.
+        Supports, as in :func:`stressform.analysis.solve_frame`.
     loads : (k, 6) float64
         Nodal forces and moments (N, N m).
     youngs_modulus, poisson_ratio : float
@@ -206,7 +207,7 @@ def size_for_stress(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarr
     _check_bounds(min_radius, max_radius)
     if not (np.isfinite(stress_limit) and stress_limit > 0):
         raise InputError(f"the stress limit must be positive, got {stress_limit!r}")
-    model = FrameModel(nodes, edges, youngs_modulus, poisson_ratio)
+    model = FrameAnalysis(nodes, edges, youngs_modulus, poisson_ratio)
     e = len(model.edges)
     radii = np.full(e, float(max_radius)) if initial_radii is None else np.clip(
         np.asarray(initial_radii, dtype=np.float64), min_radius, max_radius)
@@ -295,7 +296,7 @@ def size_for_compliance(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.n
         everywhere gives ``max_radius`` everywhere (compliance falls with every added material).
     """
     _check_bounds(min_radius, max_radius)
-    model = FrameModel(nodes, edges, youngs_modulus, poisson_ratio)
+    model = FrameAnalysis(nodes, edges, youngs_modulus, poisson_ratio)
     lengths = model.lengths
     if not (np.isfinite(volume) and volume > 0):
         raise InputError(f"the volume budget must be positive, got {volume!r}")

@@ -1,4 +1,8 @@
-"""Files of ``stressform field``: field.vtu, layout.obj, layout.vtu, report.html, result.json."""
+"""Workflow of method ``reinforce`` (paper 001), and of ``stressform field`` (its step 1 alone).
+
+``field``: field.vtu, layout.obj, layout.vtu, report.html, result.json. ``run``: the optimized
+cells inflated into reinforced.stl, cells.vtu, the P2 check of the printed part sampled over its
+mid-surface (``verify_height_field``) and the uniform shell of the same weight (c_eq / c)."""
 
 from __future__ import annotations
 
@@ -7,16 +11,22 @@ from pathlib import Path
 
 import numpy as np
 
-from ... import __version__
-from ...geometry.mesh_io import write_polygons_obj
-from ...geometry.topology import face_areas, face_normals, face_to_vertex_average
-from ...report.html import (DEFAULT_VIEW, LEGEND_SIZE, PICTURE_SIZE, TOP_VIEW, _number, problem_markers,
-                            write_report)
-from ...report.render import colorbar, render_mesh
-from ...report.result import json_safe, write_result
-from ...report.vtu import write_polygon_vtu, write_vtu
-from .cell_mesh import triangulate_cells
-from .field_layout import FieldLayout
+from .. import __version__
+from ..analysis import analyze_model
+from ..geometry.mesh_io import write_mesh, write_polygons_obj
+from ..geometry.topology import face_areas, face_normals, face_to_vertex_average
+from ..methods.reinforce.cell_mesh import triangulate_cells
+from ..methods.reinforce.field_layout import FieldLayout, field_and_layout
+from ..methods.reinforce.inflate import sampling_reach
+from ..methods.reinforce.pipeline import optimize
+from ..report.html import (DEFAULT_VIEW, LEGEND_SIZE, PICTURE_SIZE, TOP_VIEW, _number, problem_markers,
+                           setup_summary, write_report)
+from ..report.render import colorbar, render_mesh
+from ..report.result import METRIC_KEYS, json_safe, run_result, write_result
+from ..report.vtu import write_polygon_vtu, write_vtu
+from ..verification import baseline_entry, uniform_shell_thickness, verify_height_field, verify_uniform_shell_sampled
+from .base import Baseline, Check, Workflow
+from .format import fmt, verified_lines
 
 ZONE_NAMES = {1: "two beam families", 2: "no preferred direction", 3: "one beam family", 4: "no beams"}
 
@@ -141,12 +151,10 @@ def _field_report(path: Path, problem, fl: FieldLayout, result: dict) -> None:
                                     f"{st['median_edge_over_H']:.2f} H (H = {_number(fl.cell_size)} {problem.units}), "
                                     f"{st['t_junctions']} T-junctions; {len(result['method']['singularities'])} "
                                     "singular vertices."})
-    summary = {"Problem": f"{problem.name} ({problem.path.name})",
-               "Mesh": f"{problem.mesh_path.name}: {len(Vm)} vertices, {len(F)} triangles, units {problem.units}",
-               "Material": problem.material.name,
-               "Field": f"{fl.options.field}; thickness {_number(fl.field_thickness)} {problem.units}, "
-                        f"stress limit {_number(fl.stress_limit)} Pa",
-               "Supports": [s.name for s in problem.supports], "Loads": [ld.name for ld in problem.loads]}
+    summary = setup_summary(problem, f"{problem.mesh_path.name}: {len(Vm)} vertices, {len(F)} triangles, units "
+                                     f"{problem.units}",
+                            Field=f"{fl.options.field}; thickness {_number(fl.field_thickness)} {problem.units}, "
+                                  f"stress limit {_number(fl.stress_limit)} Pa")
     metrics = {"field and layout": {"michell_volume": result["method"]["michell_volume"],
                                     **{k: v for k, v in st.items()}}}
     write_report(path, title=f"stressform field: {problem.name}", problem_summary=summary,
@@ -175,50 +183,6 @@ def histogram_png(history: list[dict], size=(1080, 330)) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
     return buf.getvalue()
-
-
-def write_run_files(out: Path, problem, res) -> dict:
-    """reinforced.stl (the printable solid) and cells.vtu (sub-cells with w, h and stress ratio per
-    block, SI) of a reinforce run; returns the outputs entries."""
-    from ...geometry.mesh_io import write_mesh
-
-    out.mkdir(parents=True, exist_ok=True)
-    to_si = problem.length_to_si
-    write_mesh(out / "reinforced.stl", res.inflation.vertices, res.inflation.faces)
-    cm, c = res.cell_mesh, res.cells
-    T = cm.triangles[res.active]
-    u = np.asarray(c.u)
-    u = u[0] if u.ndim == 3 else u
-    cell = {"width": c.widths, "height": c.heights, "stress_ratio": np.nan_to_num(c.stress_ratio, nan=0.0),
-            "fill": c.fill, "case": c.case.astype(float), "cell": cm.cell[res.active].astype(float),
-            "diagonal": cm.diagonal[res.active].astype(float), "volume": c.cell_volume}
-    write_vtu(out / "cells.vtu", cm.vertices * to_si, T, {"displacement": u[:, :3]}, cell)
-    return {"mesh": "reinforced.stl", "cells_vtu": "cells.vtu", "report": "report.html"}
-
-
-def run_result(problem, res, outputs: dict, timings: dict, verification=None, baseline=None) -> dict:
-    """result.json of ``stressform run`` on a reinforce problem (SI). ``metrics`` are the verified
-    solid's when checked, else the beam model's (compliance f·u, largest block stress)."""
-    c = res.cells
-    m = dict(res.method)
-    m["singularities"] = len(np.flatnonzero(res.layout.singularities))
-    beam = m["beam_model"]
-    result = {
-        "stressform_version": __version__, "command": "run", "problem": problem.path.name,
-        "model": {"kind": "shell", "vertices": int(len(res.cell_mesh.vertices)), "elements": int(res.active.sum()),
-                  "dofs": int(np.asarray(c.u).size), "order": 1},
-        "metrics": dict(verification.metrics) if verification is not None else beam,
-        "method": m,
-        "history": c.history,                        # json_safe turns the histograms into lists
-        "timings": timings, "outputs": outputs,
-    }
-    if verification is not None:
-        result["verification"] = {"metrics": dict(verification.metrics), "mesh": verification.mesh, "order": 2}
-    if baseline is not None:
-        result["baseline"] = baseline
-    if res.notes:
-        result["notes"] = list(dict.fromkeys(res.notes))
-    return json_safe(result)
 
 
 def write_run_report(path: Path, problem, res, result: dict) -> None:
@@ -251,13 +215,10 @@ def write_run_report(path: Path, problem, res, result: dict) -> None:
     pictures.append({"title": "stress histogram per iteration", "image": histogram_png(c.history),
                      "caption": "Share of blocks with material per bin of σ/σ₀; the optimization drives them "
                                 "towards 1, the repair removes the overstressed ones."})
-    summary = {"Problem": f"{problem.name} ({problem.path.name})",
-               "Mesh": f"{problem.mesh_path.name}, units {problem.units}",
-               "Material": problem.material.name,
-               "Method": f"reinforce: field {me['field']}, volume model {me['volume_model']}, "
-                         f"diagonal {me['diagonal']}, stress limit {_number(me['stress_limit'])} Pa",
-               "Supports": [s.name for s in problem.supports], "Loads": [ld.name for ld in problem.loads]}
-    table = {"beam model": me["beam_model"]}
+    summary = setup_summary(problem, f"{problem.mesh_path.name}, units {problem.units}",
+                            Method=f"reinforce: field {me['field']}, volume model {me['volume_model']}, "
+                                   f"diagonal {me['diagonal']}, stress limit {_number(me['stress_limit'])} Pa")
+    table = {"shell as given": result["initial"], "beam model": me["beam_model"]}
     if "verification" in result:
         table["verified part (P2 solid)"] = result["verification"]["metrics"]
     if "baseline" in result:
@@ -267,3 +228,113 @@ def write_run_report(path: Path, problem, res, result: dict) -> None:
     write_report(path, title=f"stressform reinforce: {problem.name}", problem_summary=summary,
                  metrics_table=table, pictures=pictures, history=hist, timings=result["timings"],
                  notes=result.get("notes"))
+
+
+class ReinforceWorkflow(Workflow):
+    name = "reinforce"
+    mesh_name = "reinforced.stl"
+
+    def optimize(self, problem, progress, checkpoint, resume):
+        progress(f"problem {problem.path.name}: reinforce (paper 001) of {problem.mesh_path.name}")
+        return optimize(problem, progress=progress)
+
+    def verify(self, problem, res, progress):
+        progress("verifying the printed part (P2 solid over the mid-surface)")
+        h_max = (res.method["max_height"] + res.method["shell_thickness"]) / problem.length_to_si
+        T = res.cell_mesh.triangles[res.active]
+        widths = res.cells.widths[res.cells.widths > 0] / problem.length_to_si
+        feature = float(np.percentile(widths, 10)) if widths.size else h_max
+        surface = (res.layout.mesh_vertices, res.layout.mesh_faces)
+        # 0.6 h alone missed the inner faces of ribs on chords of a 25 mm elbow with 10 mm cells:
+        # 6.7% of the sampled part read as holes, its compliance 1.9x too high
+        reach = sampling_reach(res.cell_mesh.vertices, T, *surface, h_max)
+        ver = verify_height_field(problem, res.inflation.vertices, res.inflation.faces, res.cell_mesh.vertices,
+                                  T, reach, feature, shell_model=res.layout.model, progress=progress,
+                                  surface=surface)
+        return Check(ver)
+
+    def baseline(self, problem, res, check, progress):
+        if check is None:
+            return None
+        t_b = uniform_shell_thickness(check.part.metrics["volume"], res.layout.model)
+        progress(f"baseline: uniform shell of the same volume, t = {t_b * 1e3:.4g} mm")
+        # on the part's own sampling mesh: the same vertices are held and loaded (box selectors pick
+        # more vertices on finer meshes)
+        base = verify_uniform_shell_sampled(problem, t_b / problem.length_to_si, res.layout.model, check.part,
+                                            progress=progress)
+        return Baseline(baseline_entry("uniform-shell", t_b, base, check.part))
+
+    def write(self, out, problem, res, check, baseline, timings, error=None):
+        """reinforced.stl (the printable solid), cells.vtu (sub-cells with w, h and stress ratio per
+        block, SI), report.html and result.json. ``metrics`` are the verified solid's when checked,
+        else the beam model's (compliance f.u, largest block stress); ``initial`` is the problem's
+        shell at its own thickness, ``final`` the beam model of the optimized cells."""
+        to_si = problem.length_to_si
+        write_mesh(out / self.mesh_name, res.inflation.vertices, res.inflation.faces)
+        cm, c = res.cell_mesh, res.cells
+        T = cm.triangles[res.active]
+        u = np.asarray(c.u)
+        u = u[0] if u.ndim == 3 else u
+        cell = {"width": c.widths, "height": c.heights, "stress_ratio": np.nan_to_num(c.stress_ratio, nan=0.0),
+                "fill": c.fill, "case": c.case.astype(float), "cell": cm.cell[res.active].astype(float),
+                "diagonal": cm.diagonal[res.active].astype(float), "volume": c.cell_volume}
+        write_vtu(out / "cells.vtu", cm.vertices * to_si, T, {"displacement": u[:, :3]}, cell)
+        outputs = {"mesh": self.mesh_name, "cells_vtu": "cells.vtu", "report": "report.html"}
+        method = dict(res.method)
+        method["singularities"] = len(np.flatnonzero(res.layout.singularities))
+        beam = method["beam_model"]
+        initial = analyze_model(problem, res.layout.model).metrics     # the shell as the problem gives it
+        verification = None
+        if check is not None:
+            verification = {"metrics": dict(check.part.metrics), "mesh": check.part.mesh, "order": 2}
+        timings = {**{f"method_{k}": v for k, v in res.timings.items()}, **timings}
+        model = {"kind": "shell", "vertices": int(len(cm.vertices)), "elements": int(res.active.sum()),
+                 "dofs": int(np.asarray(c.u).size), "order": 1}
+        result = run_result(problem, model=model,
+                            metrics=dict(check.part.metrics) if check is not None else beam, method=method,
+                            outputs=outputs, timings=timings, initial={k: initial[k] for k in METRIC_KEYS},
+                            final=beam, history=c.history, verification=verification,
+                            baseline=baseline.entry if baseline else None, notes=res.notes)
+        write_run_report(out / "report.html", problem, res, result)
+        write_result(out / "result.json", result)
+        return result
+
+    def summary(self, result, problem, out):
+        me = result["method"]
+        lines = [f"  cells      {me['layout']['cells']} cells, {me['sub_cells']} sub-cells, {me['iterations']} "
+                 f"iterations + {me['repair_iterations']} repair ({me['status']})",
+                 f"  volume     blocks {fmt(me['volume_blocks'], 'm^3')} (convex model "
+                 f"{fmt(me['volume_convex'], 'm^3')}), printed part {fmt(me['volume_printed'], 'm^3')}; "
+                 f"Michell bound {fmt(me['michell_volume'], 'm^3')}",
+                 f"  stress     largest block {me['max_stress_ratio']:.3f} x the limit {fmt(me['stress_limit'], 'Pa')} "
+                 "(beam model)"]
+        lines += verified_lines(result)
+        lines.append(f"  outputs    {out}/: reinforced.stl, cells.vtu, report.html, result.json")
+        return lines
+
+
+WORKFLOW = ReinforceWorkflow()
+
+
+def field(problem, out: Path, progress=None) -> dict:
+    """``stressform field``: the weight-optimal strain field, its cross field and the quad-dominant
+    cell layout (reinforce step 1) written into ``out``; returns result.json's dict."""
+    step = progress or (lambda msg: None)
+    t_start = time.perf_counter()
+    step(f"problem {problem.path.name}: field and cell layout of {problem.mesh_path.name}")
+    fl = field_and_layout(problem, progress=step)
+    return write_field_outputs(out, problem, fl, t_start, progress=step)
+
+
+def field_summary(result: dict, out: Path) -> list[str]:
+    me, st = result["method"], result["method"]["layout"]
+    z = me["zones"]
+    return [f"  field      {me['field']}: Michell volume {fmt(me['michell_volume'], 'm^3')} at "
+            f"{fmt(me['stress_limit'], 'Pa')} (Clarabel {me['michell_solver']['iterations']} iterations, "
+            f"{me['michell_solver']['solve_time_s']:.1f} s)",
+            f"  zones      two families {z['1']}, undefined {z['2']}, one family {z['3']}, no beams {z['4']} "
+            f"triangles; {len(me['singularities'])} singular vertices",
+            f"  layout     {st['cells']} cells, {100 * st['quad_fraction']:.1f}% quads, mean deviation "
+            f"{st['mean_alignment_deg']:.2f} deg, median edge {st['median_edge_over_H']:.3f} H, "
+            f"{st['t_junctions']} T-junctions, area error {st['area_error']:.1e}",
+            f"  outputs    {out}/: field.vtu, layout.obj, layout.vtu, report.html, result.json"]

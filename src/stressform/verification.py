@@ -694,14 +694,18 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
     return ver
 
 
-def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: float = TRUSS_CELLS_PER_RADIUS
+def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: float = TRUSS_CELLS_PER_RADIUS,
+                        notes: list | None = None, timings: dict | None = None
                         ) -> tuple[Verification | None, Verification | None]:
     """P2 solid checks of a truss run (``methods.truss.pipeline.TrussResult``): the truss and its
     axis-lattice baseline, each when its mesh stays within ``MAX_CHECK_TETRAHEDRA`` (a note in
-    ``res.notes`` says why one is skipped; no baseline check without the truss's). Both are meshed
+    ``notes`` says why one is skipped; no baseline check without the truss's). Both are meshed
     at one spacing (the smaller of their smallest radii / ``cells_per_radius``), so that their
-    ratio compares the layouts, not the meshes. Times go to ``res.timings``."""
+    ratio compares the layouts, not the meshes. Times go to ``timings``. ``notes`` and ``timings``
+    default to ``res.notes`` and ``res.timings``."""
     step = progress or (lambda msg: None)
+    notes = res.notes if notes is None else notes
+    timings = res.timings if timings is None else timings
     to_si = problem.length_to_si
     layouts = [("truss", res.truss, res.truss.sized.radii)]
     if res.axis is not None:
@@ -714,7 +718,7 @@ def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: 
             continue
         est = truss_check_tetrahedra(lay.graph.nodes, lay.edges, radii / to_si, h)
         if est > MAX_CHECK_TETRAHEDRA:
-            res.notes.append(f"P2 check of the {what} skipped: about {est:,} tetrahedra at spacing {h:.3g} "
+            notes.append(f"P2 check of the {what} skipped: about {est:,} tetrahedra at spacing {h:.3g} "
                              f"{problem.units} (limit {MAX_CHECK_TETRAHEDRA:,}); its frame-model figures stand. "
                              "A lower optimize.resolution (fewer, thicker members) can be checked")
             out.append(None)
@@ -723,5 +727,5 @@ def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: 
         t0 = time.perf_counter()
         out.append(verify_truss(problem, lay.graph.nodes, lay.edges, radii / to_si, lay.fixed, lay.loads,
                                 spacing=h, progress=step))
-        res.timings["verify" if what == "truss" else "verify_baseline"] = time.perf_counter() - t0
+        timings["verify" if what == "truss" else "verify_baseline"] = time.perf_counter() - t0
     return out[0], (out[1] if len(out) > 1 else None)

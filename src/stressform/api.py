@@ -1,0 +1,83 @@
+"""The public Python API (``import stressform``): the same paths as the command line.
+
+    >>> import stressform
+    >>> problem = stressform.load_problem("bracket.toml")          # doctest: +SKIP
+    >>> result = stressform.run(problem, out="out/bracket")         # doctest: +SKIP
+    >>> result.metrics["compliance"], result.baseline["compliance_ratio"]   # doctest: +SKIP
+
+Every function takes a problem as a validated :class:`~stressform.problem.Problem`, a path to a
+problem file or a dictionary of the problem file's tables, and returns a
+:class:`~stressform.workflow.base.RunResult` (``.metrics``, ``.verdict``, ``.baseline``,
+``.outputs``, ``.to_json()``). Errors are :class:`~stressform.errors.InputError` (bad input) and
+:class:`~stressform.errors.UnsolvableError` (cannot be solved as posed). See docs/api.md.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from . import problem as _problem
+from . import workflow as _workflow
+from .workflow.base import RunResult
+
+
+def load_problem(source, base_dir: str | Path | None = None, name: str = "problem"):
+    """A validated Problem from a problem file's path, or from a dict of its tables (``mesh`` paths
+    then relative to ``base_dir``, default the working folder; ``name`` names its outputs)."""
+    if isinstance(source, _problem.Problem):
+        return source
+    if isinstance(source, dict):
+        folder = Path(base_dir) if base_dir is not None else Path.cwd()
+        return _problem.parse_problem(source, folder / f"{name}.toml")
+    return _problem.load_problem(source)
+
+
+def _out(problem, out) -> Path:
+    return Path(out) if out is not None else _workflow.default_out(problem)
+
+
+def analyze(problem, out: str | Path | None = None, progress=None) -> RunResult:
+    """Static analysis; writes result.json, analysis.vtu, part.ply and report.html into ``out``
+    (default ``out/<problem-name>/``)."""
+    from .workflow.static import analyze as _analyze
+
+    p = load_problem(problem)
+    return _analyze(p, _out(p, out), progress)
+
+
+def run(problem, out: str | Path | None = None, verify: bool = True, resume: bool = False,
+        progress=None) -> RunResult:
+    """``stressform run``: analyse, or with ``[optimize]`` optimize, check and write the part."""
+    return _workflow.run(load_problem(problem), out, verify=verify, resume=resume, progress=progress)
+
+
+def verify(problem, mesh_path: str | Path, out: str | Path | None = None, refine: int = 0,
+           convergence: bool = False, baseline: str | None = None, progress=None) -> RunResult:
+    """``stressform verify``: the P2 solid check of a part's closed mesh under the problem's
+    supports and loads (``baseline="uniform-shell"``: also the same-volume uniform shell)."""
+    from .workflow.static import verify as _verify
+
+    p = load_problem(problem)
+    return _verify(p, mesh_path, _out(p, out), refine=refine, convergence=convergence, baseline=baseline,
+                   progress=progress)
+
+
+def field(problem, out: str | Path | None = None, progress=None) -> RunResult:
+    """``stressform field``: reinforce's Michell field and quad cell layout (step 1 alone)."""
+    from .workflow.reinforce import field as _field
+
+    p = load_problem(problem)
+    out = _out(p, out)
+    return RunResult(_field(p, out, progress), out)
+
+
+def compare(problem, methods=None, out: str | Path | None = None, progress=None):
+    """``stressform compare``: every method that applies, on the same supports, loads and limit,
+    each checked by the same P2 analysis, ranked (see docs/compare.md)."""
+    from .workflow.compare import compare as _compare
+
+    p = load_problem(problem)
+    return _compare(p, methods=methods, out=_out(p, out), progress=progress)
+
+
+__all__ = ["load_problem", "analyze", "run", "verify", "field", "compare", "RunResult"]

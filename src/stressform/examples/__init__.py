@@ -1,0 +1,58 @@
+"""The shipped example problems (``*.toml`` beside their meshes) and the demo's cases."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from ..errors import InputError
+
+EXAMPLES_DIR = Path(__file__).parent
+DEMO_EXAMPLE = "scordelis-lo"
+
+#: ``stressform demo``: (output folder, example, what it shows), after the analysis benchmark
+#: (DEMO_EXAMPLE): one small case per method.
+DEMO_CASES = (
+    ("bracelet", "bracelet", "method thickness on the bracelet of paper 003 (ABS, 31.5 MPa)"),
+    ("shelf", "shelf-small", "method reinforce (paper 001): ribs on a small shelf, verified against the uniform "
+                             "plate of the same weight"),
+    ("plate", "engrave-plate", "method engrave (paper 000): 8 holes in a cantilever plate at 80 % of its volume, "
+                               "verified against the un-engraved plate"),
+    ("truss", "truss-bar-bending", "method truss (paper 004): a stress-aligned truss in a clamped bar, against the "
+                                   "axis-aligned lattice of the same volume"),
+)
+
+
+def list_examples() -> list[str]:
+    """The names of the shipped examples (their TOML file names without suffix), sorted."""
+    return sorted(p.stem for p in EXAMPLES_DIR.glob("*.toml"))
+
+
+def example_path(name: str) -> Path:
+    """The shipped problem file ``name`` (InputError listing the examples when there is none)."""
+    src = EXAMPLES_DIR / f"{name}.toml"
+    if not src.is_file():
+        raise InputError(f"no example named {name!r}; examples: {', '.join(list_examples())}")
+    return src
+
+
+def copy_example(name: str, dest: Path) -> Path:
+    """Copy the example problem ``name`` and the mesh it names into ``dest``; returns the TOML path."""
+    from ..problem import tomllib
+
+    src = example_path(name)
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    with open(src, "rb") as fh:
+        mesh = tomllib.load(fh)["geometry"]["mesh"]
+    mesh_path = (EXAMPLES_DIR / mesh).resolve()
+    if mesh_path.parent == EXAMPLES_DIR.resolve():
+        shutil.copy2(src, dest / src.name)
+        shutil.copy2(mesh_path, dest / mesh)
+    else:  # a shared test mesh outside the package (e.g. the Stanford bunny): point at it
+        if not mesh_path.is_file():
+            raise InputError(f"example {name!r} reads the shared mesh {mesh_path}, which is not here; "
+                             "it needs the project's ../shared/meshes folder")
+        text = src.read_text().replace(f'mesh = "{mesh}"', f'mesh = "{mesh_path.as_posix()}"')
+        (dest / src.name).write_text(text)
+    return dest / src.name

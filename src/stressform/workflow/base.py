@@ -1,0 +1,140 @@
+"""The interface every method's workflow implements, and the objects it passes along.
+
+A workflow turns a validated problem into files in four steps (DESIGN.md, layer ``workflow``):
+``optimize`` (the method computes a design and writes nothing), ``verify`` (the independent P2 solid
+check of the part it prints), ``baseline`` (the same-weight alternative, checked the same way) and
+``write`` (meshes, fields, report.html and result.json, built by ``report.result.run_result``).
+``workflow.run`` is the one path through them that the command line, the Python API and
+``compare`` share.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+Progress = Callable[[str], None]
+
+
+def quiet(msg: str) -> None:
+    """A progress callback that prints nothing."""
+
+
+@dataclass
+class Check:
+    """The independent solid check of a part.
+
+    part : the part's :class:`stressform.verification.Verification` (None when it could not be checked).
+    entry : extra entries of result.json's ``"verification"`` block (method-specific figures such as
+        engrave's ``e_over_e0``), merged over ``{"metrics", "mesh", "order": 2}``.
+    extra : any further objects the method's baseline or writer needs (e.g. the un-engraved shell's
+        check, the truss's axis-lattice check).
+    notes : what the check found worth telling (result.json ``notes``).
+    """
+
+    part: Any
+    entry: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+    seconds: float = 0.0
+
+
+@dataclass
+class Baseline:
+    """The same-weight alternative of a part: result.json's ``"baseline"`` entry (SI) and, where the
+    method reports a second one, entries for its ``"method"`` block (``method_entries``)."""
+
+    entry: dict | None
+    method_entries: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+
+@dataclass
+class RunResult:
+    """What ``stressform.run`` / ``analyze`` / ``verify`` return: result.json as a dict plus the
+    folder it was written to.
+
+    ``metrics`` : the part's figures (SI; verified when the part was checked, see result.json);
+    ``baseline`` : the same-weight baseline entry or None; ``verdict`` : the verdict block or None;
+    ``outputs`` : file role -> absolute path; ``to_json()`` : result.json's text.
+    """
+
+    result: dict
+    out: Path | None = None
+    #: The solid check of the part (:class:`Check`; None when not checked). Not part of result.json:
+    #: it holds the checked model and fields (``check.part.analysis``) for callers such as compare.
+    check: Any = field(default=None, repr=False, compare=False)
+
+    @property
+    def metrics(self) -> dict:
+        return self.result.get("metrics", {})
+
+    @property
+    def baseline(self) -> dict | None:
+        return self.result.get("baseline")
+
+    @property
+    def verification(self) -> dict | None:
+        return self.result.get("verification")
+
+    @property
+    def verdict(self) -> dict | None:
+        return self.result.get("verdict")
+
+    @property
+    def method(self) -> dict:
+        return self.result.get("method", {})
+
+    @property
+    def notes(self) -> list:
+        return self.result.get("notes", [])
+
+    @property
+    def outputs(self) -> dict:
+        outs = self.result.get("outputs", {})
+        base = self.out if self.out is not None else Path(".")
+        return {k: (base / v).resolve() for k, v in outs.items() if isinstance(v, str)}
+
+    def to_json(self) -> str:
+        return json.dumps(self.result, indent=2)
+
+    def __repr__(self) -> str:
+        m = self.metrics
+        c = m.get("compliance")
+        return (f"RunResult(command={self.result.get('command')!r}, problem={self.result.get('problem')!r}, "
+                f"compliance={c!r}, out={str(self.out) if self.out else None!r})")
+
+
+class Workflow:
+    """One method's path from a problem to its files. Subclasses set ``name``, ``resumable`` (with
+    ``checkpoint_name``) and implement the four steps and ``summary``."""
+
+    name: str = ""
+    #: Whether ``optimize`` checkpoints each iteration and continues with ``resume``.
+    resumable: bool = False
+    checkpoint_name: str | None = None
+    #: The printed part's mesh file (result.json ``outputs.mesh``).
+    mesh_name: str = ""
+
+    def optimize(self, problem, progress: Progress, checkpoint: Path | None, resume: bool):
+        """The method's design (its own result object); writes nothing."""
+        raise NotImplementedError
+
+    def verify(self, problem, design, progress: Progress) -> Check | None:
+        """The P2 solid check of the printed part (None: the method has nothing to check)."""
+        return None
+
+    def baseline(self, problem, design, check: Check | None, progress: Progress) -> Baseline | None:
+        """The same-weight baseline (None when there is none or the part was not checked)."""
+        return None
+
+    def write(self, out: Path, problem, design, check: Check | None, baseline: Baseline | None,
+              timings: dict) -> dict:
+        """Write the files into ``out``; returns result.json's dict (also written)."""
+        raise NotImplementedError
+
+    def summary(self, result: dict, problem, out: Path) -> list[str]:
+        """A few lines for the console after the run."""
+        return []

@@ -1,0 +1,199 @@
+"""Workflow of method ``engrave`` (paper 000): the engraved part (STL), the grid densities (VTU),
+the P2 checks of the engraved part and of the un-engraved shell (e / e0) and of the uniform wall of
+the same weight, result.json and report.html (DESIGN.md contract version 1).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import meshio
+import numpy as np
+
+from ..errors import InputError
+from ..files import atomic_path
+from ..geometry.mesh_io import write_mesh
+from ..methods.engrave.pipeline import optimize
+from ..problem import DOF_NAMES
+from ..report.html import write_report
+from ..report.render import render_mesh
+from ..report.result import METRIC_KEYS, run_result, write_result
+from ..verification import baseline_entry, uniform_shell_thickness, verify_height_field, verify_uniform_shell_sampled
+from .base import Baseline, Check, Workflow
+
+MESH_NAME = "engraved.stl"
+VTU_NAME = "engrave-grid.vtu"
+REPORT_NAME = "report.html"
+RESULT_NAME = "result.json"
+
+#: Views of the report pictures (azimuth, elevation in degrees).
+REPORT_VIEWS = (("three-quarter view", (-60.0, 30.0)), ("from above", (-90.0, 90.0)))
+
+
+def write_grid_vtu(path: Path, result) -> None:
+    """VTU (hexahedra, SI) of the super-element grid: cell ``density`` (mean sub-cube density
+    Hbar, eq. 24-25) and ``strain_energy`` (J), point ``displacement`` (m) of the final design."""
+    grid = result.grid
+    mesh = meshio.Mesh(np.asarray(grid.points, dtype=np.float64), [("hexahedron", np.asarray(grid.elements))],
+                       point_data={"displacement": np.asarray(result.displacement, dtype=np.float64)},
+                       cell_data={"density": [np.asarray(result.density, dtype=np.float64)],
+                                  "strain_energy": [np.asarray(result.strain_energy, dtype=np.float64)]})
+    with atomic_path(path) as tmp:
+        meshio.write(tmp, mesh, file_format="vtu")
+
+
+def _summary(problem, result, me: dict) -> dict:
+    mat = problem.material
+    g = me["grid"]
+    summary = {
+        "Problem": f"{problem.name} ({problem.path.name})",
+        "Mid-surface": f"{problem.mesh_path.name}, wall {problem.thickness:g} {problem.units}",
+        "Material": f"{mat.name}: E = {mat.youngs_modulus:.4g} Pa, \u03bd = {mat.poisson_ratio:g}, "
+                    f"density = {mat.density:g} kg/m\u00b3",
+        "Supports": [f"{s.name}: {s.selector.text}, fixed {' '.join(DOF_NAMES[d] for d in s.dofs)}"
+                     for s in problem.supports],
+        "Loads": [f"{ld.name}: {ld.kind} {ld.value} on {ld.selector.text}" for ld in problem.loads],
+        "Patterns": (f"{me['cells']} {me['pattern']} patterns{' (dual: kept islands and struts)' if me['dual'] else ''}, "
+                     f"orientation {me['orientation']}, {me['variables']} variables"),
+        "Grid": (f"{g['super_elements']} super elements of {g['super_element_size']:g} {g['units']}, "
+                 f"{g['background_elements']} background cubes ({g['ratio']}), eta {g['eta']:.3g} {g['units']}"),
+        "Result": (f"{me['status']} after {me['iterations']} iterations: e/e0 {me['e_over_e0']:.4f} at "
+                   f"{me['final_volume_fraction']:.3f} of the shell volume (uniform start: "
+                   f"{me['initial_e_over_e0']:.4f})"),
+    }
+    sw = me.get("same_weight_uniform")
+    if sw:
+        summary["Same weight"] = (f"a uniform wall of {sw['thickness'] / problem.length_to_si:.3g} {problem.units} "
+                                  "(the engraved part's volume) "
+                                  f"is {sw['compliance_ratio']:.3f}x as compliant as the engraved part (P2 solids)")
+    return summary
+
+
+def _pictures(problem, result) -> list[dict]:
+    pics = []
+    V = result.solid_vertices * problem.length_to_si
+    for title, view in REPORT_VIEWS:
+        try:
+            img, _ = render_mesh(V, result.solid_faces, None, view=view, size=(800, 600))
+        except ValueError:
+            continue
+        pics.append({"title": f"engraved part, {title}", "image": img,
+                     "caption": f"{len(result.solid_faces)} triangles (marching cubes of Phi = 0)"})
+    return pics
+
+
+class EngraveWorkflow(Workflow):
+    name = "engrave"
+    mesh_name = MESH_NAME
+
+    def optimize(self, problem, progress, checkpoint, resume):
+        progress(f"problem {problem.path.name}: engrave (paper 000) of {problem.mesh_path.name}")
+        return optimize(problem, progress=progress)
+
+    def verify(self, problem, res, progress):
+        """The engraved part and the un-engraved shell (e0), both P2 solids sampled over the
+        mid-surface on one sampling mesh."""
+        t0 = time.perf_counter()
+        progress("verifying the engraved part (P2 solid over the mid-surface)")
+        model = res.model
+        V, F = model.domain.V, model.elements
+        t = float(problem.thickness)
+        min_feature = float(res.method.get("min_feature") or 0.1 * t)     # mesh units
+        ver = verify_height_field(problem, res.solid_vertices, res.solid_faces, V, F, 0.75 * t, min_feature,
+                                  shell_model=model, progress=progress)
+        notes = []
+        progress("verifying the un-engraved shell (e0)")
+        try:
+            full = verify_uniform_shell_sampled(problem, t, model, ver, progress=progress)
+        except InputError as e:                 # e.g. the shell self-intersects when extruded at t
+            # the un-engraved shell as the part was made: marching cubes of phi_shell, where the
+            # walls that would cross merge as they do in the engraved part
+            Vf, Ff, _ = res.shell_solid()
+            full = verify_height_field(problem, Vf, Ff, V, F, 0.75 * t, min_feature, shell_model=model,
+                                       progress=progress, sampling=ver.sampling)
+            notes.append(f"the un-engraved shell's extrusion failed ({e}); e0 was checked on the marching-cubes "
+                         "solid of phi_shell instead, made as the engraved part is")
+        e = ver.metrics["compliance"] / full.metrics["compliance"]
+        return Check(ver, {"e_over_e0": e, "time_s": time.perf_counter() - t0}, {"full": full},
+                     notes + list(ver.notes))
+
+    def baseline(self, problem, res, check, progress):
+        """The un-engraved shell (e0) is the baseline; the uniform wall thinned to the engraved
+        part's volume (the same-weight alternative) goes into ``method.same_weight_uniform``."""
+        if check is None:
+            return None
+        entry = baseline_entry("full-shell", None, check.extra["full"], check.part)
+        t_same = uniform_shell_thickness(res.method["solid"]["volume"], res.model) / problem.length_to_si
+        progress(f"verifying the uniform shell of the same weight (t = {t_same:.3g} {problem.units})")
+        try:
+            same = verify_uniform_shell_sampled(problem, t_same, res.model, check.part, progress=progress)
+        except InputError as e:
+            return Baseline(entry, notes=[f"the same-weight uniform shell could not be checked ({e})"])
+        # a ratio above 1: the engraved part is stiffer than thinning the whole wall to its weight
+        return Baseline(entry, {"same_weight_uniform": baseline_entry(
+            "uniform-shell", t_same * problem.length_to_si, same, check.part)})
+
+    def write(self, out, problem, res, check, baseline, timings, error=None, report: bool = True):
+        """engraved.stl, engrave-grid.vtu, report.html and result.json (SI units)."""
+        t0 = time.perf_counter()
+        write_mesh(out / MESH_NAME, res.solid_vertices, res.solid_faces)
+        write_grid_vtu(out / VTU_NAME, res)
+        outputs = {"mesh": MESH_NAME, "vtu": VTU_NAME, "result": RESULT_NAME}
+        if report:
+            outputs["report"] = REPORT_NAME
+        g = res.grid
+        me = dict(res.method)
+        if baseline is not None:
+            me.update(baseline.method_entries)
+        verification = None
+        if check is not None:
+            verification = {"metrics": dict(check.part.metrics), "mesh": check.part.mesh, "order": 2, **check.entry}
+        model = {"kind": "super-element grid", "vertices": int(g.n_nodes), "elements": int(g.n_elements),
+                 "dofs": int(g.ndof), "order": 1, "background_elements": me["grid"]["background_elements"]}
+        notes = list(res.notes) + (check.notes if check else []) + (baseline.notes if baseline else [])
+        doc = run_result(problem, model=model, metrics={k: res.final.get(k) for k in METRIC_KEYS}, method=me,
+                         outputs=outputs, timings={**res.timings, **timings},
+                         initial={k: res.initial.get(k) for k in METRIC_KEYS},
+                         final={k: res.final.get(k) for k in METRIC_KEYS}, history=res.history,
+                         verification=verification, baseline=baseline.entry if baseline else None, notes=notes,
+                         extra={"full_shell": {k: res.full_shell.get(k) for k in METRIC_KEYS},
+                                "solver": me.get("solver", {})})
+        if report:
+            table = {"un-engraved shell (e0)": doc["full_shell"], "uniform start": doc["initial"],
+                     "optimized": doc["final"]}
+            if verification is not None:
+                table["verified"] = doc["verification"]["metrics"]
+            hist = [{"iteration": h["iteration"], "e_over_e0": h["e_over_e0"], "volume_fraction": h["volume_fraction"]}
+                    for h in doc["history"]]
+            write_report(out / REPORT_NAME, title=f"stressform engrave: {problem.name}",
+                         problem_summary=_summary(problem, res, doc["method"]), metrics_table=table,
+                         pictures=_pictures(problem, res), history=hist, timings=doc["timings"],
+                         notes=doc.get("notes"))
+        doc["timings"]["outputs"] = time.perf_counter() - t0
+        write_result(out / RESULT_NAME, doc)
+        return doc
+
+    def summary(self, result, problem, out):
+        me = result["method"]
+        lines = [f"  engrave    pattern {me.get('pattern')}, {me.get('cells')} cells, predicted e/e0 "
+                 f"{me.get('e_over_e0', float('nan')):.3f}"]
+        if "verification" in result:
+            lines.append(f"  verified   e/e0 = {result['verification']['e_over_e0']:.3f} (engraved / un-engraved "
+                         "shell, P2 solids)")
+            sw = me.get("same_weight_uniform")
+            if sw:
+                lines.append(f"  baseline   uniform wall of the same weight ({sw['thickness'] / problem.length_to_si:.3g} "
+                             f"{problem.units}): {sw['compliance_ratio']:.3f}x the engraved part's compliance")
+        lines.append(f"  outputs    {out}/: engraved.stl, engrave-grid.vtu, report.html, result.json")
+        return lines
+
+
+WORKFLOW = EngraveWorkflow()
+
+
+def write_engrave_outputs(out_dir, problem, result, report: bool = True) -> dict:
+    """The files of an unchecked engrave design (``EngraveResult``) in ``out_dir``; result.json's dict."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return WORKFLOW.write(out, problem, result, None, None, {}, report=report)

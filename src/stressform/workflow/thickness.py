@@ -1,0 +1,94 @@
+"""Workflow of method ``thickness`` (paper 003): optimize the wall thickness, thicken, check the
+printed solid with P2 prisms-as-tets (``verify_extruded``) against the uniform shell of its volume."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..geometry.mesh_io import write_mesh
+from ..methods.thickness.pipeline import CHECKPOINT_NAME, optimize
+from ..report.html import analysis_report
+from ..report.ply import write_part_ply
+from ..report.result import METRIC_KEYS, analysis_result, run_result, write_result
+from ..report.vtu import write_analysis_vtu
+from ..verification import (baseline_entry, extruded_sheets, uniform_shell_thickness, verify_extruded,
+                      verify_uniform_shell)
+from .base import Baseline, Check, Workflow
+from .format import fmt, verified_lines
+
+
+class ThicknessWorkflow(Workflow):
+    name = "thickness"
+    resumable = True
+    checkpoint_name = CHECKPOINT_NAME
+    mesh_name = "thickened.stl"
+
+    def optimize(self, problem, progress, checkpoint, resume):
+        progress(f"problem {problem.path.name}: thickness optimization of {problem.mesh_path.name}")
+        return optimize(problem, progress=progress, checkpoint=checkpoint, resume=resume)
+
+    def verify(self, problem, res, progress):
+        progress("verifying the thickened part (P2 solid)")
+        top, bottom = extruded_sheets(res.solid_vertices, res.extrusion, len(res.t_vertex))
+        ver = verify_extruded(problem, res.model.elements, top, bottom, shell_model=res.model, progress=progress)
+        shell_vm = res.final.metrics["max_von_mises"]
+        return Check(ver, {"shell_prediction_max_von_mises": shell_vm,
+                           "solid_over_shell_max_von_mises": ver.metrics["max_von_mises"] / shell_vm})
+
+    def baseline(self, problem, res, check, progress):
+        if check is None:
+            return None
+        t_b = uniform_shell_thickness(check.part.metrics["volume"], res.model)
+        progress(f"baseline: uniform shell of the same volume, t = {t_b * 1e3:.4g} mm")
+        base = verify_uniform_shell(problem, t_b / problem.length_to_si, res.model, progress=progress)
+        return Baseline(baseline_entry("uniform-shell", t_b, base, check.part))
+
+    def write(self, out: Path, problem, res, check: Check | None, baseline: Baseline | None, timings: dict,
+              error: str | None = None) -> dict:
+        """thickened.stl, thickness.vtu, part.ply, (verification.vtu), report.html, result.json."""
+        final = res.final
+        write_mesh(out / self.mesh_name, res.solid_vertices, res.solid_faces)
+        write_analysis_vtu(out / "thickness.vtu", final)
+        # the printed part, coloured by the shell model's stress, with thickness per vertex
+        n = len(res.t_vertex)
+        src = np.r_[np.arange(n), np.arange(n), np.zeros(len(res.solid_vertices) - 2 * n, dtype=int)]
+        pf = final.fields["point"]
+        write_part_ply(out / "part.ply", res.solid_vertices * problem.length_to_si, res.solid_faces,
+                       {"von_mises": pf["von_mises"][src], "thickness": res.t_vertex[src]}, "von_mises")
+        outputs = {"mesh": self.mesh_name, "vtu": "thickness.vtu", "ply": "part.ply", "report": "report.html"}
+        verification = None
+        if check is not None:
+            write_analysis_vtu(out / "verification.vtu", check.part.analysis)
+            outputs["verification_vtu"] = "verification.vtu"
+            verification = {"metrics": check.part.metrics, "mesh": check.part.mesh, "order": 2, **check.entry}
+        final.timings.update({f"method_{k}": v for k, v in res.timings.items()})
+        final.timings.update(timings)
+        base = analysis_result("run", problem.path, final, outputs)
+        extra = {k: base[k] for k in ("probes", "reactions", "loads_total", "cases", "solver") if k in base}
+        if error:
+            extra["error"] = error
+        result = run_result(problem, model=base["model"], metrics=base["metrics"],
+                            method=dict(res.method, name="thickness"), outputs=outputs, timings=final.timings,
+                            initial={k: res.initial.metrics[k] for k in METRIC_KEYS},
+                            final={k: final.metrics[k] for k in METRIC_KEYS}, history=res.history,
+                            verification=verification, baseline=baseline.entry if baseline else None,
+                            notes=base.get("notes", []) + list(res.notes), extra=extra)
+        analysis_report(out / "report.html", problem, final, result, history=res.history)
+        write_result(out / "result.json", result)
+        return result
+
+    def summary(self, result: dict, problem, out) -> list[str]:
+        m0, m1, me = result["initial"], result["final"], result["method"]
+        lines = [f"  thickness  {me['patches']} patches + {me['transitional_vertices']} own-thickness vertices, "
+                 f"{me['iterations']} iterations ({me['status']})",
+                 f"  volume     {fmt(m0['volume'], 'm^3')} initial -> {fmt(m1['volume'], 'm^3')} "
+                 f"({100 * me['volume_saved_fraction']:.1f}% saved)",
+                 f"  max von Mises {fmt(m1['max_von_mises'], 'Pa')} (shell), limit {fmt(me['max_stress_limit'], 'Pa')}"]
+        lines += verified_lines(result)
+        lines.append(f"  outputs    {out}/: thickened.stl, thickness.vtu, part.ply, report.html, result.json")
+        return lines
+
+
+WORKFLOW = ThicknessWorkflow()

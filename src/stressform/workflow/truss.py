@@ -1,0 +1,192 @@
+"""Workflow of method ``truss`` (paper 004): truss.stl, truss.vtu, result.json and report.html
+(atomic writes); the P2 solid checks of the truss and of its axis-aligned lattice of the same
+volume (the baseline), each where its check mesh is small enough."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import meshio
+import numpy as np
+
+from ..files import atomic_path
+from ..geometry.mesh_io import write_mesh
+from ..methods.truss.pipeline import TrussLayout, TrussResult, frame_metrics, optimize
+from ..report.html import (DEFAULT_VIEW, LEGEND_SIZE, PICTURE_SIZE, _number, problem_markers, setup_summary,
+                           write_report)
+from ..report.render import colorbar, render_mesh
+from ..report.result import METRIC_KEYS, run_result, write_result
+from ..verification import verify_truss_result
+from .base import Check, Workflow
+from .format import fmt
+
+#: Pictures of the truss solid are skipped above this many triangles (the software rasterizer
+#: then takes seconds per view).
+MAX_PICTURE_TRIANGLES = 600_000
+
+
+def write_truss_vtu(path: Path, problem, layout: TrussLayout) -> None:
+    """The truss graph as VTK lines (SI positions) with per-member radius (m), axial force (N),
+    largest normal stress (Pa), length (m) and family (0-2 interior, 3 boundary), and per-node
+    support / load markers."""
+    to_si = problem.length_to_si
+    s = layout.sized
+    nodes = layout.graph.nodes * to_si
+    lengths = np.linalg.norm(nodes[layout.edges[:, 1]] - nodes[layout.edges[:, 0]], axis=1)
+    cell = {"radius": s.radii, "axial_force": s.axial_forces, "stress": s.stresses, "length": lengths,
+            "family": layout.edge_family.astype(np.float64)}
+    point = {"fixed": layout.fixed.any(axis=1).astype(np.float64), "load": layout.loads[:, :3],
+             "displacement": s.displacements[:, :3], "kind": layout.graph.node_kind.astype(np.float64)}
+    mesh = meshio.Mesh(nodes, [("line", np.asarray(layout.edges, dtype=np.int64))],
+                       point_data={k: np.asarray(v, dtype=np.float64) for k, v in point.items()},
+                       cell_data={k: [np.asarray(v, dtype=np.float64)] for k, v in cell.items()})
+    with atomic_path(path) as tmp:
+        meshio.write(tmp, mesh, file_format="vtu")
+
+
+def truss_history(layout: TrussLayout) -> list[dict]:
+    """result.json ``history`` of a truss: the rounds of the frame-field fit (paper 004 Algorithm 1:
+    data term, smoothness term, alpha) then the sizing's iterations (none for uniform sizing)."""
+    ff = layout.frame_field
+    rounds = [] if ff is None else [
+        {"iteration": i + 1, "phase": "frame-field", "data_energy": float(d), "smooth_energy": float(e),
+         "alpha": float(a)} for i, (d, e, a) in enumerate(zip(ff.data_energy, ff.smooth_energy, ff.alphas))]
+    n = len(rounds)
+    sizing = [{**h, "iteration": n + int(h.get("iteration", i + 1)), "phase": h.get("phase", "sizing")}
+              for i, h in enumerate(layout.sized.history)]
+    return rounds + sizing
+
+
+def truss_result(problem, result: TrussResult, outputs: dict, verification=None, baseline_verification=None,
+                 timings: dict | None = None, notes=()) -> dict:
+    """The result.json dictionary of a truss run (contract of DESIGN.md; SI units). ``metrics`` and
+    ``final`` are the frame model's; ``verification`` the P2 solid's where checked."""
+    a = result.analysis
+    model = result.model
+    final = frame_metrics(problem, result.truss, result.method["printed_volume"])
+    baseline = ver_entry = None
+    if result.axis is not None:
+        base = result.method["axis_baseline"]
+        baseline = {"kind": "axis-lattice", "model": "frame",
+                    "metrics": {"compliance": base["frame_compliance"], "max_von_mises": base["frame_max_stress"],
+                                "volume": base["volume"]},
+                    "compliance_ratio": base["compliance_ratio"], "max_stress_ratio": base["max_stress_ratio"]}
+    if verification is not None:
+        vm = verification.metrics
+        ver_entry = {"metrics": {k: vm[k] for k in METRIC_KEYS}, "mesh": verification.mesh, "order": 2,
+                     "frame_prediction_compliance": final["compliance"],
+                     "solid_over_frame_compliance": vm["compliance"] / final["compliance"],
+                     "notes": list(verification.notes)}
+        if baseline_verification is not None and baseline is not None:
+            bm = baseline_verification.metrics
+            baseline["verified"] = {
+                "metrics": {k: bm[k] for k in METRIC_KEYS}, "mesh": baseline_verification.mesh,
+                "compliance_ratio": bm["compliance"] / vm["compliance"],
+                "max_stress_ratio": bm["max_von_mises"] / vm["max_von_mises"]}
+    return run_result(problem, model={"kind": "solid", "vertices": len(model.points), "elements": len(model.elements),
+                                      "dofs": int(model.ndof), "order": model.order},
+                      metrics=final, method=result.method, outputs=outputs,
+                      timings={**result.timings, **(timings or {})},
+                      initial={k: a.metrics[k] for k in METRIC_KEYS}, final=final,
+                      history=truss_history(result.truss), verification=ver_entry, baseline=baseline,
+                      notes=list(result.notes) + list(notes), extra={"reactions": dict(a.reactions),
+                                                 "loads_total": a.f.reshape(-1, 3).sum(axis=0), "solver": a.solver})
+
+
+def _pictures(problem, result: TrussResult) -> list[dict]:
+    """Three-quarter views of the solid's stress (the analysis) and of the printed truss."""
+    to_si = problem.length_to_si
+    pics = []
+    markers = problem_markers(problem, result.model)
+    a = result.analysis
+    V = result.model.points
+    img, meta = render_mesh(V, result.model.surface, a.vertex_von_mises / 1e6, view=DEFAULT_VIEW,
+                            size=PICTURE_SIZE, markers=markers)
+    pics.append({"title": "solid: von Mises stress (paper 004 §4.1)", "image": img,
+                 "caption": f"Linear elasticity of the full solid on {len(result.model.elements)} tets; its stress "
+                            "field guides the truss.",
+                 "legend": colorbar(meta["vmin"], meta["vmax"], "viridis", "von Mises [MPa]", LEGEND_SIZE)})
+    Vs, Fs = result.solid_vertices, result.solid_faces
+    if 0 < len(Fs) <= MAX_PICTURE_TRIANGLES:
+        img, _ = render_mesh(Vs * to_si, Fs, None, view=DEFAULT_VIEW, size=PICTURE_SIZE, markers=markers)
+        c = result.method["counts"]
+        r = result.method["radius"]
+        pics.append({"title": "printed truss", "image": img,
+                     "caption": f"{c['members']} members on {c['nodes']} nodes; radius {_number(r['min'] / to_si)}-"
+                                f"{_number(r['max'] / to_si)} {problem.units} ({result.method['sizing']} sizing)."})
+    return pics
+
+
+def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None, baseline_verification=None,
+                        timings: dict | None = None, notes=()) -> dict:
+    """Write truss.stl, truss.vtu, result.json and report.html into ``out_dir``; return result.json's
+    dict. ``verification`` (a :class:`stressform.verification.Verification` of the truss, verify_truss)
+    adds its metrics; ``baseline_verification`` (the axis lattice's) the solid compliance ratio."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_mesh(out / "truss.stl", result.solid_vertices, result.solid_faces)
+    write_truss_vtu(out / "truss.vtu", problem, result.truss)
+    outputs = {"mesh": "truss.stl", "vtu": "truss.vtu", "report": "report.html"}
+    res = truss_result(problem, result, outputs, verification, baseline_verification, timings, notes)
+    m = res["method"]
+    summary = setup_summary(problem, f"{problem.mesh_path.name}: {m['vertices']} vertices, {m['tets']} tets, units "
+                                     f"{problem.units}",
+                            Truss=f"field {m['field']}, resolution {m['resolution']:g}, regularity "
+                                  f"{m['regularity']:g}, {m['sizing']} sizing, volume fraction {m['volume_fraction']:g}")
+    table = {"solid (initial)": res["initial"], "truss (frame)": res["final"]}
+    if "baseline" in res:
+        table["axis lattice (frame)"] = res["baseline"]["metrics"]
+    if "verification" in res:
+        table["truss (verified)"] = res["verification"]["metrics"]
+    if "verified" in res.get("baseline", {}):
+        table["axis lattice (verified)"] = res["baseline"]["verified"]["metrics"]
+    write_report(out / "report.html", title=f"stressform truss: {problem.name}", problem_summary=summary,
+                 metrics_table=table, pictures=_pictures(problem, result), history=res.get("history") or None,
+                 timings=res["timings"], notes=res.get("notes"))
+    write_result(out / "result.json", res)
+    return res
+
+
+class TrussWorkflow(Workflow):
+    name = "truss"
+    mesh_name = "truss.stl"
+
+    def optimize(self, problem, progress, checkpoint, resume):
+        progress(f"problem {problem.path.name}: truss (paper 004) of {problem.mesh_path.name}")
+        return optimize(problem, progress=progress)
+
+    def verify(self, problem, res, progress):
+        """The truss and its axis lattice as P2 solids (both or neither measured at one spacing);
+        ``part`` is None where the truss's check mesh is too large (a note says so)."""
+        notes, timings = [], {}
+        ver, base_ver = verify_truss_result(problem, res, progress=progress, notes=notes, timings=timings)
+        return Check(ver, extra={"axis_lattice": base_ver, "timings": timings}, notes=notes)
+
+    def write(self, out, problem, res, check, baseline, timings, error=None):
+        ver = check.part if check is not None else None
+        base_ver = check.extra.get("axis_lattice") if check is not None else None
+        if check is not None:
+            timings = {**check.extra["timings"], **timings}
+        return write_truss_outputs(out, problem, res, ver, base_ver, timings,
+                                   notes=check.notes if check is not None else ())
+
+    def summary(self, result, problem, out):
+        me = result["method"]
+        counts = me.get("counts", {})
+        lines = [f"  truss      {counts.get('nodes')} nodes, {counts.get('members')} members, {me.get('sizing')} sizing"]
+        if "axis_baseline" in me:
+            lines.append(f"  baseline   axis-aligned lattice of the same volume: compliance ratio "
+                         f"{me['axis_baseline']['compliance_ratio']:.3f} (frame model)")
+        if "verification" in result:
+            v = result["verification"]
+            lines.append(f"  verified   compliance {fmt(v['metrics']['compliance'], 'J')} (P2 solid, "
+                         f"{v['solid_over_frame_compliance']:.3f} x the frame model's), max von Mises "
+                         f"{fmt(v['metrics']['max_von_mises'], 'Pa')}")
+        if "verified" in (result.get("baseline") or {}):
+            lines.append(f"  baseline   axis-aligned lattice, P2 solid: compliance ratio "
+                         f"{result['baseline']['verified']['compliance_ratio']:.3f}")
+        lines.append(f"  outputs    {out}/: truss.stl, truss.vtu, report.html, result.json")
+        return lines
+
+
+WORKFLOW = TrussWorkflow()
