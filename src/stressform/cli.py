@@ -173,9 +173,14 @@ def cmd_run(args) -> int:
     return cmd_analyze(args, command="run")
 
 
+def _verify_wanted(problem, args) -> bool:
+    """The method's ``verify`` option (true without ``[optimize]``), unless ``--no-verify``."""
+    return (problem.options is None or problem.options.verify) and not getattr(args, "no_verify", False)
+
+
 def cmd_optimize(args, problem, con: Console, t_start: float) -> int:
     """``run`` with ``[optimize]``: optimize, export, verify the part, build the baseline, report."""
-    method = problem.optimize["method"]
+    method = problem.options.method
     if method == "reinforce":
         return cmd_reinforce(args, problem, con, t_start)
     if method == "truss":
@@ -197,7 +202,7 @@ def cmd_optimize(args, problem, con: Console, t_start: float) -> int:
         _write_thickness_outputs(args, problem, e.result, out, con, t_start, verify=False, error=str(e))
         raise
     _write_thickness_outputs(args, problem, res, out, con, t_start,
-                             verify=bool(problem.optimize.get("verify", True)) and not getattr(args, "no_verify", False))
+                             verify=_verify_wanted(problem, args))
     if checkpoint.exists():
         checkpoint.unlink()
     return 0
@@ -377,7 +382,7 @@ def cmd_engrave(args, problem, con: "Console", t_start: float) -> int:
     con.step(f"problem {problem.path.name}: engrave (paper 000) of {problem.mesh_path.name}")
     res = optimize(problem, progress=con.step)
     extra = None
-    verify = bool((problem.optimize or {}).get("verify", True)) and not getattr(args, "no_verify", False)
+    verify = _verify_wanted(problem, args)
     if verify:
         t0 = time.perf_counter()
         con.step("verifying the engraved part (P2 solid over the mid-surface)")

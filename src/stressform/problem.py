@@ -1,7 +1,8 @@
 """Problem files (TOML, contract version 1 of DESIGN.md) -> one validated ``Problem``.
 
 This is the only place that reads raw problem dictionaries: everything downstream receives typed,
-defaulted objects. Unknown keys are errors. Every error is an ``InputError`` whose one-line
+defaulted objects (``[optimize]``: its method's model from ``stressform.options``, in
+``Problem.options``). Unknown keys are errors. Every error is an ``InputError`` whose one-line
 message names the file and the key path, e.g. ``roof.toml: supports[0].fix: unknown component 'q'``.
 """
 
@@ -17,6 +18,8 @@ from pydantic import BaseModel, ConfigDict, ValidationError, conlist, field_vali
 
 from .errors import InputError
 from .materials import PRESETS, Material, preset
+from .options import OPTION_MODELS, MethodOptions, parse_optimize
+from .options.common import dotted, key_path
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -27,7 +30,7 @@ UNITS_TO_METRES = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "in": 0.0254}
 SURFACE_EXTENSIONS = (".stl", ".obj", ".ply", ".off", ".3mf")
 VOLUME_EXTENSIONS = (".msh", ".vtu", ".mesh")  # .mesh: MEDIT (paper 004's own cases)
 DOF_NAMES = ("x", "y", "z", "rx", "ry", "rz")
-METHODS = ("thickness", "reinforce", "engrave", "truss")
+METHODS = tuple(OPTION_MODELS)
 #: The load case of a load without ``case``.
 DEFAULT_CASE = "default"
 
@@ -331,6 +334,8 @@ class Problem:
     repair: bool
     optimize: Optional[dict]
     check: Optional[dict]
+    #: ``[optimize]`` validated into its method's model (``stressform.options``); None without it.
+    options: Optional[MethodOptions] = None
 
     @property
     def length_to_si(self) -> float:
@@ -347,26 +352,12 @@ class Problem:
         return tuple(dict.fromkeys(ld.case for ld in self.loads))
 
 
-def _fmt_loc(loc: tuple) -> str:
-    out = ""
-    for p in loc:
-        if isinstance(p, int):
-            out += f"[{p}]"
-        elif p in ("function-after", "function-before", "function-plain", "function-wrap"):
-            continue
-        elif str(p).startswith(("tuple[", "list[", "union[", "literal[", "str", "float", "int")) and out:
-            continue
-        else:
-            out += ("." if out else "") + str(p)
-    return out
-
-
 def _pydantic_message(err: ValidationError) -> str:
     errors = err.errors()
     # an unknown key explains the 'missing' error that often comes with it (a misspelt key)
     e = next((x for x in errors if x["type"] == "extra_forbidden"), errors[0])
-    loc = _fmt_loc(e["loc"])
     typ, msg = e["type"], e["msg"]
+    loc = dotted(key_path(e["loc"], keep_last=typ == "extra_forbidden"))
     if typ == "extra_forbidden":
         return f"{loc}: unknown key (check the spelling; see docs/problem-file.md)"
     if typ == "missing":
@@ -490,16 +481,13 @@ def parse_problem(data: dict, path: Path) -> Problem:
         raise InputError(f"{file}: {e}") from None
 
     optimize = raw.optimize
-    if optimize is not None:
-        method = optimize.get("method")
-        if method not in METHODS:
-            raise InputError(f"{file}: optimize.method: expected one of {', '.join(METHODS)}, got {method!r}")
+    options = None if optimize is None else parse_optimize(optimize, file)
 
     return Problem(path=path.resolve(), name=path.stem, mesh_path=mesh_path, kind=g.kind, units=g.units,
                    scale=g.scale, thickness=g.thickness, material=material, supports=tuple(supports),
                    loads=tuple(loads), probes=tuple(probes), solver=raw.analysis.solver,
                    order=raw.analysis.order, repair=raw.analysis.repair, optimize=optimize,
-                   check=raw.check)
+                   check=raw.check, options=options)
 
 
 def load_problem(path: str | Path) -> Problem:

@@ -66,7 +66,8 @@ from .layout import (
     rotation_from_directions,
     size_bounds,
 )
-from .options import DEFAULT_MIN_FEATURE_M, EngraveOptions, parse_options
+from ..options import method_options
+from .options import DEFAULT_MIN_FEATURE_M, EngraveOptions, check_outline
 
 log = logging.getLogger(__name__)
 
@@ -782,7 +783,8 @@ def optimize(problem, progress=None) -> EngraveResult:
     file = problem.path.name
     if problem.kind != "shell":
         raise InputError(f"{file}: optimize.method: 'engrave' engraves shells; set geometry.kind = \"shell\"")
-    opts = parse_options(problem.optimize, file)
+    opts = method_options(problem, EngraveOptions)
+    check_outline(opts, file)
     notes: list[str] = []
     timings: dict = {}
     to_si = problem.length_to_si

@@ -17,7 +17,7 @@ from ...errors import InputError
 from ...geometry.topology import connected_components_faces, face_areas
 from ...linalg import check_supported
 from ..options import stress_limit
-from .options import ReinforceOptions, parse_options, resolved_lengths
+from .options import ReinforceOptions, resolved_lengths
 
 
 @dataclass
@@ -110,8 +110,8 @@ def field_and_layout(problem, progress=None) -> FieldLayout:
     if problem.kind != "shell":
         raise InputError(f"{file}: geometry.kind: the reinforce field and layout need a shell mid-surface; "
                          "set geometry.kind = \"shell\"")
-    raw = problem.optimize if problem.optimize and problem.optimize.get("method") == "reinforce" else None
-    opts = parse_options(raw, file)
+    # `stressform field` on a problem of another method (or none) lays out cells with the defaults
+    opts = problem.options if isinstance(problem.options, ReinforceOptions) else ReinforceOptions()
     sigma0 = stress_limit(problem, opts.max_stress, opts.safety_factor)
     notes: list[str] = []
     timings: dict = {}

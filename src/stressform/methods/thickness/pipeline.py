@@ -20,10 +20,10 @@ from ...files import atomic_path
 from ...geometry.extrude import ExtrusionError, extrude_shell, max_thickness
 from ...geometry.topology import cotangent_weights
 from ...linalg import check_supported
-from ..options import stress_limit
+from ..options import method_options, stress_limit
 from .optimizer import SLPOptimizer, design_space
 from .options import (DEFAULT_MIN_THICKNESS_M, MAX_THICKNESS_DIAGONAL_FRACTION, START_FRACTION,
-                      ThicknessOptions, parse_options)
+                      ThicknessOptions)
 from .segmentation import thickness_regions
 from .sensitivity import ShellThicknessModel
 
@@ -163,7 +163,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     file = problem.path.name
     if problem.kind != "shell":
         raise InputError(f"{file}: optimize.method: 'thickness' optimizes shell walls; set geometry.kind = \"shell\"")
-    opts = parse_options(problem.optimize, file)
+    opts = method_options(problem, ThicknessOptions)
     limit = stress_limit(problem, opts.max_stress, opts.safety_factor)
     notes: list[str] = []
     timings: dict = {}

@@ -45,8 +45,8 @@ from ...geometry.topology import signed_volume
 from ...geometry.tubes import shell_union, truss_solid
 from ...param.truss_extract import TrussGraph, extract_truss
 from ...param.volume import VolumeParam, fit_parametrization, gradient_alignment_deg
-from ..options import stress_limit
-from .options import DEFAULT_MIN_RADIUS_M, TrussOptions, parse_options
+from ..options import method_options, stress_limit
+from .options import DEFAULT_MIN_RADIUS_M, TrussOptions
 from .sizing import (
     SizingResult,
     member_volume,
@@ -561,7 +561,7 @@ def optimize(problem, progress=None) -> TrussResult:
     file = problem.path.name
     if problem.kind != "solid":
         raise InputError(f"{file}: optimize.method: 'truss' fills a closed solid; set geometry.kind = \"solid\"")
-    opts = parse_options(problem.optimize or {"method": "truss"}, file)
+    opts = method_options(problem, TrussOptions)
     if opts.sizing == "stress":
         stress_limit(problem, opts.max_stress, opts.safety_factor)          # fail early without a limit
     notes: list[str] = []

@@ -1,0 +1,76 @@
+"""Options of the ``reinforce`` method (paper 001): ``[optimize]`` with ``method = "reinforce"``.
+
+Lengths in the mesh's units (after ``geometry.scale``), stresses in Pa. Part 1 (field and layout)
+uses ``max_stress``, ``cell_size``, ``field`` and ``field_thickness``; the cell optimization
+(part 2) the others.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+from pydantic import Field, model_validator
+
+from .common import PRINTER_RESOLUTION_M, AutoNumber, Flag, Integer, MethodOptions, Number
+
+#: Default cell size H as a fraction of the bounding-box diagonal: about 20 cells across a part.
+CELL_SIZE_DIAGONAL_FRACTION = 0.05
+
+#: Default largest rib height as a multiple of the cell size (a rib as tall as half its cell).
+MAX_HEIGHT_CELL_FRACTION = 0.5
+
+FieldKind = Literal["optimal", "stress", "curvature", "rotated45"]
+#: The direction fields the cells can follow (paper Fig. 17).
+FIELDS = get_args(FieldKind)
+
+
+class ReinforceOptions(MethodOptions):
+    """Validated options of ``reinforce``; ``None`` means "auto" (resolved against the problem by
+    ``methods.reinforce.options.resolved_lengths`` and the pipeline)."""
+
+    method: Literal["reinforce"] = "reinforce"
+    max_stress: AutoNumber = Field(
+        None, gt=0, description="σ0, Pa; the Michell volume is the optimal value over σ0; `\"auto\"`: "
+        "`material.yield_strength / safety_factor`")
+    safety_factor: Number = Field(
+        1.0, gt=0, description="divides the yield strength when `max_stress` is not given")
+    cell_size: AutoNumber = Field(
+        None, gt=0, description=f"H, the target edge length of the cell layout; `\"auto\"`: "
+        f"{CELL_SIZE_DIAGONAL_FRACTION:g} × bounding-box diagonal")
+    field: FieldKind = Field(
+        "optimal", description="the directions the cells follow: the Michell field (`optimal`), the "
+        "un-optimized shell's principal stresses (`stress`), principal curvatures (`curvature`), or the "
+        "optimal field turned by 45° (`rotated45`) — paper Fig. 17")
+    field_thickness: AutoNumber = Field(
+        None, gt=0, description="shell thickness t of the field problem: fibres at ±t/2; `\"auto\"`: "
+        "`max_height / 2` (paper §6.2 takes half the largest allowed thickness)")
+    max_height: AutoNumber = Field(
+        None, gt=0, description=f"largest block height h_max (eq. 2); `\"auto\"`: "
+        f"{MAX_HEIGHT_CELL_FRACTION:g} × `cell_size`")
+    min_height: AutoNumber = Field(
+        None, ge=0, description="least block height (eq. 2 has none; > 0 forbids thin walls: ribs); "
+        "`\"auto\"`: 0")
+    min_width: AutoNumber = Field(
+        None, gt=0, description=f"least block width: narrower ribs cannot be printed (the paper has no "
+        f"bound; its optimum gives ribs of 0.01 mm on the shelf); `\"auto\"`: the printer resolution, "
+        f"{PRINTER_RESOLUTION_M * 1e3:g} mm")
+    shell_thickness: AutoNumber = Field(
+        None, ge=0, description="base shell under the ribs (paper Table 1 h^s); `\"auto\"` or 0: ribs and "
+        "walls only, open cells are holes")
+    volume_model: Literal["exact", "convex"] = Field(
+        "exact", description="`exact`: the non-convex block volume of eq. 1; `convex`: narrow beams Σ w h l "
+        "(Fig. 24 comparison)")
+    diagonal: Literal["short", "long"] = Field(
+        "short", description="which diagonals split the polygonal cells (Fig. 18)")
+    max_iterations: Integer = Field(30, ge=1, description="local steps at most")
+    tolerance: Number = Field(
+        1e-3, gt=0, lt=1, description="stop at this relative volume change")
+    verify: Flag = Field(
+        True, description="run the solid check and the uniform-shell baseline after `stressform run`")
+
+    @model_validator(mode="after")
+    def _height_bounds(self):
+        if self.min_height is not None and self.max_height is not None and self.min_height >= self.max_height:
+            raise ValueError(f"optimize.min_height ({self.min_height}) must be below "
+                             f"optimize.max_height ({self.max_height})")
+        return self
