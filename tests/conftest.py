@@ -27,6 +27,38 @@ def write_obj(path: Path, V: np.ndarray, F: np.ndarray) -> Path:
     return path
 
 
+def thickness_plate_problem(tmp_path: Path, max_stress: float, extra: str = "") -> Path:
+    """A thickness problem in ``tmp_path``: a 100 x 20 mm ABS plate (20 x 4 cells, 2 mm), clamped at
+    x = 0, 5 N down on its tip edge; ``extra`` lines are added to its [optimize] table."""
+    from stressform.geometry.primitives import rectangle_mesh
+
+    V, F = rectangle_mesh(100.0, 20.0, 20, 4)
+    V = np.c_[V, np.zeros(len(V))] if V.shape[1] == 2 else V
+    write_obj(tmp_path / "plate.obj", V, F)
+    (tmp_path / "plate.toml").write_text(f"""
+[geometry]
+mesh = "plate.obj"
+kind = "shell"
+units = "mm"
+thickness = 2.0
+[material]
+preset = "ABS"
+[[supports]]
+name = "root"
+select = {{ extreme = {{ axis = "x", side = "min", tol = 0.01 }} }}
+fix = "all"
+[[loads]]
+name = "tip"
+select = {{ extreme = {{ axis = "x", side = "max", tol = 0.01 }} }}
+force = [0, 0, -5.0]
+[optimize]
+method = "thickness"
+max_stress = {max_stress}
+{extra}
+""")
+    return tmp_path / "plate.toml"
+
+
 #: Numba kernels vs their numpy reference, relative to each element's largest entry.
 KERNEL_RTOL = 1e-12
 

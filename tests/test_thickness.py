@@ -16,7 +16,7 @@ from stressform.methods.thickness.optimizer import SLPOptimizer, design_space
 from stressform.methods.thickness.options import ThicknessOptions
 from stressform.methods.thickness.sensitivity import ShellThicknessModel, element_thickness_map
 
-from conftest import write_obj
+from conftest import thickness_plate_problem as _plate_problem
 
 E_ABS, NU = 2e9, 0.3
 
@@ -122,34 +122,6 @@ def test_vertex_mode_aggregated_mma_is_feasible():
     assert 0.6 < ratio < 0.9
 
 
-def _plate_problem(tmp_path, max_stress, extra=""):
-    V, F = rectangle_mesh(100.0, 20.0, 20, 4)
-    V = np.c_[V, np.zeros(len(V))] if V.shape[1] == 2 else V
-    write_obj(tmp_path / "plate.obj", V, F)
-    (tmp_path / "plate.toml").write_text(f"""
-[geometry]
-mesh = "plate.obj"
-kind = "shell"
-units = "mm"
-thickness = 2.0
-[material]
-preset = "ABS"
-[[supports]]
-name = "root"
-select = {{ extreme = {{ axis = "x", side = "min", tol = 0.01 }} }}
-fix = "all"
-[[loads]]
-name = "tip"
-select = {{ extreme = {{ axis = "x", side = "max", tol = 0.01 }} }}
-force = [0, 0, -5.0]
-[optimize]
-method = "thickness"
-max_stress = {max_stress}
-{extra}
-""")
-    return tmp_path / "plate.toml"
-
-
 def test_impossible_limit_exits_3_and_writes_best_design(tmp_path, capsys):
     path = _plate_problem(tmp_path, 1e3, "verify = false")
     rc = main(["run", str(path), "-o", str(tmp_path / "out"), "--quiet"])
@@ -174,7 +146,10 @@ def test_interrupted_run_resumes_from_its_checkpoint(tmp_path):
     from stressform.methods.thickness.pipeline import optimize
     from stressform.problem import load_problem
 
-    path = _plate_problem(tmp_path, 20e6, "patches = 1\nmax_iterations = 2")
+    # two patches: 7 iterations (patch, transition, patch, transition phases), cut after 2; the
+    # exact comparison of resumed and uninterrupted runs, in MKL's reproducible mode, is in
+    # test_resume.py (here, in this process, PARDISO's threaded rounding may differ)
+    path = _plate_problem(tmp_path, 20e6, "patches = 2\nmax_iterations = 2")
     ck = tmp_path / "ck.npz"
     first = optimize(load_problem(path), checkpoint=ck)
     slp = lambda res: [h["iteration"] for h in res.history if h["phase"] != "restore"]  # noqa: E731
@@ -182,13 +157,16 @@ def test_interrupted_run_resumes_from_its_checkpoint(tmp_path):
     path.write_text(path.read_text().replace("max_iterations = 2", "max_iterations = 30"))
     resumed = optimize(load_problem(path), checkpoint=ck, resume=True)
     assert slp(resumed)[:3] == [1, 2, 3] and resumed.history[:2] == first.history[:2]
+    assert "resumed from checkpoint ck.npz after iteration 2" in resumed.notes
     fresh = optimize(load_problem(path))
+    assert resumed.method["iterations"] == fresh.method["iterations"] > 2
     assert resumed.method["max_stress_ratio"] <= 1.001
     assert resumed.final.metrics["volume"] == pytest.approx(fresh.final.metrics["volume"], rel=2e-3)
     # another problem (a different load) does not take the checkpoint
     path.write_text(path.read_text().replace("force = [0, 0, -5.0]", "force = [0, 0, -4.0]"))
     other = optimize(load_problem(path), checkpoint=ck, resume=True)
     assert slp(other)[0] == 1 and other.history[0] != first.history[0]
+    assert "checkpoint ck.npz was written for another problem/mesh; started over" in other.notes
 
 
 def test_run_verifies_the_part_and_writes_outputs(tmp_path):

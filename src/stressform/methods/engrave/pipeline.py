@@ -31,6 +31,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
@@ -58,6 +59,7 @@ from ...geometry.selectors import SelectionError, select
 from ...geometry.topology import edges as mesh_edges
 from ...geometry.topology import face_areas, face_normals, signed_volume, vertex_normals
 from ...linalg.multigrid import MAX_LEVELS, GridMultigrid
+from .. import checkpoint as ckpt
 from ..thickness.mma import MMA
 from . import patterns as pt
 from .layout import (
@@ -69,6 +71,15 @@ from .layout import (
 from .options import DEFAULT_MIN_FEATURE_M, EngraveOptions, parse_options
 
 log = logging.getLogger(__name__)
+
+CHECKPOINT_NAME = "engrave-checkpoint.npz"
+#: What a checkpoint must hold (the GCMMA loop of ``optimize``) to be resumed from.
+RESUME_KEYS = ("iteration", "x", "mma", "state", "best", "initial", "streak", "prev_c", "analyses", "inner",
+               "history", "previous", "solver", "times")
+#: The entries of an evaluated design (``evaluate`` in ``optimize``) a checkpoint keeps; Phi and H
+#: are recomputed from ``x`` (no solve).
+CHECKPOINT_STATE_KEYS = ("x", "compliance", "volume", "gC", "gV", "disp", "cg_iterations", "time_evaluate",
+                         "time_assemble", "time_solve", "time_gradient")
 
 #: Move limit of an MMA step, in units of each variable's range.
 MOVE_LIMIT = 0.1
@@ -771,8 +782,12 @@ def _metrics(compliance: float, volume: float, density: float, disp: dict | None
             "mass": volume * density, "safety_factor": None}
 
 
-def optimize(problem, progress=None) -> EngraveResult:
+def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False) -> EngraveResult:
     """Stiffest engraving of the shell's patterns at a volume budget (paper 000).
+
+    ``checkpoint``: file written after every GCMMA outer iteration; with ``resume`` the run
+    continues from it when it belongs to the same problem and mesh (the layout, grid and start are
+    recomputed: they are deterministic), else starts over with a note in ``notes``.
 
     Returns an :class:`EngraveResult`; raises InputError (exit 2) on bad options or geometry and
     UnsolvableError (exit 3) when the supports do not hold the part.
@@ -947,9 +962,35 @@ def optimize(problem, progress=None) -> EngraveResult:
     initial = None
     streak, status = 0, "max_iterations"
     prev_c = None
-    state = with_gradients(evaluate(x))
-    analyses, inner = 1, 1
-    for it in range(opts.max_iterations + 1):
+    first = 0
+    fingerprint = None if checkpoint is None else ckpt.fingerprint(problem)
+
+    def fits(state):
+        n = np.shape(state["x"])
+        return None if n == (design.n,) else f"its design has shape {n}, the problem {design.n} variables"
+
+    # "iteration": the GCMMA steps done; the next history entry is that iteration's
+    saved = (ckpt.resume_state(checkpoint, fingerprint, notes, step, RESUME_KEYS, fits)
+             if resume and checkpoint is not None else None)
+    if saved is None:
+        state = with_gradients(evaluate(x))
+        analyses, inner = 1, 1
+    else:
+        # the loop's whole memory; the GMG-CG warm starts are the last solve's displacements
+        first, x, mma = int(saved["iteration"]), np.asarray(saved["x"], float), MMA.from_state(saved["mma"])
+        state = dict(saved["state"], hbar=analysis.volume(implicit(x)[0])[2])
+        if saved["best"] is not None:
+            b = saved["best"]
+            best = (b["compliance"], b["volume"], np.asarray(b["x"], float),
+                    analysis.volume(implicit(b["x"])[0])[2], b["disp"])
+        initial = saved["initial"]
+        streak, prev_c = int(saved["streak"]), saved["prev_c"]
+        analyses, inner = int(saved["analyses"]), int(saved["inner"])
+        history = list(saved["history"])
+        analysis.previous = dict(saved["previous"])
+        analysis.solver = dict(saved["solver"])
+        it_times.update(saved["times"])
+    for it in range(first, opts.max_iterations + 1):
         comp, vol = state["compliance"], state["volume"]
         feasible = vol <= v_target * (1 + VOLUME_SLACK)
         entry = {"iteration": it, "compliance": comp, "e_over_e0": comp / e0, "volume": vol,
@@ -988,6 +1029,15 @@ def optimize(problem, progress=None) -> EngraveResult:
         analyses += inner
         spent = sum(it_times[k] for k in ("evaluate", "assemble", "solve", "gradient")) - spent
         it_times["mma"] += time.perf_counter() - t3 - spent
+        if checkpoint is not None:
+            ckpt.save(checkpoint, {
+                "iteration": it + 1, "x": x, "mma": mma.state(),
+                "state": {k: state[k] for k in CHECKPOINT_STATE_KEYS},
+                "best": None if best is None else {"compliance": best[0], "volume": best[1], "x": best[2],
+                                                   "disp": best[4]},
+                "initial": initial, "streak": streak, "prev_c": prev_c, "analyses": analyses, "inner": inner,
+                "history": history, "previous": analysis.previous, "solver": analysis.solver,
+                "times": it_times}, fingerprint)
     timings["optimize"] = sum(it_times.values())
     timings["iterations"] = dict(it_times)
 

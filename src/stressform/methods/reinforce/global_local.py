@@ -72,7 +72,7 @@ from ...fem.shell import shell_stiffness
 from ...linalg import check_supported, make_solver
 from .beams import BeamStiffness
 from .cells import block_volume, narrow_beam_volume, triangle_heights
-from .local_step import optimal_blocks
+from .local_step import LocalStep, optimal_blocks
 
 log = logging.getLogger(__name__)
 
@@ -417,7 +417,8 @@ def consistent_diagonals(w, h, cell_of):
 def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, min_height=0.0,
                    min_width=0.0, shell_thickness=0.0, poisson_ratio=0.3, volume_model="exact",
                    max_iterations=30, tolerance=1e-3, void_stiffness=1e-6, solver="auto",
-                   progress=None, cell_of=None, diagonal=None, continuation=None) -> CellResult:
+                   progress=None, cell_of=None, diagonal=None, continuation=None, checkpoint=None,
+                   resume=None) -> CellResult:
     """Minimum-volume block widths and heights by the local-global iteration of paper 001 §7.1.
 
     Parameters
@@ -460,6 +461,15 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
         (1) and (2) of §7.1 run before the repair (:func:`consistent_diagonals`,
         :func:`coherent_candidates`; exact volume model only for (2)), and the history gets a
         ``"postprocess"`` record.
+    checkpoint : callable or None
+        Called after every local step with the state (dict) that ``resume`` continues from: the
+        iteration count, the design (widths, heights, case labels), the last local step with its
+        runners-up (for the coherence post-processing), the volume the convergence test compares
+        with, and the history.
+    resume : dict or None
+        A state given to ``checkpoint``: the iteration goes on from it (the global step of the
+        design it holds first), exactly as the uninterrupted run; post-processing and repair
+        follow as usual.
 
     Returns
     -------
@@ -505,6 +515,13 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
     converged = False
     previous = None
     it = 0
+    if resume is not None:
+        w, h, case = (np.asarray(resume[k]) for k in ("widths", "heights", "case"))
+        ls = None if resume["local_step"] is None else LocalStep(**resume["local_step"])
+        previous, it = resume["previous"], int(resume["iteration"])
+        history.extend(resume["history"])
+        if history:                               # the history's times go on from the checkpoint's
+            t0 -= float(history[-1]["time"])
     while True:
         U = g.solve(w.ravel(), h.ravel())
         gm, gb, r = g.forces_and_ratio(U, w.ravel(), h.ravel(), sigma0)
@@ -527,6 +544,9 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
         if min_width == 0:                       # vanishing blocks are void (module docstring)
             w = np.where(w < VOID_WIDTH_RTOL * g.a, 0.0, w)
         it += 1
+        if checkpoint is not None:
+            checkpoint({"iteration": it, "widths": w, "heights": h, "case": case, "previous": previous,
+                        "local_step": None if ls is None else ls._asdict(), "history": history})
     iterations = it
     volume_before = rec["volume"]
     status = "converged" if converged else "max_iterations"

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -19,12 +20,17 @@ from .cell_mesh import CellMesh, triangulate_cells
 from .field_layout import FieldLayout, field_and_layout
 from .global_local import CellResult, optimize_cells
 from .inflate import Inflation, block_continuations, inflate
+from .. import checkpoint as ckpt
 from ..options import PRINTER_RESOLUTION_M
 from .options import resolved_lengths
 
 
 #: Sub-cells with less area than this fraction of H² are degenerate (collinear corners).
 DEGENERATE_AREA_RTOL = 1e-10
+
+CHECKPOINT_NAME = "reinforce-checkpoint.npz"
+#: What a checkpoint must hold (global_local.optimize_cells) to be resumed from.
+RESUME_KEYS = ("iteration", "widths", "heights", "case", "previous", "local_step", "history")
 
 
 @dataclass
@@ -81,8 +87,13 @@ def base_shell_stress(V, T, thickness, U, fill, material, stress_limit) -> dict:
             "uncovered_sub_cells": int(uncovered.sum())}
 
 
-def optimize(problem, progress=None) -> ReinforceResult:
-    """Field, layout, cell optimization and inflation of a reinforce problem (mesh units out)."""
+def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False) -> ReinforceResult:
+    """Field, layout, cell optimization and inflation of a reinforce problem (mesh units out).
+
+    ``checkpoint``: file written after every local-global iteration; with ``resume`` the run
+    continues from it when it belongs to the same problem and mesh (field, layout, post-processing,
+    repair and inflation are recomputed: they are deterministic), else starts over with a note.
+    """
     step = progress or (lambda msg: None)
     fl = field_and_layout(problem, progress=step)
     opts = fl.options
@@ -126,12 +137,22 @@ def optimize(problem, progress=None) -> ReinforceResult:
         step(f"  {rec['phase']} {rec['iteration']}: volume {rec['volume'] * 1e9:.5g} mm^3, max stress ratio "
              f"{rec['max_stress_ratio']:.3f}")
 
+    fingerprint = None if checkpoint is None else ckpt.fingerprint(problem)
+    saver = None if checkpoint is None else (lambda state: ckpt.save(checkpoint, state, fingerprint))
+
+    def fits(state):
+        n = np.shape(state["widths"])
+        return None if n == (len(T), 3) else f"its design has shape {n}, the layout {len(T)} sub-cells"
+
+    resume_state = (ckpt.resume_state(checkpoint, fingerprint, notes, step, RESUME_KEYS, fits)
+                    if resume and checkpoint is not None else None)
     cells = optimize_cells(cm.vertices * to_si, T, fixed, f, youngs_modulus=problem.material.youngs_modulus,
                            stress_limit=fl.stress_limit, max_height=h_max * to_si, min_height=h_min * to_si,
                            min_width=w_min * to_si, shell_thickness=t_s * to_si,
                            poisson_ratio=problem.material.poisson_ratio, volume_model=opts.volume_model,
                            max_iterations=opts.max_iterations, tolerance=opts.tolerance, progress=report,
-                           cell_of=cm.cell[active], diagonal=cm.diagonal[active], continuation=cont)
+                           cell_of=cm.cell[active], diagonal=cm.diagonal[active], continuation=cont,
+                           checkpoint=saver, resume=resume_state)
     timings["optimization"] = time.perf_counter() - t0
     step(f"inflation: stream solids{' + base shell' if t_s > 0 else ''}, one manifold union")
     t0 = time.perf_counter()

@@ -53,6 +53,20 @@ class MMA:
         self.prev: list[np.ndarray] = []
         self.low = self.upp = None
 
+    def state(self) -> dict:
+        """The run's memory (bounds, asymptotes, last two iterates) as arrays, for a checkpoint."""
+        return {"x_min": self.x_min, "x_max": self.x_max, "low": self.low, "upp": self.upp, "prev": list(self.prev)}
+
+    @classmethod
+    def from_state(cls, state: dict) -> "MMA":
+        """The MMA whose :meth:`state` this is: its next step is the one the saved run would take."""
+        mma = cls(state["x_min"], state["x_max"])
+        low, upp = state["low"], state["upp"]
+        mma.low = None if low is None else np.asarray(low, float)
+        mma.upp = None if upp is None else np.asarray(upp, float)
+        mma.prev = [np.asarray(x, float) for x in state["prev"]]
+        return mma
+
     def _asymptotes(self, x: np.ndarray) -> np.ndarray:
         """Move the asymptotes to iterate ``x`` (Svanberg's rule) and remember it; returns the
         variables' spans."""

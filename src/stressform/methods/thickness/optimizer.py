@@ -185,7 +185,8 @@ class SLPOptimizer:
     ``model`` solves the shell; ``space`` holds the variables; ``limit`` the stress limit (Pa);
     ``smoothness`` zeta (m); ``options`` the ThicknessOptions (alternate, max_iterations,
     tolerance, exact_constraints, aggregate_clusters, aggregation_p). ``progress(msg)`` reports;
-    ``checkpoint(dict)`` is called after every iteration with the state needed by ``resume``.
+    ``checkpoint(dict)`` is called after every iteration with the state ``run(resume=...)`` needs to
+    continue as if uninterrupted (:meth:`_checkpoint_state`).
     """
 
     def __init__(self, model: ShellThicknessModel, F: np.ndarray, space: DesignSpace, limit: float,
@@ -202,6 +203,7 @@ class SLPOptimizer:
         self.least_violating: Iterate | None = None
         self.margin = 0.0           # MMA tightening (see _run_phase)
         self._phase_memory: dict = {}   # phase -> (MMA state, move limits) for the next cycle
+        self._loop: dict = {"cycle_start_volume": None, "phase_end_volume": {}}   # run()'s, for checkpoints
         self.iteration = 0
         self.t_ref = float(np.median(np.r_[space.alpha_max(), space.beta_max()]))
 
@@ -304,23 +306,31 @@ class SLPOptimizer:
 
     # ------------------------------------------------------------------ the loop
     def run(self, alpha: np.ndarray, beta: np.ndarray, resume: dict | None = None) -> OptimizationResult:
+        """Optimize from ``alpha, beta``; or, with ``resume`` (a state the ``checkpoint`` callable
+        was given), go on exactly where that iteration left off: the result is the uninterrupted
+        run's, bit for bit where the solves are (see :meth:`_checkpoint_state`)."""
         opt = self.opt
         phases = self.phases()
         start = time.perf_counter()
         cycle, phase_index = 0, 0
+        local = None
         if resume:
-            self.history = list(resume["history"])
-            self.iteration = int(resume["iteration"])
-            cycle, phase_index = int(resume["cycle"]), int(resume["phase_index"])
-            alpha, beta = np.asarray(resume["alpha"], float), np.asarray(resume["beta"], float)
-        cur = self.evaluate(alpha, beta)
+            cur = self._resume(resume)
+            cycle, phase_index, local = int(resume["cycle"]), int(resume["phase_index"]), resume["local"]
+            cycle_start_volume = float(resume["cycle_start_volume"])
+            phase_end_volume = {k: float(v) for k, v in resume["phase_end_volume"].items()}
+        else:
+            cur = self.evaluate(alpha, beta)
+            cycle_start_volume = cur.volume
+            phase_end_volume: dict[str, float] = {}
         converged = False
-        cycle_start_volume = cur.volume
         mma_alternation = self._mma_alternation()
-        phase_end_volume: dict[str, float] = {}
-        while self.iteration < opt.max_iterations:
+        self._loop = {"cycle_start_volume": cycle_start_volume, "phase_end_volume": phase_end_volume}
+        # a resumed phase first finishes the iteration its checkpoint was written in
+        while local is not None or self.iteration < opt.max_iterations:
             phase = phases[phase_index]
-            cur, phase_converged = self._run_phase(phase, cur, cycle, phase_index)
+            cur, phase_converged = self._run_phase(phase, cur, cycle, phase_index, local)
+            local = None
             last = phase_end_volume.get(phase)
             phase_end_volume[phase] = cur.volume
             if (mma_alternation and phase_converged and last is not None and cur.max_ratio <= 1 + FEASIBILITY_TOL
@@ -337,13 +347,70 @@ class SLPOptimizer:
                     converged = True
                     break
                 cycle_start_volume = cur.volume
+                self._loop["cycle_start_volume"] = cycle_start_volume
         self._restore(cur)
         final = self.best if self.best is not None else self.least_violating
+        if final.state is None:      # a resumed run's best design from before the checkpoint
+            final.state = self._solve_uncounted(final)
         t_v = self.space.vertex_thickness(final.alpha, final.beta)
         return OptimizationResult(final.alpha, final.beta, t_v, final.state, self.history,
                                   self.best is not None, converged, self.iteration,
                                   self.least_violating.max_ratio,
                                   {"optimize": time.perf_counter() - start})
+
+    # ------------------------------------------------------------------ checkpoints
+    def _checkpoint_state(self, cur: Iterate, cycle: int, phase_index: int, local: dict) -> dict:
+        """Everything the loop carries from one iteration to the next, after the solve of ``cur``
+        and before the phase's end test: the iterate, the counters and the cycle/phase position,
+        the loop's volumes at the last phase and cycle ends, the best and least violating designs,
+        the MMA tightening margin, every phase's memory (MMA asymptotes and last iterates, move
+        limits), the current phase's inner state (``local``: iterations in the phase, its MMA and
+        move limits, the last step, and what the end test needs), the history and the solve
+        counts. Solver states are not saved: :meth:`_resume` solves ``cur`` again (PARDISO is
+        bitwise repeatable in MKL's reproducible mode) and the best design's solve is redone at the
+        end when it is not ``cur``."""
+        def design(it):
+            return None if it is None else {"alpha": it.alpha, "beta": it.beta, "volume": it.volume,
+                                             "max_ratio": it.max_ratio}
+
+        return {"iteration": self.iteration, "cycle": cycle, "phase_index": phase_index,
+                "cur": design(cur), "best": design(self.best), "least_violating": design(self.least_violating),
+                "margin": self.margin,
+                "phase_memory": {ph: {"mma": _mma_state(m), "mu_vec": mu}
+                                 for ph, (m, mu) in self._phase_memory.items()},
+                "local": dict(local, mma=_mma_state(local["mma"])),
+                "cycle_start_volume": self._loop["cycle_start_volume"],
+                "phase_end_volume": dict(self._loop["phase_end_volume"]),
+                "history": self.history, "factorizations": self.model.factorizations, "solves": self.model.solves}
+
+    def _resume(self, state: dict) -> Iterate:
+        """Restore a :meth:`_checkpoint_state`; returns the current iterate, solved again."""
+        self.history = list(state["history"])
+        self.iteration = int(state["iteration"])
+        self.margin = float(state["margin"])
+        self._phase_memory = {ph: (_mma_from(v["mma"]), v["mu_vec"]) for ph, v in state["phase_memory"].items()}
+        c = state["cur"]
+        cur = self.evaluate(np.asarray(c["alpha"], float), np.asarray(c["beta"], float))
+
+        def design(d):
+            if d is None:
+                return None
+            it = Iterate(np.asarray(d["alpha"], float), np.asarray(d["beta"], float), float(d["volume"]),
+                         float(d["max_ratio"]))
+            if np.array_equal(it.alpha, cur.alpha) and np.array_equal(it.beta, cur.beta):
+                it.state = cur.state
+            return it
+
+        self.best, self.least_violating = design(state["best"]), design(state["least_violating"])
+        self.model.factorizations, self.model.solves = int(state["factorizations"]), int(state["solves"])
+        return cur
+
+    def _solve_uncounted(self, it: Iterate) -> ShellState:
+        """The solve of a design (as :meth:`evaluate` did it), left out of the solve counts."""
+        counts = self.model.factorizations, self.model.solves
+        st = self.model.solve(self.Avf @ self.space.vertex_thickness(it.alpha, it.beta))
+        self.model.factorizations, self.model.solves = counts
+        return st
 
     def _mma_alternation(self) -> bool:
         """Whether the run alternates an exact-row patch phase with an MMA phase 2."""
@@ -369,13 +436,21 @@ class SLPOptimizer:
                                  "max_von_mises": it.max_ratio * self.limit, "max_stress_ratio": it.max_ratio})
             self.progress(f"restoring feasibility: thicknesses x {f:.4f}, max stress {it.max_ratio:.4f} x limit")
 
-    def _run_phase(self, phase: str, cur: Iterate, cycle: int, phase_index: int) -> tuple[Iterate, bool]:
+    def _run_phase(self, phase: str, cur: Iterate, cycle: int, phase_index: int,
+                   local: dict | None = None) -> tuple[Iterate, bool]:
+        """Iterations of one phase from ``cur``; ``local``: the phase's inner state from a
+        checkpoint (the phase then first ends that checkpoint's iteration)."""
         opt = self.opt
-        inner = 0
-        # an MMA phase met again in a later cycle goes on with its move limits and asymptotes where
-        # it left them: restarted at the schedule's limits, it overshot the limit by ~20% there
-        mma, mu_vec = self._phase_memory.get(phase, (None, None))
-        prev_d = None
+        if local is None:
+            inner = 0
+            # an MMA phase met again in a later cycle goes on with its move limits and asymptotes where
+            # it left them: restarted at the schedule's limits, it overshot the limit by ~20% there
+            mma, mu_vec = self._phase_memory.get(phase, (None, None))
+            prev_d = None
+        else:
+            inner, mma, mu_vec, prev_d = int(local["inner"]), _mma_from(local["mma"]), local["mu_vec"], local["prev_d"]
+            if self._phase_ends(phase, cur, cycle, inner, mma, mu_vec, bool(local["use_mma"]), float(local["change"])):
+                return cur, True
         while self.iteration < opt.max_iterations and inner < PHASE_ITERATIONS:
             t0 = time.perf_counter()
             M, c, z, z_max, smooth = self._phase_map(phase, cur.alpha, cur.beta)
@@ -465,17 +540,30 @@ class SLPOptimizer:
                           f"max stress {cur.max_ratio:.4f} x limit, move {mu:.3f}, {len(r_rows)} rows "
                           f"({method}), {entry['seconds']:.2f} s")
             if self.checkpoint is not None:
-                self.checkpoint({"alpha": cur.alpha, "beta": cur.beta, "iteration": self.iteration,
-                                 "cycle": cycle, "phase_index": phase_index,
-                                 "history": self.history})
-            # a phase ends once its volume settles with the limit met (after two iterations in the
-            # first cycle, where the move limits are still large; after one later)
-            if use_mma and self._mma_alternation():
-                tol, over = MMA_PHASE_TOLERANCE, MMA_PHASE_OVERSHOOT
-            else:
-                tol, over = opt.tolerance, FEASIBILITY_TOL
-            if use_mma:
-                self._phase_memory[phase] = (mma, mu_vec)
-            if change < tol and cur.max_ratio <= 1 + over and inner >= (2 if cycle == 0 else 1):
+                self.checkpoint(self._checkpoint_state(cur, cycle, phase_index, {
+                    "inner": inner, "mma": mma, "mu_vec": mu_vec, "prev_d": prev_d, "use_mma": use_mma,
+                    "change": change}))
+            if self._phase_ends(phase, cur, cycle, inner, mma, mu_vec, use_mma, change):
                 return cur, True
         return cur, False
+
+    def _phase_ends(self, phase: str, cur: Iterate, cycle: int, inner: int, mma, mu_vec, use_mma: bool,
+                    change: float) -> bool:
+        """The end of an iteration: an MMA phase's memory is kept for the next cycle, and the phase
+        ends once its volume settles with the limit met (after two iterations in the first cycle,
+        where the move limits are still large; after one later)."""
+        if use_mma and self._mma_alternation():
+            tol, over = MMA_PHASE_TOLERANCE, MMA_PHASE_OVERSHOOT
+        else:
+            tol, over = self.opt.tolerance, FEASIBILITY_TOL
+        if use_mma:
+            self._phase_memory[phase] = (mma, mu_vec)
+        return change < tol and cur.max_ratio <= 1 + over and inner >= (2 if cycle == 0 else 1)
+
+
+def _mma_state(mma: MMA | None) -> dict | None:
+    return None if mma is None else mma.state()
+
+
+def _mma_from(state: dict | None) -> MMA | None:
+    return None if state is None else MMA.from_state(state)

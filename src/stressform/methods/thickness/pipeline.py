@@ -7,7 +7,6 @@ same-volume baseline and writes the outputs (methods sit above ``verify`` and ``
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,10 +15,10 @@ import numpy as np
 
 from ...analysis import Analysis, analyze_model, build_model, load_cases, shell_model, support_dofs
 from ...errors import InputError, UnsolvableError
-from ...files import atomic_path
 from ...geometry.extrude import ExtrusionError, extrude_shell, max_thickness
 from ...geometry.topology import cotangent_weights
 from ...linalg import check_supported
+from .. import checkpoint as ckpt
 from ..options import stress_limit
 from .optimizer import SLPOptimizer, design_space
 from .options import (DEFAULT_MIN_THICKNESS_M, MAX_THICKNESS_DIAGONAL_FRACTION, START_FRACTION,
@@ -28,6 +27,9 @@ from .segmentation import thickness_regions
 from .sensitivity import ShellThicknessModel
 
 CHECKPOINT_NAME = "thickness-checkpoint.npz"
+#: What a checkpoint must hold (SLPOptimizer._checkpoint_state) to be resumed from.
+RESUME_KEYS = ("iteration", "cycle", "phase_index", "cur", "best", "least_violating", "margin", "phase_memory",
+               "local", "cycle_start_volume", "phase_end_volume", "history", "factorizations", "solves")
 #: Patch vertices whose t_max is below this fraction of their patch's median become transitional.
 THIN_SPOT_FRACTION = 0.5
 
@@ -120,43 +122,14 @@ def _with_surface(model, V_mesh: np.ndarray, thickness_si, to_si: float):
     return out
 
 
-def _save_checkpoint(path: Path, state: dict, fingerprint: str) -> None:
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, alpha=state["alpha"], beta=state["beta"],
-                     meta=np.array(json.dumps({k: v for k, v in state.items() if k not in ("alpha", "beta")}
-                                              | {"fingerprint": fingerprint}, default=float)))
-
-
-def _load_checkpoint(path: Path, fingerprint: str) -> dict | None:
-    if not path.is_file():
-        return None
-    with np.load(path) as data:
-        meta = json.loads(str(data["meta"]))
-        if meta.get("fingerprint") != fingerprint:
-            return None
-        meta["alpha"], meta["beta"] = data["alpha"], data["beta"]
-    return meta
-
-
-def _fingerprint(problem) -> str:
-    """Hash of what a checkpoint depends on: the mesh, the physics and the method options except
-    ``max_iterations`` (so that an interrupted run can be resumed with more iterations)."""
-    import hashlib
-
-    h = hashlib.sha256(problem.mesh_path.read_bytes())
-    opts = {k: v for k, v in (problem.optimize or {}).items() if k != "max_iterations"}
-    h.update(repr((problem.scale, problem.units, problem.thickness, problem.material, problem.supports,
-                   problem.loads, sorted(opts.items()))).encode())
-    return h.hexdigest()[:16]
-
-
 def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False) -> ThicknessResult:
     """Minimum-volume wall thickness of a shell under a von Mises limit (paper 003).
 
-    ``checkpoint``: file written after every iteration; with ``resume`` the run continues from it
-    when it belongs to the same problem and mesh. Raises InfeasibleDesign (exit 3) when the limit
-    is not met even at the largest thickness.
+    ``checkpoint``: file written after every iteration (the optimizer's whole state, see
+    ``SLPOptimizer._checkpoint_state``); with ``resume`` the run continues from it when it belongs
+    to the same problem and mesh and ends with the uninterrupted run's design, else starts over
+    with a note in ``notes``. Raises InfeasibleDesign (exit 3) when the limit is not met even at
+    the largest thickness.
     """
     step = progress or (lambda msg: None)
     t_start = time.perf_counter()
@@ -213,8 +186,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     shell = ShellThicknessModel(model.points, F, E, nu, constrained, loads, problem.solver)
     zeta = (opts.smoothness * problem.length_to_si if opts.smoothness is not None
             else 0.02 * float(np.mean(t_max)))
-    fingerprint = _fingerprint(problem)
-    saver = None if checkpoint is None else (lambda state: _save_checkpoint(checkpoint, state, fingerprint))
+    fingerprint = None if checkpoint is None else ckpt.fingerprint(problem)
+    saver = None if checkpoint is None else (lambda state: ckpt.save(checkpoint, state, fingerprint))
     opt = SLPOptimizer(shell, F, space, limit, zeta, opts, progress=step, checkpoint=saver)
 
     method = {"status": "infeasible", "iterations": 0, "mode": opts.mode, "patches": space.n_patches,
@@ -236,9 +209,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
             f"({top.max_ratio:.3g} x the limit) over {where}; raise max_thickness or max_stress, or "
             "spread the load", result)
 
-    resume_state = _load_checkpoint(checkpoint, fingerprint) if (resume and checkpoint is not None) else None
-    if resume_state is not None:
-        step(f"resuming from {checkpoint.name} at iteration {resume_state['iteration']}")
+    resume_state = (ckpt.resume_state(checkpoint, fingerprint, notes, step, RESUME_KEYS)
+                    if resume and checkpoint is not None else None)
     alpha0 = (fully_stressed_start(space, F, top.state.vm, limit) if space.n_patches
               else START_FRACTION * space.alpha_max())
     beta0 = (np.clip(space.H @ alpha0, t_min, space.beta_max()) if space.n_patches
