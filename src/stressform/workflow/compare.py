@@ -24,6 +24,7 @@ import numpy as np
 from ..errors import InputError, StressformError
 from ..files import write_text_atomic
 from ..methods.options import stress_limit
+from ..options import parse_optimize
 from .base import quiet
 
 #: The methods and references ``compare`` knows, by the geometry kind they apply to.
@@ -107,7 +108,7 @@ def method_problem(problem, method: str, limit: float, extra: dict | None = None
         raw["max_stress"] = limit
     raw.pop("verify", None)
     raw.update(extra or {})
-    return dataclasses.replace(problem, optimize=raw)
+    return dataclasses.replace(problem, optimize=raw, options=parse_optimize(raw, problem.path.name))
 
 
 def _verdict(max_von_mises: float | None, limit: float, checked: bool) -> str:

@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import InputError
 from ..files import atomic_path
 from ..geometry.mesh_io import write_mesh
-from ..methods.engrave.pipeline import optimize
+from ..methods.engrave.pipeline import CHECKPOINT_NAME, optimize
 from ..problem import DOF_NAMES
 from ..report.html import write_report
 from ..report.render import render_mesh
@@ -85,11 +85,13 @@ def _pictures(problem, result) -> list[dict]:
 
 class EngraveWorkflow(Workflow):
     name = "engrave"
+    resumable = True
+    checkpoint_name = CHECKPOINT_NAME
     mesh_name = MESH_NAME
 
     def optimize(self, problem, progress, checkpoint, resume):
         progress(f"problem {problem.path.name}: engrave (paper 000) of {problem.mesh_path.name}")
-        return optimize(problem, progress=progress)
+        return optimize(problem, progress=progress, checkpoint=checkpoint, resume=resume)
 
     def verify(self, problem, res, progress):
         """The engraved part and the un-engraved shell (e0), both P2 solids sampled over the

@@ -18,7 +18,7 @@ from ..geometry.topology import face_areas, face_normals, face_to_vertex_average
 from ..methods.reinforce.cell_mesh import triangulate_cells
 from ..methods.reinforce.field_layout import FieldLayout, field_and_layout
 from ..methods.reinforce.inflate import sampling_reach
-from ..methods.reinforce.pipeline import optimize
+from ..methods.reinforce.pipeline import CHECKPOINT_NAME, optimize
 from ..report.html import (DEFAULT_VIEW, LEGEND_SIZE, PICTURE_SIZE, TOP_VIEW, _number, problem_markers,
                            setup_summary, write_report)
 from ..report.render import colorbar, render_mesh
@@ -232,11 +232,13 @@ def write_run_report(path: Path, problem, res, result: dict) -> None:
 
 class ReinforceWorkflow(Workflow):
     name = "reinforce"
+    resumable = True
+    checkpoint_name = CHECKPOINT_NAME
     mesh_name = "reinforced.stl"
 
     def optimize(self, problem, progress, checkpoint, resume):
         progress(f"problem {problem.path.name}: reinforce (paper 001) of {problem.mesh_path.name}")
-        return optimize(problem, progress=progress)
+        return optimize(problem, progress=progress, checkpoint=checkpoint, resume=resume)
 
     def verify(self, problem, res, progress):
         progress("verifying the printed part (P2 solid over the mid-surface)")
