@@ -4,7 +4,9 @@ The suite skips examples that read a shared mesh and those in its ``SLOW_EXAMPLE
 even without the solid check). This script runs them as the test would
 (``stressform run --no-verify``), each in a subprocess, and checks the same tables
 (:func:`stressform.problem.check_failures`); it prints one row per example (seconds, peak RSS,
-checks held / failed) and appends the table to bench/results/examples.md.
+checks held / failed, and whether its figures equal those c1a197e's command line recorded in
+tests/data/example_metrics.json, issue 21's "behaviour unchanged", under MKL's CNR mode) and
+appends the table to bench/results/examples.md.
 
 Usage: .venv/bin/python bench/bench_example_checks.py [example ...]   (default: every skipped one)
 """
@@ -12,6 +14,7 @@ Usage: .venv/bin/python bench/bench_example_checks.py [example ...]   (default: 
 from __future__ import annotations
 
 import json
+import os
 import platform
 import resource
 import subprocess
@@ -24,6 +27,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 CASE_TIMEOUT_S = 3600
+CNR_ENV = {"MKL_CBWR": "AUTO", "MKL_DYNAMIC": "FALSE"}
 
 
 def skipped_by_the_suite() -> list[str]:
@@ -58,14 +62,20 @@ def _child(name: str) -> dict:
         except StressformError as e:
             rc = e.exit_code
         seconds = time.perf_counter() - t0
-        failures = check_failures(json.loads((Path(tmp) / "result.json").read_text()), checks) if rc == 0 else []
-    return {"rc": rc, "seconds": seconds, "checks": len(checks), "failures": failures,
+        result = json.loads((Path(tmp) / "result.json").read_text()) if rc == 0 else None
+        failures = check_failures(result, checks) if rc == 0 else []
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_examples import STORED, stored_figure_differences
+
+    stored = None if name not in STORED or result is None else stored_figure_differences(result, STORED[name])
+    return {"rc": rc, "seconds": seconds, "checks": len(checks), "failures": failures, "stored": stored,
             "rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}
 
 
 def run(name: str) -> dict:
+    # MKL's reproducible mode, as the suite and tests/data/example_metrics.json's recording
     p = subprocess.run([sys.executable, __file__, "--child", name], capture_output=True, text=True,
-                       timeout=CASE_TIMEOUT_S, check=False)
+                       timeout=CASE_TIMEOUT_S, check=False, env=os.environ | CNR_ENV)
     lines = [x for x in p.stdout.splitlines() if x.startswith("{")]
     if not lines:
         return {"rc": p.returncode, "seconds": float("nan"), "checks": 0,
@@ -80,15 +90,19 @@ def main(argv: list[str]) -> int:
     names = argv or skipped_by_the_suite()
     lines = [f"\n## Example checks skipped by the suite (bench_example_checks.py), "
              f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC ({platform.node()}, Python {platform.python_version()})\n",
-             "| example | run s (--no-verify) | peak RSS GB | checks | result |", "|---|---|---|---|---|"]
+             "| example | run s (--no-verify) | peak RSS GB | checks | result | c1a197e's figures (CNR, 1e-9) |",
+             "|---|---|---|---|---|---|"]
     print("\n".join(lines[1:]), flush=True)
     bad = 0
     for name in names:
         r = run(name)
-        ok = r["rc"] == 0 and not r["failures"]
+        ok = r["rc"] == 0 and not r["failures"] and not r.get("stored")
         bad += not ok
-        verdict = "ok" if ok else (f"exit {r['rc']}" if r["rc"] else "FAILED: " + "; ".join(r["failures"]))
-        row = f"| {name} | {r['seconds']:.0f} | {r['rss_gb']:.1f} | {r['checks']} | {verdict} |"
+        verdict = "ok" if r["rc"] == 0 and not r["failures"] else (
+            f"exit {r['rc']}" if r["rc"] else "FAILED: " + "; ".join(r["failures"]))
+        same = ("not recorded" if r.get("stored") is None else "equal" if not r["stored"]
+                else f"{len(r['stored'])} differ: " + "; ".join(r["stored"][:3]))
+        row = f"| {name} | {r['seconds']:.0f} | {r['rss_gb']:.1f} | {r['checks']} | {verdict} | {same} |"
         lines.append(row)
         print(row, flush=True)
     with open(HERE / "results" / "examples.md", "a") as fh:

@@ -131,10 +131,10 @@ def runs(request, tmp_path_factory):
     out["killed_returncode"] = killed.returncode
     out["saved"], note = ckpt.load(ck, ckpt.fingerprint(load_problem(toml)))
     assert note is None, note
-    # another problem's checkpoint (the same state under a tweaked option's fingerprint) and the
+    # another problem's checkpoint (the same state under a tweaked material's fingerprint) and the
     # checkpoint cut in the middle
     other = folder / "other.toml"
-    other.write_text(toml.read_text().replace("[optimize]", "[optimize]\nsafety_factor = 1.25"))
+    other.write_text(toml.read_text().replace("[material]", "[material]\ndensity = 1300.0"))
     ckpt.save(folder / "foreign.npz", out["saved"], ckpt.fingerprint(load_problem(other)))
     data = ck.read_bytes()
     (folder / "truncated.npz").write_bytes(data[:len(data) // 2])
