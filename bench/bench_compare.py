@@ -1,6 +1,6 @@
 """``stressform compare`` on shipped examples: the ranked table of each, measured in one run.
 
-Shells: ``compare-plate`` (the suite's case) and ``shelf-small``; a solid: ``truss-bar-bending``
+Shells: ``compare-plate`` (the suite's case), ``bowl`` and ``shelf-small``; a solid: ``truss-bar-bending``
 (its truss is too large for the P2 check at resolution 12, so the truss entry stays unverified and
 unranked: that is what the table shows). Each comparison runs in this process through
 ``stressform.compare``; the tables are printed and appended to bench/results/compare.md.
@@ -18,7 +18,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-DEFAULT = ("compare-plate", "shelf-small", "truss-bar-bending")
+DEFAULT = ("compare-plate", "bowl", "shelf-small", "truss-bar-bending")
 
 
 def table(name: str, res, wall: float) -> list[str]:

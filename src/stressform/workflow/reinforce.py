@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..errors import UnsolvableError
 from ..analysis import analyze_model
 from ..geometry.mesh_io import write_mesh, write_polygons_obj
 from ..geometry.topology import face_areas, face_normals, face_to_vertex_average
@@ -230,6 +231,19 @@ def write_run_report(path: Path, problem, res, result: dict) -> None:
                  notes=result.get("notes"))
 
 
+def shell_as_given(problem, model) -> tuple[dict, str | None]:
+    """result.json ``initial`` of reinforce: the problem's shell at its own thickness, analysed, and
+    None; a shell the analysis cannot hold (e.g. unloaded pieces without supports, which the method
+    leaves without beams) gets its volume and mass only, the other figures None, and a note why."""
+    try:
+        return analyze_model(problem, model).metrics, None
+    except UnsolvableError as e:
+        volume = float(face_areas(model.points, model.elements).sum()) * problem.thickness * problem.length_to_si
+        return ({"compliance": None, "max_displacement": None, "max_von_mises": None, "volume": volume,
+                 "mass": volume * problem.material.density, "safety_factor": None},
+                f"initial: the shell as given cannot be analysed ({e}); its volume and mass only")
+
+
 class ReinforceWorkflow(Workflow):
     name = "reinforce"
     resumable = True
@@ -285,7 +299,8 @@ class ReinforceWorkflow(Workflow):
         method = dict(res.method)
         method["singularities"] = len(np.flatnonzero(res.layout.singularities))
         beam = method["beam_model"]
-        initial = analyze_model(problem, res.layout.model).metrics     # the shell as the problem gives it
+        initial, why = shell_as_given(problem, res.layout.model)
+        notes = list(res.notes) + ([why] if why else [])
         verification = None
         if check is not None:
             verification = {"metrics": dict(check.part.metrics), "mesh": check.part.mesh, "order": 2}
@@ -296,7 +311,7 @@ class ReinforceWorkflow(Workflow):
                             metrics=dict(check.part.metrics) if check is not None else beam, method=method,
                             outputs=outputs, timings=timings, initial={k: initial[k] for k in METRIC_KEYS},
                             final=beam, history=c.history, verification=verification,
-                            baseline=baseline.entry if baseline else None, notes=res.notes)
+                            baseline=baseline.entry if baseline else None, notes=notes)
         write_run_report(out / "report.html", problem, res, result)
         write_result(out / "result.json", result)
         return result
