@@ -25,7 +25,8 @@ OUT = REPO / "tests" / "data" / "example_metrics.json"
 SLOW = {"engrave-catenoid", "engrave-dome", "engrave-iwp", "engrave-chair"}
 #: Examples that do not repeat even in CNR mode: their solid is tetrahedralized by fTetWild, which
 #: is not deterministic (issue 22, item 6); their [check] tables carry the measured spread instead.
-NOT_REPEATABLE = {"truss-bridge"}
+NOT_REPEATABLE = {"truss-bridge", "arora-bridge", "arora-engine-bracket", "arora-top-pylon", "shared-cow",
+                  "shared-fandisk", "shared-rocker-arm"}
 #: Demo cases whose verified figures are recorded too.
 VERIFIED = ("bracelet", "shelf-small", "engrave-plate", "truss-bar-bending")
 CNR_ENV = {"MKL_CBWR": "AUTO", "MKL_DYNAMIC": "FALSE"}

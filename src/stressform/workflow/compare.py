@@ -228,7 +228,7 @@ def _uniform_entry(problem, out: Path, runs: dict, shell_model, limit: float, pr
     return entry, ver
 
 
-def _solid_entries(run, seconds: float, reason: str | None, limit: float) -> tuple[dict, dict, list]:
+def _solid_entries(run, seconds: float, reason: str | None, limit: float, density: float) -> tuple[dict, dict, list]:
     """The truss and its axis lattice from one truss run (the lattice is its baseline)."""
     if run is None:
         return (_entry("truss", None, None, limit, False, seconds, {}, reason),
@@ -251,7 +251,10 @@ def _solid_entries(run, seconds: float, reason: str | None, limit: float) -> tup
                          "the truss run's baseline (result.json baseline.verified); its own reference")
         checks.append(("lattice", run.check.extra.get("axis_lattice") if run.check else None))
     elif base:
-        lattice = _entry("lattice", base.get("metrics"), 1.0, limit, False, 0.0, {"result": "truss/result.json"},
+        frame = dict(base.get("metrics") or {})
+        if frame.get("volume") is not None:
+            frame.setdefault("mass", frame["volume"] * density)
+        lattice = _entry("lattice", frame, 1.0, limit, False, 0.0, {"result": "truss/result.json"},
                          "frame-model figures of the truss run's baseline, unverified")
     else:
         lattice = _entry("lattice", None, None, limit, False, 0.0, {}, "the truss run built no axis lattice")
@@ -323,7 +326,7 @@ def compare(problem, methods=None, out: str | Path | None = None, progress=None)
             checks.append(("uniform", ver))
     if "truss" in names and "truss" not in entries:
         run, secs, reason = _run_method(problem, "truss", out, limit, progress)
-        truss, lattice, truss_checks = _solid_entries(run, secs, reason, limit)
+        truss, lattice, truss_checks = _solid_entries(run, secs, reason, limit, problem.material.density)
         entries["truss"] = truss
         if "lattice" in names:
             entries["lattice"] = lattice
@@ -350,7 +353,7 @@ def compare_summary(res: CompareResult) -> list[str]:
              f"{'c_ratio':>8} {'time':>7}"]
     for e in res.entries:
         m = e["metrics"] or {}
-        mass = f"{m['mass'] * 1e3:.4g} g" if m.get("mass") else "-"
+        mass = "-" if not m.get("mass") else f"{m['mass'] * 1e3:.4g} g" if m["mass"] < 1.0 else f"{m['mass']:.4g} kg"
         comp = f"{m['compliance']:.4g} J" if m.get("compliance") else "-"
         sr = f"{e['stress_ratio']:.3f}" if e["stress_ratio"] is not None else "-"
         cr = f"{e['compliance_ratio']:.3f}" if e["compliance_ratio"] is not None else "-"
