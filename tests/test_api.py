@@ -66,3 +66,6 @@ def test_resume_of_a_method_that_cannot_resume_is_refused(tmp_path):
     with pytest.raises(InputError, match="cannot resume"):
         stressform.run(EXAMPLES_DIR / "truss-bar-bending.toml", out=tmp_path, resume=True)
     assert not any(tmp_path.iterdir())
+    from stressform.cli import main
+
+    assert main(["run", str(EXAMPLES_DIR / "truss-bar-bending.toml"), "-o", str(tmp_path), "--resume", "--quiet"]) == 2

@@ -297,6 +297,10 @@ CHECKED_VOLUME_WARN = 0.9
 #: layered P2 prisms; 3 tetrahedra per prism and layer).
 HEIGHT_FIELD_MAX_TRIANGLES = MAX_CHECK_TETRAHEDRA // 3
 
+#: A shell of wall thickness t checked as a height field: the rays along the normals reach this
+#: many t from the mid-surface (past the faces at t / 2, short of a fold's other wall).
+SHELL_SAMPLING_REACH = 0.75
+
 
 def height_field_sheets(V_solid: np.ndarray, F_solid: np.ndarray, V_mid: np.ndarray, F_mid: np.ndarray,
                         max_height: float, min_wall: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -524,7 +528,7 @@ def verify_uniform_shell_sampled(problem: Problem, thickness_mesh: float, shell_
 
     V, F = shell_model.domain.V, shell_model.elements
     Vs, Fs, _ = thicken_shell(V, F, thickness_mesh)         # a self-intersecting scan: a prism union
-    return verify_height_field(problem, Vs, Fs, V, F, 0.75 * thickness_mesh, thickness_mesh,
+    return verify_height_field(problem, Vs, Fs, V, F, SHELL_SAMPLING_REACH * thickness_mesh, thickness_mesh,
                                shell_model=shell_model, progress=progress, sampling=part.sampling)
 
 

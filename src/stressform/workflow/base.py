@@ -112,6 +112,8 @@ class Workflow:
     ``checkpoint_name``) and implement the four steps and ``summary``."""
 
     name: str = ""
+    #: The method's ``[optimize]`` model (stressform.options), validated when the problem loads.
+    options: type | None = None
     #: Whether ``optimize`` checkpoints each iteration and continues with ``resume``.
     resumable: bool = False
     checkpoint_name: str | None = None

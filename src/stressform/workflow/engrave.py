@@ -19,10 +19,14 @@ from ..problem import DOF_NAMES
 from ..report.html import write_report
 from ..report.render import render_mesh
 from ..report.result import METRIC_KEYS, run_result, write_result
-from ..verification import baseline_entry, uniform_shell_thickness, verify_height_field, verify_uniform_shell_sampled
+from ..verification import (SHELL_SAMPLING_REACH, baseline_entry, uniform_shell_thickness, verify_height_field,
+                            verify_uniform_shell_sampled)
+from ..options.engrave import EngraveOptions
 from .base import Baseline, Check, Workflow
 
 MESH_NAME = "engraved.stl"
+#: The check's smallest feature when the method reports none: a tenth of the wall (mesh units).
+MIN_FEATURE_PER_THICKNESS = 0.1
 VTU_NAME = "engrave-grid.vtu"
 REPORT_NAME = "report.html"
 RESULT_NAME = "result.json"
@@ -85,6 +89,7 @@ def _pictures(problem, result) -> list[dict]:
 
 class EngraveWorkflow(Workflow):
     name = "engrave"
+    options = EngraveOptions
     resumable = True
     checkpoint_name = CHECKPOINT_NAME
     mesh_name = MESH_NAME
@@ -101,8 +106,8 @@ class EngraveWorkflow(Workflow):
         model = res.model
         V, F = model.domain.V, model.elements
         t = float(problem.thickness)
-        min_feature = float(res.method.get("min_feature") or 0.1 * t)     # mesh units
-        ver = verify_height_field(problem, res.solid_vertices, res.solid_faces, V, F, 0.75 * t, min_feature,
+        min_feature = float(res.method.get("min_feature") or MIN_FEATURE_PER_THICKNESS * t)     # mesh units
+        ver = verify_height_field(problem, res.solid_vertices, res.solid_faces, V, F, SHELL_SAMPLING_REACH * t, min_feature,
                                   shell_model=model, progress=progress)
         notes = []
         progress("verifying the un-engraved shell (e0)")
@@ -112,7 +117,7 @@ class EngraveWorkflow(Workflow):
             # the un-engraved shell as the part was made: marching cubes of phi_shell, where the
             # walls that would cross merge as they do in the engraved part
             Vf, Ff, _ = res.shell_solid()
-            full = verify_height_field(problem, Vf, Ff, V, F, 0.75 * t, min_feature, shell_model=model,
+            full = verify_height_field(problem, Vf, Ff, V, F, SHELL_SAMPLING_REACH * t, min_feature, shell_model=model,
                                        progress=progress, sampling=ver.sampling)
             notes.append(f"the un-engraved shell's extrusion failed ({e}); e0 was checked on the marching-cubes "
                          "solid of phi_shell instead, made as the engraved part is")

@@ -26,6 +26,7 @@ from ..report.render import colorbar, render_mesh
 from ..report.result import METRIC_KEYS, json_safe, run_result, write_result
 from ..report.vtu import write_polygon_vtu, write_vtu
 from ..verification import baseline_entry, uniform_shell_thickness, verify_height_field, verify_uniform_shell_sampled
+from ..options.reinforce import ReinforceOptions
 from .base import Baseline, Check, Workflow
 from .format import fmt, verified_lines
 
@@ -246,6 +247,7 @@ def shell_as_given(problem, model) -> tuple[dict, str | None]:
 
 class ReinforceWorkflow(Workflow):
     name = "reinforce"
+    options = ReinforceOptions
     resumable = True
     checkpoint_name = CHECKPOINT_NAME
     mesh_name = "reinforced.stl"

@@ -15,12 +15,14 @@ from ..report.result import METRIC_KEYS, analysis_result, run_result, write_resu
 from ..report.vtu import write_analysis_vtu
 from ..verification import (baseline_entry, extruded_sheets, uniform_shell_thickness, verify_extruded,
                       verify_uniform_shell)
+from ..options.thickness import ThicknessOptions
 from .base import Baseline, Check, Workflow
 from .format import fmt, verified_lines
 
 
 class ThicknessWorkflow(Workflow):
     name = "thickness"
+    options = ThicknessOptions
     resumable = True
     checkpoint_name = CHECKPOINT_NAME
     mesh_name = "thickened.stl"

@@ -17,6 +17,7 @@ from ..report.html import (DEFAULT_VIEW, LEGEND_SIZE, PICTURE_SIZE, _number, pro
 from ..report.render import colorbar, render_mesh
 from ..report.result import METRIC_KEYS, run_result, write_result
 from ..verification import verify_truss_result
+from ..options.truss import TrussOptions
 from .base import Check, Workflow
 from .format import fmt
 
@@ -149,6 +150,7 @@ def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None
 
 class TrussWorkflow(Workflow):
     name = "truss"
+    options = TrussOptions
     mesh_name = "truss.stl"
 
     def optimize(self, problem, progress, checkpoint, resume):
