@@ -2,7 +2,8 @@
 
 Each example runs in its own process with ``MKL_CBWR=AUTO`` and ``MKL_DYNAMIC=FALSE`` (PARDISO's
 threaded factorization is then bitwise repeatable, docs: README "Dependencies"), through
-``stressform run --no-verify`` (the suite's regression runs), and the demo's four method cases also
+``stressform run --no-verify`` (the suite's regression runs; the command line, because the code it records,
+c1a197e, has no Python API: run it from a worktree of that commit), and the demo's four method cases also
 with their solid check. Writes ``tests/data/example_metrics.json``, which
 ``tests/test_examples.py`` compares the API's runs with (1e-9 relative; the suite runs in CNR mode).
 
