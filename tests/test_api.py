@@ -69,3 +69,20 @@ def test_resume_of_a_method_that_cannot_resume_is_refused(tmp_path):
     from stressform.cli import main
 
     assert main(["run", str(EXAMPLES_DIR / "truss-bar-bending.toml"), "-o", str(tmp_path), "--resume", "--quiet"]) == 2
+
+
+@pytest.mark.parametrize("sub", ["", "sub"])
+def test_an_output_path_that_is_a_file_exits_2_before_any_work(tmp_path, capsys, sub):
+    """Issue 23, class 1: ``-o somefile`` and ``-o somefile/sub`` are bad input (exit 2, one line
+    naming the path), found before the problem is solved (no result.json anywhere)."""
+    from stressform.cli import main
+
+    (tmp_path / "somefile").write_text("not a folder")
+    out = tmp_path / "somefile" / sub if sub else tmp_path / "somefile"
+    rc = main(["run", str(EXAMPLES_DIR / "scordelis-lo.toml"), "-o", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "-o/--out" in err and "file" in err and str(out) in err
+    assert not list(tmp_path.rglob("result.json"))
+    assert main(["examples", "bracelet", str(out)]) == 2
+    assert "examples NAME DIR" in capsys.readouterr().err

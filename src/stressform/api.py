@@ -17,6 +17,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from . import problem as _problem
+from .files import output_folder
 from . import workflow as _workflow
 from .workflow.base import RunResult
 
@@ -33,7 +34,8 @@ def load_problem(source, base_dir: str | Path | None = None, name: str = "proble
 
 
 def _out(problem, out) -> Path:
-    return Path(out) if out is not None else _workflow.default_out(problem)
+    """The output folder (default ``out/<problem-name>/``), checked and created before any work."""
+    return output_folder(Path(out) if out is not None else _workflow.default_out(problem))
 
 
 def analyze(problem, out: str | Path | None = None, progress=None) -> RunResult:
@@ -48,7 +50,8 @@ def analyze(problem, out: str | Path | None = None, progress=None) -> RunResult:
 def run(problem, out: str | Path | None = None, verify: bool = True, resume: bool = False,
         progress=None) -> RunResult:
     """``stressform run``: analyse, or with ``[optimize]`` optimize, check and write the part."""
-    return _workflow.run(load_problem(problem), out, verify=verify, resume=resume, progress=progress)
+    p = load_problem(problem)
+    return _workflow.run(p, _out(p, out), verify=verify, resume=resume, progress=progress)
 
 
 def verify(problem, mesh_path: str | Path, out: str | Path | None = None, refine: int = 0,
@@ -77,7 +80,8 @@ def compare(problem, methods=None, out: str | Path | None = None, progress=None)
     from .workflow.compare import compare as _compare
 
     p = load_problem(problem)
-    return _compare(p, methods=methods, out=_out(p, out), progress=progress)
+    out = output_folder(Path(out) if out is not None else Path("out") / f"{p.name}-compare")
+    return _compare(p, methods=methods, out=out, progress=progress)
 
 
 __all__ = ["load_problem", "analyze", "run", "verify", "field", "compare", "RunResult"]

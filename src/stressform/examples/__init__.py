@@ -6,6 +6,7 @@ import shutil
 from pathlib import Path
 
 from ..errors import InputError
+from ..files import output_folder
 
 EXAMPLES_DIR = Path(__file__).parent
 DEMO_EXAMPLE = "scordelis-lo"
@@ -41,8 +42,7 @@ def copy_example(name: str, dest: Path) -> Path:
     from ..problem import tomllib
 
     src = example_path(name)
-    dest = Path(dest)
-    dest.mkdir(parents=True, exist_ok=True)
+    dest = output_folder(dest, "examples NAME DIR:")
     with open(src, "rb") as fh:
         mesh = tomllib.load(fh)["geometry"]["mesh"]
     mesh_path = (EXAMPLES_DIR / mesh).resolve()
