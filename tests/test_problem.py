@@ -151,3 +151,34 @@ def test_free_rigid_motion_exit_3(plate_dir, capsys):
 def test_unknown_selector_kind(plate_dir, capsys):
     rc, err = run_cli(plate_dir, PLATE.replace("extreme = {", "extremum = {", 1), capsys)
     assert rc == 2 and "supports[0].select: unknown selector key 'extremum'" in err, err
+
+
+@pytest.mark.parametrize("content, words", [
+    (bytes(range(128, 256)) * 3, ("not UTF-8 text", "byte 0")),                 # binary garbage
+    (b"\xef\xbb\xbf" + b"[geometry\n", ("not valid TOML",)),                      # a BOM is skipped, TOML checked
+])
+def test_a_problem_file_that_is_not_toml_text_exits_2(tmp_path, capsys, content, words):
+    """Issue 23, classes 1 and 3: binary garbage was exit 1 (a UnicodeDecodeError); a UTF-8
+    byte-order mark gave "Invalid statement" at line 1."""
+    path = tmp_path / "p.toml"
+    path.write_bytes(content)
+    rc = main(["analyze", str(path), "-o", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "p.toml" in err
+    assert all(w in err for w in words), err
+
+
+def test_a_problem_file_with_a_byte_order_mark_loads(plate_dir):
+    (plate_dir / "bom.toml").write_bytes(b"\xef\xbb\xbf" + PLATE.encode())
+    assert load_problem(plate_dir / "bom.toml").kind == load_problem_text(plate_dir, PLATE).kind
+
+
+def load_problem_text(folder, text):
+    (folder / "plain.toml").write_text(text)
+    return load_problem(folder / "plain.toml")
+
+
+def test_a_folder_given_as_the_problem_file_exits_2(tmp_path, capsys):
+    (tmp_path / "p.toml").mkdir()
+    assert main(["analyze", str(tmp_path / "p.toml"), "--quiet"]) == 2
+    assert "is a folder" in capsys.readouterr().err

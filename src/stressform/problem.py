@@ -493,15 +493,23 @@ def parse_problem(data: dict, path: Path) -> Problem:
 def load_problem(path: str | Path) -> Problem:
     """Read and validate a problem file (TOML). Raises InputError (exit 2) on any bad input."""
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"problem file '{path}' is a folder; give the problem's .toml file")
     if not path.is_file():
         raise InputError(f"problem file '{path}' not found")
     try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"{path.name}: not valid TOML: {e}") from None
+        raw = path.read_bytes()
     except OSError as e:
         raise InputError(f"{path.name}: cannot be read: {e.strerror}") from None
+    try:
+        text = raw.decode("utf-8-sig")          # a byte-order mark, as some editors write, is not content
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path.name}: not UTF-8 text (byte {e.start}: {raw[e.start:e.start + 1]!r}); a problem "
+                         "file is TOML text") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{path.name}: not valid TOML: {e}") from None
     return parse_problem(data, path)
 
 
