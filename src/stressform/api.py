@@ -78,9 +78,10 @@ def compare(problem, methods=None, out: str | Path | None = None, progress=None)
     """``stressform compare``: every method that applies, on the same supports, loads and limit,
     each checked by the same P2 analysis, ranked (see docs/compare.md)."""
     from .workflow.compare import compare as _compare
+    from .workflow.compare import default_out
 
     p = load_problem(problem)
-    out = output_folder(Path(out) if out is not None else Path("out") / f"{p.name}-compare")
+    out = output_folder(Path(out) if out is not None else default_out(p))
     return _compare(p, methods=methods, out=out, progress=progress)
 
 

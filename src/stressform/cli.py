@@ -17,7 +17,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import StressformError
-from .examples import DEMO_CASES, DEMO_EXAMPLE, EXAMPLES_DIR, copy_example, list_examples  # noqa: F401
+from .examples import DEMO_CASES, DEMO_EXAMPLE, EXAMPLES_DIR, copy_example, list_examples
 
 
 class Console:
@@ -60,48 +60,45 @@ def _method_summary(res, problem, out) -> list[str]:
     return WORKFLOWS[method].summary(res.result, problem, out)
 
 
-def cmd_run(args) -> int:
+def _command(args, call, summary, **options) -> int:
+    """A command on one problem: load it, ``call(problem, out, progress=..., **options)`` (an API
+    function), print ``summary(res, problem, out)``."""
     from . import api
 
     con = Console(args.quiet)
     problem = api.load_problem(args.problem)
     out = _out(args, problem)
-    res = api.run(problem, out, verify=not args.no_verify, resume=args.resume, progress=con.step)
-    return _finish(args, con, res, _method_summary(res, problem, out))
+    res = call(problem, out, progress=con.step, **options)
+    return _finish(args, con, res, summary(res, problem, out))
+
+
+def cmd_run(args) -> int:
+    from . import api
+
+    return _command(args, api.run, _method_summary, verify=not args.no_verify, resume=args.resume)
 
 
 def cmd_analyze(args) -> int:
     from . import api
     from .workflow.static import analysis_summary
 
-    con = Console(args.quiet)
-    problem = api.load_problem(args.problem)
-    out = _out(args, problem)
-    res = api.analyze(problem, out, progress=con.step)
-    return _finish(args, con, res, analysis_summary(res.result, out))
+    return _command(args, api.analyze, lambda res, problem, out: analysis_summary(res.result, out))
 
 
 def cmd_verify(args) -> int:
     from . import api
     from .workflow.static import verify_summary
 
-    con = Console(args.quiet)
-    problem = api.load_problem(args.problem)
-    out = _out(args, problem)
-    res = api.verify(problem, args.mesh, out, refine=args.refine, convergence=args.convergence,
-                     baseline=args.baseline, progress=con.step)
-    return _finish(args, con, res, verify_summary(res.result, out))
+    return _command(args, lambda problem, out, **kw: api.verify(problem, args.mesh, out, **kw),
+                    lambda res, problem, out: verify_summary(res.result, out),
+                    refine=args.refine, convergence=args.convergence, baseline=args.baseline)
 
 
 def cmd_field(args) -> int:
     from . import api
     from .workflow.reinforce import field_summary
 
-    con = Console(args.quiet)
-    problem = api.load_problem(args.problem)
-    out = _out(args, problem)
-    res = api.field(problem, out, progress=con.step)
-    return _finish(args, con, res, field_summary(res.result, out))
+    return _command(args, api.field, lambda res, problem, out: field_summary(res.result, out))
 
 
 def cmd_compare(args) -> int:
@@ -109,10 +106,7 @@ def cmd_compare(args) -> int:
     from .workflow.compare import compare_summary
 
     con = Console(args.quiet)
-    problem = api.load_problem(args.problem)
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
-    out = Path(args.out) if args.out else Path("out") / f"{problem.name}-compare"
-    res = api.compare(problem, methods=methods, out=out, progress=con.step)
+    res = api.compare(args.problem, methods=args.methods, out=args.out, progress=con.step)
     return _finish(args, con, res, compare_summary(res))
 
 

@@ -55,10 +55,7 @@ def workflow_for(problem) -> Workflow:
 
 def verify_requested(problem) -> bool:
     """``optimize.verify`` of the problem (default true): whether runs check their part."""
-    options = getattr(problem, "options", None)
-    if options is not None and hasattr(options, "verify"):
-        return bool(options.verify)
-    return bool((problem.optimize or {}).get("verify", True))
+    return problem.options is None or problem.options.verify
 
 
 def run(problem, out: str | Path | None = None, verify: bool = True, resume: bool = False,

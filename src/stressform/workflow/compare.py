@@ -67,6 +67,11 @@ class CompareResult:
         return json.dumps(self.result, indent=2)
 
 
+def default_out(problem) -> Path:
+    """The default folder of a comparison: ``out/<problem-name>-compare/``."""
+    return Path("out") / f"{problem.name}-compare"
+
+
 def applicable(problem) -> tuple[str, ...]:
     """The entries ``compare`` runs by default for ``problem``'s geometry kind."""
     return SHELL_ENTRIES if problem.kind == "shell" else SOLID_ENTRIES
@@ -90,20 +95,16 @@ def _parse_methods(problem, methods) -> list[str]:
 def shared_limit(problem) -> float:
     """The one von Mises limit (Pa) every part is judged by: the problem's ``optimize.max_stress``,
     else ``material.yield_strength / optimize.safety_factor`` (default 1)."""
-    raw = problem.optimize or {}
-    ms = raw.get("max_stress")
-    sf = raw.get("safety_factor", 1.0)
-    return stress_limit(problem, ms if isinstance(ms, (int, float)) and not isinstance(ms, bool) else None,
-                        float(sf) if isinstance(sf, (int, float)) and not isinstance(sf, bool) else 1.0)
+    return stress_limit(problem, getattr(problem.options, "max_stress", None),
+                        getattr(problem.options, "safety_factor", 1.0))
 
 
 def method_problem(problem, method: str, limit: float, extra: dict | None = None):
     """``problem`` with the ``[optimize]`` table of ``method``: the problem's own table when it names
     that method, otherwise the method's defaults; stress-limited methods get ``limit`` unless their
     table sets one; the solid check is always on."""
-    own = dict(problem.optimize or {})
-    raw = own if own.get("method") == method else {"method": method}
-    raw = dict(raw)
+    own = problem.optimize or {}
+    raw = dict(own) if own.get("method") == method else {"method": method}
     if method in ("thickness", "reinforce", "truss") and "max_stress" not in raw and "safety_factor" not in raw:
         raw["max_stress"] = limit
     raw.pop("verify", None)
@@ -149,6 +150,18 @@ def _own_weight_ratio(result: dict) -> tuple[float | None, str | None]:
     if isinstance(swu, dict):
         return swu.get("compliance_ratio"), None
     return None, "no same-weight uniform shell was checked"
+
+
+def _shell_entry(method: str, run, seconds: float, reason: str | None, limit: float, note: str | None = None):
+    """(entry, the part's Verification or None) of a shell method's run (None: it did not run,
+    ``reason`` says why); ``note`` is the entry's reason when the part was checked."""
+    if run is None:
+        return _entry(method, None, None, limit, False, seconds, {}, reason), None
+    ver = run.result.get("verification")
+    ratio, why = _own_weight_ratio(run.result)
+    entry = _entry(method, ver["metrics"] if ver else run.metrics, ratio, limit, ver is not None, seconds,
+                   _outputs(run, method), (note or why) if ver else "the part was not checked")
+    return entry, (run.check.part if ver is not None and run.check else None)
 
 
 def _run_method(problem, method: str, out: Path, limit: float, progress, extra=None):
@@ -228,20 +241,20 @@ def _uniform_entry(problem, out: Path, runs: dict, shell_model, limit: float, pr
     return entry, ver
 
 
-def _solid_entries(run, seconds: float, reason: str | None, limit: float, density: float) -> tuple[dict, dict, list]:
+def _solid_entries(run, seconds: float, reason: str | None, limit: float, density: float) -> tuple[dict, dict, dict]:
     """The truss and its axis lattice from one truss run (the lattice is its baseline)."""
     if run is None:
         return (_entry("truss", None, None, limit, False, seconds, {}, reason),
-                _entry("lattice", None, None, limit, False, 0.0, {}, "the truss did not run"), [])
+                _entry("lattice", None, None, limit, False, 0.0, {}, "the truss did not run"), {})
     r = run.result
     base = r.get("baseline") or {}
     ver = r.get("verification")
     lat_ver = base.get("verified")
-    checks = []
+    checks = {}
     if ver is not None:
         truss = _entry("truss", ver["metrics"], lat_ver["compliance_ratio"] if lat_ver else None, limit, True,
                        seconds, _outputs(run, "truss"), None)
-        checks.append(("truss", run.check.part if run.check else None))
+        checks["truss"] = run.check.part if run.check else None
     else:
         note = next((n for n in r.get("notes", []) if "P2 check" in n), "the truss was not checked")
         truss = _entry("truss", r["final"], base.get("compliance_ratio"), limit, False, seconds,
@@ -249,7 +262,7 @@ def _solid_entries(run, seconds: float, reason: str | None, limit: float, densit
     if lat_ver is not None:
         lattice = _entry("lattice", lat_ver["metrics"], 1.0, limit, True, 0.0, {"result": "truss/result.json"},
                          "the truss run's baseline (result.json baseline.verified); its own reference")
-        checks.append(("lattice", run.check.extra.get("axis_lattice") if run.check else None))
+        checks["lattice"] = run.check.extra.get("axis_lattice") if run.check else None
     elif base:
         frame = dict(base.get("metrics") or {})
         if frame.get("volume") is not None:
@@ -281,14 +294,14 @@ def compare(problem, methods=None, out: str | Path | None = None, progress=None)
     from ..analysis import build_model
 
     progress = progress or quiet
-    out = Path(out) if out is not None else Path("out") / f"{problem.name}-compare"
+    out = Path(out) if out is not None else default_out(problem)
     out.mkdir(parents=True, exist_ok=True)
     names = _parse_methods(problem, methods)
-    kind_ok = SHELL_ENTRIES if problem.kind == "shell" else SOLID_ENTRIES
+    kind_ok = applicable(problem)
     limit = shared_limit(problem)
     progress(f"compare on {problem.path.name} ({problem.kind}): {', '.join(names)}; stress limit {limit / 1e6:.4g} MPa")
     entries: dict[str, dict] = {}
-    checks: list[tuple[str, object]] = []
+    checks: dict[str, object] = {}          # entry -> its part's Verification (compare.html's pictures)
     for m in names:
         if m not in kind_ok:
             entries[m] = _entry(m, None, None, limit, False, 0.0, {},
@@ -296,41 +309,21 @@ def compare(problem, methods=None, out: str | Path | None = None, progress=None)
                                 f"{problem.kind}")
     shell_model = build_model(problem) if problem.kind == "shell" else None
     for m in [m for m in names if m in STRESS_METHODS and m not in entries]:
-        run, secs, reason = _run_method(problem, m, out, limit, progress)
-        if run is None:
-            entries[m] = _entry(m, None, None, limit, False, secs, {}, reason)
-            continue
-        ver = run.result.get("verification")
-        ratio, why = _own_weight_ratio(run.result)
-        entries[m] = _entry(m, ver["metrics"] if ver else run.metrics, ratio, limit, ver is not None, secs,
-                            _outputs(run, m), why if ver else "the part was not checked")
-        if ver is not None:
-            checks.append((m, run.check.part if run.check else None))
+        entries[m], checks[m] = _shell_entry(m, *_run_method(problem, m, out, limit, progress), limit)
     if "engrave" in names and "engrave" not in entries:
         extra, budget_note = _engrave_budget(problem, entries, shell_model)
         progress(f"[engrave] {budget_note}")
-        run, secs, reason = _run_method(problem, "engrave", out, limit, progress, extra)
-        if run is None:
-            entries["engrave"] = _entry("engrave", None, None, limit, False, secs, {}, reason)
-        else:
-            ver = run.result.get("verification")
-            ratio, why = _own_weight_ratio(run.result)
-            entries["engrave"] = _entry("engrave", ver["metrics"] if ver else run.metrics, ratio, limit,
-                                        ver is not None, secs, _outputs(run, "engrave"),
-                                        budget_note if ver else "the part was not checked")
-            if ver is not None:
-                checks.append(("engrave", run.check.part if run.check else None))
+        entries["engrave"], checks["engrave"] = _shell_entry(
+            "engrave", *_run_method(problem, "engrave", out, limit, progress, extra), limit, budget_note)
     if "uniform" in names and "uniform" not in entries:
-        entries["uniform"], ver = _uniform_entry(problem, out, entries, shell_model, limit, progress)
-        if ver is not None:
-            checks.append(("uniform", ver))
+        entries["uniform"], checks["uniform"] = _uniform_entry(problem, out, entries, shell_model, limit, progress)
     if "truss" in names and "truss" not in entries:
         run, secs, reason = _run_method(problem, "truss", out, limit, progress)
         truss, lattice, truss_checks = _solid_entries(run, secs, reason, limit, problem.material.density)
         entries["truss"] = truss
         if "lattice" in names:
             entries["lattice"] = lattice
-        checks += [c for c in truss_checks if c[0] in names]
+        checks.update({m: v for m, v in truss_checks.items() if m in names})
     ordered = rank([entries[m] for m in names])
     from .. import __version__
     from ..report.result import json_safe
@@ -342,7 +335,7 @@ def compare(problem, methods=None, out: str | Path | None = None, progress=None)
     from ..report.compare import write_compare_html
 
     progress("writing compare.html")
-    write_compare_html(out / "compare.html", problem, result, dict(c for c in checks if c[1] is not None),
+    write_compare_html(out / "compare.html", problem, result, {m: v for m, v in checks.items() if v is not None},
                        model=shell_model if shell_model is not None else build_model(problem))
     return CompareResult(result, out)
 
@@ -366,5 +359,5 @@ def compare_summary(res: CompareResult) -> list[str]:
     return lines
 
 
-__all__ = ["compare", "compare_summary", "CompareResult", "RANKING_RULE", "applicable", "rank", "shared_limit",
-           "method_problem"]
+__all__ = ["compare", "compare_summary", "CompareResult", "RANKING_RULE", "applicable", "default_out", "rank",
+           "shared_limit", "method_problem"]
