@@ -520,6 +520,20 @@ def test_write_is_atomic_replace_and_ply_point_data(tmp_path):
         write_mesh(tmp_path / "part.xyz", V, F)
 
 
+@pytest.mark.parametrize("ext", [".stl", ".obj", ".ply", ".off"])
+def test_written_meshes_get_the_usual_permissions(tmp_path, ext):
+    """Meshes are files like any other (0666 less the umask, 0644 under the usual 022), not the
+    owner-only 0600 of the temporary file they are written through (issue 23, class 5)."""
+    import os
+
+    umask = os.umask(0o022)
+    try:
+        path = write_mesh(tmp_path / f"part{ext}", *unit_cube())
+    finally:
+        os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o644
+
+
 def test_obj_groups_polygons_and_index_forms(tmp_path):
     """OBJ parsing: `g left` / `g right` give face_groups; a quad and a pentagon are fan
     triangulated in order; `v/vt/vn`, `v//vn` and negative indices resolve to the same vertices."""

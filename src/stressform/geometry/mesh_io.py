@@ -18,7 +18,6 @@ import contextlib
 import io
 import os
 import re
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -420,24 +419,17 @@ def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray,
     for name, values in point_data.items():
         if len(values) != len(V):
             raise ValueError(f"point data '{name}' has {len(values)} rows for {len(V)} vertices")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            if ext == ".obj":
-                _write_obj(fh, V, F)
-            elif ext == ".off":
-                _write_off(fh, V, F)
-            elif ext == ".stl":
-                _write_stl(fh, V, F)
-            else:
-                _write_ply(fh, V, F, point_data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    from ..files import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        if ext == ".obj":
+            _write_obj(fh, V, F)
+        elif ext == ".off":
+            _write_off(fh, V, F)
+        elif ext == ".stl":
+            _write_stl(fh, V, F)
+        else:
+            _write_ply(fh, V, F, point_data)
     return path
 
 
