@@ -35,9 +35,9 @@ def write_obj(path: Path, V: np.ndarray, F: np.ndarray) -> Path:
     return path
 
 
-def thickness_plate_problem(tmp_path: Path, max_stress: float, extra: str = "") -> Path:
-    """A thickness problem in ``tmp_path``: a 100 x 20 mm ABS plate (20 x 4 cells, 2 mm), clamped at
-    x = 0, 5 N down on its tip edge; ``extra`` lines are added to its [optimize] table."""
+def plate_problem(tmp_path: Path, extra: str = "", force: float = -5.0) -> Path:
+    """``tmp_path/plate.toml``: a 100 x 20 mm ABS plate (20 x 4 cells, 2 mm wall), clamped at x = 0,
+    ``force`` N down on its tip edge; ``extra`` is appended (further tables)."""
     from stressform.geometry.primitives import rectangle_mesh
 
     V, F = rectangle_mesh(100.0, 20.0, 20, 4)
@@ -58,13 +58,16 @@ fix = "all"
 [[loads]]
 name = "tip"
 select = {{ extreme = {{ axis = "x", side = "max", tol = 0.01 }} }}
-force = [0, 0, -5.0]
-[optimize]
-method = "thickness"
-max_stress = {max_stress}
+force = [0, 0, {force}]
 {extra}
 """)
     return tmp_path / "plate.toml"
+
+
+def thickness_plate_problem(tmp_path: Path, max_stress: float, extra: str = "") -> Path:
+    """The plate of :func:`plate_problem` with ``[optimize]`` method thickness at ``max_stress``;
+    ``extra`` lines are added to its [optimize] table."""
+    return plate_problem(tmp_path, f"[optimize]\nmethod = \"thickness\"\nmax_stress = {max_stress}\n{extra}")
 
 
 #: Numba kernels vs their numpy reference, relative to each element's largest entry.

@@ -20,8 +20,8 @@ LAYERS = ["problem", "geometry", "fem", "linalg", "analysis", "fields", "param",
 #: First component of a module path (relative to the package) -> its layer.
 COMPONENT_LAYER = {"problem": "problem", "errors": "problem", "materials": "problem", "files": "problem",
                    "options": "problem", "examples": "problem", "geometry": "geometry", "fem": "fem",
-                   "linalg": "linalg", "analysis": "analysis", "fields": "fields", "param": "param",
-                   "methods": "methods", "verification": "verification", "report": "report",
+                   "linalg": "linalg", "analysis": "analysis", "regular_stress": "analysis", "fields": "fields", "param": "param",
+                   "methods": "methods", "verification": "verification", "verdict": "verification", "report": "report",
                    "workflow": "workflow", "api": "api", "cli": "cli", "__main__": "cli"}
 
 

@@ -27,6 +27,7 @@ from .geometry.topology import face_areas, face_normals, face_to_vertex_average
 from .linalg import check_supported, rigid_body_modes, solve
 from .linalg.solvers import make_solver
 from .problem import Problem
+from .regular_stress import default_zone_radius, regular_maximum, singular_sources
 
 log = logging.getLogger(__name__)
 
@@ -322,7 +323,11 @@ def load_cases(problem: Problem, model: Model, notes: list[str], **kwargs) -> di
     """Global load vector (ndof,) of each load case, by case name in ``problem.load_cases`` order:
     the sum of the ``load_vectors`` of the case's loads. Keyword arguments as ``load_vectors``.
     Empty when the problem has no loads."""
-    vecs = load_vectors(problem, model, notes, **kwargs)
+    return _cases_of(problem, load_vectors(problem, model, notes, **kwargs))
+
+
+def _cases_of(problem: Problem, vecs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Load vectors by load name -> by case name (the sum of each case's loads)."""
     return {case: np.sum([vecs[ld.name] for ld in problem.loads if ld.case == case], axis=0)
             for case in problem.load_cases}
 
@@ -378,6 +383,8 @@ class Analysis:
     timings: dict
     notes: list
     cases: dict = field(default_factory=dict)  # case name -> per-case results (see above)
+    #: ``regular_stress.regular_maximum``'s dict (peak, regular and where, zone radius; SI).
+    stress_zone: dict = field(default_factory=dict)
 
 
 def stiffness(model: Model, problem: Problem) -> sp.csr_matrix:
@@ -423,7 +430,8 @@ def solve_static(K: sp.csr_matrix, f: np.ndarray, constrained: np.ndarray, model
 
 
 def analyze_model(problem: Problem, model: Model, progress=None, load_options: dict | None = None,
-                  known_displacements: np.ndarray | None = None) -> Analysis:
+                  known_displacements: np.ndarray | None = None, zone_radius: float | None = None,
+                  wall: float | None = None) -> Analysis:
     """Assemble, check supports, solve and post-process ``model`` under ``problem``'s set-up.
 
     Every load case is solved with one factorization of K; with several cases the top-level
@@ -431,12 +439,19 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
     (``face_side``, ``totals``: see there). ``known_displacements`` (ndof, n_cases): a solution
     computed elsewhere for this very model (an optimizer's last solve); it replaces the solve
     when its residual against this K is within the solver's tolerance, else it is solved anew.
+
+    The metrics also carry the regular maximum of von Mises stress (``max_von_mises_regular``,
+    outside ``regular_zone_radius`` [m] of supported nodes and point-like loads; see
+    ``stressform.regular_stress``); ``zone_radius`` [m] fixes that radius (a refinement study keeps
+    the coarse mesh's), else ``[verdict] zone_radius`` or max(``wall`` [m], 2 element sizes), where
+    a shell's wall is its thickest element.
     """
     timings = dict(model.timings)
     notes: list[str] = []
     step = progress or (lambda msg: None)
     constrained, owned = support_dofs(problem, model)
-    loads = load_cases(problem, model, notes, **(load_options or {}))
+    per_load = load_vectors(problem, model, notes, **(load_options or {}))
+    loads = _cases_of(problem, per_load)
     check_supported(model.points, model.elements, model.dofs_per_node, constrained)
     _check_loaded(problem, loads)
     several = len(loads) > 1
@@ -473,6 +488,10 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
     metrics = _metrics(problem, compliance=sum(c["metrics"]["compliance"] for c in cases.values()),
                        max_displacement=max(c["metrics"]["max_displacement"] for c in cases.values()),
                        max_von_mises=float(elem_vm.max()), volume=first["metrics"]["volume"])
+    zone = stress_zone(problem, model, constrained, per_load, elem_vm if model.kind == "shell" else vertex_vm,
+                       zone_radius, wall)
+    metrics["max_von_mises_regular"] = zone["regular"]
+    metrics["regular_zone_radius"] = zone["radius"]
     if several:
         fields = {"point": dict(fields["point"]), "cell": dict(fields["cell"])}
         for kind in ("point", "cell"):
@@ -484,7 +503,26 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
             fields["cell"][f"von_mises_{name}"] = cf["cell"]["von_mises"]
     timings["postprocess"] = time.perf_counter() - t0
     return Analysis(model, first["u"], first["f"], constrained, owned, first["reactions"], solver_info,
-                    metrics, first["probes"], elem_vm, vertex_vm, fields, timings, notes, cases)
+                    metrics, first["probes"], elem_vm, vertex_vm, fields, timings, notes, cases, zone)
+
+
+def stress_zone(problem: Problem, model: Model, constrained: np.ndarray, per_load: dict[str, np.ndarray],
+                von_mises: np.ndarray, radius: float | None = None, wall: float | None = None) -> dict:
+    """``regular_stress.regular_maximum`` of ``model`` (SI) for ``von_mises`` (per element of a shell,
+    per node of a solid): sources are the nodes with a constrained DOF and the nodes of point-like
+    loads (``per_load``: load vector (ndof,) by name)."""
+    dpn = model.dofs_per_node
+    n = len(model.points)
+    if radius is None and problem.verdict.zone_radius is not None:
+        radius = problem.verdict.zone_radius * problem.length_to_si
+    if radius is None:
+        if wall is None and model.kind == "shell":
+            wall = float(np.max(model.thickness))
+        radius = default_zone_radius(model.points, model.elements, wall)
+    supported = constrained.reshape(n, dpn).any(axis=1)
+    loaded = [np.linalg.norm(f.reshape(n, dpn)[:, :3], axis=1) > 0 for f in per_load.values()]
+    sources = singular_sources(model.points, supported, loaded, radius)
+    return regular_maximum(model.points, model.elements, von_mises, sources, radius)
 
 
 def _metrics(problem: Problem, compliance: float, max_displacement: float, max_von_mises: float,

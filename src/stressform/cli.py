@@ -2,7 +2,8 @@
 arguments, call the API (``stressform.api``), print progress and the method's summary, map errors
 to exit codes.
 
-Exit codes (DESIGN.md): 0 done; 2 bad input; 3 a problem that cannot be solved as posed; 1 a bug.
+Exit codes (DESIGN.md): 0 done; 2 bad input; 3 a problem that cannot be solved as posed; 4 done, but
+the verdict failed and ``--strict`` was given; 1 a bug.
 Errors are one line, ``error: ...``. Progress goes to stderr; ``--json`` prints result.json on stdout.
 """
 
@@ -37,11 +38,25 @@ class Console:
                 print(line, file=sys.stderr, flush=True)
 
 
-def _finish(args, con: Console, res, lines) -> int:
-    con.out(lines)
+#: Exit code of a finished run whose verdict failed, under --strict (DESIGN.md).
+EXIT_VERDICT_FAILED = 4
+
+
+def _verdict_line(res, problem) -> list[str]:
+    from .report.verdict import verdict_line
+
+    verdict = getattr(res, "verdict", None)       # compare's result has one per method, in its summary
+    line = verdict_line(verdict, problem.units, problem.length_to_si) if problem is not None else None
+    return [line] if line else []
+
+
+def _finish(args, con: Console, res, lines, problem=None) -> int:
+    """Print the summary and the verdict line; the exit code (4: the verdict failed under --strict)."""
+    con.out(lines + _verdict_line(res, problem))
     if args.json:
         print(res.to_json())
-    return 0
+    failed = (getattr(res, "verdict", None) or {}).get("status") == "fail"
+    return EXIT_VERDICT_FAILED if failed and getattr(args, "strict", False) else 0
 
 
 def _out(args, problem) -> Path:
@@ -69,7 +84,7 @@ def _command(args, call, summary, **options) -> int:
     problem = api.load_problem(args.problem)
     out = _out(args, problem)
     res = call(problem, out, progress=con.step, **options)
-    return _finish(args, con, res, summary(res, problem, out))
+    return _finish(args, con, res, summary(res, problem, out), problem)
 
 
 def cmd_run(args) -> int:
@@ -137,7 +152,7 @@ def cmd_demo(args) -> int:
         problem = api.load_problem(copy_example(example, out / "problem"))
         con.out(f"stressform demo {k}/{total}: {what}")
         res = api.run(problem, out, progress=con.step)
-        con.out(_method_summary(res, problem, out))
+        con.out(_method_summary(res, problem, out) + _verdict_line(res, problem))
         if example == DEMO_EXAMPLE:
             w = res.result["probes"]["free-edge-mid"]["displacement"][2]
             con.out(f"  free-edge midpoint deflection {abs(w):.4f} (reference 0.3024, ratio {abs(w) / 0.3024:.3f})")
@@ -152,6 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument("-o", "--out", help="output folder (default: out/<problem-name>/)")
     common.add_argument("--quiet", action="store_true", help="print nothing but errors")
     common.add_argument("--json", action="store_true", help="print result.json on stdout")
+    common.add_argument("--strict", action="store_true",
+                        help="exit 4 when the part's verdict fails (default: report it and exit 0)")
     p = argparse.ArgumentParser(prog="stressform", description="Lighter printable parts that still carry the load.")
     p.add_argument("--version", action="version", version=f"stressform {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")

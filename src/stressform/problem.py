@@ -273,6 +273,24 @@ class AnalysisSpec(_Strict):
     repair: bool = False
 
 
+class VerdictSpec(_Strict):
+    """``[verdict]``: what a part must meet to pass (DESIGN.md "verdict"). Lengths in mesh units,
+    stresses in Pa; every key optional."""
+
+    max_stress: Optional[float] = None        # Pa; default: the method's limit, else yield / safety_factor
+    safety_factor: float = 1.0                # divides the yield strength when no limit is given
+    max_displacement: Optional[float] = None  # mesh units; default 5% of the bounding-box diagonal
+    zone_radius: Optional[float] = None       # mesh units; default max(wall thickness, 2 element sizes)
+    min_feature: Optional[float] = None       # mesh units; default 0.8 mm (two 0.4 mm extrusion lines)
+
+    @field_validator("max_stress", "safety_factor", "max_displacement", "zone_radius", "min_feature")
+    @classmethod
+    def _positive(cls, v):
+        if v is not None and not (v > 0 and math.isfinite(v)):
+            raise ValueError("must be a positive finite number")
+        return v
+
+
 class ProblemFile(_Strict):
     geometry: GeometrySpec
     material: MaterialSpec = MaterialSpec()
@@ -280,6 +298,7 @@ class ProblemFile(_Strict):
     loads: list[LoadSpec] = []
     probes: list[ProbeSpec] = []
     analysis: AnalysisSpec = AnalysisSpec()
+    verdict: VerdictSpec = VerdictSpec()
     optimize: Optional[dict] = None
     check: Optional[dict] = None  # expected values for the examples' regression tests
 
@@ -336,6 +355,8 @@ class Problem:
     check: Optional[dict]
     #: ``[optimize]`` validated into its method's model (``stressform.options``); None without it.
     options: Optional[MethodOptions] = None
+    #: ``[verdict]``: the limits a part is judged against (defaults when the table is absent).
+    verdict: VerdictSpec = VerdictSpec()
 
     @property
     def length_to_si(self) -> float:
@@ -487,7 +508,7 @@ def parse_problem(data: dict, path: Path) -> Problem:
                    scale=g.scale, thickness=g.thickness, material=material, supports=tuple(supports),
                    loads=tuple(loads), probes=tuple(probes), solver=raw.analysis.solver,
                    order=raw.analysis.order, repair=raw.analysis.repair, optimize=optimize,
-                   check=raw.check, options=options)
+                   check=raw.check, options=options, verdict=raw.verdict)
 
 
 def load_problem(path: str | Path) -> Problem:
@@ -534,6 +555,10 @@ def check_failures(result: dict, checks: dict) -> list[str]:
             failures.append(f"{key}: not in result.json")
             continue
         expected = spec["expected"]
+        if isinstance(expected, str):           # e.g. "verdict.status" = { expected = "pass" }
+            if value != expected:
+                failures.append(f"{key} = {value!r}, expected {expected!r}")
+            continue
         tol = max(spec.get("rel_tol", 1e-6) * abs(expected), spec.get("abs_tol", 0.0))
         if not abs(value - expected) <= tol:
             failures.append(f"{key} = {value!r}, expected {expected!r} within {tol:.3g}")

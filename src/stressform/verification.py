@@ -143,13 +143,15 @@ def _loaded_side(solid, V_mid: np.ndarray, F_mid: np.ndarray) -> np.ndarray:
 
 
 def analyze_solid(problem: Problem, points_mesh: np.ndarray, tets: np.ndarray, shell_model=None,
-                  progress=None, source: np.ndarray | None = None, totals_model=None) -> Analysis:
+                  progress=None, source: np.ndarray | None = None, totals_model=None,
+                  zone_radius: float | None = None, wall: float | None = None) -> Analysis:
     """P2 analysis of a solid (tets in mesh units) under the problem's supports and loads.
 
     For a shell problem, ``shell_model`` (the analysed mid-surface model) sets the loaded side of
     the wall and the load totals; with ``source (n,)`` (the mid-surface vertex of each solid
     vertex, known for extruded shells) selectors act through the mid-surface. ``totals_model``
     (default ``shell_model``) is the mid-surface whose load totals the solid's loads keep.
+    ``zone_radius`` and ``wall`` [m] set the singular zone of the regular stress (``analyze_model``).
     """
     step = progress or (lambda msg: None)
     t0 = time.perf_counter()
@@ -166,7 +168,7 @@ def analyze_solid(problem: Problem, points_mesh: np.ndarray, tets: np.ndarray, s
         side = _loaded_side(solid, shell_model.domain.V, shell_model.elements)
         load_options = {"face_side": side, "totals": totals}
     step(f"solid check: {len(tets)} P2 tetrahedra, {solid.ndof} DOFs")
-    return analyze_model(problem, solid, progress, load_options=load_options)
+    return analyze_model(problem, solid, progress, load_options=load_options, zone_radius=zone_radius, wall=wall)
 
 
 def _through_thickness(points: np.ndarray, tets: np.ndarray, n: int, layers: int) -> int:
@@ -221,7 +223,8 @@ def verify_extruded(problem: Problem, F_mid: np.ndarray, top: np.ndarray, bottom
         capped = True
     level = sizing + refine
     pts, tets, L, n, source = mesh_at(level, refine)
-    a = analyze_solid(problem, pts, tets, shell_model, progress, source=source)
+    a = analyze_solid(problem, pts, tets, shell_model, progress, source=source,
+                      wall=float(wall.max() * problem.length_to_si))
     mesh = {"mesher": "layered-prisms", "tetrahedra": int(len(tets)), "nodes": int(len(a.model.points)),
             "dofs": int(a.model.ndof), "order": 2, "layers": L,
             "elements_through_thickness": _through_thickness(pts, tets, n, L),
@@ -231,16 +234,21 @@ def verify_extruded(problem: Problem, F_mid: np.ndarray, top: np.ndarray, bottom
     ver = Verification(a, mesh)
     if convergence:
         pts2, tets2, L2, n2, source2 = mesh_at(level + 1, refine + 1)
-        b = analyze_solid(problem, pts2, tets2, shell_model, progress, source=source2)
+        b = analyze_solid(problem, pts2, tets2, shell_model, progress, source=source2,
+                          zone_radius=a.metrics["regular_zone_radius"])
         ver.convergence = _convergence(a, b, len(tets2), L2)
     return ver
 
 
 def _convergence(a: Analysis, b: Analysis, tets_fine: int, layers_fine: int | None = None) -> dict:
+    """Figures of the finer check ``b`` and their relative changes from ``a`` (``b`` analysed with
+    ``a``'s singular-zone radius, so the regular maxima compare like for like)."""
     rel = lambda k: abs(b.metrics[k] - a.metrics[k]) / max(abs(b.metrics[k]), 1e-300)  # noqa: E731
     out = {"tetrahedra": tets_fine, "dofs": int(b.model.ndof),
            "compliance": b.metrics["compliance"], "max_von_mises": b.metrics["max_von_mises"],
-           "compliance_change": rel("compliance"), "max_von_mises_change": rel("max_von_mises")}
+           "max_von_mises_regular": b.metrics["max_von_mises_regular"],
+           "compliance_change": rel("compliance"), "max_von_mises_change": rel("max_von_mises"),
+           "max_von_mises_regular_change": rel("max_von_mises_regular")}
     if layers_fine is not None:
         out["layers"] = layers_fine
     return out
@@ -278,14 +286,15 @@ def verify_mesh(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, refi
     step = progress or (lambda msg: None)
     step(f"tetrahedralizing (fTetWild, edge length {wall / 2**refine:.4g} {problem.units} = measured wall)")
     pts, tets = mesh_at(refine)
-    a = analyze_solid(problem, pts, tets, shell_model, progress)
+    a = analyze_solid(problem, pts, tets, shell_model, progress, wall=wall * problem.length_to_si)
     mesh = {"mesher": "ftetwild", "tetrahedra": int(len(tets)), "nodes": int(len(a.model.points)),
             "dofs": int(a.model.ndof), "order": 2, "edge_length": wall / 2**refine * problem.length_to_si,
             "wall_thickness_min": wall * problem.length_to_si, "refine": refine}
     ver = Verification(a, mesh)
     if convergence:
         pts2, tets2 = mesh_at(refine + 1)
-        ver.convergence = _convergence(a, analyze_solid(problem, pts2, tets2, shell_model, progress), len(tets2))
+        fine = analyze_solid(problem, pts2, tets2, shell_model, progress, zone_radius=a.metrics["regular_zone_radius"])
+        ver.convergence = _convergence(a, fine, len(tets2))
     return ver
 
 
@@ -481,7 +490,8 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
     mid = make_shell_model(P[used], Fk, 1.0, problem.length_to_si)
     pts, tets = layered_prism_tets(bottom[used], top[used], Fk, DEFAULT_LAYERS)
     source = np.tile(np.arange(len(used)), DEFAULT_LAYERS + 1)
-    a = analyze_solid(problem, pts, tets, mid, progress, source=source, totals_model=shell_model)
+    a = analyze_solid(problem, pts, tets, mid, progress, source=source, totals_model=shell_model,
+                      wall=problem.thickness_si)
     checked = float(signed_volume(np.vstack([top[used], bottom[used]]), _column_boundary(Fk, len(used))))
     solid_volume = float(signed_volume(V_solid, F_solid))
     wall = np.linalg.norm(top[used] - bottom[used], axis=1)
@@ -684,7 +694,8 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
     solid = solid_model(cm.points, cm.tets, problem.length_to_si, order=2)
     solid.timings["mesh"] = mesh_time
     step(f"solid check: {len(cm.tets)} P2 tetrahedra, {solid.ndof} DOFs")
-    a = analyze_model(derived, solid, progress)
+    # the singular zone: one member diameter (the joints' load and support patches are point-like)
+    a = analyze_model(derived, solid, progress, wall=2.0 * float(radii_mesh.max()) * problem.length_to_si)
     to_si = problem.length_to_si
     mesh = {"mesher": "capsule-sdf", "tetrahedra": len(cm.tets), "nodes": len(a.model.points),
             "dofs": int(a.model.ndof), "order": 2, "spacing": h * to_si,

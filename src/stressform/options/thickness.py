@@ -62,6 +62,10 @@ class ThicknessOptions(MethodOptions):
     direct_limit: Integer = Field(
         1500, ge=1, description="above this many variables a phase uses MMA instead of an LP")
     verify: Flag = Field(True, description="run the solid check and the baseline after optimizing")
+    correction_rounds: Integer = Field(
+        4, ge=0, description="rounds of the correction loop: where the verified regular stress exceeds the "
+        "limit by more than 2%, the shell stress there is scaled by the measured solid / shell ratio and the "
+        "design re-optimized from where it is, then checked again; 0: one pass")
 
     @model_validator(mode="after")
     def _thickness_bounds(self):

@@ -22,6 +22,7 @@ import numpy as np
 from .. import __version__
 from ..files import write_text_atomic
 from .render import colorbar, png_bytes, render_mesh
+from .verdict import VERDICT_CSS, verdict_section
 
 MISSING = "\u2013"  # en dash: a cell without a value
 
@@ -322,10 +323,12 @@ def _notes_section(notes: list[str] | None) -> str:
 
 def report_html(*, title: str, problem_summary: dict, metrics_table: dict[str, dict], pictures: list[dict],
                 history: list[dict] | None = None, timings: dict | None = None,
-                notes: list[str] | None = None) -> str:
+                notes: list[str] | None = None, verdict: dict | None = None,
+                length_unit: tuple[str, float] = ("m", 1.0)) -> str:
     """The report page as a string (see ``write_report``)."""
-    sections = [_summary_section(problem_summary), _metrics_section(metrics_table)]
-    nav = [("summary", "Problem"), ("metrics", "Metrics")]
+    banner = verdict_section(verdict, *length_unit)
+    sections = ([banner] if banner else []) + [_summary_section(problem_summary), _metrics_section(metrics_table)]
+    nav = ([("verdict", "Verdict")] if banner else []) + [("summary", "Problem"), ("metrics", "Metrics")]
     if pictures:
         sections.append(_pictures_section(pictures))
         nav.append(("pictures", "Pictures"))
@@ -344,7 +347,7 @@ def report_html(*, title: str, problem_summary: dict, metrics_table: dict[str, d
         f'<meta http-equiv="Content-Security-Policy" content="{_CSP}">\n'
         '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
         '<link rel="icon" href="data:,">\n'
-        f"<title>{_esc(title)}</title>\n<style>{_CSS}</style>\n<script>{_SCRIPT}</script>\n</head>\n<body>\n<main>\n"
+        f"<title>{_esc(title)}</title>\n<style>{_CSS}{VERDICT_CSS}</style>\n<script>{_SCRIPT}</script>\n</head>\n<body>\n<main>\n"
         f'<header><h1>{_esc(title)}</h1><p class="sub">stressform {_esc(__version__)} report</p>'
         f"<nav>{links}</nav></header>\n"
         + "\n".join(sections)
@@ -354,7 +357,8 @@ def report_html(*, title: str, problem_summary: dict, metrics_table: dict[str, d
 
 def write_report(path: str | Path, *, title: str, problem_summary: dict, metrics_table: dict[str, dict],
                  pictures: list[dict], history: list[dict] | None = None, timings: dict | None = None,
-                 notes: list[str] | None = None) -> None:
+                 notes: list[str] | None = None, verdict: dict | None = None,
+                 length_unit: tuple[str, float] = ("m", 1.0)) -> None:
     """Write a self-contained HTML report atomically.
 
     Parameters
@@ -377,6 +381,11 @@ def write_report(path: str | Path, *, title: str, problem_summary: dict, metrics
     timings : dict, optional
         Step -> seconds (nested dicts allowed).
     notes : list of str, optional
+    verdict : dict, optional
+        result.json's ``verdict``: a green / red / amber banner opens the page, failing checks marked
+        with where they fail.
+    length_unit : (str, float)
+        The problem's length unit and metres per unit, for the banner's figures.
 
     Notes
     -----
@@ -386,7 +395,8 @@ def write_report(path: str | Path, *, title: str, problem_summary: dict, metrics
     ``document.body.dataset.imagesOk`` to ``"true"`` when every picture decoded.
     """
     text = report_html(title=title, problem_summary=problem_summary, metrics_table=metrics_table,
-                       pictures=pictures, history=history, timings=timings, notes=notes)
+                       pictures=pictures, history=history, timings=timings, notes=notes, verdict=verdict,
+                       length_unit=length_unit)
     write_text_atomic(path, text)
 
 
@@ -617,5 +627,6 @@ def analysis_report(path: str | Path, problem, analysis, result: dict, extra_met
     write_report(path, title=f"stressform {result.get('command', 'analysis')}: {problem.name}",
                  problem_summary=analysis_summary(problem, analysis, result),
                  metrics_table=_metric_columns(result, extra_metrics), pictures=pictures, history=history,
-                 timings=timings, notes=notes)
+                 timings=timings, notes=notes, verdict=result.get("verdict"),
+                 length_unit=(problem.units, problem.length_to_si))
     return {"path": Path(path), "pictures": info, "render_seconds": render_seconds}

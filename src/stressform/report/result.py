@@ -12,6 +12,9 @@ from .. import __version__
 from ..files import write_text_atomic
 
 METRIC_KEYS = ("compliance", "max_displacement", "max_von_mises", "volume", "mass", "safety_factor")
+#: A solid check's metrics: METRIC_KEYS and the regular maximum of von Mises stress with its zone
+#: radius (``stressform.regular_stress``).
+VERIFIED_KEYS = METRIC_KEYS + ("max_von_mises_regular", "regular_zone_radius")
 
 
 def json_safe(x):
@@ -63,7 +66,7 @@ def analysis_result(command: str, problem_path: Path, analysis, outputs: dict) -
         "problem": problem_path.name,
         "model": {"kind": model.kind, "vertices": int(len(model.points)),
                   "elements": int(len(model.elements)), "dofs": int(model.ndof), "order": model.order},
-        "metrics": {k: analysis.metrics[k] for k in METRIC_KEYS},
+        "metrics": {k: analysis.metrics[k] for k in VERIFIED_KEYS if k in analysis.metrics},
         "probes": analysis.probes,
         "reactions": {k: v for k, v in analysis.reactions.items()},
         "loads_total": loads_total,
@@ -84,16 +87,19 @@ RUN_KEYS = ("initial", "final", "history", "outputs", "method")
 def run_result(problem, *, model: dict, metrics: dict, method: dict, outputs: dict, timings: dict,
                initial: dict | None, final: dict | None, history: list, verification: dict | None = None,
                baseline: dict | None = None, notes=(), extra: dict | None = None,
-               command: str = "run") -> dict:
+               command: str = "run", facts: dict | None = None) -> dict:
     """The result.json dictionary of an optimizing run (contract version 1 of DESIGN.md, SI units).
 
     Every method's workflow builds its result here, so the keys are the same for all four:
     ``metrics`` (the verified part's when it was checked, else the method's model's), ``initial`` and
     ``final`` (the part as given and as optimized, in the method's own model), ``history``,
     ``method`` (with its ``name``), ``outputs`` (``mesh`` the printed part), ``verification`` and
-    ``baseline`` when checked, ``notes`` (each once, in order). ``extra`` holds further top-level
-    entries (probes, reactions, solver, ...), placed after ``metrics``.
+    ``baseline`` when checked, ``verdict`` (``stressform.verdict.build_verdict`` with the run's
+    ``facts``: unverified when the part was not checked), ``notes`` (each once, in order). ``extra``
+    holds further top-level entries (probes, reactions, solver, ...), placed after ``metrics``.
     """
+    from ..verdict import build_verdict
+
     result = {"stressform_version": __version__, "command": command, "problem": problem.path.name,
               "model": model, "metrics": metrics}
     result.update(extra or {})
@@ -103,6 +109,9 @@ def run_result(problem, *, model: dict, metrics: dict, method: dict, outputs: di
         result["verification"] = verification
     if baseline is not None:
         result["baseline"] = baseline
+    if facts and facts.get("correction"):
+        result["correction"] = facts["correction"]
+    result["verdict"] = build_verdict(problem, json_safe(result), facts, checked=verification is not None)
     notes = list(dict.fromkeys(notes))
     if notes:
         result["notes"] = notes

@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from ..errors import InputError, UnsolvableError
+from ..verdict import STRESS_TOLERANCE, stress_limit
 from .base import Baseline, Check, RunResult, Workflow, quiet
 
 #: Method name -> the module that holds its ``WORKFLOW`` (imported on first use: the CLI's --help
@@ -93,18 +94,92 @@ def run(problem, out: str | Path | None = None, verify: bool = True, resume: boo
         raise
     timings: dict = {}
     check = baseline = None
+    rounds: list = []
     if verify and verify_requested(problem):
         t0 = time.perf_counter()
         check = wf.verify(problem, design, progress)
+        timings["check"] = time.perf_counter() - t0
+        try:
+            design, check = _correction_loop(wf, problem, design, check, rounds, timings, progress)
+        except UnsolvableError as e:
+            partial = getattr(e, "result", None)
+            if partial is not None:
+                wf.write(out, problem, partial, None, None, {"total": time.perf_counter() - t_start}, error=str(e))
+            raise
+        t0 = time.perf_counter()
         if check is not None and check.part is not None:
             baseline = wf.baseline(problem, design, check, progress)
-        timings["check"] = time.perf_counter() - t0
+        timings["baseline"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
     progress("writing the outputs and the report")
-    result = wf.write(out, problem, design, check, baseline, timings)
+    facts = wf.facts(problem, design, check)
+    if rounds:
+        facts["correction"] = {"rounds": rounds, "max_rounds": wf.correction_rounds(problem),
+                               "tolerance": STRESS_TOLERANCE}
+    result = wf.write(out, problem, design, check, baseline, timings, facts=facts)
     if checkpoint is not None and checkpoint.exists():
         checkpoint.unlink()
     return RunResult(result, out, check)
+
+
+#: The correction loop stops when a round lowers the stress ratio by less than this fraction.
+STALL_FRACTION = 0.01
+
+
+def _stress_ratio(problem, check) -> tuple[float | None, float | None]:
+    """(verified regular von Mises, its ratio to the verdict's stress limit) of a check."""
+    if check is None or check.part is None:
+        return None, None
+    limit, _ = stress_limit(problem)
+    m = check.part.metrics
+    value = m.get("max_von_mises_regular", m.get("max_von_mises"))
+    return value, (None if limit is None or value is None else value / limit)
+
+
+def _correction_loop(wf, problem, design, check, rounds: list, timings: dict, progress):
+    """Issue 22's loop: while the verified regular stress exceeds the limit by more than
+    STRESS_TOLERANCE, let the method correct its model where it was exceeded and re-optimize from
+    its design, then check again; at most ``wf.correction_rounds(problem)`` corrections, and none
+    after a round that lowered the excess by less than STALL_FRACTION. Appends one entry per
+    checked round to ``rounds``; returns the (design, check) of the round with the lowest stress
+    (its entry says ``"kept": true``)."""
+    most = wf.correction_rounds(problem)
+    if most <= 0:
+        return design, check
+    t_loop = time.perf_counter()
+    best = None
+    for k in range(1, most + 2):
+        value, ratio = _stress_ratio(problem, check)
+        entry = {"round": k, "max_von_mises_regular": value, "stress_ratio": ratio,
+                 "volume": check.part.metrics.get("volume") if check is not None and check.part is not None else None}
+        rounds.append(entry)
+        if ratio is not None and (best is None or ratio < best[2]["stress_ratio"]):
+            best = (design, check, entry)
+        if ratio is None or ratio <= 1 + STRESS_TOLERANCE or k > most:
+            break
+        if k > 1 and rounds[-2]["stress_ratio"] is not None and ratio > rounds[-2]["stress_ratio"] * (1 - STALL_FRACTION):
+            entry["stalled"] = True       # the excess does not answer to the method's variables there
+            progress(f"correction stopped: round {k} left the stress at {ratio:.3f} x the limit "
+                     f"(round {k - 1}: {rounds[-2]['stress_ratio']:.3f})")
+            break
+        progress(f"correction round {k}: the verified regular stress is {ratio:.3f} x the limit; correcting "
+                 "the model where it is exceeded and re-optimizing")
+        t0 = time.perf_counter()
+        corrected = wf.correct(problem, design, check, k, progress)
+        if corrected is None:
+            break
+        design, what = corrected
+        entry.update(what)
+        check = wf.verify(problem, design, progress)
+        entry["seconds"] = time.perf_counter() - t0
+    if len(rounds) > 1:
+        timings["correction"] = time.perf_counter() - t_loop
+    if best is not None:
+        design, check, kept = best
+        kept["kept"] = True
+        if kept is not rounds[-1]:
+            progress(f"keeping round {kept['round']}'s design (stress {kept['stress_ratio']:.3f} x the limit)")
+    return design, check
 
 
 __all__ = ["WORKFLOWS", "METHODS", "Workflow", "Check", "Baseline", "RunResult", "run", "workflow_for",

@@ -133,9 +133,29 @@ class Workflow:
         return None
 
     def write(self, out: Path, problem, design, check: Check | None, baseline: Baseline | None,
-              timings: dict) -> dict:
-        """Write the files into ``out``; returns result.json's dict (also written)."""
+              timings: dict, facts: dict | None = None) -> dict:
+        """Write the files into ``out``; returns result.json's dict (also written). ``facts`` go to
+        the verdict (``report.result.run_result``)."""
         raise NotImplementedError
+
+    def correction_rounds(self, problem) -> int:
+        """Most rounds of the correction loop (``workflow.run``): 0 for a method without one."""
+        return 0
+
+    def correct(self, problem, design, check: Check, round_: int, progress: Progress):
+        """The design re-optimized where its solid check exceeded the stress limit, and a dict of what
+        was corrected (result.json ``correction.rounds``); None when there is nothing to correct."""
+        return None
+
+    def facts(self, problem, design, check: Check | None) -> dict:
+        """What the verdict needs beyond result.json's metrics (``stressform.verdict.build_verdict``):
+        the checked solid's size, pieces and stress locations; methods add ``min_feature`` and their
+        own ``checks``."""
+        from ..verdict import analysis_facts
+
+        if check is not None and check.part is not None:
+            return analysis_facts(check.part.analysis)
+        return {}
 
     def summary(self, result: dict, problem, out: Path) -> list[str]:
         """A few lines for the console after the run."""

@@ -112,23 +112,29 @@ def method_problem(problem, method: str, limit: float, extra: dict | None = None
     return dataclasses.replace(problem, optimize=raw, options=parse_optimize(raw, problem.path.name))
 
 
-def _verdict(max_von_mises: float | None, limit: float, checked: bool) -> str:
-    if not checked or max_von_mises is None:
+def _verdict(metrics: dict | None, limit: float, checked: bool) -> str:
+    """The stress verdict of a compared part (``stressform.verdict``'s rule: the regular maximum
+    where the check has one, within STRESS_TOLERANCE of the shared limit)."""
+    from ..verdict import STRESS_TOLERANCE
+
+    stress = metrics.get("max_von_mises_regular") or metrics.get("max_von_mises")
+    if not checked or stress is None:
         return "unverified"
-    return "pass" if max_von_mises <= limit else "fail"
+    return "pass" if stress <= limit * (1 + STRESS_TOLERANCE) else "fail"
 
 
 def _entry(method: str, metrics: dict | None, ratio: float | None, limit: float, checked: bool,
            seconds: float, outputs: dict, reason: str | None) -> dict:
-    m = {k: metrics.get(k) for k in ("mass", "volume", "compliance", "max_von_mises", "max_displacement",
-                                     "safety_factor")} if metrics else None
+    m = {k: metrics.get(k) for k in ("mass", "volume", "compliance", "max_von_mises", "max_von_mises_regular",
+                                     "max_displacement", "safety_factor")} if metrics else None
     spw = None
     if m and m.get("compliance") and m.get("mass"):
         spw = 1.0 / (m["compliance"] * m["mass"])
     return {"method": method, "rank": None,
-            "verdict": _verdict(m.get("max_von_mises") if m else None, limit, checked) if m else "not run",
+            "verdict": _verdict(m, limit, checked) if m else "not run",
             "metrics": m, "stress_limit": limit,
-            "stress_ratio": (m["max_von_mises"] / limit) if m and m.get("max_von_mises") else None,
+            "stress_ratio": ((m.get("max_von_mises_regular") or m["max_von_mises"]) / limit
+                             if m and m.get("max_von_mises") else None),
             "compliance_ratio": ratio, "stiffness_per_weight": spw, "time_s": seconds,
             "outputs": outputs, "reason": reason}
 
@@ -161,6 +167,8 @@ def _shell_entry(method: str, run, seconds: float, reason: str | None, limit: fl
     ratio, why = _own_weight_ratio(run.result)
     entry = _entry(method, ver["metrics"] if ver else run.metrics, ratio, limit, ver is not None, seconds,
                    _outputs(run, method), (note or why) if ver else "the part was not checked")
+    if run.verdict and entry["verdict"] != "fail":   # the run's full verdict (displacement, one piece, ...)
+        entry["verdict"] = run.verdict["status"]
     return entry, (run.check.part if ver is not None and run.check else None)
 
 

@@ -141,7 +141,16 @@ class EngraveWorkflow(Workflow):
         return Baseline(entry, {"same_weight_uniform": baseline_entry(
             "uniform-shell", t_same * problem.length_to_si, same, check.part)})
 
-    def write(self, out, problem, res, check, baseline, timings, error=None, report: bool = True):
+    def facts(self, problem, res, check):
+        from ..verdict import budget_check
+
+        facts = super().facts(problem, res, check)
+        me = res.method
+        if me.get("final_volume_fraction") is not None and me.get("volume_fraction"):
+            facts["checks"] = [budget_check(me["final_volume_fraction"], me["volume_fraction"], "the un-engraved shell")]
+        return facts
+
+    def write(self, out, problem, res, check, baseline, timings, error=None, report: bool = True, facts=None):
         """engraved.stl, engrave-grid.vtu, report.html and result.json (SI units)."""
         t0 = time.perf_counter()
         write_mesh(out / MESH_NAME, res.solid_vertices, res.solid_faces)
@@ -165,7 +174,7 @@ class EngraveWorkflow(Workflow):
                          final={k: res.final.get(k) for k in METRIC_KEYS}, history=res.history,
                          verification=verification, baseline=baseline.entry if baseline else None, notes=notes,
                          extra={"full_shell": {k: res.full_shell.get(k) for k in METRIC_KEYS},
-                                "solver": me.get("solver", {})})
+                                "solver": me.get("solver", {})}, facts=facts)
         if report:
             table = {"un-engraved shell (e0)": doc["full_shell"], "uniform start": doc["initial"],
                      "optimized": doc["final"]}
@@ -176,7 +185,7 @@ class EngraveWorkflow(Workflow):
             write_report(out / REPORT_NAME, title=f"stressform engrave: {problem.name}",
                          problem_summary=_summary(problem, res, doc["method"]), metrics_table=table,
                          pictures=_pictures(problem, res), history=hist, timings=doc["timings"],
-                         notes=doc.get("notes"))
+                         notes=doc.get("notes"), verdict=doc.get("verdict"), length_unit=(problem.units, problem.length_to_si))
         doc["timings"]["outputs"] = time.perf_counter() - t0
         write_result(out / RESULT_NAME, doc)
         return doc

@@ -19,3 +19,4 @@ def verified_lines(result: dict) -> list[str]:
     return [f"  verified   solid max von Mises {fmt(v['max_von_mises'], 'Pa')}, compliance {fmt(v['compliance'], 'J')}; "
             f"uniform shell of the same volume: compliance ratio {b['compliance_ratio']:.3f}, max stress ratio "
             f"{b['max_stress_ratio']:.3f}"]
+

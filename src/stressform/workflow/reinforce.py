@@ -229,7 +229,8 @@ def write_run_report(path: Path, problem, res, result: dict) -> None:
             for i, r in enumerate(c.history)]
     write_report(path, title=f"stressform reinforce: {problem.name}", problem_summary=summary,
                  metrics_table=table, pictures=pictures, history=hist, timings=result["timings"],
-                 notes=result.get("notes"))
+                 notes=result.get("notes"), verdict=result.get("verdict"),
+                 length_unit=(problem.units, problem.length_to_si))
 
 
 def shell_as_given(problem, model) -> tuple[dict, str | None]:
@@ -282,7 +283,7 @@ class ReinforceWorkflow(Workflow):
                                             progress=progress)
         return Baseline(baseline_entry("uniform-shell", t_b, base, check.part))
 
-    def write(self, out, problem, res, check, baseline, timings, error=None):
+    def write(self, out, problem, res, check, baseline, timings, error=None, facts=None):
         """reinforced.stl (the printable solid), cells.vtu (sub-cells with w, h and stress ratio per
         block, SI), report.html and result.json. ``metrics`` are the verified solid's when checked,
         else the beam model's (compliance f.u, largest block stress); ``initial`` is the problem's
@@ -313,7 +314,7 @@ class ReinforceWorkflow(Workflow):
                             metrics=dict(check.part.metrics) if check is not None else beam, method=method,
                             outputs=outputs, timings=timings, initial={k: initial[k] for k in METRIC_KEYS},
                             final=beam, history=c.history, verification=verification,
-                            baseline=baseline.entry if baseline else None, notes=notes)
+                            baseline=baseline.entry if baseline else None, notes=notes, facts=facts)
         write_run_report(out / "report.html", problem, res, result)
         write_result(out / "result.json", result)
         return result

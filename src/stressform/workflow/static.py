@@ -17,6 +17,7 @@ from ..report.html import analysis_report
 from ..report.ply import write_part_ply
 from ..report.result import analysis_result, json_safe, write_result
 from ..report.vtu import write_analysis_vtu
+from ..verdict import analysis_facts, build_verdict
 from ..verification import baseline_entry, uniform_shell_thickness, verify_mesh, verify_uniform_shell
 from .base import RunResult, quiet
 from .format import fmt
@@ -49,6 +50,7 @@ def analyze(problem, out: Path, progress=None, command: str = "analyze") -> RunR
     outputs = {"vtu": "analysis.vtu", "ply": "part.ply", "report": "report.html"}
     analysis.timings["total"] = time.perf_counter() - t_start
     result = analysis_result(command, problem.path, analysis, outputs)
+    result["verdict"] = json_safe(build_verdict(problem, result, analysis_facts(analysis)))
     progress("rendering the report")
     analysis_report(out / "report.html", problem, analysis, result)
     write_result(out / "result.json", result)
@@ -79,7 +81,8 @@ def verify(problem, mesh_path: str | Path, out: Path, refine: int = 0, convergen
            baseline: str | None = None, progress=None) -> RunResult:
     """The independent P2 solid check of a part's closed mesh (in the problem's units) under the
     problem's supports and loads; with ``baseline="uniform-shell"`` (shell problems) also the
-    constant-thickness shell of the same volume. Writes result.json and verification.vtu."""
+    constant-thickness shell of the same volume. Writes result.json (with the verdict),
+    verification.vtu and report.html."""
     progress = progress or quiet
     t_start = time.perf_counter()
     if baseline is not None and baseline != "uniform-shell":
@@ -104,7 +107,8 @@ def verify(problem, mesh_path: str | Path, out: Path, refine: int = 0, convergen
         raise InputError(f"{name}: {e}") from None
     write_analysis_vtu(out / "verification.vtu", ver.analysis)
     ver.analysis.timings["total"] = time.perf_counter() - t_start
-    result = analysis_result("verify", problem.path, ver.analysis, {"vtu": "verification.vtu"})
+    result = analysis_result("verify", problem.path, ver.analysis, {"vtu": "verification.vtu",
+                                                                    "report": "report.html"})
     result["verification"] = json_safe({"metrics": result["metrics"], "mesh": ver.mesh,
                                         "convergence": ver.convergence, "order": 2})
     if baseline:
@@ -112,6 +116,9 @@ def verify(problem, mesh_path: str | Path, out: Path, refine: int = 0, convergen
         progress(f"baseline: uniform shell of the same volume, t = {t_b:.4g} m")
         base = verify_uniform_shell(problem, t_b / problem.length_to_si, shell, progress=progress)
         result["baseline"] = json_safe(baseline_entry("uniform-shell", t_b, base, ver))
+    result["verdict"] = json_safe(build_verdict(problem, result, analysis_facts(ver.analysis)))
+    progress("rendering the report")
+    analysis_report(out / "report.html", problem, ver.analysis, result)
     write_result(out / "result.json", result)
     return RunResult(result, out)
 

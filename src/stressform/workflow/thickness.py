@@ -47,8 +47,56 @@ class ThicknessWorkflow(Workflow):
         base = verify_uniform_shell(problem, t_b / problem.length_to_si, res.model, progress=progress)
         return Baseline(baseline_entry("uniform-shell", t_b, base, check.part))
 
+    def correction_rounds(self, problem) -> int:
+        return problem.options.correction_rounds
+
+    def correct(self, problem, res, check, round_, progress):
+        """Where the solid's regular nodal stress exceeds the limit, make the shell model predict what
+        the solid measured -- each triangle's stress factor becomes (solid stress near it) / (its shell
+        stress), never less than before -- and re-optimize from the current design. "Near": the
+        over-limit solid nodes within one singular-zone radius (about a wall thickness) of the
+        triangle's centroid, or whose nearest centroid it is, so both sides of a thickness step are
+        corrected. The factor is the measured solid / model ratio of issue 22, so a stable ratio is
+        corrected in one round."""
+        from scipy.spatial import cKDTree
+
+        a = check.part.analysis
+        limit = res.method["max_stress_limit"]
+        outside = ~a.stress_zone["in_zone"]
+        vm = a.vertex_von_mises[outside]
+        over = vm > limit
+        if not over.any():
+            return None
+        shell = res.model
+        tree = cKDTree(shell.points[shell.elements].mean(axis=1))
+        hot = a.model.points[outside][over]
+        near = tree.query_ball_point(hot, a.stress_zone["radius"])
+        _, nearest = tree.query(hot)
+        counts = np.array([len(n) for n in near], dtype=np.int64)
+        flat = np.concatenate([np.asarray(n, dtype=np.int64) for n in near]) if counts.sum() else np.zeros(0, np.int64)
+        solid = np.zeros(len(shell.elements))
+        np.maximum.at(solid, np.r_[flat, nearest], np.r_[np.repeat(vm[over], counts), vm[over]])
+        hit = solid > 0
+        model_vm = np.maximum(res.final.element_von_mises, 1e-12 * limit)       # the shell's own (unscaled)
+        factor = (res.stress_factor if res.stress_factor is not None else np.ones(len(solid))).copy()
+        factor[hit] = np.maximum(factor[hit], solid[hit] / model_vm[hit])
+        progress(f"correction round {round_}: {int(hit.sum())} triangles, solid / shell stress up to "
+                 f"{factor[hit].max():.3f}")
+        new = optimize(problem, progress=progress, correction=res, stress_factor=factor)
+        for h in res.history:
+            h.setdefault("round", round_)
+        new.history = list(res.history) + [dict(h, round=round_ + 1) for h in new.history]
+        new.method = dict(new.method, stress_factor_max=float(factor.max()),
+                          stress_factor_triangles=int((factor > 1).sum()))
+        return new, {"corrected_triangles": int(hit.sum()), "stress_factor_max": float(factor[hit].max())}
+
+    def facts(self, problem, res, check):
+        facts = super().facts(problem, res, check)
+        facts["min_feature"] = float(np.min(res.t_vertex))            # the thinnest wall (m)
+        return facts
+
     def write(self, out: Path, problem, res, check: Check | None, baseline: Baseline | None, timings: dict,
-              error: str | None = None) -> dict:
+              error: str | None = None, facts: dict | None = None) -> dict:
         """thickened.stl, thickness.vtu, part.ply, (verification.vtu), report.html, result.json."""
         final = res.final
         write_mesh(out / self.mesh_name, res.solid_vertices, res.solid_faces)
@@ -76,7 +124,7 @@ class ThicknessWorkflow(Workflow):
                             initial={k: res.initial.metrics[k] for k in METRIC_KEYS},
                             final={k: final.metrics[k] for k in METRIC_KEYS}, history=res.history,
                             verification=verification, baseline=baseline.entry if baseline else None,
-                            notes=base.get("notes", []) + list(res.notes), extra=extra)
+                            notes=base.get("notes", []) + list(res.notes), extra=extra, facts=facts)
         analysis_report(out / "report.html", problem, final, result, history=res.history)
         write_result(out / "result.json", result)
         return result

@@ -15,7 +15,7 @@ from ..methods.truss.pipeline import TrussLayout, TrussResult, frame_metrics, op
 from ..report.html import (DEFAULT_VIEW, LEGEND_SIZE, PICTURE_SIZE, _number, problem_markers, setup_summary,
                            write_report)
 from ..report.render import colorbar, render_mesh
-from ..report.result import METRIC_KEYS, run_result, write_result
+from ..report.result import METRIC_KEYS, VERIFIED_KEYS, run_result, write_result
 from ..verification import verify_truss_result
 from ..options.truss import TrussOptions
 from .base import Check, Workflow
@@ -59,7 +59,7 @@ def truss_history(layout: TrussLayout) -> list[dict]:
 
 
 def truss_result(problem, result: TrussResult, outputs: dict, verification=None, baseline_verification=None,
-                 timings: dict | None = None, notes=()) -> dict:
+                 timings: dict | None = None, notes=(), facts: dict | None = None) -> dict:
     """The result.json dictionary of a truss run (contract of DESIGN.md; SI units). ``metrics`` and
     ``final`` are the frame model's; ``verification`` the P2 solid's where checked."""
     a = result.analysis
@@ -74,7 +74,7 @@ def truss_result(problem, result: TrussResult, outputs: dict, verification=None,
                     "compliance_ratio": base["compliance_ratio"], "max_stress_ratio": base["max_stress_ratio"]}
     if verification is not None:
         vm = verification.metrics
-        ver_entry = {"metrics": {k: vm[k] for k in METRIC_KEYS}, "mesh": verification.mesh, "order": 2,
+        ver_entry = {"metrics": {k: vm[k] for k in VERIFIED_KEYS if k in vm}, "mesh": verification.mesh, "order": 2,
                      "frame_prediction_compliance": final["compliance"],
                      "solid_over_frame_compliance": vm["compliance"] / final["compliance"],
                      "notes": list(verification.notes)}
@@ -91,7 +91,8 @@ def truss_result(problem, result: TrussResult, outputs: dict, verification=None,
                       initial={k: a.metrics[k] for k in METRIC_KEYS}, final=final,
                       history=truss_history(result.truss), verification=ver_entry, baseline=baseline,
                       notes=list(result.notes) + list(notes), extra={"reactions": dict(a.reactions),
-                                                 "loads_total": a.f.reshape(-1, 3).sum(axis=0), "solver": a.solver})
+                                                 "loads_total": a.f.reshape(-1, 3).sum(axis=0), "solver": a.solver},
+                      facts=facts)
 
 
 def _pictures(problem, result: TrussResult) -> list[dict]:
@@ -119,7 +120,7 @@ def _pictures(problem, result: TrussResult) -> list[dict]:
 
 
 def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None, baseline_verification=None,
-                        timings: dict | None = None, notes=()) -> dict:
+                        timings: dict | None = None, notes=(), facts: dict | None = None) -> dict:
     """Write truss.stl, truss.vtu, result.json and report.html into ``out_dir``; return result.json's
     dict. ``verification`` (a :class:`stressform.verification.Verification` of the truss, verify_truss)
     adds its metrics; ``baseline_verification`` (the axis lattice's) the solid compliance ratio."""
@@ -128,7 +129,7 @@ def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None
     write_mesh(out / "truss.stl", result.solid_vertices, result.solid_faces)
     write_truss_vtu(out / "truss.vtu", problem, result.truss)
     outputs = {"mesh": "truss.stl", "vtu": "truss.vtu", "report": "report.html"}
-    res = truss_result(problem, result, outputs, verification, baseline_verification, timings, notes)
+    res = truss_result(problem, result, outputs, verification, baseline_verification, timings, notes, facts)
     m = res["method"]
     summary = setup_summary(problem, f"{problem.mesh_path.name}: {m['vertices']} vertices, {m['tets']} tets, units "
                                      f"{problem.units}",
@@ -143,7 +144,8 @@ def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None
         table["axis lattice (verified)"] = res["baseline"]["verified"]["metrics"]
     write_report(out / "report.html", title=f"stressform truss: {problem.name}", problem_summary=summary,
                  metrics_table=table, pictures=_pictures(problem, result), history=res.get("history") or None,
-                 timings=res["timings"], notes=res.get("notes"))
+                 timings=res["timings"], notes=res.get("notes"), verdict=res.get("verdict"),
+                 length_unit=(problem.units, problem.length_to_si))
     write_result(out / "result.json", res)
     return res
 
@@ -164,13 +166,23 @@ class TrussWorkflow(Workflow):
         ver, base_ver = verify_truss_result(problem, res, progress=progress, notes=notes, timings=timings)
         return Check(ver, extra={"axis_lattice": base_ver, "timings": timings}, notes=notes)
 
-    def write(self, out, problem, res, check, baseline, timings, error=None):
+    def facts(self, problem, res, check):
+        from ..verdict import budget_check
+
+        facts = super().facts(problem, res, check)
+        me = res.method
+        facts["min_feature"] = 2.0 * float(me["radius"]["min"])     # the thinnest member's diameter (m)
+        if me.get("sizing") != "stress" and me.get("volume_fraction") and me.get("solid_volume"):
+            facts["checks"] = [budget_check(me["volume"] / me["solid_volume"], me["volume_fraction"], "the solid")]
+        return facts
+
+    def write(self, out, problem, res, check, baseline, timings, error=None, facts=None):
         ver = check.part if check is not None else None
         base_ver = check.extra.get("axis_lattice") if check is not None else None
         if check is not None:
             timings = {**check.extra["timings"], **timings}
         return write_truss_outputs(out, problem, res, ver, base_ver, timings,
-                                   notes=check.notes if check is not None else ())
+                                   notes=check.notes if check is not None else (), facts=facts)
 
     def summary(self, result, problem, out):
         me = result["method"]

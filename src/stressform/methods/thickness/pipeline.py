@@ -67,6 +67,11 @@ class ThicknessResult:
     vertex_patch: np.ndarray
     timings: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
+    #: The design variables (patch thicknesses, own-thickness vertices; m) the run ended with, and
+    #: the per-element stress factor it was optimized under (the correction loop's; ones at first).
+    alpha: np.ndarray | None = None
+    beta: np.ndarray | None = None
+    stress_factor: np.ndarray | None = None
 
 
 def _load_matrix(problem, model, notes) -> tuple[np.ndarray, list[str]]:
@@ -122,8 +127,13 @@ def _with_surface(model, V_mesh: np.ndarray, thickness_si, to_si: float):
     return out
 
 
-def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False) -> ThicknessResult:
+def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False,
+             correction: ThicknessResult | None = None, stress_factor: np.ndarray | None = None) -> ThicknessResult:
     """Minimum-volume wall thickness of a shell under a von Mises limit (paper 003).
+
+    ``stress_factor (m,)`` multiplies each triangle's shell stress in the constraints (the
+    correction loop's measured solid / shell ratio, issue 22); ``correction`` (the previous round's
+    result) is then the start design instead of the fully stressed start.
 
     ``checkpoint``: file written after every iteration (the optimizer's whole state, see
     ``SLPOptimizer._checkpoint_state``); with ``resume`` the run continues from it when it belongs
@@ -184,6 +194,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
          f"limit {limit / 1e6:.4g} MPa")
 
     shell = ShellThicknessModel(model.points, F, E, nu, constrained, loads, problem.solver)
+    if stress_factor is not None:
+        shell.stress_factor = np.asarray(stress_factor, dtype=np.float64).copy()
     zeta = (opts.smoothness * problem.length_to_si if opts.smoothness is not None
             else 0.02 * float(np.mean(t_max)))
     fingerprint = None if checkpoint is None else ckpt.fingerprint(problem)
@@ -217,6 +229,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
              else START_FRACTION * space.beta_max())
     if not opts.alternate:
         beta0 = START_FRACTION * space.beta_max()
+    if correction is not None and correction.alpha is not None:     # go on from the last round's design
+        alpha0, beta0 = correction.alpha.copy(), correction.beta.copy()
     start_t = space.vertex_thickness(alpha0, beta0)
     start = {"volume": float(space.vertex_volume @ start_t), "thickness_mean": float(start_t.mean())}
     t0 = time.perf_counter()
@@ -230,8 +244,10 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
                          res.history, method, notes, timings, t_start, step, limit)
         raise InfeasibleDesign(f"{file}: optimize: no design met the stress limit within {res.iterations} "
                                f"iterations (best {res.best_ratio:.4g} x the limit); raise max_iterations", result)
-    return _finish(problem, model, initial, space, res.alpha, res.beta, labels, vertex_patch, res.history,
-                   method, notes, timings, t_start, step, limit, state=res.state)
+    out = _finish(problem, model, initial, space, res.alpha, res.beta, labels, vertex_patch, res.history,
+                  method, notes, timings, t_start, step, limit, state=res.state)
+    out.stress_factor = shell.stress_factor.copy()
+    return out
 
 
 def fully_stressed_start(space, F: np.ndarray, vm_at_max: np.ndarray, limit: float) -> np.ndarray:
@@ -294,7 +310,8 @@ def _finish(problem, model, initial, space, alpha, beta, labels, vertex_patch, h
                    "thickness_range": [float(t_v.min()), float(t_v.max())],
                    "thickness_gradient_norm": thickness_gradient_norm(model.points, model.elements, t_v)})
     return ThicknessResult(t_v, initial, final, method.get("start", {}), history, method, Vs, Fs, info,
-                           final_model, labels, vertex_patch, timings, notes + list(final.notes))
+                           final_model, labels, vertex_patch, timings, notes + list(final.notes),
+                           np.asarray(alpha), np.asarray(beta))
 
 
 def thickness_gradient_norm(points: np.ndarray, F: np.ndarray, t_vertex: np.ndarray) -> float:

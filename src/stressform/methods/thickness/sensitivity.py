@@ -51,7 +51,8 @@ class ShellState:
 
     t : (m,) element thickness (m). U : (ndof, nc) displacements per load case.
     sigma : (nc, m, 2, 3) plane stress per case, element, side (top = e3 side, bottom), element
-    frame (Pa). vm : (nc, m, 2) von Mises (Pa). solver : name and residual of the solve.
+    frame (Pa). vm : (nc, m, 2) von Mises (Pa) times the model's ``stress_factor``. solver : name and
+    residual of the solve.
     """
 
     t: np.ndarray
@@ -114,6 +115,10 @@ class ShellThicknessModel:
         self._solver = None
         self.factorizations = 0
         self.solves = 0
+        #: (m,) factor on every element's von Mises stress (and its derivatives): the correction
+        #: loop's measured solid / shell stress ratio where the solid check exceeded the limit
+        #: (issue 22); ones by default.
+        self.stress_factor = np.ones(len(self.F))
 
     # ------------------------------------------------------------------ state
     def _factorize(self, t: np.ndarray) -> None:
@@ -144,6 +149,7 @@ class ShellThicknessModel:
         half = 0.5 * t[None, :, None]
         sigma = np.stack([s_mem + half * s_bend, s_mem - half * s_bend], axis=2)   # (nc, m, 2, 3)
         vm = np.sqrt(np.maximum(np.einsum("qmsi,ij,qmsj->qms", sigma, VM_FORM, sigma), 0.0))
+        vm *= self.stress_factor[None, :, None]
         compliance = np.einsum("dq,dq->q", self.loads, U)
         return ShellState(t, U, sigma, vm, compliance,
                           {"name": info.name, "relative_residual": float(info.relative_residual)}, eps, kappa)
@@ -179,8 +185,10 @@ class ShellThicknessModel:
         e, side = points // 2, points % 2
         s = np.where(side == 0, 1.0, -1.0)
         sig = state.sigma[case, e, side]                        # (k, 3)
-        vm = state.vm[case, e, side]
-        dvm = (sig @ VM_FORM) / np.where(vm > 0, vm, np.inf)[:, None]   # d vm / d sigma (k, 3)
+        k_e = self.stress_factor[e]
+        vm = state.vm[case, e, side] / k_e                      # the unscaled von Mises
+        # d (k vm) / d sigma (k, 3)
+        dvm = k_e[:, None] * (sig @ VM_FORM) / np.where(vm > 0, vm, np.inf)[:, None]
         half = (0.5 * s * state.t[e])[:, None, None]
         dsig_du = self.DBm[e] + half * self.DBk[e]              # (k, 3, 18)
         a = np.einsum("ki,kij->kj", dvm, dsig_du)

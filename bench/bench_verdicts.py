@@ -1,0 +1,106 @@
+"""Every shipped example through `stressform run` with its solid check: the verdict, the correction
+loop's rounds (issue 22) and the time the loop adds.
+
+Each example runs in its own subprocess (MKL's CNR mode, as the suite). One row per example:
+verdict status, the failed checks, the verified regular stress over the limit per round, the
+largest stress factor the loop applied, the run's seconds, the loop's seconds and their ratio to the
+single pass (target: the whole run at most 2x the single pass). The table is printed and appended
+to bench/results/verdicts.md.
+
+Usage: .venv/bin/python bench/bench_verdicts.py [example ...]   (default: every shipped example;
+``--quick``: the demo cases, table and compare-plate)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+CASE_TIMEOUT_S = 7200
+CNR_ENV = {"MKL_CBWR": "AUTO", "MKL_DYNAMIC": "FALSE"}
+QUICK = ["bracelet", "shelf-small", "engrave-plate", "truss-bar-bending", "table", "compare-plate"]
+
+
+def _child(name: str) -> dict:
+    import stressform
+    from stressform.errors import StressformError
+    from stressform.examples import EXAMPLES_DIR
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        try:
+            res = stressform.run(EXAMPLES_DIR / f"{name}.toml", out=tmp)
+        except StressformError as e:
+            return {"name": name, "error": f"{type(e).__name__}: {e}", "seconds": time.perf_counter() - t0}
+        r = res.result
+        seconds = time.perf_counter() - t0
+    v = r.get("verdict") or {}
+    rounds = (r.get("correction") or {}).get("rounds", [])
+    return {"name": name, "seconds": seconds, "status": v.get("status"),
+            "failed": [c["name"] for c in v.get("checks", []) if c["pass"] is False],
+            "stress": next((c for c in v.get("checks", []) if c["name"] == "stress"), None),
+            "rounds": [{"round": x["round"], "ratio": x.get("stress_ratio"), "factor": x.get("stress_factor_max"),
+                        "stalled": x.get("stalled", False)} for x in rounds],
+            "correction_s": r.get("timings", {}).get("correction", 0.0)}
+
+
+def _row(d: dict) -> str:
+    if "error" in d:
+        return f"| {d['name']} | error | {d['error'][:90]} | | | {d['seconds']:.0f} | | |"
+    ratios = " → ".join(f"{x['ratio']:.3f}" + (" (stalled)" if x["stalled"] else "")
+                        for x in d["rounds"] if x["ratio"] is not None)
+    if not ratios and d["stress"] and d["stress"]["limit"]:
+        ratios = f"{d['stress']['value'] / d['stress']['limit']:.3f} ({d['stress'].get('source')})"
+    factor = max((x["factor"] or 1.0 for x in d["rounds"]), default=1.0)
+    single = d["seconds"] - d["correction_s"]
+    return (f"| {d['name']} | {d['status']} | {', '.join(d['failed']) or '-'} | {ratios or '-'} | {factor:.3f} | "
+            f"{d['seconds']:.0f} | {d['correction_s']:.0f} | {d['seconds'] / max(single, 1e-9):.2f} |")
+
+
+def main(argv: list[str]) -> int:
+    if argv and argv[0] == "--child":
+        print(json.dumps(_child(argv[1])))
+        return 0
+    sys.path.insert(0, str(ROOT / "src"))
+    from stressform.examples import list_examples
+
+    names = QUICK if argv == ["--quick"] else (argv or list_examples())
+    head = ("| example | verdict | failed checks | regular stress / limit per round | largest stress factor | "
+            "run s | loop s | run / single pass |\n|---|---|---|---|---|---|---|---|")
+    rows = []
+    print(head, flush=True)
+    for name in names:
+        env = {**os.environ, **CNR_ENV}
+        try:
+            p = subprocess.run([sys.executable, __file__, "--child", name], capture_output=True, text=True,
+                               timeout=CASE_TIMEOUT_S, env=env)
+            d = json.loads(p.stdout.strip().splitlines()[-1]) if p.returncode == 0 and p.stdout.strip() else \
+                {"name": name, "error": (p.stderr.strip().splitlines() or ["no output"])[-1], "seconds": 0.0}
+        except subprocess.TimeoutExpired:
+            d = {"name": name, "error": f"timeout after {CASE_TIMEOUT_S} s", "seconds": CASE_TIMEOUT_S}
+        rows.append(_row(d))
+        print(rows[-1], flush=True)
+    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    text = (f"\n## {stamp} — {platform.node()}, {os.cpu_count()} cores\n\n"
+            "`stressform run` with the solid check; the verdict's stress is the verified regular maximum "
+            "(docs/verdict.md); the correction loop runs for the stress-limited methods that have one.\n\n"
+            + head + "\n" + "\n".join(rows) + "\n")
+    out = HERE / "results" / "verdicts.md"
+    if not out.exists():
+        out.write_text("# Verdicts of the shipped examples (bench/bench_verdicts.py)\n")
+    with open(out, "a") as fh:
+        fh.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,102 @@
+"""Stress where it counts: the largest von Mises stress outside small zones around support
+boundaries and point-like loads, where linear elasticity is singular (../shared/notes/
+stress-where-it-counts.md; DESIGN.md "verdict").
+
+At the edge of a clamped support, under a point load or a small load patch the elastic stress grows
+without bound as the mesh is refined (for a clamped plate edge roughly like r^-lambda, 0 < lambda
+< 1), while compliance and the stress a few element sizes away converge (Saint-Venant). The
+*regular* maximum excludes every element that reaches within ``radius`` of a supported node or of
+the nodes of a point-like load; the peak is reported beside it. The zone is chosen once, on the
+coarse mesh, and kept under refinement, so that the change of the regular value under one
+refinement is the evidence that the zone is large enough.
+
+Layer: analysis (plain arrays in, SI).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+#: The zone radius is at least this many element sizes (DESIGN.md: two check-element sizes).
+ZONE_ELEMENT_SIZES = 2.0
+#: A load is point-like when its loaded nodes span at most this many zone radii (bounding-box
+#: diagonal): a point force, or a patch no wider than the zone it would get.
+POINT_LIKE_SPAN_RADII = 2.0
+
+#: Corner nodes per element kind: triangles (shell mid-surfaces) and tetrahedra (tet4 / tet10).
+_CORNERS = {3: 3, 4: 4, 10: 4}
+
+
+def corner_nodes(elements: np.ndarray) -> np.ndarray:
+    """The corner columns of ``elements`` (m, 3 | 4 | 10): (m, 3) triangles or (m, 4) tetrahedra."""
+    return elements[:, :_CORNERS[elements.shape[1]]]
+
+
+def element_size(points: np.ndarray, elements: np.ndarray) -> float:
+    """A typical element size (same unit as ``points``): the median over elements of their mean
+    corner edge length."""
+    c = corner_nodes(elements)
+    k = c.shape[1]
+    pairs = [(i, j) for i in range(k) for j in range(i + 1, k)]
+    lengths = np.stack([np.linalg.norm(points[c[:, i]] - points[c[:, j]], axis=1) for i, j in pairs], axis=1)
+    return float(np.median(lengths.mean(axis=1)))
+
+
+def default_zone_radius(points: np.ndarray, elements: np.ndarray, wall: float | None = None) -> float:
+    """r = max(wall thickness, ZONE_ELEMENT_SIZES element sizes) (same unit as ``points``)."""
+    return max(wall or 0.0, ZONE_ELEMENT_SIZES * element_size(points, elements))
+
+
+def point_like(points: np.ndarray, loaded: np.ndarray, radius: float) -> bool:
+    """Whether the loaded nodes ``loaded (n,) bool`` span at most POINT_LIKE_SPAN_RADII zone radii."""
+    P = points[loaded]
+    return len(P) > 0 and float(np.linalg.norm(P.max(axis=0) - P.min(axis=0))) <= POINT_LIKE_SPAN_RADII * radius
+
+
+def singular_sources(points: np.ndarray, supported: np.ndarray, loaded: list[np.ndarray],
+                     radius: float) -> np.ndarray:
+    """(k, 3) points around which stress is singular: every supported node (``supported (n,) bool``)
+    and the nodes of every point-like load (``loaded``: one (n,) bool mask per load)."""
+    mask = supported.copy()
+    for m in loaded:
+        if point_like(points, m, radius):
+            mask |= m
+    return points[mask]
+
+
+def regular_maximum(points: np.ndarray, elements: np.ndarray, von_mises: np.ndarray, sources: np.ndarray,
+                    radius: float) -> dict:
+    """The peak and the regular maximum of a von Mises field [Pa].
+
+    ``von_mises`` is per element (m,) -- a shell's face stresses, constant over each triangle: an
+    element is in the singular zone when one of its corners lies within ``radius`` of a source point
+    -- or per node (n,) -- a solid's nodal stresses, each P2 tet's linear stress evaluated at its
+    nodes and averaged (at a bending surface the quadrature points sit inside the wall, the nodes
+    on it): a node is in the zone when it lies within ``radius``. ``sources (k, 3)`` and ``points
+    (n, 3)`` in the same unit. Returns ``peak``, ``peak_at``, ``regular``, ``regular_at`` (element
+    centroid or node), ``radius``, ``excluded`` (elements or nodes in the zone), ``in_zone`` (their
+    mask) and ``all_excluded`` (the zone covers the part: the regular value is then the peak).
+    """
+    c = corner_nodes(elements)
+    vm = np.asarray(von_mises, dtype=float)
+    per_node = len(vm) == len(points) and len(vm) != len(elements)
+    near = np.zeros(len(points), dtype=bool)
+    used = np.arange(len(points)) if per_node else np.unique(c)
+    if len(sources) and radius > 0:
+        d, _ = cKDTree(sources).query(points[used], distance_upper_bound=radius)
+        near[used] = d < radius
+    if per_node:
+        candidates = np.zeros(len(points), dtype=bool)
+        candidates[np.unique(elements)] = True
+        in_zone = near | ~candidates
+        at = lambda i: points[i]  # noqa: E731
+    else:
+        in_zone = near[c].any(axis=1)
+        at = lambda e: points[c[e]].mean(axis=0)  # noqa: E731
+    ip = int(np.argmax(vm))
+    all_excluded = bool(in_zone.all())
+    ir = ip if all_excluded else int(np.flatnonzero(~in_zone)[np.argmax(vm[~in_zone])])
+    return {"peak": float(vm[ip]), "peak_at": at(ip), "regular": float(vm[ir]), "regular_at": at(ir),
+            "radius": float(radius), "excluded": int(in_zone.sum()), "in_zone": in_zone,
+            "all_excluded": all_excluded}

@@ -1,0 +1,96 @@
+"""The verdict in words: the console's PASS / FAIL line and report.html's banner (lengths in the
+problem's units, stresses in MPa; the verdict itself is SI, ``stressform.verdict``)."""
+
+from __future__ import annotations
+
+from html import escape
+
+#: How each check's comparison reads when it passes / fails.
+_RELATION = {"min_feature": (">=", "<")}
+
+
+def _value(name: str, v, units: str, to_si: float) -> str:
+    if v is None:
+        return "-"
+    if name == "stress":
+        return f"{v / 1e6:.4g} MPa"
+    if name in ("displacement", "min_feature"):
+        return f"{v / to_si:.4g} {units}"
+    if name == "volume":
+        return f"{100 * v:.4g}%"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def where_text(check: dict, units: str, to_si: float) -> str:
+    """``(x, y, z) mm`` of a check's ``where`` (metres), or ""."""
+    p = check.get("where")
+    return "" if p is None else "(" + ", ".join(f"{x / to_si:.4g}" for x in p) + f") {units}"
+
+
+def check_text(check: dict, units: str, to_si: float) -> str:
+    """One check in words, e.g. ``stress 18.2 MPa <= 20 MPa (regular, verified; peak 25.1 MPa)``."""
+    name = check["name"]
+    if name == "connected":
+        return "one piece" if check["pass"] else f"{check['value']} separate pieces"
+    ok, bad = _RELATION.get(name, ("<=", ">"))
+    rel = {True: ok, False: bad, None: "vs"}[check["pass"]]
+    text = f"{name} {_value(name, check['value'], units, to_si)} {rel} {_value(name, check['limit'], units, to_si)}"
+    if name == "stress":
+        text += f" ({check.get('measure', 'peak')}, {check.get('source', 'verified')}"
+        if check.get("measure") == "regular" and check.get("zone_radius"):
+            text += (f", outside {check['zone_radius'] / to_si:.3g} {units} of supports and point loads; peak "
+                     f"{_value(name, check.get('peak'), units, to_si)}")
+        text += ")"
+    return text
+
+
+def verdict_line(verdict: dict | None, units: str, to_si: float) -> str | None:
+    """``verdict    PASS: ...`` / ``FAIL: ... at (x, y, z) mm`` for the console (None: no verdict)."""
+    if not verdict:
+        return None
+    parts = []
+    for c in verdict["checks"]:
+        text = check_text(c, units, to_si)
+        if c["pass"] is False:
+            w = where_text(c, units, to_si)
+            text += (f" at {w}" if w else "") + " (FAILED)"
+        parts.append(text)
+    return f"  verdict    {verdict['status'].upper()}: " + "; ".join(parts)
+
+
+_HEADLINE = {"pass": "PASS: the part meets every check",
+             "fail": "FAIL: the part does not meet {failed}",
+             "unverified": "UNVERIFIED: the part was not checked as a solid (the figures are the method's model's)"}
+
+
+def verdict_section(verdict: dict | None, units: str, to_si: float) -> str:
+    """report.html's banner: green (pass), red (fail) or amber (unverified), with a table of the checks
+    where failing rows are marked and say where on the part they fail. Empty without a verdict."""
+    if not verdict:
+        return ""
+    status = verdict["status"]
+    failed = [c["name"] for c in verdict["checks"] if c["pass"] is False]
+    head = _HEADLINE[status].format(failed=", ".join(failed) or "its checks")
+    rows = []
+    for c in verdict["checks"]:
+        mark = {True: "pass", False: "FAIL", None: "not judged"}[c["pass"]]
+        cls = {True: "ok", False: "failed", None: "open"}[c["pass"]]
+        rows.append(f'<tr class="{cls}" data-check="{escape(c["name"])}"><th>{escape(c["name"])}</th>'
+                    f"<td>{escape(check_text(c, units, to_si))}</td><td>{escape(where_text(c, units, to_si))}</td>"
+                    f"<td>{mark}</td></tr>")
+    return (f'<section id="verdict" class="verdict {status}" data-status="{status}"><h2>{escape(head)}</h2>'
+            '<table class="checks"><tr><th>check</th><th>value and limit</th><th>where</th><th></th></tr>'
+            + "".join(rows) + "</table></section>")
+
+
+#: The banner's styles (added to report.html's CSS).
+VERDICT_CSS = """
+.verdict { border-radius: 6px; padding: 10px 16px; margin: 0 0 18px; border: 2px solid; }
+.verdict.pass { background: #e8f6ec; border-color: #2e8b57; }
+.verdict.fail { background: #fdecea; border-color: #c0392b; }
+.verdict.unverified { background: #fff6e0; border-color: #d68910; }
+.verdict h2 { margin: 4px 0 8px; font-size: 1.15em; }
+.verdict table.checks { border-collapse: collapse; width: 100%; }
+.verdict table.checks td, .verdict table.checks th { text-align: left; padding: 2px 8px; }
+.verdict tr.failed { color: #a93226; font-weight: 600; }
+"""
