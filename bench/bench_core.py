@@ -118,6 +118,7 @@ def run_analyze_e2e(n: int) -> dict:
 [geometry]
 mesh = "roof.obj"
 kind = "shell"
+units = "m"
 thickness = 0.01
 [material]
 preset = "PETG"

@@ -110,7 +110,7 @@ def test_solid_cases_equal_separate_analyses(tmp_path):
     meshio.write(tmp_path / "bar.vtu", meshio.Mesh(pts, [("tetra", tets)]))
     tip = {"extreme": {"axis": "x", "side": "max"}}
     data = {
-        "geometry": {"mesh": "bar.vtu", "kind": "solid"},
+        "geometry": {"mesh": "bar.vtu", "kind": "solid", "units": "m"},
         "material": {"E": 2.0e11, "nu": 0.3, "density": 7850.0, "yield_strength": 250e6},
         "supports": [{"name": "wall", "select": {"extreme": {"axis": "x", "side": "min"}}, "fix": "pin"}],
         "loads": [{"name": "down", "case": "down", "select": tip, "force": [0, 0, -1000.0]},

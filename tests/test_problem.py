@@ -130,6 +130,14 @@ def test_bad_input_exit_2(plate_dir, capsys, edit, message):
     assert message in err, err
 
 
+def test_missing_units_exit_2(plate_dir, capsys):
+    """A problem without geometry.units is exit 2 with one line naming the file and the choices (it
+    used to be read silently as metres)."""
+    rc, err = run_cli(plate_dir, PLATE.replace('units = "mm"\n', ""), capsys)
+    assert rc == 2, err
+    assert err == "error: p.toml: geometry.units is required: m | cm | mm | in", err
+
+
 def test_non_manifold_shell_is_named(tmp_path, capsys):
     """Three triangles on one edge: the error says where, and repair = true splits it."""
     V = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1, 0], [0.5, -1, 0], [0.5, 0, 1.0], [0.2, 0.5, 0.0]], float)

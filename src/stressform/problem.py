@@ -211,7 +211,7 @@ def _describe(kind: str, params: dict, children: tuple) -> str:
 class GeometrySpec(_Strict):
     mesh: str
     kind: Literal["shell", "solid"]
-    units: Literal["m", "cm", "mm", "in"] = "m"
+    units: Literal["m", "cm", "mm", "in"]
     thickness: Optional[float] = None
     scale: float = 1.0
 
@@ -361,6 +361,8 @@ def _pydantic_message(err: ValidationError) -> str:
     if typ == "extra_forbidden":
         return f"{loc}: unknown key (check the spelling; see docs/problem-file.md)"
     if typ == "missing":
+        if loc == "geometry.units":             # no default: a file without units was silently metres
+            return f"geometry.units is required: {' | '.join(UNITS_TO_METRES)}"
         return f"{loc}: missing required key"
     inp = e.get("input")
     if typ in ("too_short", "too_long"):
