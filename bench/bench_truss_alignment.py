@@ -155,7 +155,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         V, T = box_tet_mesh((120.0, 20.0, 20.0), (48, 8, 8))[:2]
         mesh = str(Path(tmp) / "bar-48x8x8.vtu")
-        write_vtu(Path(mesh), V, T, {}, {})
+        write_vtu(Path(mesh), V * 1e-3, T, {}, {}, "mm")   # the bar in mm, as the example
         s = solved(bar_problem("torsion", mesh))
         par = fit_parametrization(s.pts, s.tets, s.frames, resolution=s.opts.resolution)
         row = (f"| torsion, 48 × 8 × 8 | {len(s.tets):,} | | | "

@@ -13,13 +13,13 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "stressform"
 
 #: DESIGN.md's list, top to bottom. ``analysis`` (build a model from a problem and solve it: fem +
 #: linalg glue) sits between linalg and fields; ``problem`` holds the problem file's validation and
-#: what it needs (errors, materials, atomic files, the option models, the shipped examples).
+#: what it needs (errors, materials, atomic files, the option models, the shipped examples, display units).
 LAYERS = ["problem", "geometry", "fem", "linalg", "analysis", "fields", "param", "methods", "verification",
           "report", "workflow", "api", "cli"]
 
 #: First component of a module path (relative to the package) -> its layer.
 COMPONENT_LAYER = {"problem": "problem", "errors": "problem", "materials": "problem", "files": "problem",
-                   "options": "problem", "examples": "problem", "geometry": "geometry", "fem": "fem",
+                   "options": "problem", "examples": "problem", "units": "problem", "geometry": "geometry", "fem": "fem",
                    "linalg": "linalg", "analysis": "analysis", "fields": "fields", "param": "param",
                    "methods": "methods", "verification": "verification", "report": "report",
                    "workflow": "workflow", "api": "api", "cli": "cli", "__main__": "cli"}

@@ -317,7 +317,7 @@ def scordelis_report(tmp_path_factory):
     """The report of the shipped Scordelis-Lo analysis, written once for the tests below."""
     problem = load_problem(EXAMPLES_DIR / "scordelis-lo.toml")
     analysis = analyze(problem)
-    result = analysis_result("analyze", problem.path, analysis, {"report": "report.html"})
+    result = analysis_result("analyze", problem, analysis, {"report": "report.html"})
     out = tmp_path_factory.mktemp("report") / "report.html"
     history = [{"iteration": i, "objective": 1.0 / (i + 1), "volume": 10.0 - i, "max_von_mises": 1e5 * (1 + i)}
                for i in range(6)]
@@ -369,11 +369,14 @@ def test_report_contents(scordelis_report):
                    "diaphragm", "self-weight", "Max von Mises stress", "analysis", "baseline",
                    "free-edge-mid", "report pictures"):
         assert needle in text, needle
-    # the baseline column has only a compliance: its other cells are dashes
+    # the baseline column has only a compliance: its other cells are dashes; lengths are in the
+    # problem's units (the roof is drawn in m), stresses in MPa
     row = re.search(r"<tr><th>Max displacement</th>(.*?)</tr>", text).group(1)
     cells = re.findall(r'<td class="num">(.*?)</td>', row)
-    assert cells[1] == MISSING and float(cells[0]) == pytest.approx(result["metrics"]["max_displacement"] * 1e3,
-                                                                     rel=1e-3)
+    assert '<td class="unit">m</td>' in row
+    assert cells[1] == MISSING and float(cells[0]) == pytest.approx(result["metrics"]["max_displacement"], rel=1e-3)
+    row = re.search(r"<tr><th>Max von Mises stress</th>(.*?)</tr>", text).group(1)
+    assert '<td class="unit">MPa</td>' in row
     titles = [p["title"] for p in info["pictures"]]
     assert titles == ["von Mises stress, three-quarter view", "von Mises stress, from above",
                       "wall thickness, three-quarter view"]
@@ -516,7 +519,7 @@ def test_solid_report_colours_the_boundary(tmp_path):
     (tmp_path / "bar.toml").write_text(SOLID)
     problem = load_problem(tmp_path / "bar.toml")
     analysis = analyze(problem)
-    result = analysis_result("analyze", problem.path, analysis, {})
+    result = analysis_result("analyze", problem, analysis, {})
     info = analysis_report(tmp_path / "r.html", problem, analysis, result, size=(400, 300))
     assert [p["field"] for p in info["pictures"]] == ["von_mises", "von_mises"]
     text = (tmp_path / "r.html").read_text(encoding="utf-8")

@@ -20,7 +20,7 @@ from .fem import shell as shell_fem
 from .fem.frame import FrameModel, FrameSolution, check_frame
 from .fem import tet as tet_fem
 from .fem.stress import principal_stresses, von_mises
-from .geometry.mesh_io import read_mesh
+from .geometry.mesh_io import check_unit, read_mesh
 from .geometry.repair import repair_mesh
 from .geometry.selectors import SelectionDomain, SelectionError, select
 from .geometry.topology import face_areas, face_normals, face_to_vertex_average
@@ -139,6 +139,7 @@ def build_model(problem: Problem) -> Model:
     """Read, scale, repair and discretize the problem's mesh."""
     t0 = time.perf_counter()
     mesh = read_mesh(problem.mesh_path)
+    check_unit(mesh, problem.units, problem.scale)
     V = mesh.vertices * problem.scale
     file = problem.path.name
     if problem.kind == "shell":

@@ -20,13 +20,13 @@ from .errors import InputError
 from .materials import PRESETS, Material, preset
 from .options import OPTION_MODELS, MethodOptions, parse_optimize
 from .options.common import dotted, key_path
+from .units import UNITS_TO_METRES
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-UNITS_TO_METRES = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "in": 0.0254}
 SURFACE_EXTENSIONS = (".stl", ".obj", ".ply", ".off", ".3mf")
 VOLUME_EXTENSIONS = (".msh", ".vtu", ".mesh")  # .mesh: MEDIT (paper 004's own cases)
 DOF_NAMES = ("x", "y", "z", "rx", "ry", "rz")

@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
+import zipfile
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from stressform.errors import InputError
+from stressform.units import METRES_3MF, UNITS_3MF, UNITS_TO_METRES
 
 __all__ = ["Mesh", "read_mesh", "write_mesh", "SURFACE_FORMATS", "VOLUME_FORMATS", "WRITE_FORMATS"]
 
@@ -32,7 +35,7 @@ SURFACE_FORMATS = (".stl", ".obj", ".ply", ".off", ".3mf")
 #: Extensions read with meshio (tetrahedra, or triangles when the file holds no tetrahedra).
 VOLUME_FORMATS = (".msh", ".vtu", ".mesh")
 #: Extensions :func:`write_mesh` writes.
-WRITE_FORMATS = (".stl", ".obj", ".ply", ".off")
+WRITE_FORMATS = (".stl", ".obj", ".ply", ".off", ".3mf")
 
 #: Name of the group of OBJ faces that come before any ``g``/``o`` statement (the OBJ default).
 OBJ_DEFAULT_GROUP = "default"
@@ -59,6 +62,10 @@ class Mesh:
         Names of the groups, in order of first appearance.
     source : Path
         The file read.
+    unit : str or None
+        The length unit the file declares (3MF ``<model unit=...>``: micron, millimeter,
+        centimeter, inch, foot, meter); None for formats without one. Coordinates are as stored,
+        not converted (see :func:`check_unit`).
     """
 
     vertices: np.ndarray
@@ -67,6 +74,23 @@ class Mesh:
     face_groups: np.ndarray | None = None
     group_names: list[str] = field(default_factory=list)
     source: Path = Path()
+    unit: str | None = None
+
+
+def check_unit(mesh: Mesh, units: str, scale: float = 1.0) -> None:
+    """InputError when ``mesh`` declares a length unit (3MF, or a VTU written by stressform) that
+    its coordinates times ``scale`` do not turn into ``units`` (the problem's ``geometry.units``)."""
+    if mesh.unit is None:
+        return
+    declared = METRES_3MF.get(mesh.unit)
+    if declared is not None and math.isclose(declared, scale * UNITS_TO_METRES[units]):
+        return
+    fits = next((k for k, v in UNITS_3MF.items() if v == mesh.unit), None)
+    hint = (f"set geometry.units = \"{fits}\"" + (" and drop geometry.scale" if scale != 1 else "") if fits
+            else f"set geometry.scale = {declared / UNITS_TO_METRES[units]:.6g}" if declared
+            else "re-export it in one of micron millimeter centimeter inch foot meter")
+    raise InputError(f"mesh file '{mesh.source}' declares unit \"{mesh.unit}\" but geometry.units is "
+                     f"\"{units}\"" + (f" with geometry.scale = {scale:g}" if scale != 1 else "") + f"; {hint}")
 
 
 def _supported_list() -> str:
@@ -267,6 +291,10 @@ def _read_with_trimesh(path: Path, ext: str) -> Mesh:
     except Exception as exc:  # trimesh raises many types for corrupt files
         raise InputError(f"mesh file '{path}' could not be read as {ext[1:].upper()}: "
                          f"{_one_line(exc)}; fix or re-export the mesh") from None
+    unit = None
+    if ext == ".3mf":
+        unit = str((getattr(loaded, "metadata", None) or {}).get("units") or "millimeter")  # the spec's default
+        unit = {"millimeters": "millimeter"}.get(unit, unit)
     if isinstance(loaded, trimesh.Scene):
         parts_V, parts_F, names = [], [], []
         offset = 0
@@ -285,13 +313,13 @@ def _read_with_trimesh(path: Path, ext: str) -> Mesh:
         sizes = [len(f) for f in parts_F]
         groups = np.repeat(np.arange(len(sizes), dtype=np.int64), sizes)
         return Mesh(np.vstack(parts_V), np.vstack(parts_F), None,
-                    groups if len(names) > 1 else None, names if len(names) > 1 else [], path)
+                    groups if len(names) > 1 else None, names if len(names) > 1 else [], path, unit)
     if not isinstance(loaded, trimesh.Trimesh):
         raise InputError(f"mesh file '{path}' holds no triangle surface "
                          f"(trimesh read a {type(loaded).__name__}); re-export it as a mesh")
     V = np.asarray(loaded.vertices, dtype=np.float64).reshape(-1, 3)
     F = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
-    return Mesh(V.copy(), F.copy(), None, None, [], path)
+    return Mesh(V.copy(), F.copy(), None, None, [], path, unit)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -365,14 +393,18 @@ def _read_with_meshio(path: Path, ext: str) -> Mesh:
     if T is None and F is None:
         raise InputError(f"mesh file '{path}' has no tetrahedra or triangles; "
                          "export tetra/tetra10 cells or a triangle surface")
-    return Mesh(V, F, T, groups, names, path)
+    unit = None
+    if "length_unit" in (m.field_data or {}):                # a VTU written by stressform (report.vtu)
+        code = bytes(np.asarray(m.field_data["length_unit"], dtype=np.uint8).ravel()).decode("ascii", "replace")
+        unit = UNITS_3MF.get(code, code)
+    return Mesh(V, F, T, groups, names, path, unit)
 
 
 # ----------------------------------------------------------------------------------------------
 # Writing
 # ----------------------------------------------------------------------------------------------
 
-def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray,
+def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray, unit: str = "millimeter",
                **point_data: np.ndarray) -> Path:
     """Write a triangle surface atomically.
 
@@ -384,12 +416,16 @@ def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray,
     ----------
     path : str or path-like
         Target; the extension picks the format: ``.stl`` (binary, float32 coordinates), ``.obj``
-        (text, 17 significant digits, round-trips float64), ``.ply`` (binary, float64) or ``.off``
-        (text, 17 significant digits).
+        (text, 17 significant digits, round-trips float64), ``.ply`` (binary, float64), ``.off``
+        (text, 17 significant digits) or ``.3mf`` (3MF core: one object, 17 significant digits,
+        triangles with a repeated corner left out as the specification requires).
     V : (n, 3) float64
         Vertex positions.
     F : (m, 3) int64
         Triangles.
+    unit : str
+        The length unit of ``V`` a 3MF file declares: a 3MF name (micron, millimeter, centimeter,
+        inch, foot, meter) or a ``geometry.units`` name (mm, cm, m, in). Other formats store none.
     **point_data : (n,) or (n, k) arrays
         Per-vertex fields, stored as PLY vertex properties (``name`` or ``name_0 .. name_{k-1}``);
         only PLY can hold them.
@@ -402,13 +438,17 @@ def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray,
     Raises
     ------
     ValueError
-        Unsupported extension, bad array shapes, or point data for a format that cannot hold it.
+        Unsupported extension or unit, bad array shapes, or point data for a format that cannot
+        hold it.
     """
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in WRITE_FORMATS:
         raise ValueError(f"cannot write '{path}': extension must be one of "
                          f"{' '.join(WRITE_FORMATS)}")
+    unit = UNITS_3MF.get(unit, unit)
+    if unit not in METRES_3MF:
+        raise ValueError(f"cannot write '{path}': unknown unit {unit!r} (3MF units: {' '.join(METRES_3MF)})")
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3:
@@ -428,6 +468,8 @@ def write_mesh(path: str | os.PathLike, V: np.ndarray, F: np.ndarray,
             _write_off(fh, V, F)
         elif ext == ".stl":
             _write_stl(fh, V, F)
+        elif ext == ".3mf":
+            _write_3mf(fh, V, F, unit)
         else:
             _write_ply(fh, V, F, point_data)
     return path
@@ -506,3 +548,36 @@ def _write_ply(fh, V: np.ndarray, F: np.ndarray, point_data: dict) -> None:
     face["n"] = 3
     face["v"] = F
     fh.write(face.tobytes())
+
+
+_3MF_CONTENT_TYPES = """<?xml version="1.0" encoding="UTF-8"?>
+<Types xmlns="http://schemas.openxmlformats.org/package/2006/content-types">
+ <Default Extension="rels" ContentType="application/vnd.openxmlformats-package.relationships+xml"/>
+ <Default Extension="model" ContentType="application/vnd.ms-package.3dmanufacturing-3dmodel+xml"/>
+</Types>
+"""
+_3MF_RELS = """<?xml version="1.0" encoding="UTF-8"?>
+<Relationships xmlns="http://schemas.openxmlformats.org/package/2006/relationships">
+ <Relationship Target="/3D/3dmodel.model" Id="rel0" Type="http://schemas.microsoft.com/3dmanufacturing/2013/01/3dmodel"/>
+</Relationships>
+"""
+
+
+def _write_3mf(fh, V: np.ndarray, F: np.ndarray, unit: str) -> None:
+    """3MF package (3MF core specification 1.3): ``[Content_Types].xml``, ``_rels/.rels`` and
+    ``3D/3dmodel.model`` with one mesh object in ``unit``, zip-deflated."""
+    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])]
+    model = io.BytesIO()
+    model.write(f'<?xml version="1.0" encoding="UTF-8"?>\n<model unit="{unit}" xml:lang="en-US" '
+                'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">\n'
+                ' <metadata name="Application">stressform</metadata>\n <resources>\n  <object id="1" type="model">\n'
+                '   <mesh>\n    <vertices>\n'.encode())
+    _write_text_rows(model, "     ", V, '<vertex x="%.17g" y="%.17g" z="%.17g"/>')
+    model.write(b"    </vertices>\n    <triangles>\n")
+    _write_text_rows(model, "     ", F, '<triangle v1="%d" v2="%d" v3="%d"/>')
+    model.write(b'    </triangles>\n   </mesh>\n  </object>\n </resources>\n <build>\n  <item objectid="1"/>\n'
+                b" </build>\n</model>\n")
+    with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        z.writestr("[Content_Types].xml", _3MF_CONTENT_TYPES)
+        z.writestr("_rels/.rels", _3MF_RELS)
+        z.writestr("3D/3dmodel.model", model.getvalue())

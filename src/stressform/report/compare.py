@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .html import DEFAULT_VIEW, LEGEND_SIZE, problem_markers, setup_summary, write_report
+from ..units import fmt_energy, fmt_mass, fmt_stress
 from .render import colorbar, render_mesh
 
 #: Each part's picture (pixels): smaller than a report's, there are several side by side.
@@ -38,12 +39,12 @@ def write_compare_html(path: Path, problem, result: dict, checks: dict, model=No
                              size=COMPARE_PICTURE_SIZE, vmin=0.0, vmax=limit / 1e6, markers=markers)
         m = e["metrics"]
         pictures.append({"title": f"{e['method']}: verified von Mises ({e['verdict']})", "image": img,
-                         "caption": f"mass {m['mass'] * 1e3:.4g} g, compliance {m['compliance']:.4g} J, peak "
-                                    f"{m['max_von_mises'] / 1e6:.4g} MPa = {e['stress_ratio']:.3f} x the limit"})
+                         "caption": f"mass {fmt_mass(m['mass'])}, compliance {fmt_energy(m['compliance'])}, peak "
+                                    f"{fmt_stress(m['max_von_mises'])} = {e['stress_ratio']:.3f} x the limit"})
     if pictures:
         pictures[0]["legend"] = colorbar(0.0, limit / 1e6, "viridis", "von Mises [MPa] (top = the limit)",
                                          LEGEND_SIZE)
     summary = setup_summary(problem, f"{problem.mesh_path.name} ({problem.kind}), units {problem.units}",
-                            **{"Stress limit": f"{limit / 1e6:.4g} MPa", "Ranking rule": result["ranking_rule"]})
+                            **{"Stress limit": fmt_stress(limit), "Ranking rule": result["ranking_rule"]})
     write_report(path, title=f"stressform compare: {problem.name}", problem_summary=summary, metrics_table=table,
-                 pictures=pictures, notes=notes)
+                 pictures=pictures, notes=notes, units=problem.units)

@@ -21,6 +21,7 @@ import numpy as np
 
 from .. import __version__
 from ..files import write_text_atomic
+from ..units import PA_PER_STRESS_UNIT, STRESS_UNIT, UNITS_TO_METRES, mass_unit, to_length, volume_unit
 from .render import colorbar, png_bytes, render_mesh
 
 MISSING = "\u2013"  # en dash: a cell without a value
@@ -34,7 +35,9 @@ STRESS_CMAP = "viridis"
 THICKNESS_CMAP = "cividis"
 
 # Metric rows: label and the display units to choose from (factor from SI, name). A row's unit is
-# the largest one not above the row's largest magnitude, shared by all its columns.
+# the largest one not above the row's largest magnitude, shared by all its columns. With the
+# problem's units (``write_report(units=...)``) lengths are in those, stresses in MPa, volumes and
+# masses in the unit ``stressform.units`` picks (``_unit_of``).
 METRIC_ROWS: dict[str, tuple[str, tuple[tuple[float, str], ...]]] = {
     "compliance": ("Compliance f\u00b7u", ((1e-6, "\u00b5J"), (1e-3, "mJ"), (1.0, "J"), (1e3, "kJ"), (1e6, "MJ"))),
     "max_displacement": ("Max displacement", ((1e-6, "\u00b5m"), (1e-3, "mm"), (1.0, "m"))),
@@ -46,11 +49,29 @@ METRIC_ROWS: dict[str, tuple[str, tuple[tuple[float, str], ...]]] = {
 STRESS_UNITS = METRIC_ROWS["max_von_mises"][1]
 LENGTH_UNITS = METRIC_ROWS["max_displacement"][1]
 
-# History keys plotted first, with their axis labels; other numeric keys follow in their order.
+# History keys plotted first, with their axis labels (the unit in braces is filled by ``_unit_of``,
+# SI without the problem's units); other numeric keys follow in their order.
 HISTORY_LABELS = {
-    "objective": "objective", "compliance": "compliance [J]", "volume": "volume [m\u00b3]",
-    "mass": "mass [kg]", "max_von_mises": "max von Mises stress [Pa]", "max_stress": "max stress [Pa]",
+    "objective": "objective", "compliance": "compliance [J]", "volume": "volume [{}]",
+    "mass": "mass [{}]", "max_von_mises": "max von Mises stress [{}]", "max_stress": "max stress [{}]",
 }
+#: The quantity of each history key with a unit (``_unit_of``).
+HISTORY_KINDS = {"volume": "volume", "mass": "mass", "max_von_mises": "stress", "max_stress": "stress"}
+#: The quantity of each metric row whose unit follows the problem's units.
+METRIC_KINDS = {"max_displacement": "length", "max_von_mises": "stress", "volume": "volume", "mass": "mass"}
+_SI_UNITS = {"length": "m", "stress": "Pa", "volume": "m\u00b3", "mass": "kg"}
+
+
+def _unit_of(kind: str, values, units: str | None) -> tuple[float, str]:
+    """(SI per display unit, name) of a ``length`` | ``stress`` | ``volume`` | ``mass`` quantity
+    with ``values`` (SI) in a report of a problem in ``units`` (None: SI)."""
+    if units is None:
+        return 1.0, _SI_UNITS[kind]
+    if kind == "length":
+        return UNITS_TO_METRES[units], units
+    if kind == "stress":
+        return PA_PER_STRESS_UNIT, STRESS_UNIT
+    return volume_unit(values, units) if kind == "volume" else mass_unit(values)
 HISTORY_X_KEYS = ("iteration", "iter", "step")
 HISTORY_MAX_PANELS = 6
 
@@ -181,11 +202,14 @@ def _summary_section(summary: dict) -> str:
     return f'<section id="summary"><h2>Problem</h2><table class="summary">{rows}</table></section>'
 
 
-def metrics_rows(metrics_table: dict[str, dict]) -> tuple[list[str], list[tuple[str, str, list[str]]]]:
-    """Columns and rows ``(label, unit, cells)`` of a metrics table given as column -> metrics.
+def metrics_rows(metrics_table: dict[str, dict],
+                 units: str | None = None) -> tuple[list[str], list[tuple[str, str, list[str]]]]:
+    """Columns and rows ``(label, unit, cells)`` of a metrics table given as column -> metrics (SI).
 
     Known metrics (``METRIC_ROWS``) come first in their order, with a display unit per row shared
-    by its columns; other keys follow as plain numbers. Missing or None cells are ``MISSING``.
+    by its columns (with the problem's ``units``: lengths in them, stresses in MPa, volumes and
+    masses as ``stressform.units`` picks); other keys follow as plain numbers. Missing or None cells
+    are ``MISSING``.
     """
     columns = [str(c) for c in metrics_table]
     keys = [k for k in METRIC_ROWS if any(k in (col or {}) for col in metrics_table.values())]
@@ -195,9 +219,12 @@ def metrics_rows(metrics_table: dict[str, dict]) -> tuple[list[str], list[tuple[
     for key in keys:
         raw = [(col or {}).get(key) for col in metrics_table.values()]
         nums = [float(v) for v in raw if _is_number(v)]
-        if key in METRIC_ROWS:
-            label, units = METRIC_ROWS[key]
-            factor, unit = _choose_unit(nums, units)
+        if key in METRIC_KINDS and units is not None:
+            label = METRIC_ROWS[key][0]
+            factor, unit = _unit_of(METRIC_KINDS[key], nums, units)
+        elif key in METRIC_ROWS:
+            label, choices = METRIC_ROWS[key]
+            factor, unit = _choose_unit(nums, choices)
         else:
             label, factor, unit = key.replace("_", " ").capitalize(), 1.0, ""
         cells = []
@@ -212,8 +239,8 @@ def metrics_rows(metrics_table: dict[str, dict]) -> tuple[list[str], list[tuple[
     return columns, rows
 
 
-def _metrics_section(metrics_table: dict[str, dict]) -> str:
-    columns, rows = metrics_rows(metrics_table)
+def _metrics_section(metrics_table: dict[str, dict], units: str | None = None) -> str:
+    columns, rows = metrics_rows(metrics_table, units)
     head = "<tr><th>metric</th><th>unit</th>" + "".join(f"<th>{_esc(c)}</th>" for c in columns) + "</tr>"
     body = "".join(
         f"<tr><th>{_esc(label)}</th><td class=\"unit\">{_esc(unit) or MISSING}</td>"
@@ -238,11 +265,12 @@ def _pictures_section(pictures: list[dict]) -> str:
     return f'<section id="pictures"><h2>Pictures</h2><div class="pictures">{"".join(figs)}</div></section>'
 
 
-def history_png(history: list[dict], size: tuple[int, int] = (1080, 330)) -> bytes | None:
-    """Convergence plots of an optimization history (one dict per iteration), PNG bytes.
+def history_png(history: list[dict], size: tuple[int, int] = (1080, 330), units: str | None = None) -> bytes | None:
+    """Convergence plots of an optimization history (one dict per iteration, SI), PNG bytes.
 
     One panel per numeric quantity (objective, volume, max stress first; at most
-    ``HISTORY_MAX_PANELS``) against the iteration (``iteration`` key, else the list index).
+    ``HISTORY_MAX_PANELS``) against the iteration (``iteration`` key, else the list index);
+    volumes, masses and stresses in the problem's ``units`` and MPa (None: SI).
     Returns None when the history holds nothing numeric. Drawn with matplotlib's Agg canvas.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -269,8 +297,9 @@ def history_png(history: list[dict], size: tuple[int, int] = (1080, 330)) -> byt
     for i, k in enumerate(keys):
         ax = fig.add_subplot(nrow, ncol, i + 1)
         y = np.array([float(e[k]) if _is_number(e.get(k)) else np.nan for e in history])
-        ax.plot(x, y, marker="o", markersize=3, linewidth=1.5, color="#2a6f97")
-        ax.set_title(HISTORY_LABELS.get(k, k.replace("_", " ")), fontsize=11)
+        factor, unit = _unit_of(HISTORY_KINDS[k], y[np.isfinite(y)], units) if k in HISTORY_KINDS else (1.0, "")
+        ax.plot(x, y / factor, marker="o", markersize=3, linewidth=1.5, color="#2a6f97")
+        ax.set_title(HISTORY_LABELS.get(k, k.replace("_", " ")).format(unit), fontsize=11)
         ax.set_xlabel(xkey or "iteration", fontsize=9)
         ax.tick_params(labelsize=8)
         ax.grid(True, linewidth=0.4, alpha=0.6)
@@ -280,8 +309,8 @@ def history_png(history: list[dict], size: tuple[int, int] = (1080, 330)) -> byt
     return buf.getvalue()
 
 
-def _history_section(history: list[dict] | None) -> str:
-    png = history_png(history) if history else None
+def _history_section(history: list[dict] | None, units: str | None = None) -> str:
+    png = history_png(history, units=units) if history else None
     if png is None:
         return ""
     return (f'<section id="convergence"><h2>Convergence</h2>{_img(png, "convergence history", "plot")}'
@@ -322,14 +351,14 @@ def _notes_section(notes: list[str] | None) -> str:
 
 def report_html(*, title: str, problem_summary: dict, metrics_table: dict[str, dict], pictures: list[dict],
                 history: list[dict] | None = None, timings: dict | None = None,
-                notes: list[str] | None = None) -> str:
+                notes: list[str] | None = None, units: str | None = None) -> str:
     """The report page as a string (see ``write_report``)."""
-    sections = [_summary_section(problem_summary), _metrics_section(metrics_table)]
+    sections = [_summary_section(problem_summary), _metrics_section(metrics_table, units)]
     nav = [("summary", "Problem"), ("metrics", "Metrics")]
     if pictures:
         sections.append(_pictures_section(pictures))
         nav.append(("pictures", "Pictures"))
-    hist = _history_section(history)
+    hist = _history_section(history, units)
     if hist:
         sections.append(hist)
         nav.append(("convergence", "Convergence"))
@@ -354,7 +383,7 @@ def report_html(*, title: str, problem_summary: dict, metrics_table: dict[str, d
 
 def write_report(path: str | Path, *, title: str, problem_summary: dict, metrics_table: dict[str, dict],
                  pictures: list[dict], history: list[dict] | None = None, timings: dict | None = None,
-                 notes: list[str] | None = None) -> None:
+                 notes: list[str] | None = None, units: str | None = None) -> None:
     """Write a self-contained HTML report atomically.
 
     Parameters
@@ -377,6 +406,9 @@ def write_report(path: str | Path, *, title: str, problem_summary: dict, metrics
     timings : dict, optional
         Step -> seconds (nested dicts allowed).
     notes : list of str, optional
+    units : str, optional
+        The problem's length units: metrics and history are shown in them and in MPa (lengths,
+        stresses; volumes in mm³ or cm³ as fits, masses in g or kg). None: units chosen from SI.
 
     Notes
     -----
@@ -386,7 +418,7 @@ def write_report(path: str | Path, *, title: str, problem_summary: dict, metrics
     ``document.body.dataset.imagesOk`` to ``"true"`` when every picture decoded.
     """
     text = report_html(title=title, problem_summary=problem_summary, metrics_table=metrics_table,
-                       pictures=pictures, history=history, timings=timings, notes=notes)
+                       pictures=pictures, history=history, timings=timings, notes=notes, units=units)
     write_text_atomic(path, text)
 
 
@@ -442,6 +474,15 @@ def problem_markers(problem, model) -> list[dict]:
     return markers
 
 
+def material_text(mat) -> str:
+    """A report's material line: E and yield strength in MPa, density in kg/m³."""
+    parts = [f"E = {_number(mat.youngs_modulus / PA_PER_STRESS_UNIT)} {STRESS_UNIT}", f"\u03bd = {mat.poisson_ratio:g}",
+             f"density = {_number(mat.density)} kg/m\u00b3"]
+    if mat.yield_strength is not None:
+        parts.append(f"yield strength = {_number(mat.yield_strength / PA_PER_STRESS_UNIT)} {STRESS_UNIT}")
+    return f"{mat.name}: " + ", ".join(parts)
+
+
 def _fmt_vec(v, unit: str = "") -> str:
     return "(" + ", ".join(_number(float(x), 4) for x in v) + ")" + (f" {unit}" if unit else "")
 
@@ -468,11 +509,7 @@ def analysis_summary(problem, analysis, result: dict) -> dict:
         t = np.asarray(model.thickness) / problem.length_to_si
         summary["Wall thickness"] = (f"{_number(t.min())} {problem.units}" if np.ptp(t) == 0
                                      else f"{_number(t.min())} to {_number(t.max())} {problem.units}")
-    parts = [f"E = {_number(mat.youngs_modulus)} Pa", f"\u03bd = {mat.poisson_ratio:g}",
-             f"density = {_number(mat.density)} kg/m\u00b3"]
-    if mat.yield_strength is not None:
-        parts.append(f"yield strength = {_number(mat.yield_strength)} Pa")
-    summary["Material"] = f"{mat.name}: " + ", ".join(parts)
+    summary["Material"] = material_text(mat)
     reactions = result.get("reactions", {}) or {}
     supports = []
     for s in problem.supports:
@@ -490,8 +527,10 @@ def analysis_summary(problem, analysis, result: dict) -> dict:
     summary["Loads (\u2192)"] = loads
     probes = result.get("probes", {}) or {}
     if probes:
-        summary["Probes"] = [f"{k}: node {p.get('node')} at {_fmt_vec(p.get('point', ()), 'm')}, displacement "
-                             f"{_fmt_vec(p.get('displacement', ()), 'm')}" for k, p in probes.items()]
+        u = problem.units
+        summary["Probes"] = [f"{k}: node {p.get('node')} at {_fmt_vec(to_length(p.get('point', ()), u), u)}, "
+                             f"displacement {_fmt_vec(to_length(p.get('displacement', ()), u), u)}"
+                             for k, p in probes.items()]
     solver = result.get("solver", {}) or {}
     opts = [f"solver {solver.get('name', MISSING)} (requested {problem.solver})"]
     if solver.get("relative_residual") is not None:
@@ -573,8 +612,7 @@ def analysis_report(path: str | Path, problem, analysis, result: dict, extra_met
     pictures, info = [], []
 
     vm = np.asarray(analysis.fields["point"]["von_mises"], dtype=np.float64)
-    used = np.unique(F)
-    factor, unit = _choose_unit([float(np.nanmax(np.abs(vm[used])))], STRESS_UNITS)
+    factor, unit = PA_PER_STRESS_UNIT, STRESS_UNIT
     how = ("larger of the top and bottom faces per element, area-averaged to the nodes"
            if model.kind == "shell" else "recovered at the nodes")
     peak = result.get("metrics", {}).get("max_von_mises")
@@ -617,5 +655,5 @@ def analysis_report(path: str | Path, problem, analysis, result: dict, extra_met
     write_report(path, title=f"stressform {result.get('command', 'analysis')}: {problem.name}",
                  problem_summary=analysis_summary(problem, analysis, result),
                  metrics_table=_metric_columns(result, extra_metrics), pictures=pictures, history=history,
-                 timings=timings, notes=notes)
+                 timings=timings, notes=notes, units=problem.units)
     return {"path": Path(path), "pictures": info, "render_seconds": render_seconds}

@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from ..files import atomic_path
+from ..units import STRESS_UNIT, UNITS_TO_METRES
 from .render import map_colours, value_range
+from .vtu import in_units
 
 # PLY property names are single tokens; anything else in a field name becomes "_".
 _NAME_RE = re.compile(r"[^A-Za-z0-9_]")
@@ -52,7 +54,7 @@ def _columns(point_fields: dict, n: int) -> list[tuple[str, np.ndarray]]:
 
 def write_part_ply(path: str | Path, V: np.ndarray, F: np.ndarray, point_fields: dict[str, np.ndarray],
                    color_field: str | None = None, cmap="viridis", vmin: float | None = None,
-                   vmax: float | None = None, *, binary: bool = True) -> dict:
+                   vmax: float | None = None, *, binary: bool = True, units: str | None = None) -> dict:
     """Write a triangle mesh with vertex colours and per-vertex fields to a PLY file, atomically.
 
     Parameters
@@ -74,6 +76,10 @@ def write_part_ply(path: str | Path, V: np.ndarray, F: np.ndarray, point_fields:
     vmin, vmax : float, optional
     binary : bool
         Little-endian binary (default) or ASCII PLY.
+    units : str, optional
+        ``V`` (m) and the fields (SI) are written in these length units and MPa, as the VTU files
+        are (``report.vtu.field_kind``; ``vmin``, ``vmax`` in those units too), and a header comment
+        names them. None: written as given.
 
     Returns
     -------
@@ -83,6 +89,9 @@ def write_part_ply(path: str | Path, V: np.ndarray, F: np.ndarray, point_fields:
     """
     V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
     F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+    if units is not None:
+        V = V / UNITS_TO_METRES[units]
+        point_fields = in_units(point_fields, units)
     n, m = len(V), len(F)
     if m and (F.min() < 0 or F.max() >= n):
         raise ValueError("write_part_ply: face indices out of range")
@@ -113,6 +122,7 @@ def write_part_ply(path: str | Path, V: np.ndarray, F: np.ndarray, point_fields:
     header = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0",
               "comment stressform part" + (f"; colours: {color_field} on {cmap} over [{lo:.6g}, {hi:.6g}]"
                                            if rgb is not None and isinstance(cmap, str) else ""),
+              *([f"comment units: length {units}, stress {STRESS_UNIT}"] if units is not None else []),
               f"element vertex {n}"]
     header += [f"property {ply_type[t]} {name}" for name, t in fields]
     header += [f"element face {m}", "property list uchar int vertex_indices", "end_header"]

@@ -48,8 +48,9 @@ def _cases(analysis) -> dict:
                       for name, c in analysis.cases.items()}}
 
 
-def analysis_result(command: str, problem_path: Path, analysis, outputs: dict) -> dict:
-    """The result.json dictionary of an analysis (SI units).
+def analysis_result(command: str, problem, analysis, outputs: dict) -> dict:
+    """The result.json dictionary of an analysis of ``problem`` (SI units; ``units`` records the
+    problem's, which its mesh and field files and messages use).
 
     With several load cases, ``metrics`` is their envelope and ``probes``, ``reactions`` and
     ``loads_total`` are the first case's (see ``Analysis``), and ``"cases"`` gives each case's own
@@ -60,7 +61,8 @@ def analysis_result(command: str, problem_path: Path, analysis, outputs: dict) -
     result = {
         "stressform_version": __version__,
         "command": command,
-        "problem": problem_path.name,
+        "problem": problem.path.name,
+        "units": problem.units,
         "model": {"kind": model.kind, "vertices": int(len(model.points)),
                   "elements": int(len(model.elements)), "dofs": int(model.ndof), "order": model.order},
         "metrics": {k: analysis.metrics[k] for k in METRIC_KEYS},
@@ -85,7 +87,8 @@ def run_result(problem, *, model: dict, metrics: dict, method: dict, outputs: di
                initial: dict | None, final: dict | None, history: list, verification: dict | None = None,
                baseline: dict | None = None, notes=(), extra: dict | None = None,
                command: str = "run") -> dict:
-    """The result.json dictionary of an optimizing run (contract version 1 of DESIGN.md, SI units).
+    """The result.json dictionary of an optimizing run (contract version 1 of DESIGN.md, SI units;
+    ``units`` records the problem's).
 
     Every method's workflow builds its result here, so the keys are the same for all four:
     ``metrics`` (the verified part's when it was checked, else the method's model's), ``initial`` and
@@ -95,7 +98,7 @@ def run_result(problem, *, model: dict, metrics: dict, method: dict, outputs: di
     entries (probes, reactions, solver, ...), placed after ``metrics``.
     """
     result = {"stressform_version": __version__, "command": command, "problem": problem.path.name,
-              "model": model, "metrics": metrics}
+              "units": problem.units, "model": model, "metrics": metrics}
     result.update(extra or {})
     result.update({"initial": initial, "final": final, "history": list(history), "method": method,
                    "timings": timings, "outputs": outputs})

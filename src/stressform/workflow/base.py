@@ -22,6 +22,18 @@ def quiet(msg: str) -> None:
     """A progress callback that prints nothing."""
 
 
+def write_part(out: Path, name: str, V, F, units: str, prefix: str = "") -> dict:
+    """The printed part as ``name`` (STL, the main mesh) and beside it as ``<stem>.3mf``, which
+    declares ``units``; ``V`` in those units. Returns result.json's ``outputs`` entries ``mesh`` and
+    ``mesh_3mf`` (``prefix``, e.g. a sub-folder, before each name)."""
+    from ..geometry.mesh_io import write_mesh
+
+    name_3mf = str(Path(name).with_suffix(".3mf"))
+    write_mesh(out / name, V, F)
+    write_mesh(out / name_3mf, V, F, unit=units)
+    return {"mesh": prefix + name, "mesh_3mf": prefix + name_3mf}
+
+
 @dataclass
 class Check:
     """The independent solid check of a part.

@@ -25,7 +25,8 @@ from ..errors import InputError, StressformError
 from ..files import write_text_atomic
 from ..methods.options import stress_limit
 from ..options import parse_optimize
-from .base import quiet
+from ..units import fmt_energy, fmt_length, fmt_mass, fmt_stress
+from .base import quiet, write_part
 
 #: The methods and references ``compare`` knows, by the geometry kind they apply to.
 SHELL_ENTRIES = ("thickness", "reinforce", "engrave", "uniform")
@@ -209,7 +210,6 @@ def _engrave_budget(problem, runs: dict, shell_model) -> tuple[dict, str]:
 def _uniform_entry(problem, out: Path, runs: dict, shell_model, limit: float, progress):
     """The uniform shell at the weight of the lightest passing stress-constrained design (else of
     the problem's own thickness), checked by the same P2 analysis."""
-    from ..geometry.mesh_io import write_mesh
     from ..report.vtu import write_analysis_vtu
     from ..verification import uniform_shell_thickness, verify_uniform_shell
 
@@ -222,7 +222,7 @@ def _uniform_entry(problem, out: Path, runs: dict, shell_model, limit: float, pr
     else:
         t_si = problem.thickness * problem.length_to_si
         why = "at the problem's own thickness (no stress-constrained design passed)"
-    progress(f"[uniform] uniform shell {why}: t = {t_si / problem.length_to_si:.4g} {problem.units}")
+    progress(f"[uniform] uniform shell {why}: t = {fmt_length(t_si, problem.units)}")
     try:
         ver = verify_uniform_shell(problem, t_si / problem.length_to_si, shell_model,
                                    progress=lambda msg: progress(f"[uniform] {msg}"))
@@ -232,11 +232,12 @@ def _uniform_entry(problem, out: Path, runs: dict, shell_model, limit: float, pr
     folder = out / "uniform"
     folder.mkdir(parents=True, exist_ok=True)
     model = ver.analysis.model
-    write_mesh(folder / "uniform-shell.stl", model.points / problem.length_to_si, model.surface)
-    write_analysis_vtu(folder / "verification.vtu", ver.analysis)
+    part = write_part(folder, "uniform-shell.stl", model.points / problem.length_to_si, model.surface, problem.units,
+                      prefix="uniform/")
+    write_analysis_vtu(folder / "verification.vtu", ver.analysis, problem.units)
     entry = _entry("uniform", ver.metrics, 1.0, limit, True, time.perf_counter() - t0,
-                   {"mesh": "uniform/uniform-shell.stl", "verification_vtu": "uniform/verification.vtu"},
-                   f"uniform shell {why}, t = {t_si * 1e3:.4g} mm (its own reference: compliance ratio 1)")
+                   {**part, "verification_vtu": "uniform/verification.vtu"},
+                   f"uniform shell {why}, t = {fmt_length(t_si, problem.units)} (its own reference: compliance ratio 1)")
     entry["thickness"] = t_si
     return entry, ver
 
@@ -299,7 +300,7 @@ def compare(problem, methods=None, out: str | Path | None = None, progress=None)
     names = _parse_methods(problem, methods)
     kind_ok = applicable(problem)
     limit = shared_limit(problem)
-    progress(f"compare on {problem.path.name} ({problem.kind}): {', '.join(names)}; stress limit {limit / 1e6:.4g} MPa")
+    progress(f"compare on {problem.path.name} ({problem.kind}): {', '.join(names)}; stress limit {fmt_stress(limit)}")
     entries: dict[str, dict] = {}
     checks: dict[str, object] = {}          # entry -> its part's Verification (compare.html's pictures)
     for m in names:
@@ -329,7 +330,7 @@ def compare(problem, methods=None, out: str | Path | None = None, progress=None)
     from ..report.result import json_safe
 
     result = json_safe({"stressform_version": __version__, "command": "compare", "problem": problem.path.name,
-                        "kind": problem.kind, "stress_limit": limit, "ranking_rule": RANKING_RULE,
+                        "units": problem.units, "kind": problem.kind, "stress_limit": limit, "ranking_rule": RANKING_RULE,
                         "entries": ordered})
     write_text_atomic(out / "compare.json", json.dumps(result, indent=2) + "\n")
     from ..report.compare import write_compare_html
@@ -346,8 +347,8 @@ def compare_summary(res: CompareResult) -> list[str]:
              f"{'c_ratio':>8} {'time':>7}"]
     for e in res.entries:
         m = e["metrics"] or {}
-        mass = "-" if not m.get("mass") else f"{m['mass'] * 1e3:.4g} g" if m["mass"] < 1.0 else f"{m['mass']:.4g} kg"
-        comp = f"{m['compliance']:.4g} J" if m.get("compliance") else "-"
+        mass = fmt_mass(m["mass"]) if m.get("mass") else "-"
+        comp = fmt_energy(m["compliance"]) if m.get("compliance") else "-"
         sr = f"{e['stress_ratio']:.3f}" if e["stress_ratio"] is not None else "-"
         cr = f"{e['compliance_ratio']:.3f}" if e["compliance_ratio"] is not None else "-"
         rk = str(e["rank"]) if e["rank"] is not None else "-"

@@ -8,21 +8,20 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import meshio
 import numpy as np
 
 from ..errors import InputError
-from ..files import atomic_path
-from ..geometry.mesh_io import write_mesh
 from ..methods.engrave.pipeline import CHECKPOINT_NAME, optimize
 from ..problem import DOF_NAMES
-from ..report.html import write_report
+from ..report.html import material_text, write_report
 from ..report.render import render_mesh
 from ..report.result import METRIC_KEYS, run_result, write_result
+from ..report.vtu import write_vtu
 from ..verification import (SHELL_SAMPLING_REACH, baseline_entry, uniform_shell_thickness, verify_height_field,
                             verify_uniform_shell_sampled)
 from ..options.engrave import EngraveOptions
-from .base import Baseline, Check, Workflow
+from ..units import fmt_length
+from .base import Baseline, Check, Workflow, write_part
 
 MESH_NAME = "engraved.stl"
 #: The check's smallest feature when the method reports none: a tenth of the wall (mesh units).
@@ -35,16 +34,12 @@ RESULT_NAME = "result.json"
 REPORT_VIEWS = (("three-quarter view", (-60.0, 30.0)), ("from above", (-90.0, 90.0)))
 
 
-def write_grid_vtu(path: Path, result) -> None:
-    """VTU (hexahedra, SI) of the super-element grid: cell ``density`` (mean sub-cube density
-    Hbar, eq. 24-25) and ``strain_energy`` (J), point ``displacement`` (m) of the final design."""
+def write_grid_vtu(path: Path, result, units: str) -> None:
+    """VTU (hexahedra, in ``units``) of the super-element grid: cell ``density`` (mean sub-cube
+    density Hbar, eq. 24-25) and ``strain_energy`` (J), point ``displacement`` of the final design."""
     grid = result.grid
-    mesh = meshio.Mesh(np.asarray(grid.points, dtype=np.float64), [("hexahedron", np.asarray(grid.elements))],
-                       point_data={"displacement": np.asarray(result.displacement, dtype=np.float64)},
-                       cell_data={"density": [np.asarray(result.density, dtype=np.float64)],
-                                  "strain_energy": [np.asarray(result.strain_energy, dtype=np.float64)]})
-    with atomic_path(path) as tmp:
-        meshio.write(tmp, mesh, file_format="vtu")
+    write_vtu(path, grid.points, np.asarray(grid.elements), {"displacement": result.displacement},
+              {"density": result.density, "strain_energy": result.strain_energy}, units)
 
 
 def _summary(problem, result, me: dict) -> dict:
@@ -53,8 +48,7 @@ def _summary(problem, result, me: dict) -> dict:
     summary = {
         "Problem": f"{problem.name} ({problem.path.name})",
         "Mid-surface": f"{problem.mesh_path.name}, wall {problem.thickness:g} {problem.units}",
-        "Material": f"{mat.name}: E = {mat.youngs_modulus:.4g} Pa, \u03bd = {mat.poisson_ratio:g}, "
-                    f"density = {mat.density:g} kg/m\u00b3",
+        "Material": material_text(mat),
         "Supports": [f"{s.name}: {s.selector.text}, fixed {' '.join(DOF_NAMES[d] for d in s.dofs)}"
                      for s in problem.supports],
         "Loads": [f"{ld.name}: {ld.kind} {ld.value} on {ld.selector.text}" for ld in problem.loads],
@@ -68,7 +62,7 @@ def _summary(problem, result, me: dict) -> dict:
     }
     sw = me.get("same_weight_uniform")
     if sw:
-        summary["Same weight"] = (f"a uniform wall of {sw['thickness'] / problem.length_to_si:.3g} {problem.units} "
+        summary["Same weight"] = (f"a uniform wall of {fmt_length(sw['thickness'], problem.units, 3)} "
                                   "(the engraved part's volume) "
                                   f"is {sw['compliance_ratio']:.3f}x as compliant as the engraved part (P2 solids)")
     return summary
@@ -132,7 +126,7 @@ class EngraveWorkflow(Workflow):
             return None
         entry = baseline_entry("full-shell", None, check.extra["full"], check.part)
         t_same = uniform_shell_thickness(res.method["solid"]["volume"], res.model) / problem.length_to_si
-        progress(f"verifying the uniform shell of the same weight (t = {t_same:.3g} {problem.units})")
+        progress(f"verifying the uniform shell of the same weight (t = {fmt_length(t_same * problem.length_to_si, problem.units, 3)})")
         try:
             same = verify_uniform_shell_sampled(problem, t_same, res.model, check.part, progress=progress)
         except InputError as e:
@@ -142,11 +136,11 @@ class EngraveWorkflow(Workflow):
             "uniform-shell", t_same * problem.length_to_si, same, check.part)})
 
     def write(self, out, problem, res, check, baseline, timings, error=None, report: bool = True):
-        """engraved.stl, engrave-grid.vtu, report.html and result.json (SI units)."""
+        """engraved.stl (and .3mf), engrave-grid.vtu, report.html and result.json (SI)."""
         t0 = time.perf_counter()
-        write_mesh(out / MESH_NAME, res.solid_vertices, res.solid_faces)
-        write_grid_vtu(out / VTU_NAME, res)
-        outputs = {"mesh": MESH_NAME, "vtu": VTU_NAME, "result": RESULT_NAME}
+        part = write_part(out, MESH_NAME, res.solid_vertices, res.solid_faces, problem.units)
+        write_grid_vtu(out / VTU_NAME, res, problem.units)
+        outputs = {**part, "vtu": VTU_NAME, "result": RESULT_NAME}
         if report:
             outputs["report"] = REPORT_NAME
         g = res.grid
@@ -176,7 +170,7 @@ class EngraveWorkflow(Workflow):
             write_report(out / REPORT_NAME, title=f"stressform engrave: {problem.name}",
                          problem_summary=_summary(problem, res, doc["method"]), metrics_table=table,
                          pictures=_pictures(problem, res), history=hist, timings=doc["timings"],
-                         notes=doc.get("notes"))
+                         notes=doc.get("notes"), units=problem.units)
         doc["timings"]["outputs"] = time.perf_counter() - t0
         write_result(out / RESULT_NAME, doc)
         return doc
@@ -190,9 +184,9 @@ class EngraveWorkflow(Workflow):
                          "shell, P2 solids)")
             sw = me.get("same_weight_uniform")
             if sw:
-                lines.append(f"  baseline   uniform wall of the same weight ({sw['thickness'] / problem.length_to_si:.3g} "
-                             f"{problem.units}): {sw['compliance_ratio']:.3f}x the engraved part's compliance")
-        lines.append(f"  outputs    {out}/: engraved.stl, engrave-grid.vtu, report.html, result.json")
+                lines.append(f"  baseline   uniform wall of the same weight ({fmt_length(sw['thickness'], problem.units, 3)}): "
+                             f"{sw['compliance_ratio']:.3f}x the engraved part's compliance")
+        lines.append(f"  outputs    {out}/: engraved.stl (and .3mf), engrave-grid.vtu, report.html, result.json")
         return lines
 
 

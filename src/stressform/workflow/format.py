@@ -1,13 +1,14 @@
-"""Numbers for the console summaries."""
+"""Lines of the console summaries, in the problem's units (``result["units"]``) and MPa
+(``stressform.units``)."""
 
 from __future__ import annotations
 
+from ..units import fmt_energy, fmt_length, fmt_stress
 
-def fmt(v, unit: str = "") -> str:
-    """``v`` with 4 significant digits and its unit; "-" for None."""
-    if v is None:
-        return "-"
-    return f"{v:.4g}{(' ' + unit) if unit else ''}"
+
+def units_of(result: dict) -> str:
+    """The problem's length units a result.json records (metres for one written before they were)."""
+    return result.get("units", "m")
 
 
 def verified_lines(result: dict) -> list[str]:
@@ -16,6 +17,7 @@ def verified_lines(result: dict) -> list[str]:
     if "verification" not in result:
         return []
     v, b = result["verification"]["metrics"], result["baseline"]
-    return [f"  verified   solid max von Mises {fmt(v['max_von_mises'], 'Pa')}, compliance {fmt(v['compliance'], 'J')}; "
-            f"uniform shell of the same volume: compliance ratio {b['compliance_ratio']:.3f}, max stress ratio "
-            f"{b['max_stress_ratio']:.3f}"]
+    thickness = f" (t = {fmt_length(b['thickness'], units_of(result))})" if b.get("thickness") else ""
+    return [f"  verified   solid max von Mises {fmt_stress(v['max_von_mises'])}, compliance "
+            f"{fmt_energy(v['compliance'])}; uniform shell of the same volume{thickness}: compliance ratio "
+            f"{b['compliance_ratio']:.3f}, max stress ratio {b['max_stress_ratio']:.3f}"]

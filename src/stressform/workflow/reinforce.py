@@ -14,7 +14,7 @@ import numpy as np
 from .. import __version__
 from ..errors import UnsolvableError
 from ..analysis import analyze_model
-from ..geometry.mesh_io import write_mesh, write_polygons_obj
+from ..geometry.mesh_io import write_polygons_obj
 from ..geometry.topology import face_areas, face_normals, face_to_vertex_average
 from ..methods.reinforce.cell_mesh import triangulate_cells
 from ..methods.reinforce.field_layout import FieldLayout, field_and_layout
@@ -27,8 +27,9 @@ from ..report.result import METRIC_KEYS, json_safe, run_result, write_result
 from ..report.vtu import write_polygon_vtu, write_vtu
 from ..verification import baseline_entry, uniform_shell_thickness, verify_height_field, verify_uniform_shell_sampled
 from ..options.reinforce import ReinforceOptions
-from .base import Baseline, Check, Workflow
-from .format import fmt, verified_lines
+from .base import Baseline, Check, Workflow, write_part
+from ..units import fmt_length, fmt_stress, fmt_volume
+from .format import units_of, verified_lines
 
 ZONE_NAMES = {1: "two beam families", 2: "no preferred direction", 3: "one beam family", 4: "no beams"}
 
@@ -66,6 +67,7 @@ def field_result(problem, fl: FieldLayout, outputs: dict, timings: dict) -> dict
         "stressform_version": __version__,
         "command": "field",
         "problem": problem.path.name,
+        "units": problem.units,
         "model": {"kind": "shell", "vertices": int(len(Vmid)), "elements": int(len(fl.direction)), "order": 1},
         "method": method,
         "timings": timings,
@@ -97,12 +99,14 @@ def write_field_outputs(out: Path, problem, fl: FieldLayout, t_start: float, pro
             # Voigt [e11, e22, e12] in the face frame (e1 along the first edge), per unit ε0
             "strain_membrane": mf.strain_membrane, "strain_bending": mf.strain_bending}
     point = {"michell_displacement": mf.u, "singularity_index": np.asarray(fl.singularities) / 4.0}
-    write_vtu(out / "field.vtu", Vm * to_si, F, point, cell)
+    write_vtu(out / "field.vtu", Vm * to_si, F, point, cell, problem.units,
+              kinds={"rho_1": "length", "rho_2": "length", "density": "length"})   # m³ per m² of mid-surface
     offsets, corners = np.asarray(lay.cell_offsets), np.asarray(lay.cell_vertices)
     write_polygons_obj(out / "layout.obj", lay.vertices, offsets, corners,
                        comment=f"stressform {__version__} quad-dominant cell layout of {problem.path.name} "
                                f"(cell size {fl.cell_size:g} {problem.units}, mesh units)")
-    write_polygon_vtu(out / "layout.vtu", np.asarray(lay.vertices) * to_si, offsets, corners, lines=lay.edges,
+    write_polygon_vtu(out / "layout.vtu", np.asarray(lay.vertices) * to_si, offsets, corners, problem.units,
+                      lines=lay.edges,
                       polygon_data={"corners": np.diff(offsets), "area": np.asarray(lay.cell_area) * to_si**2},
                       line_data={"field_deviation_deg": fl.edge_deviation_deg})
     timings = dict(fl.timings)
@@ -124,15 +128,16 @@ def _field_report(path: Path, problem, fl: FieldLayout, result: dict) -> None:
     markers = problem_markers(problem, fl.model)
     pictures = []
     # per-face duals of P1 strains alternate from triangle to triangle: show the area-weighted
-    # vertex average (field.vtu has the per-face values), in mm (area per unit width)
-    dens = face_to_vertex_average(F, np.asarray(mf.rho1) + np.asarray(mf.rho2), face_areas(Vm, F), len(Vm)) * 1e3
+    # vertex average (field.vtu has the per-face values), in the problem's units (area per unit width)
+    dens = face_to_vertex_average(F, np.asarray(mf.rho1) + np.asarray(mf.rho2), face_areas(Vm, F), len(Vm)) / to_si
     img, meta = render_mesh(Vm * to_si, F, dens, view=DEFAULT_VIEW, size=PICTURE_SIZE, cmap="magma_r",
                             markers=markers, per_face=False)
     pictures.append({"title": "Michell beam density ρ₁ + ρ₂", "image": img,
                      "caption": "Beam cross-section per unit width of the optimal continuum (paper 001 §6.1, "
                                 "recovered from the cone program's duals), averaged to the vertices; dark = much "
                                 "material.",
-                     "legend": colorbar(meta["vmin"], meta["vmax"], "magma_r", "ρ₁ + ρ₂ [mm]", LEGEND_SIZE)})
+                     "legend": colorbar(meta["vmin"], meta["vmax"], "magma_r", f"ρ₁ + ρ₂ [{problem.units}]",
+                                       LEGEND_SIZE)})
     img, meta = render_mesh(Vm * to_si, F, np.asarray(mf.zones, dtype=float), view=DEFAULT_VIEW, size=PICTURE_SIZE,
                             cmap="Set2", vmin=1, vmax=4, markers=markers, per_face=True)
     counts = result["method"]["zones"]
@@ -156,11 +161,12 @@ def _field_report(path: Path, problem, fl: FieldLayout, result: dict) -> None:
     summary = setup_summary(problem, f"{problem.mesh_path.name}: {len(Vm)} vertices, {len(F)} triangles, units "
                                      f"{problem.units}",
                             Field=f"{fl.options.field}; thickness {_number(fl.field_thickness)} {problem.units}, "
-                                  f"stress limit {_number(fl.stress_limit)} Pa")
+                                  f"stress limit {fmt_stress(fl.stress_limit)}")
     metrics = {"field and layout": {"michell_volume": result["method"]["michell_volume"],
                                     **{k: v for k, v in st.items()}}}
     write_report(path, title=f"stressform field: {problem.name}", problem_summary=summary,
-                 metrics_table=metrics, pictures=pictures, timings=result["timings"], notes=result.get("notes"))
+                 metrics_table=metrics, pictures=pictures, timings=result["timings"], notes=result.get("notes"),
+                 units=problem.units)
 
 
 def histogram_png(history: list[dict], size=(1080, 330)) -> bytes:
@@ -200,14 +206,15 @@ def write_run_report(path: Path, problem, res, result: dict) -> None:
     me = result["method"]
     pictures.append({"title": "the printable part (reinforced.stl)", "image": img,
                      "caption": f"{me['streams']} rib tubes (one per side of a stream) + {me['diagonal_beams']} inner beams"
-                                f"{' on a base shell of ' + _number(me['shell_thickness'] * 1e3) + ' mm' if me['shell_thickness'] > 0 else ''}; "
+                                f"{' on a base shell of ' + fmt_length(me['shell_thickness'], problem.units) if me['shell_thickness'] > 0 else ''}; "
                                 f"{me['solid_triangles']} triangles, watertight."})
-    hmax_block = np.where(c.widths > 0, c.heights, 0.0).max(axis=1) * 1e3
+    hmax_block = np.where(c.widths > 0, c.heights, 0.0).max(axis=1) / to_si
     img, meta = render_mesh(cm.vertices * to_si, T, hmax_block, view=TOP_VIEW, size=PICTURE_SIZE, cmap="viridis",
                             markers=markers, per_face=True)
     pictures.append({"title": "tallest block per sub-cell", "image": img,
                      "caption": "Height of the tallest block with material in each triangular sub-cell.",
-                     "legend": colorbar(meta["vmin"], meta["vmax"], "viridis", "height [mm]", LEGEND_SIZE)})
+                     "legend": colorbar(meta["vmin"], meta["vmax"], "viridis", f"height [{problem.units}]",
+                                       LEGEND_SIZE)})
     ratio = np.nan_to_num(np.nanmax(np.where(c.widths > 0, c.stress_ratio, np.nan), axis=1, initial=0.0))
     img, meta = render_mesh(cm.vertices * to_si, T, ratio, view=TOP_VIEW, size=PICTURE_SIZE, cmap="magma",
                             vmin=0, vmax=1, markers=markers, per_face=True)
@@ -219,7 +226,7 @@ def write_run_report(path: Path, problem, res, result: dict) -> None:
                                 "towards 1, the repair removes the overstressed ones."})
     summary = setup_summary(problem, f"{problem.mesh_path.name}, units {problem.units}",
                             Method=f"reinforce: field {me['field']}, volume model {me['volume_model']}, "
-                                   f"diagonal {me['diagonal']}, stress limit {_number(me['stress_limit'])} Pa")
+                                   f"diagonal {me['diagonal']}, stress limit {fmt_stress(me['stress_limit'])}")
     table = {"shell as given": result["initial"], "beam model": me["beam_model"]}
     if "verification" in result:
         table["verified part (P2 solid)"] = result["verification"]["metrics"]
@@ -229,7 +236,7 @@ def write_run_report(path: Path, problem, res, result: dict) -> None:
             for i, r in enumerate(c.history)]
     write_report(path, title=f"stressform reinforce: {problem.name}", problem_summary=summary,
                  metrics_table=table, pictures=pictures, history=hist, timings=result["timings"],
-                 notes=result.get("notes"))
+                 notes=result.get("notes"), units=problem.units)
 
 
 def shell_as_given(problem, model) -> tuple[dict, str | None]:
@@ -275,7 +282,7 @@ class ReinforceWorkflow(Workflow):
         if check is None:
             return None
         t_b = uniform_shell_thickness(check.part.metrics["volume"], res.layout.model)
-        progress(f"baseline: uniform shell of the same volume, t = {t_b * 1e3:.4g} mm")
+        progress(f"baseline: uniform shell of the same volume, t = {fmt_length(t_b, problem.units)}")
         # on the part's own sampling mesh: the same vertices are held and loaded (box selectors pick
         # more vertices on finer meshes)
         base = verify_uniform_shell_sampled(problem, t_b / problem.length_to_si, res.layout.model, check.part,
@@ -283,12 +290,12 @@ class ReinforceWorkflow(Workflow):
         return Baseline(baseline_entry("uniform-shell", t_b, base, check.part))
 
     def write(self, out, problem, res, check, baseline, timings, error=None):
-        """reinforced.stl (the printable solid), cells.vtu (sub-cells with w, h and stress ratio per
-        block, SI), report.html and result.json. ``metrics`` are the verified solid's when checked,
+        """reinforced.stl and .3mf (the printable solid), cells.vtu (sub-cells with w, h and stress ratio
+        per block, in the problem's units), report.html and result.json. ``metrics`` are the verified solid's when checked,
         else the beam model's (compliance f.u, largest block stress); ``initial`` is the problem's
         shell at its own thickness, ``final`` the beam model of the optimized cells."""
         to_si = problem.length_to_si
-        write_mesh(out / self.mesh_name, res.inflation.vertices, res.inflation.faces)
+        part = write_part(out, self.mesh_name, res.inflation.vertices, res.inflation.faces, problem.units)
         cm, c = res.cell_mesh, res.cells
         T = cm.triangles[res.active]
         u = np.asarray(c.u)
@@ -296,8 +303,8 @@ class ReinforceWorkflow(Workflow):
         cell = {"width": c.widths, "height": c.heights, "stress_ratio": np.nan_to_num(c.stress_ratio, nan=0.0),
                 "fill": c.fill, "case": c.case.astype(float), "cell": cm.cell[res.active].astype(float),
                 "diagonal": cm.diagonal[res.active].astype(float), "volume": c.cell_volume}
-        write_vtu(out / "cells.vtu", cm.vertices * to_si, T, {"displacement": u[:, :3]}, cell)
-        outputs = {"mesh": self.mesh_name, "cells_vtu": "cells.vtu", "report": "report.html"}
+        write_vtu(out / "cells.vtu", cm.vertices * to_si, T, {"displacement": u[:, :3]}, cell, problem.units)
+        outputs = {**part, "cells_vtu": "cells.vtu", "report": "report.html"}
         method = dict(res.method)
         method["singularities"] = len(np.flatnonzero(res.layout.singularities))
         beam = method["beam_model"]
@@ -319,16 +326,16 @@ class ReinforceWorkflow(Workflow):
         return result
 
     def summary(self, result, problem, out):
-        me = result["method"]
+        me, u = result["method"], problem.units
         lines = [f"  cells      {me['layout']['cells']} cells, {me['sub_cells']} sub-cells, {me['iterations']} "
                  f"iterations + {me['repair_iterations']} repair ({me['status']})",
-                 f"  volume     blocks {fmt(me['volume_blocks'], 'm^3')} (convex model "
-                 f"{fmt(me['volume_convex'], 'm^3')}), printed part {fmt(me['volume_printed'], 'm^3')}; "
-                 f"Michell bound {fmt(me['michell_volume'], 'm^3')}",
-                 f"  stress     largest block {me['max_stress_ratio']:.3f} x the limit {fmt(me['stress_limit'], 'Pa')} "
+                 f"  volume     blocks {fmt_volume(me['volume_blocks'], u)} (convex model "
+                 f"{fmt_volume(me['volume_convex'], u)}), printed part {fmt_volume(me['volume_printed'], u)}; "
+                 f"Michell bound {fmt_volume(me['michell_volume'], u)}",
+                 f"  stress     largest block {me['max_stress_ratio']:.3f} x the limit {fmt_stress(me['stress_limit'])} "
                  "(beam model)"]
         lines += verified_lines(result)
-        lines.append(f"  outputs    {out}/: reinforced.stl, cells.vtu, report.html, result.json")
+        lines.append(f"  outputs    {out}/: reinforced.stl (and .3mf), cells.vtu, report.html, result.json")
         return lines
 
 
@@ -348,8 +355,8 @@ def field(problem, out: Path, progress=None) -> dict:
 def field_summary(result: dict, out: Path) -> list[str]:
     me, st = result["method"], result["method"]["layout"]
     z = me["zones"]
-    return [f"  field      {me['field']}: Michell volume {fmt(me['michell_volume'], 'm^3')} at "
-            f"{fmt(me['stress_limit'], 'Pa')} (Clarabel {me['michell_solver']['iterations']} iterations, "
+    return [f"  field      {me['field']}: Michell volume {fmt_volume(me['michell_volume'], units_of(result))} at "
+            f"{fmt_stress(me['stress_limit'])} (Clarabel {me['michell_solver']['iterations']} iterations, "
             f"{me['michell_solver']['solve_time_s']:.1f} s)",
             f"  zones      two families {z['1']}, undefined {z['2']}, one family {z['3']}, no beams {z['4']} "
             f"triangles; {len(me['singularities'])} singular vertices",

@@ -11,7 +11,7 @@ import numpy as np
 from ..analysis import analyze as analyze_problem
 from ..analysis import build_model
 from ..errors import InputError
-from ..geometry.mesh_io import read_mesh
+from ..geometry.mesh_io import check_unit, read_mesh
 from ..geometry.repair import repair_mesh
 from ..report.html import analysis_report
 from ..report.ply import write_part_ply
@@ -19,12 +19,13 @@ from ..report.result import analysis_result, json_safe, write_result
 from ..report.vtu import write_analysis_vtu
 from ..verification import baseline_entry, uniform_shell_thickness, verify_mesh, verify_uniform_shell
 from .base import RunResult, quiet
-from .format import fmt
+from ..units import fmt_energy, fmt_length, fmt_mass, fmt_point, fmt_stress, fmt_volume, number
+from .format import units_of
 
 
-def write_surface_ply(path: Path, analysis) -> None:
+def write_surface_ply(path: Path, analysis, units: str) -> None:
     """The analysed surface (a shell's mid-surface, a solid's boundary) with von Mises stress as
-    vertex colours and the vertex fields as PLY properties (SI units)."""
+    vertex colours and the vertex fields as PLY properties, in ``units`` and MPa."""
     m = analysis.model
     pf = analysis.fields["point"]
     fields = {"von_mises": analysis.vertex_von_mises,
@@ -32,7 +33,7 @@ def write_surface_ply(path: Path, analysis) -> None:
     if "thickness" in pf:
         fields["thickness"] = pf["thickness"]
     n = int(m.surface.max()) + 1
-    write_part_ply(path, m.points[:n], m.surface, {k: v[:n] for k, v in fields.items()}, "von_mises")
+    write_part_ply(path, m.points[:n], m.surface, {k: v[:n] for k, v in fields.items()}, "von_mises", units=units)
 
 
 def analyze(problem, out: Path, progress=None, command: str = "analyze") -> RunResult:
@@ -43,12 +44,12 @@ def analyze(problem, out: Path, progress=None, command: str = "analyze") -> RunR
     analysis = analyze_problem(problem, progress=progress)
     progress(f"writing {out}/")
     t0 = time.perf_counter()
-    write_analysis_vtu(out / "analysis.vtu", analysis)
-    write_surface_ply(out / "part.ply", analysis)
+    write_analysis_vtu(out / "analysis.vtu", analysis, problem.units)
+    write_surface_ply(out / "part.ply", analysis, problem.units)
     analysis.timings["write"] = time.perf_counter() - t0
     outputs = {"vtu": "analysis.vtu", "ply": "part.ply", "report": "report.html"}
     analysis.timings["total"] = time.perf_counter() - t_start
-    result = analysis_result(command, problem.path, analysis, outputs)
+    result = analysis_result(command, problem, analysis, outputs)
     progress("rendering the report")
     analysis_report(out / "report.html", problem, analysis, result)
     write_result(out / "result.json", result)
@@ -56,23 +57,24 @@ def analyze(problem, out: Path, progress=None, command: str = "analyze") -> RunR
 
 
 def analysis_summary(result: dict, out: Path) -> list[str]:
-    m, mo = result["metrics"], result["model"]
+    """The console lines of an analysis, in the problem's units and MPa."""
+    m, mo, u = result["metrics"], result["model"], units_of(result)
     lines = [f"  model      {mo['kind']}, {mo['vertices']} nodes, {mo['elements']} elements, {mo['dofs']} DOFs",
              f"  solver     {result['solver']['name']} (relative residual {result['solver']['relative_residual']:.1e})",
-             f"  compliance {fmt(m['compliance'], 'J')}   max displacement {fmt(m['max_displacement'], 'm')}",
-             f"  max von Mises {fmt(m['max_von_mises'], 'Pa')}   safety factor {fmt(m['safety_factor'])}",
-             f"  volume {fmt(m['volume'], 'm^3')}   mass {fmt(m['mass'], 'kg')}"]
+             f"  compliance {fmt_energy(m['compliance'])}   max displacement {fmt_length(m['max_displacement'], u)}",
+             f"  max von Mises {fmt_stress(m['max_von_mises'])}   safety factor {number(m['safety_factor'])}",
+             f"  volume {fmt_volume(m['volume'], u)}   mass {fmt_mass(m['mass'])}"]
     for name, p in result["probes"].items():
-        d = p["displacement"]
-        lines.append(f"  probe {name}: displacement [{d[0]:.4g}, {d[1]:.4g}, {d[2]:.4g}] m")
+        lines.append(f"  probe {name}: displacement {fmt_point(p['displacement'], u)}")
     lines.append(f"  outputs    {out}/: result.json, analysis.vtu (ParaView), report.html, part.ply")
     return lines
 
 
-def metrics_line(label: str, m: dict) -> str:
-    return (f"  {label:10s} compliance {fmt(m['compliance'], 'J')}, max displacement "
-            f"{fmt(m['max_displacement'], 'm')}, max von Mises {fmt(m['max_von_mises'], 'Pa')}, "
-            f"volume {fmt(m['volume'], 'm^3')}")
+def metrics_line(label: str, m: dict, units: str) -> str:
+    """One console line of a part's metrics (SI) in ``units`` and MPa."""
+    return (f"  {label:10s} compliance {fmt_energy(m['compliance'])}, max displacement "
+            f"{fmt_length(m['max_displacement'], units)}, max von Mises {fmt_stress(m['max_von_mises'])}, "
+            f"volume {fmt_volume(m['volume'], units)}")
 
 
 def verify(problem, mesh_path: str | Path, out: Path, refine: int = 0, convergence: bool = False,
@@ -90,6 +92,7 @@ def verify(problem, mesh_path: str | Path, out: Path, refine: int = 0, convergen
     if not mesh_path.is_file():
         raise InputError(f"mesh file '{mesh_path}' not found (give the part's closed mesh: STL OBJ PLY OFF 3MF)")
     mesh = read_mesh(mesh_path)
+    check_unit(mesh, problem.units)
     name = mesh_path.name
     if mesh.faces is None or len(mesh.faces) == 0:
         raise InputError(f"{name}: verify needs a closed triangle mesh of the part, got no surface triangles")
@@ -102,14 +105,14 @@ def verify(problem, mesh_path: str | Path, out: Path, refine: int = 0, convergen
         if str(e).startswith(name):
             raise
         raise InputError(f"{name}: {e}") from None
-    write_analysis_vtu(out / "verification.vtu", ver.analysis)
+    write_analysis_vtu(out / "verification.vtu", ver.analysis, problem.units)
     ver.analysis.timings["total"] = time.perf_counter() - t_start
-    result = analysis_result("verify", problem.path, ver.analysis, {"vtu": "verification.vtu"})
+    result = analysis_result("verify", problem, ver.analysis, {"vtu": "verification.vtu"})
     result["verification"] = json_safe({"metrics": result["metrics"], "mesh": ver.mesh,
                                         "convergence": ver.convergence, "order": 2})
     if baseline:
         t_b = uniform_shell_thickness(ver.metrics["volume"], shell)
-        progress(f"baseline: uniform shell of the same volume, t = {t_b:.4g} m")
+        progress(f"baseline: uniform shell of the same volume, t = {fmt_length(t_b, problem.units)}")
         base = verify_uniform_shell(problem, t_b / problem.length_to_si, shell, progress=progress)
         result["baseline"] = json_safe(baseline_entry("uniform-shell", t_b, base, ver))
     write_result(out / "result.json", result)
@@ -117,14 +120,15 @@ def verify(problem, mesh_path: str | Path, out: Path, refine: int = 0, convergen
 
 
 def verify_summary(result: dict, out: Path) -> list[str]:
-    lines = [metrics_line("solid", result["metrics"])]
+    u = units_of(result)
+    lines = [metrics_line("solid", result["metrics"], u)]
     c = result["verification"].get("convergence")
     if c:
         lines.append(f"  one refinement finer ({c['tetrahedra']} tets): compliance changes "
                      f"{100 * c['compliance_change']:.2f}%, max von Mises {100 * c['max_von_mises_change']:.2f}%")
     if "baseline" in result:
         b = result["baseline"]
-        lines += [metrics_line("baseline", b["metrics"]),
+        lines += [metrics_line("baseline", b["metrics"], u),
                   f"  compliance ratio baseline/part {b['compliance_ratio']:.3f}, "
                   f"max stress ratio {b['max_stress_ratio']:.3f}"]
     lines.append(f"  outputs    {out / 'result.json'}, {out / 'verification.vtu'}")

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry.mesh_io import write_mesh
 from ..methods.thickness.pipeline import CHECKPOINT_NAME, optimize
 from ..report.html import analysis_report
 from ..report.ply import write_part_ply
@@ -16,8 +15,9 @@ from ..report.vtu import write_analysis_vtu
 from ..verification import (baseline_entry, extruded_sheets, uniform_shell_thickness, verify_extruded,
                       verify_uniform_shell)
 from ..options.thickness import ThicknessOptions
-from .base import Baseline, Check, Workflow
-from .format import fmt, verified_lines
+from .base import Baseline, Check, Workflow, write_part
+from ..units import fmt_length, fmt_stress, fmt_volume
+from .format import verified_lines
 
 
 class ThicknessWorkflow(Workflow):
@@ -43,31 +43,32 @@ class ThicknessWorkflow(Workflow):
         if check is None:
             return None
         t_b = uniform_shell_thickness(check.part.metrics["volume"], res.model)
-        progress(f"baseline: uniform shell of the same volume, t = {t_b * 1e3:.4g} mm")
+        progress(f"baseline: uniform shell of the same volume, t = {fmt_length(t_b, problem.units)}")
         base = verify_uniform_shell(problem, t_b / problem.length_to_si, res.model, progress=progress)
         return Baseline(baseline_entry("uniform-shell", t_b, base, check.part))
 
     def write(self, out: Path, problem, res, check: Check | None, baseline: Baseline | None, timings: dict,
               error: str | None = None) -> dict:
-        """thickened.stl, thickness.vtu, part.ply, (verification.vtu), report.html, result.json."""
+        """thickened.stl (and .3mf), thickness.vtu, part.ply, (verification.vtu), report.html, result.json."""
         final = res.final
-        write_mesh(out / self.mesh_name, res.solid_vertices, res.solid_faces)
-        write_analysis_vtu(out / "thickness.vtu", final)
+        part = write_part(out, self.mesh_name, res.solid_vertices, res.solid_faces, problem.units)
+        write_analysis_vtu(out / "thickness.vtu", final, problem.units)
         # the printed part, coloured by the shell model's stress, with thickness per vertex
         n = len(res.t_vertex)
         src = np.r_[np.arange(n), np.arange(n), np.zeros(len(res.solid_vertices) - 2 * n, dtype=int)]
         pf = final.fields["point"]
         write_part_ply(out / "part.ply", res.solid_vertices * problem.length_to_si, res.solid_faces,
-                       {"von_mises": pf["von_mises"][src], "thickness": res.t_vertex[src]}, "von_mises")
-        outputs = {"mesh": self.mesh_name, "vtu": "thickness.vtu", "ply": "part.ply", "report": "report.html"}
+                       {"von_mises": pf["von_mises"][src], "thickness": res.t_vertex[src]}, "von_mises",
+                       units=problem.units)
+        outputs = {**part, "vtu": "thickness.vtu", "ply": "part.ply", "report": "report.html"}
         verification = None
         if check is not None:
-            write_analysis_vtu(out / "verification.vtu", check.part.analysis)
+            write_analysis_vtu(out / "verification.vtu", check.part.analysis, problem.units)
             outputs["verification_vtu"] = "verification.vtu"
             verification = {"metrics": check.part.metrics, "mesh": check.part.mesh, "order": 2, **check.entry}
         final.timings.update({f"method_{k}": v for k, v in res.timings.items()})
         final.timings.update(timings)
-        base = analysis_result("run", problem.path, final, outputs)
+        base = analysis_result("run", problem, final, outputs)
         extra = {k: base[k] for k in ("probes", "reactions", "loads_total", "cases", "solver") if k in base}
         if error:
             extra["error"] = error
@@ -82,14 +83,14 @@ class ThicknessWorkflow(Workflow):
         return result
 
     def summary(self, result: dict, problem, out) -> list[str]:
-        m0, m1, me = result["initial"], result["final"], result["method"]
+        m0, m1, me, u = result["initial"], result["final"], result["method"], problem.units
         lines = [f"  thickness  {me['patches']} patches + {me['transitional_vertices']} own-thickness vertices, "
                  f"{me['iterations']} iterations ({me['status']})",
-                 f"  volume     {fmt(m0['volume'], 'm^3')} initial -> {fmt(m1['volume'], 'm^3')} "
+                 f"  volume     {fmt_volume(m0['volume'], u)} initial -> {fmt_volume(m1['volume'], u)} "
                  f"({100 * me['volume_saved_fraction']:.1f}% saved)",
-                 f"  max von Mises {fmt(m1['max_von_mises'], 'Pa')} (shell), limit {fmt(me['max_stress_limit'], 'Pa')}"]
+                 f"  max von Mises {fmt_stress(m1['max_von_mises'])} (shell), limit {fmt_stress(me['max_stress_limit'])}"]
         lines += verified_lines(result)
-        lines.append(f"  outputs    {out}/: thickened.stl, thickness.vtu, part.ply, report.html, result.json")
+        lines.append(f"  outputs    {out}/: thickened.stl (and .3mf), thickness.vtu, part.ply, report.html, result.json")
         return lines
 
 

@@ -6,20 +6,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import meshio
 import numpy as np
 
-from ..files import atomic_path
-from ..geometry.mesh_io import write_mesh
 from ..methods.truss.pipeline import TrussLayout, TrussResult, frame_metrics, optimize
 from ..report.html import (DEFAULT_VIEW, LEGEND_SIZE, PICTURE_SIZE, _number, problem_markers, setup_summary,
                            write_report)
 from ..report.render import colorbar, render_mesh
 from ..report.result import METRIC_KEYS, run_result, write_result
+from ..report.vtu import write_vtu
 from ..verification import verify_truss_result
 from ..options.truss import TrussOptions
-from .base import Check, Workflow
-from .format import fmt
+from .base import Check, Workflow, write_part
+from ..units import fmt_energy, fmt_length, fmt_stress
 
 #: Pictures of the truss solid are skipped above this many triangles (the software rasterizer
 #: then takes seconds per view).
@@ -27,9 +25,9 @@ MAX_PICTURE_TRIANGLES = 600_000
 
 
 def write_truss_vtu(path: Path, problem, layout: TrussLayout) -> None:
-    """The truss graph as VTK lines (SI positions) with per-member radius (m), axial force (N),
-    largest normal stress (Pa), length (m) and family (0-2 interior, 3 boundary), and per-node
-    support / load markers."""
+    """The truss graph as VTK lines, in the problem's units: per-member radius and length, axial
+    force (N), largest normal stress (MPa) and family (0-2 interior, 3 boundary), and per-node
+    displacement, support / load (N) markers."""
     to_si = problem.length_to_si
     s = layout.sized
     nodes = layout.graph.nodes * to_si
@@ -38,11 +36,7 @@ def write_truss_vtu(path: Path, problem, layout: TrussLayout) -> None:
             "family": layout.edge_family.astype(np.float64)}
     point = {"fixed": layout.fixed.any(axis=1).astype(np.float64), "load": layout.loads[:, :3],
              "displacement": s.displacements[:, :3], "kind": layout.graph.node_kind.astype(np.float64)}
-    mesh = meshio.Mesh(nodes, [("line", np.asarray(layout.edges, dtype=np.int64))],
-                       point_data={k: np.asarray(v, dtype=np.float64) for k, v in point.items()},
-                       cell_data={k: [np.asarray(v, dtype=np.float64)] for k, v in cell.items()})
-    with atomic_path(path) as tmp:
-        meshio.write(tmp, mesh, file_format="vtu")
+    write_vtu(path, nodes, np.asarray(layout.edges, dtype=np.int64), point, cell, problem.units)
 
 
 def truss_history(layout: TrussLayout) -> list[dict]:
@@ -114,7 +108,7 @@ def _pictures(problem, result: TrussResult) -> list[dict]:
         r = result.method["radius"]
         pics.append({"title": "printed truss", "image": img,
                      "caption": f"{c['members']} members on {c['nodes']} nodes; radius {_number(r['min'] / to_si)}-"
-                                f"{_number(r['max'] / to_si)} {problem.units} ({result.method['sizing']} sizing)."})
+                                f"{fmt_length(r['max'], problem.units)} ({result.method['sizing']} sizing)."})
     return pics
 
 
@@ -125,9 +119,9 @@ def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None
     adds its metrics; ``baseline_verification`` (the axis lattice's) the solid compliance ratio."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    write_mesh(out / "truss.stl", result.solid_vertices, result.solid_faces)
+    part = write_part(out, "truss.stl", result.solid_vertices, result.solid_faces, problem.units)
     write_truss_vtu(out / "truss.vtu", problem, result.truss)
-    outputs = {"mesh": "truss.stl", "vtu": "truss.vtu", "report": "report.html"}
+    outputs = {**part, "vtu": "truss.vtu", "report": "report.html"}
     res = truss_result(problem, result, outputs, verification, baseline_verification, timings, notes)
     m = res["method"]
     summary = setup_summary(problem, f"{problem.mesh_path.name}: {m['vertices']} vertices, {m['tets']} tets, units "
@@ -143,7 +137,7 @@ def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None
         table["axis lattice (verified)"] = res["baseline"]["verified"]["metrics"]
     write_report(out / "report.html", title=f"stressform truss: {problem.name}", problem_summary=summary,
                  metrics_table=table, pictures=_pictures(problem, result), history=res.get("history") or None,
-                 timings=res["timings"], notes=res.get("notes"))
+                 timings=res["timings"], notes=res.get("notes"), units=problem.units)
     write_result(out / "result.json", res)
     return res
 
@@ -181,13 +175,13 @@ class TrussWorkflow(Workflow):
                          f"{me['axis_baseline']['compliance_ratio']:.3f} (frame model)")
         if "verification" in result:
             v = result["verification"]
-            lines.append(f"  verified   compliance {fmt(v['metrics']['compliance'], 'J')} (P2 solid, "
+            lines.append(f"  verified   compliance {fmt_energy(v['metrics']['compliance'])} (P2 solid, "
                          f"{v['solid_over_frame_compliance']:.3f} x the frame model's), max von Mises "
-                         f"{fmt(v['metrics']['max_von_mises'], 'Pa')}")
+                         f"{fmt_stress(v['metrics']['max_von_mises'])}")
         if "verified" in (result.get("baseline") or {}):
             lines.append(f"  baseline   axis-aligned lattice, P2 solid: compliance ratio "
                          f"{result['baseline']['verified']['compliance_ratio']:.3f}")
-        lines.append(f"  outputs    {out}/: truss.stl, truss.vtu, report.html, result.json")
+        lines.append(f"  outputs    {out}/: truss.stl (and .3mf), truss.vtu, report.html, result.json")
         return lines
 
 

@@ -59,6 +59,7 @@ from ...geometry.selectors import SelectionError, select
 from ...geometry.topology import edges as mesh_edges
 from ...geometry.topology import face_areas, face_normals, signed_volume, vertex_normals
 from ...linalg.multigrid import MAX_LEVELS, GridMultigrid
+from ...units import fmt_energy, fmt_volume
 from .. import checkpoint as ckpt
 from ..thickness.mma import MMA
 from . import patterns as pt
@@ -861,8 +862,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     full_shell = _metrics(e0, v_shell, mat.density, disp0)
     v_target = opts.volume_fraction * v_shell
     timings["full_shell"] = time.perf_counter() - t0
-    step(f"un-engraved shell: compliance e0 = {e0:.4g} J, volume {v_shell:.4g} m^3; target "
-         f"{opts.volume_fraction:.0%} = {v_target:.4g} m^3")
+    step(f"un-engraved shell: compliance e0 = {fmt_energy(e0)}, volume {fmt_volume(v_shell, problem.units)}; "
+         f"target {opts.volume_fraction:.0%} = {fmt_volume(v_target, problem.units)}")
 
     strut_weight = None
     if opts.dual:

@@ -23,6 +23,7 @@ from .inflate import Inflation, block_continuations, inflate
 from .. import checkpoint as ckpt
 from ..options import PRINTER_RESOLUTION_M
 from .options import resolved_lengths
+from ...units import fmt_volume
 
 
 #: Sub-cells with less area than this fraction of H² are degenerate (collinear corners).
@@ -134,7 +135,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     cont = block_continuations(cm.vertices, T, cm.diagonal[active])
 
     def report(rec):
-        step(f"  {rec['phase']} {rec['iteration']}: volume {rec['volume'] * 1e9:.5g} mm^3, max stress ratio "
+        step(f"  {rec['phase']} {rec['iteration']}: volume {fmt_volume(rec['volume'], problem.units, 5)}, max stress ratio "
              f"{rec['max_stress_ratio']:.3f}")
 
     fingerprint = None if checkpoint is None else ckpt.fingerprint(problem)

@@ -43,6 +43,7 @@ import scipy.sparse.linalg as spla
 from .sensitivity import ShellState, ShellThicknessModel, element_thickness_map
 from ...geometry.topology import face_areas
 from .mma import MMA
+from ...units import fmt_volume
 from .slp import linear_step
 
 #: A design is feasible when its largest stress is at most (1 + FEASIBILITY_TOL) x the limit.
@@ -190,8 +191,9 @@ class SLPOptimizer:
     """
 
     def __init__(self, model: ShellThicknessModel, F: np.ndarray, space: DesignSpace, limit: float,
-                 smoothness: float, options, progress=None, checkpoint=None):
+                 smoothness: float, options, progress=None, checkpoint=None, units: str = "m"):
         self.model, self.F, self.space, self.limit = model, np.asarray(F), space, float(limit)
+        self.units = units                            # of the progress messages
         self.zeta = float(smoothness)
         self.opt = options
         self.progress = progress or (lambda msg: None)
@@ -536,7 +538,7 @@ class SLPOptimizer:
                      "lp_seconds": step.seconds, "seconds": time.perf_counter() - t0,
                      "linearize_seconds": t_sens - step.seconds}
             self.history.append(entry)
-            self.progress(f"iteration {self.iteration:3d} [{phase}] volume {cur.volume:.5g} m^3, "
+            self.progress(f"iteration {self.iteration:3d} [{phase}] volume {fmt_volume(cur.volume, self.units, 5)}, "
                           f"max stress {cur.max_ratio:.4f} x limit, move {mu:.3f}, {len(r_rows)} rows "
                           f"({method}), {entry['seconds']:.2f} s")
             if self.checkpoint is not None:

@@ -25,6 +25,7 @@ from .options import (DEFAULT_MIN_THICKNESS_M, MAX_THICKNESS_DIAGONAL_FRACTION, 
                       ThicknessOptions)
 from .segmentation import thickness_regions
 from .sensitivity import ShellThicknessModel
+from ...units import fmt_length, fmt_stress
 
 CHECKPOINT_NAME = "thickness-checkpoint.npz"
 #: What a checkpoint must hold (SLPOptimizer._checkpoint_state) to be resumed from.
@@ -107,7 +108,7 @@ def thickness_bounds(problem, model, opts: ThicknessOptions, notes: list[str]) -
     thin = t_max < t_min
     if np.any(thin):
         notes.append(f"{int(thin.sum())} vertices allow less than min_thickness before the walls would "
-                     f"meet; they get min_thickness ({t_min:.4g} m)")
+                     f"meet; they get min_thickness ({fmt_length(t_min, problem.units)})")
         t_max = np.maximum(t_max, t_min)
     return t_min, t_max
 
@@ -180,15 +181,15 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     space = design_space(model.points, F, vertex_patch, t_min, t_max, cotangent_weights(model.points, F))
     timings["segmentation"] = time.perf_counter() - t0
     step(f"{space.n_patches} patches, {space.n_transitional} vertices with their own thickness; "
-         f"t_min {t_min * 1e3:.3g} mm, t_max {t_max.min() * 1e3:.3g}-{t_max.max() * 1e3:.3g} mm, "
-         f"limit {limit / 1e6:.4g} MPa")
+         f"t_min {fmt_length(t_min, problem.units, 3)}, t_max {fmt_length(t_max.min(), problem.units, 3)} to "
+         f"{fmt_length(t_max.max(), problem.units, 3)}, limit {fmt_stress(limit)}")
 
     shell = ShellThicknessModel(model.points, F, E, nu, constrained, loads, problem.solver)
     zeta = (opts.smoothness * problem.length_to_si if opts.smoothness is not None
             else 0.02 * float(np.mean(t_max)))
     fingerprint = None if checkpoint is None else ckpt.fingerprint(problem)
     saver = None if checkpoint is None else (lambda state: ckpt.save(checkpoint, state, fingerprint))
-    opt = SLPOptimizer(shell, F, space, limit, zeta, opts, progress=step, checkpoint=saver)
+    opt = SLPOptimizer(shell, F, space, limit, zeta, opts, progress=step, checkpoint=saver, units=problem.units)
 
     method = {"status": "infeasible", "iterations": 0, "mode": opts.mode, "patches": space.n_patches,
               "transitional_vertices": space.n_transitional,
@@ -204,8 +205,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         result = _finish(problem, model, initial, space, top.alpha, top.beta, labels, vertex_patch, [],
                          method, notes, timings, t_start, step, limit)
         raise InfeasibleDesign(
-            f"{file}: optimize.max_stress: the limit {limit / 1e6:.4g} MPa cannot be met even at the largest "
-            f"thickness (t_max): von Mises reaches {top.max_ratio * limit / 1e6:.4g} MPa "
+            f"{file}: optimize.max_stress: the limit {fmt_stress(limit)} cannot be met even at the largest "
+            f"thickness (t_max): von Mises reaches {fmt_stress(top.max_ratio * limit)} "
             f"({top.max_ratio:.3g} x the limit) over {where}; raise max_thickness or max_stress, or "
             "spread the load", result)
 

@@ -37,7 +37,8 @@ from ...analysis import FrameAnalysis
 from ...fields.frames3d import FrameField, fit_frame_field, frame_alignment_deg
 from ...geometry.booleans import from_manifold, to_manifold
 from ...geometry.distance import surface_distance
-from ...geometry.mesh_io import read_mesh
+from ...geometry.mesh_io import check_unit, read_mesh
+from ...units import fmt_length, fmt_stress, fmt_volume
 from ...geometry.repair import repair_mesh
 from ...geometry.selectors import SelectionError, select
 from ...geometry.tetrahedralize import tetrahedralize
@@ -151,6 +152,7 @@ def truss_tet_mesh(problem, opts: TrussOptions) -> tuple[np.ndarray, np.ndarray,
     """
     file = problem.path.name
     mesh = read_mesh(problem.mesh_path)
+    check_unit(mesh, problem.units, problem.scale)
     V = mesh.vertices * problem.scale
     if mesh.tets is not None:
         return V, np.asarray(mesh.tets, dtype=np.int64)[:, :4], ""
@@ -498,13 +500,13 @@ def build_layout(problem, model: Model, points_mesh: np.ndarray, tets: np.ndarra
     try:
         if opts.sizing == "stress":
             limit = stress_limit(problem, opts.max_stress, opts.safety_factor)
-            step(f"sizing{tag}: fully stressed design at {limit / 1e6:.4g} MPa")
+            step(f"sizing{tag}: fully stressed design at {fmt_stress(limit)}")
             sized = size_for_stress(nodes, edges, fixed, loads, E, nu, limit, min_r, max_r,
-                                        iterations=SIZING_ITERATIONS, solver=problem.solver)
+                                        iterations=SIZING_ITERATIONS, solver=problem.solver, units=problem.units)
         elif opts.sizing == "compliance":
-            step(f"sizing{tag}: minimum compliance at {budget * 1e9:.4g} mm^3")
+            step(f"sizing{tag}: minimum compliance at {fmt_volume(budget, problem.units)}")
             sized = size_for_compliance(nodes, edges, fixed, loads, E, nu, budget, min_r, max(max_r, r0),
-                                        iterations=SIZING_ITERATIONS, solver=problem.solver)
+                                        iterations=SIZING_ITERATIONS, solver=problem.solver, units=problem.units)
     except UnsolvableError as e:
         if not tag:
             raise UnsolvableError(f"{problem.path.name}: optimize.sizing: {e}") from None

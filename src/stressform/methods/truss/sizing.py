@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stressform.errors import InputError, UnsolvableError
+from stressform.units import fmt_length, fmt_stress, fmt_volume
 from stressform.analysis import FrameAnalysis
 from stressform.fem.frame import bending_moments, stress_from_forces
 
@@ -166,7 +167,7 @@ def _result(model, radii, solution, axial, stresses, history, converged) -> Sizi
 def size_for_stress(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarray, youngs_modulus: float,
                     poisson_ratio: float, stress_limit: float, min_radius: float, max_radius: float,
                     iterations: int = 100, initial_radii: np.ndarray | None = None,
-                    solver: str = "auto", tol: float = STRESS_SIZING_TOL) -> SizingResult:
+                    solver: str = "auto", tol: float = STRESS_SIZING_TOL, units: str = "m") -> SizingResult:
     """Fully stressed design of a frame: each member's largest stress at the limit, or at a bound.
 
     Parameters
@@ -231,8 +232,9 @@ def size_for_stress(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarr
     over = np.flatnonzero((stresses > stress_limit * (1 + STRESS_FEASIBILITY_TOL)) & (radii >= max_radius))
     if over.size:
         worst = over[np.argmax(stresses[over])]
-        raise UnsolvableError(f"stress limit {stress_limit:.4g} Pa infeasible: member {worst} reaches "
-                              f"{stresses[worst]:.4g} Pa at max_radius {max_radius:.4g} m; raise max_radius")
+        raise UnsolvableError(f"stress limit {fmt_stress(stress_limit)} infeasible: member {worst} reaches "
+                              f"{fmt_stress(stresses[worst])} at max_radius {fmt_length(max_radius, units)}; "
+                              "raise max_radius")
     return _result(model, radii, solution, axial, stresses, history, converged)
 
 
@@ -262,7 +264,7 @@ def _oc_update(radii, benefit, lengths, volume, low, high):
 def size_for_compliance(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarray, youngs_modulus: float,
                         poisson_ratio: float, volume: float, min_radius: float, max_radius: float,
                         iterations: int = 200, solver: str = "auto",
-                        tol: float = COMPLIANCE_SIZING_TOL) -> SizingResult:
+                        tol: float = COMPLIANCE_SIZING_TOL, units: str = "m") -> SizingResult:
     """Minimum-compliance radii for a volume budget by optimality criteria.
 
     Starts from the uniform radius of the budget; each iteration solves the frame, takes the exact
@@ -303,8 +305,8 @@ def size_for_compliance(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.n
     smallest, largest = member_volume(lengths, np.full(len(lengths), min_radius)), \
         member_volume(lengths, np.full(len(lengths), max_radius))
     if volume < smallest * (1 - VOLUME_RTOL):
-        raise UnsolvableError(f"volume budget {volume:.4g} m^3 is below {smallest:.4g} m^3, the volume of "
-                              f"every member at min_radius {min_radius:.4g} m; raise the budget")
+        raise UnsolvableError(f"volume budget {fmt_volume(volume, units)} is below {fmt_volume(smallest, units)}, the "
+                              f"volume of every member at min_radius {fmt_length(min_radius, units)}; raise the budget")
     history, converged = [], False
     if volume >= largest:
         radii = np.full(len(lengths), float(max_radius))
