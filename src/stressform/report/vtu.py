@@ -24,22 +24,24 @@ _CELL_TYPES = {2: "line", 3: "triangle", 4: "tetra", 8: "hexahedron", 10: "tetra
 FIELD_KINDS = {"displacement": "length", "michell_displacement": "length", "thickness": "length",
                "radius": "length", "length": "length", "width": "length", "height": "length",
                "von_mises": "stress", "principal_stress": "stress", "stress": "stress",
-               "area": "area", "volume": "volume"}
+               "area": "area", "volume": "volume", "strain_bending": "curvature"}
 #: Kinds whose prefix also names derived fields (``stress`` alone would catch ``stress_ratio``).
 _PREFIX_KINDS = ("displacement", "michell_displacement", "thickness", "von_mises", "principal_stress")
 
 
 def field_kind(name: str) -> str | None:
-    """``length`` | ``stress`` | ``area`` | ``volume`` of a field name, or None (written unscaled)."""
+    """``length`` | ``stress`` | ``area`` | ``volume`` | ``curvature`` (1/length) of a field name, or
+    None (written unscaled)."""
     if name in FIELD_KINDS:
         return FIELD_KINDS[name]
     return next((FIELD_KINDS[p] for p in _PREFIX_KINDS if name.startswith(p + "_")), None)
 
 
 def in_units(fields: dict, units: str, kinds: dict | None = None) -> dict:
-    """``fields`` (SI) converted by kind: m -> ``units``, Pa -> MPa, m² and m³ -> ``units``² and ³."""
+    """``fields`` (SI) converted by kind: m -> ``units``, Pa -> MPa, m² and m³ -> ``units``² and ³,
+    1/m -> 1/``units``."""
     m = UNITS_TO_METRES[units]
-    per_kind = {"length": m, "stress": PA_PER_STRESS_UNIT, "area": m * m, "volume": m ** 3}
+    per_kind = {"length": m, "stress": PA_PER_STRESS_UNIT, "area": m * m, "volume": m ** 3, "curvature": 1.0 / m}
     out = {}
     for name, values in fields.items():
         kind = (kinds or {}).get(name, field_kind(name))
