@@ -66,20 +66,26 @@ def test_bending_outputs(bending):
     # pi r^2 l): measured 0.90 of it here
     assert written["method"]["volume_over_solid"] == pytest.approx(0.1, rel=1e-12)
     assert printed / written["method"]["volume"] == pytest.approx(1.0, abs=0.2)
-    # truss.vtu: the graph as lines with per-member radius, axial force and stress
+    # truss.vtu: the graph as lines with per-member radius, axial force and stress, in the problem's
+    # units (mm) and MPa
     vtu = meshio.read(out / "truss.vtu")
     lines = vtu.cells_dict["line"]
     assert len(lines) == written["method"]["counts"]["members"]
     radius = vtu.cell_data_dict["radius"]["line"]
-    np.testing.assert_allclose(radius, written["method"]["radius"]["mean"], rtol=1e-12)
+    np.testing.assert_allclose(radius, written["method"]["radius"]["mean"] / 1e-3, rtol=1e-12)
     assert {"axial_force", "stress"} <= set(vtu.cell_data_dict)
+    assert bytes(vtu.field_data["length_unit"]).decode() == "mm"
+    # the nodes and the printed solid (truss.3mf, mm) agree but for a member radius or so (not 1000x)
+    assert np.allclose(vtu.points.max(axis=0), trimesh.load(out / "truss.3mf", force="mesh").bounds[1], rtol=0.1)
     # result.json: DESIGN.md's contract
     saved = json.loads((out / "result.json").read_text())
     assert saved["command"] == "run" and saved["model"]["kind"] == "solid"
     assert set(saved["metrics"]) == {"compliance", "max_displacement", "max_von_mises", "volume", "mass",
                                      "safety_factor"}
     assert set(saved["timings"]) >= {"sim", "frames", "tex", "extract", "sizing", "geometry", "total"}
-    assert saved["outputs"] == {"mesh": "truss.stl", "vtu": "truss.vtu", "report": "report.html"}
+    assert saved["outputs"] == {"mesh": "truss.stl", "mesh_3mf": "truss.3mf", "vtu": "truss.vtu",
+                                "report": "report.html"}
+    assert saved["units"] == "mm"
     assert (out / "report.html").stat().st_size > 10_000
     counts = saved["method"]["counts"]
     assert sum(counts["members_per_family"].values()) == counts["members"]
