@@ -116,7 +116,7 @@ def test_failing_part_prints_fail_and_exits_4_under_strict(failing_verify):
     assert strict.returncode == 4, strict.stderr[-2000:]
     last = plain.stderr.strip().splitlines()[-1]
     assert last.startswith("  verdict    FAIL: stress") and "> 2 MPa (regular, verified" in last
-    assert " at (" in last and ") mm (FAILED)" in last
+    assert " at [" in last and "] mm (FAILED)" in last
     v = json.loads((out / "result.json").read_text())["verdict"]
     stress = v["checks"][0]
     assert v["status"] == "fail" and stress["name"] == "stress" and stress["pass"] is False

@@ -46,7 +46,7 @@ def _verdict_line(res, problem) -> list[str]:
     from .report.verdict import verdict_line
 
     verdict = getattr(res, "verdict", None)       # compare's result has one per method, in its summary
-    line = verdict_line(verdict, problem.units, problem.length_to_si) if problem is not None else None
+    line = verdict_line(verdict, problem.units) if problem is not None else None
     return [line] if line else []
 
 

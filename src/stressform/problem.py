@@ -20,13 +20,13 @@ from .errors import InputError
 from .materials import PRESETS, Material, preset
 from .options import OPTION_MODELS, MethodOptions, parse_optimize
 from .options.common import dotted, key_path
+from .units import UNITS_TO_METRES
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-UNITS_TO_METRES = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "in": 0.0254}
 SURFACE_EXTENSIONS = (".stl", ".obj", ".ply", ".off", ".3mf")
 VOLUME_EXTENSIONS = (".msh", ".vtu", ".mesh")  # .mesh: MEDIT (paper 004's own cases)
 DOF_NAMES = ("x", "y", "z", "rx", "ry", "rz")
@@ -211,7 +211,7 @@ def _describe(kind: str, params: dict, children: tuple) -> str:
 class GeometrySpec(_Strict):
     mesh: str
     kind: Literal["shell", "solid"]
-    units: Literal["m", "cm", "mm", "in"] = "m"
+    units: Literal["m", "cm", "mm", "in"]
     thickness: Optional[float] = None
     scale: float = 1.0
 
@@ -382,6 +382,8 @@ def _pydantic_message(err: ValidationError) -> str:
     if typ == "extra_forbidden":
         return f"{loc}: unknown key (check the spelling; see docs/problem-file.md)"
     if typ == "missing":
+        if loc == "geometry.units":             # no default: a file without units was silently metres
+            return f"geometry.units is required: {' | '.join(UNITS_TO_METRES)}"
         return f"{loc}: missing required key"
     inp = e.get("input")
     if typ in ("too_short", "too_long"):

@@ -5,54 +5,56 @@ from __future__ import annotations
 
 from html import escape
 
+from ..units import fmt_length, fmt_point, fmt_stress, number
+
 #: How each check's comparison reads when it passes / fails.
 _RELATION = {"min_feature": (">=", "<")}
 
 
-def _value(name: str, v, units: str, to_si: float) -> str:
+def _value(name: str, v, units: str) -> str:
     if v is None:
         return "-"
     if name == "stress":
-        return f"{v / 1e6:.4g} MPa"
+        return fmt_stress(v)
     if name in ("displacement", "min_feature"):
-        return f"{v / to_si:.4g} {units}"
+        return fmt_length(v, units)
     if name == "volume":
-        return f"{100 * v:.4g}%"
-    return f"{v:.4g}" if isinstance(v, float) else str(v)
+        return f"{number(100 * v)}%"
+    return number(v) if isinstance(v, float) else str(v)
 
 
-def where_text(check: dict, units: str, to_si: float) -> str:
-    """``(x, y, z) mm`` of a check's ``where`` (metres), or ""."""
+def where_text(check: dict, units: str) -> str:
+    """``[x, y, z] mm`` of a check's ``where`` (metres), or ""."""
     p = check.get("where")
-    return "" if p is None else "(" + ", ".join(f"{x / to_si:.4g}" for x in p) + f") {units}"
+    return "" if p is None else fmt_point(p, units)
 
 
-def check_text(check: dict, units: str, to_si: float) -> str:
+def check_text(check: dict, units: str) -> str:
     """One check in words, e.g. ``stress 18.2 MPa <= 20 MPa (regular, verified; peak 25.1 MPa)``."""
     name = check["name"]
     if name == "connected":
         return "one piece" if check["pass"] else f"{check['value']} separate pieces"
     ok, bad = _RELATION.get(name, ("<=", ">"))
     rel = {True: ok, False: bad, None: "vs"}[check["pass"]]
-    text = f"{name} {_value(name, check['value'], units, to_si)} {rel} {_value(name, check['limit'], units, to_si)}"
+    text = f"{name} {_value(name, check['value'], units)} {rel} {_value(name, check['limit'], units)}"
     if name == "stress":
         text += f" ({check.get('measure', 'peak')}, {check.get('source', 'verified')}"
         if check.get("measure") == "regular" and check.get("zone_radius"):
-            text += (f", outside {check['zone_radius'] / to_si:.3g} {units} of supports and point loads; peak "
-                     f"{_value(name, check.get('peak'), units, to_si)}")
+            text += (f", outside {fmt_length(check['zone_radius'], units, 3)} of supports and point loads; peak "
+                     f"{_value(name, check.get('peak'), units)}")
         text += ")"
     return text
 
 
-def verdict_line(verdict: dict | None, units: str, to_si: float) -> str | None:
-    """``verdict    PASS: ...`` / ``FAIL: ... at (x, y, z) mm`` for the console (None: no verdict)."""
+def verdict_line(verdict: dict | None, units: str) -> str | None:
+    """``verdict    PASS: ...`` / ``FAIL: ... at [x, y, z] mm`` for the console (None: no verdict)."""
     if not verdict:
         return None
     parts = []
     for c in verdict["checks"]:
-        text = check_text(c, units, to_si)
+        text = check_text(c, units)
         if c["pass"] is False:
-            w = where_text(c, units, to_si)
+            w = where_text(c, units)
             text += (f" at {w}" if w else "") + " (FAILED)"
         parts.append(text)
     return f"  verdict    {verdict['status'].upper()}: " + "; ".join(parts)
@@ -63,7 +65,7 @@ _HEADLINE = {"pass": "PASS: the part meets every check",
              "unverified": "UNVERIFIED: the part was not checked as a solid (the figures are the method's model's)"}
 
 
-def verdict_section(verdict: dict | None, units: str, to_si: float) -> str:
+def verdict_section(verdict: dict | None, units: str) -> str:
     """report.html's banner: green (pass), red (fail) or amber (unverified), with a table of the checks
     where failing rows are marked and say where on the part they fail. Empty without a verdict."""
     if not verdict:
@@ -76,7 +78,7 @@ def verdict_section(verdict: dict | None, units: str, to_si: float) -> str:
         mark = {True: "pass", False: "FAIL", None: "not judged"}[c["pass"]]
         cls = {True: "ok", False: "failed", None: "open"}[c["pass"]]
         rows.append(f'<tr class="{cls}" data-check="{escape(c["name"])}"><th>{escape(c["name"])}</th>'
-                    f"<td>{escape(check_text(c, units, to_si))}</td><td>{escape(where_text(c, units, to_si))}</td>"
+                    f"<td>{escape(check_text(c, units))}</td><td>{escape(where_text(c, units))}</td>"
                     f"<td>{mark}</td></tr>")
     return (f'<section id="verdict" class="verdict {status}" data-status="{status}"><h2>{escape(head)}</h2>'
             '<table class="checks"><tr><th>check</th><th>value and limit</th><th>where</th><th></th></tr>'
