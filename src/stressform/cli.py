@@ -86,6 +86,11 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_verify(args) -> int:
+    # MKL's reproducible mode (CNR) for the check, set before anything loads MKL: PARDISO's threaded
+    # factorization then repeats to the bit, so the same part gives the same figures (README
+    # "Dependencies"); values the user set stand
+    os.environ.setdefault("MKL_CBWR", "AUTO")
+    os.environ.setdefault("MKL_DYNAMIC", "FALSE")
     from . import api
     from .workflow.static import verify_summary
 

@@ -11,7 +11,8 @@ their total by construction; gravity acts on the solid's real volume.
 Two meshers: an extruded shell (a closed mesh whose two sheets pair up with the problem's
 mid-surface, as ``extrude_shell`` writes it) is filled exactly with layered prisms split into tets
 (fast, conforming, ``layers`` quadratic elements through every wall); any other closed mesh goes to
-fTetWild with a target edge length equal to the measured wall thickness.
+fTetWild (repeatable: the same mesh each run), from a target edge length equal to the measured wall
+thickness, refined until the compliance is within CONVERGENCE_TOLERANCE of one refinement finer.
 """
 
 from __future__ import annotations
@@ -249,7 +250,9 @@ def _convergence(a: Analysis, b: Analysis, tets_fine: int, layers_fine: int | No
 def verify_mesh(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, refine: int = 0,
                 convergence: bool = False, progress=None, shell_model=None) -> Verification:
     """Solid check of a closed triangle mesh (mesh units) under ``problem``; for a shell problem
-    ``shell_model`` (its analysed mid-surface, built here when not given)."""
+    ``shell_model`` (its analysed mid-surface, built here when not given). ``convergence`` adds one
+    refinement finer to an extruded shell's check; other meshes always have it (refined until the
+    compliance converges)."""
     from .geometry.intersect import is_watertight, self_intersections
 
     if not is_watertight(F_solid):
@@ -268,24 +271,58 @@ def verify_mesh(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, refi
         if sheets is not None:
             return verify_extruded(problem, shell_model.elements, sheets[0], sheets[1], shell_model,
                                    refine=refine, convergence=convergence, progress=progress)
+    return _verify_tetrahedralized(problem, V_solid, F_solid, refine, progress, shell_model)
+
+
+#: A closed mesh's check mesh is refined until its compliance is within this fraction of the next
+#: finer mesh's (edge / REFINEMENT_RATIO).
+CONVERGENCE_TOLERANCE = 0.02
+#: Ratio of successive target edge lengths of a closed mesh's check meshes; tets grow about as its
+#: cube (2.8x), so a finer mesh is built only while that estimate stays under MAX_CHECK_TETRAHEDRA.
+REFINEMENT_RATIO = 2.0**0.5
+
+
+def _verify_tetrahedralized(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarray, refine: int,
+                            progress, shell_model) -> Verification:
+    """Solid check on fTetWild meshes: from an edge of the measured wall / 2**refine, refined by
+    REFINEMENT_RATIO until the compliance changes less than CONVERGENCE_TOLERANCE to the next finer
+    mesh (or that mesh would pass MAX_CHECK_TETRAHEDRA). Reports the coarser mesh of the last pair;
+    ``convergence`` holds the finer one's figures, ``converged`` and each level built."""
     from .geometry.tetrahedralize import measured_wall_thickness, tetrahedralize
 
     wall = measured_wall_thickness(V_solid, F_solid)
-
-    def mesh_at(level: int):
-        return tetrahedralize(V_solid, F_solid, wall / 2**level)
-
     step = progress or (lambda msg: None)
-    step(f"tetrahedralizing (fTetWild, edge length {wall / 2**refine:.4g} {problem.units} = measured wall)")
-    pts, tets = mesh_at(refine)
-    a = analyze_solid(problem, pts, tets, shell_model, progress)
-    mesh = {"mesher": "ftetwild", "tetrahedra": int(len(tets)), "nodes": int(len(a.model.points)),
-            "dofs": int(a.model.ndof), "order": 2, "edge_length": wall / 2**refine * problem.length_to_si,
-            "wall_thickness_min": wall * problem.length_to_si, "refine": refine}
-    ver = Verification(a, mesh)
-    if convergence:
-        pts2, tets2 = mesh_at(refine + 1)
-        ver.convergence = _convergence(a, analyze_solid(problem, pts2, tets2, shell_model, progress), len(tets2))
+    si = problem.length_to_si
+
+    def level(k: int):
+        edge = wall / 2**refine / REFINEMENT_RATIO**k
+        step(f"tetrahedralizing (fTetWild, edge length {edge:.4g} {problem.units} = measured wall "
+             f"/ {2**refine * REFINEMENT_RATIO**k:.3g})")
+        pts, tets = tetrahedralize(V_solid, F_solid, edge)
+        return edge, len(tets), analyze_solid(problem, pts, tets, shell_model, progress)
+
+    levels = [level(0)]
+    capped = False
+    while True:
+        if levels[-1][1] * REFINEMENT_RATIO**3 > MAX_CHECK_TETRAHEDRA:
+            capped = True
+            break
+        levels.append(level(len(levels)))
+        c0, c1 = (lv[2].metrics["compliance"] for lv in levels[-2:])
+        if abs(c1 - c0) < CONVERGENCE_TOLERANCE * abs(c1):
+            break
+    (edge, n, a), fine = (levels[-2], levels[-1]) if len(levels) > 1 else (levels[0], None)
+    mesh = {"mesher": "ftetwild", "tetrahedra": n, "nodes": int(len(a.model.points)), "dofs": int(a.model.ndof),
+            "order": 2, "edge_length": edge * si, "wall_thickness_min": wall * si, "refine": refine}
+    conv = _convergence(a, fine[2], fine[1]) if fine else {"compliance_change": None}
+    conv.update({"edge_length": fine[0] * si if fine else None, "converged": not capped,
+                 "tolerance": CONVERGENCE_TOLERANCE, "capped_by_size": capped,
+                 "levels": [{"edge_length": e * si, "tetrahedra": m, "compliance": x.metrics["compliance"]}
+                            for e, m, x in levels]})
+    ver = Verification(a, mesh, conv)
+    if capped:
+        ver.notes.append(f"the check mesh did not converge to {100 * CONVERGENCE_TOLERANCE:g}% in compliance "
+                         f"within {MAX_CHECK_TETRAHEDRA:,} tetrahedra")
     return ver
 
 

@@ -119,9 +119,12 @@ def verify(problem, mesh_path: str | Path, out: Path, refine: int = 0, convergen
 def verify_summary(result: dict, out: Path) -> list[str]:
     lines = [metrics_line("solid", result["metrics"])]
     c = result["verification"].get("convergence")
-    if c:
+    if c and c.get("compliance_change") is not None:
         lines.append(f"  one refinement finer ({c['tetrahedra']} tets): compliance changes "
                      f"{100 * c['compliance_change']:.2f}%, max von Mises {100 * c['max_von_mises_change']:.2f}%")
+    if c and c.get("converged") is False:
+        lines.append(f"  the check mesh did not converge to {100 * c['tolerance']:g}% in compliance "
+                     f"({result['verification']['mesh']['tetrahedra']} tets; size limit)")
     if "baseline" in result:
         b = result["baseline"]
         lines += [metrics_line("baseline", b["metrics"]),
