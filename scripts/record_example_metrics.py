@@ -24,9 +24,12 @@ EXAMPLES = REPO / "src" / "stressform" / "examples"
 OUT = REPO / "tests" / "data" / "example_metrics.json"
 #: Examples the suite runs (local mesh, under a few minutes); tests/test_examples.py SLOW_EXAMPLES.
 SLOW = {"engrave-catenoid", "engrave-dome", "engrave-iwp", "engrave-chair"}
-#: Examples that do not repeat even in CNR mode: their solid is tetrahedralized by fTetWild, which
-#: is not deterministic (issue 22, item 6); their [check] tables carry the measured spread instead.
-NOT_REPEATABLE = {"truss-bridge", "arora-bridge", "arora-engine-bracket", "arora-top-pylon", "shared-cow",
+#: Examples that did not repeat even in CNR mode: their solid is tetrahedralized by fTetWild, which
+#: was not deterministic; their [check] tables carry the measured spread instead. fTetWild's mesh
+#: repeats since issue 22, item 6 (fixed seed, one thread, a fresh process); truss-bridge (local
+#: mesh, 25 s) was then recorded from that commit's code, not c1a197e's. The others read shared
+#: meshes and take minutes (bench/bench_example_checks.py): not yet recorded.
+NOT_REPEATABLE = {"arora-bridge", "arora-engine-bracket", "arora-top-pylon", "shared-cow",
                   "shared-fandisk", "shared-rocker-arm"}
 #: Demo cases whose verified figures are recorded too.
 VERIFIED = ("bracelet", "shelf-small", "engrave-plate", "truss-bar-bending")
