@@ -175,7 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("problem", help="problem file (TOML) whose supports and loads apply")
     a.add_argument("mesh", help="closed triangle mesh of the part, in the problem's units (geometry.scale is not applied)")
     a.add_argument("--refine", type=int, default=0, metavar="N", help="refine the check mesh N times")
-    a.add_argument("--convergence", action="store_true", help="also solve one refinement finer and report the change")
+    a.add_argument("--convergence", action="store_true",
+                   help="also solve one refinement finer and report the change (extruded shells; other meshes are "
+                   "refined until the compliance converges and always report it)")
     a.add_argument("--baseline", choices=["uniform-shell"], help="also check a same-volume baseline")
     a.set_defaults(func=cmd_verify)
     a = sub.add_parser("compare", parents=[common],
