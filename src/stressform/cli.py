@@ -101,6 +101,11 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_verify(args) -> int:
+    # MKL's reproducible mode (CNR) for the check, set before anything loads MKL: PARDISO's threaded
+    # factorization then repeats to the bit, so the same part gives the same figures (README
+    # "Dependencies"); values the user set stand
+    os.environ.setdefault("MKL_CBWR", "AUTO")
+    os.environ.setdefault("MKL_DYNAMIC", "FALSE")
     from . import api
     from .workflow.static import verify_summary
 
@@ -187,7 +192,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("problem", help="problem file (TOML) whose supports and loads apply")
     a.add_argument("mesh", help="closed triangle mesh of the part, in the problem's units (geometry.scale is not applied)")
     a.add_argument("--refine", type=int, default=0, metavar="N", help="refine the check mesh N times")
-    a.add_argument("--convergence", action="store_true", help="also solve one refinement finer and report the change")
+    a.add_argument("--convergence", action="store_true",
+                   help="also solve one refinement finer and report the change (extruded shells; other meshes are "
+                   "refined until the compliance converges and always report it)")
     a.add_argument("--baseline", choices=["uniform-shell"], help="also check a same-volume baseline")
     a.set_defaults(func=cmd_verify)
     a = sub.add_parser("compare", parents=[common],
