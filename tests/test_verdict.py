@@ -72,7 +72,7 @@ def test_verdict_status_and_limits(tmp_path):
     within = {"metrics": {**ok["metrics"], "max_von_mises_regular": 16.0e6}}  # 1.016 x: within 2%
     assert build_verdict(p, within, facts)["status"] == "pass"
     assert build_verdict(p, ok, {**facts, "pieces": 2})["status"] == "fail"
-    assert build_verdict(p, ok, {**facts, "min_feature": 0.5e-3})["checks"][-1]["pass"] is False
+    assert build_verdict(p, ok, {**facts, "min_feature": 0.3e-3})["checks"][-1]["pass"] is False
     p2 = load_problem(plate_problem(tmp_path, "[optimize]\nmethod = \"thickness\"\nmax_stress = 20e6"))
     assert stress_limit(p2) == (20e6, "optimize.max_stress")
 
@@ -122,6 +122,7 @@ def test_failing_part_prints_fail_and_exits_4_under_strict(failing_verify):
     assert v["status"] == "fail" and stress["name"] == "stress" and stress["pass"] is False
     assert stress["value"] == pytest.approx(3.53e6, rel=0.02) and stress["limit"] == 2e6
     assert stress["measure"] == "regular" and len(stress["where"]) == 3
+    assert "Red rings: where the verdict" in (out / "report.html").read_text()   # marked on the pictures
 
 
 def test_failing_part_shows_the_red_banner_in_chromium(failing_verify, tmp_path):

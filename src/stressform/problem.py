@@ -281,7 +281,7 @@ class VerdictSpec(_Strict):
     safety_factor: float = 1.0                # divides the yield strength when no limit is given
     max_displacement: Optional[float] = None  # mesh units; default 5% of the bounding-box diagonal
     zone_radius: Optional[float] = None       # mesh units; default max(wall thickness, 2 element sizes)
-    min_feature: Optional[float] = None       # mesh units; default 0.8 mm (two 0.4 mm extrusion lines)
+    min_feature: Optional[float] = None       # mesh units; default 0.4 mm (one line of a 0.4 mm nozzle)
 
     @field_validator("max_stress", "safety_factor", "max_displacement", "zone_radius", "min_feature")
     @classmethod

@@ -16,7 +16,7 @@ with one entry per check -- ``name``, ``value``, ``limit``, ``pass`` (None: not 
   diagonal).
 - ``connected``: the printed part is one piece.
 - ``min_feature``: the thinnest wall, rib or member against ``[verdict] min_feature`` (default
-  MIN_FEATURE_M, two extrusion lines of a 0.4 mm nozzle), where the method knows it.
+  MIN_FEATURE_M, one extrusion line of a 0.4 mm nozzle), where the method knows it.
 - the method's own promises (e.g. ``volume``: engrave's and the truss's volume budget).
 
 ``status`` is ``fail`` when a judged check fails, ``unverified`` when the part was not checked as a
@@ -27,14 +27,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from .options.common import PRINTER_RESOLUTION_M
+
 #: A stress or budget within this fraction over its limit passes (FE discretization of the check).
 STRESS_TOLERANCE = 0.02
 #: A material budget holds within this fraction over its target (the method's volume bookkeeping).
 BUDGET_TOLERANCE = 0.01
 #: Linear analysis holds for displacements up to this fraction of the part's size (diagonal).
 DISPLACEMENT_FRACTION = 0.05
-#: Thinnest printable feature by default: two extrusion lines of a 0.4 mm nozzle (m).
-MIN_FEATURE_M = 0.8e-3
+#: Thinnest printable feature by default (m): one extrusion line of a 0.4 mm nozzle, the
+#: methods' own default least wall (``options.common.PRINTER_RESOLUTION_M``).
+MIN_FEATURE_M = PRINTER_RESOLUTION_M
 
 
 def stress_limit(problem) -> tuple[float | None, str]:

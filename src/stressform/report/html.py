@@ -439,6 +439,12 @@ def setup_summary(problem, mesh: str, **method) -> dict:
             **method, "Supports": [s.name for s in problem.supports], "Loads": [ld.name for ld in problem.loads]}
 
 
+def failure_markers(verdict: dict | None) -> list[dict]:
+    """``render_mesh`` "hotspot" markers (SI positions) at the places of a verdict's failed checks."""
+    points = [c["where"] for c in (verdict or {}).get("checks", []) if c["pass"] is False and c.get("where")]
+    return [{"points": np.asarray(points, dtype=np.float64), "kind": "hotspot", "name": "failed checks"}] if points else []
+
+
 def problem_markers(problem, model) -> list[dict]:
     """Support and load markers (``render_mesh`` markers, SI positions) of a problem on its model.
 
@@ -611,9 +617,10 @@ def analysis_report(path: str | Path, problem, analysis, result: dict, extra_met
     t0 = time.perf_counter()
     model = analysis.model
     V, F = np.asarray(model.points), np.asarray(model.surface)
-    markers = problem_markers(problem, model)
+    markers = problem_markers(problem, model) + failure_markers(result.get("verdict"))
     mark_text = "\u25b2 supports: " + (", ".join(s.name for s in problem.supports) or "none") \
-        + "; \u2192 loads: " + (", ".join(ld.name for ld in problem.loads) or "none") + "."
+        + "; \u2192 loads: " + (", ".join(ld.name for ld in problem.loads) or "none") + "." \
+        + (" Red rings: where the verdict's failed checks fail." if failure_markers(result.get("verdict")) else "")
     views = tuple(views) if views else (("three-quarter view", DEFAULT_VIEW), ("from above", TOP_VIEW))
     pictures, info = [], []
 

@@ -75,6 +75,8 @@ THIN_CONFLICT = 0.7
 SUPPORT_COLOUR = (25, 25, 25)
 LOAD_COLOUR = (215, 35, 45)
 OUTLINE_COLOUR = (255, 255, 255)
+#: A failed verdict check's place ("hotspot" markers): a ring drawn over the part, seen or hidden.
+HOTSPOT_COLOUR = (192, 57, 43)
 
 
 @dataclass(frozen=True)
@@ -538,6 +540,21 @@ def _draw_supports(image, zbuf, cam: Camera, P: np.ndarray, colour, tol: float, 
     return len(sel)
 
 
+def _draw_hotspots(image, cam: Camera, P: np.ndarray, colour, unit_px: float) -> int:
+    """A thick ring (white-edged) around each point ``P (k,3)``, drawn over the part whether the
+    point is seen or hidden (the place of a failed check); returns how many."""
+    x, y, _ = cam.project(P)
+    h, w = image.shape[:2]
+    radius = 14.0 * unit_px
+    ang = np.linspace(0.0, 2.0 * np.pi, int(8 * radius) + 8)
+    rx = (x[:, None] + radius * np.cos(ang)).ravel()
+    ry = (y[:, None] + radius * np.sin(ang)).ravel()
+    inf = np.full(w * h, np.inf).reshape(h, w)           # no depth test: always drawn
+    for col, width in ((OUTLINE_COLOUR, 2.6 * unit_px + 1.0), (colour, 1.8 * unit_px)):
+        _stamp(image, inf, rx, ry, np.zeros(len(rx)), _disc_offsets(width), col, np.inf)
+    return len(P)
+
+
 def _draw_loads(image, zbuf, cam: Camera, P: np.ndarray, D: np.ndarray, colour, tol: float, unit_px: float,
                 arrow_length: float, anchor: str = "auto", spacing_px: float | None = None) -> int:
     """Arrows of world length ``arrow_length`` along unit directions ``D (k,3)`` at points ``P (k,3)``.
@@ -616,15 +633,17 @@ def _draw_markers(image, zbuf, cam: Camera, markers, arrow_length: float, tol: f
     """Draw ``render_mesh``'s markers in place; returns the number drawn per kind."""
     h, w = zbuf.shape
     unit_px = max(min(w, h) / 600.0, 0.5)           # marker sizes scale with the picture
-    drawn = {"support": 0, "load": 0}
+    drawn = {"support": 0, "load": 0, "hotspot": 0}
     for mk in markers:
         kind = mk.get("kind", "support")
         P = np.asarray(mk.get("points", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
         if kind not in drawn:
-            raise ValueError(f"marker kind must be 'support' or 'load', got {kind!r}")
+            raise ValueError(f"marker kind must be 'support', 'load' or 'hotspot', got {kind!r}")
         if len(P) == 0:
             continue
-        if kind == "support":
+        if kind == "hotspot":
+            drawn["hotspot"] += _draw_hotspots(image, cam, P, tuple(mk.get("color", HOTSPOT_COLOUR)), unit_px)
+        elif kind == "support":
             drawn["support"] += _draw_supports(image, zbuf, cam, P, tuple(mk.get("color", SUPPORT_COLOUR)), tol,
                                                unit_px)
         else:
@@ -770,7 +789,7 @@ def render_mesh(V: np.ndarray, F: np.ndarray, values: np.ndarray | None = None, 
     image.reshape(-1, 3)[pix] = np.clip(np.rint(colour), 0, 255).astype(np.uint8)
 
     drawn = _draw_markers(image, zbuf, cam, markers, arrow_length, MARKER_DEPTH_TOL * diag) if markers else {
-        "support": 0, "load": 0}
+        "support": 0, "load": 0, "hotspot": 0}
     meta = {"vmin": lo, "vmax": hi, "cmap": cmap if isinstance(cmap, str) else getattr(cmap, "name", str(cmap)),
             "view": (float(view[0]), float(view[1])), "size": (w, h), "scale": cam.scale,
             "coverage": float(pix.size) / (w * h), "face_index": face_img, "markers_drawn": drawn,

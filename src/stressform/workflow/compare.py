@@ -38,7 +38,7 @@ REFERENCES = ("uniform", "lattice")
 STRESS_METHODS = ("thickness", "reinforce")
 
 RANKING_RULE = (
-    "Parts whose verdict passes (verified von Mises peak <= the stress limit) come first, then parts "
+    "Parts whose verdict passes (verified regular von Mises maximum <= the stress limit, within 2%) come first, then parts "
     "that fail it; within each group parts are ordered by compliance_ratio, the compliance of the "
     "same-weight reference of the part's own weight (shells: the uniform shell; solids: the axis-"
     "aligned lattice of the same volume) over the part's verified compliance (higher: stiffer for its "
@@ -168,8 +168,9 @@ def _shell_entry(method: str, run, seconds: float, reason: str | None, limit: fl
     ratio, why = _own_weight_ratio(run.result)
     entry = _entry(method, ver["metrics"] if ver else run.metrics, ratio, limit, ver is not None, seconds,
                    _outputs(run, method), (note or why) if ver else "the part was not checked")
-    if run.verdict and entry["verdict"] != "fail":   # the run's full verdict (displacement, one piece, ...)
-        entry["verdict"] = run.verdict["status"]
+    # the ranking judges every entry by the same stress rule (the uniform shell and the lattice have no
+    # run of their own); the method's own full verdict (displacement, one piece, ...) is kept beside it
+    entry["run_verdict"] = (run.verdict or {}).get("status")
     return entry, (run.check.part if ver is not None and run.check else None)
 
 
