@@ -67,6 +67,10 @@ class ReinforceOptions(MethodOptions):
         1e-3, gt=0, lt=1, description="stop at this relative volume change")
     verify: Flag = Field(
         True, description="run the solid check and the uniform-shell baseline after `stressform run`")
+    correction_rounds: Integer = Field(
+        4, ge=0, description="rounds of the correction loop: where the verified regular stress exceeds the "
+        "limit by more than 2%, the blocks (ribs) near it get a stress factor, the measured solid / beam-model "
+        "ratio, and the cells are re-optimized from the current design, then checked again; 0: one pass")
 
     @model_validator(mode="after")
     def _height_bounds(self):

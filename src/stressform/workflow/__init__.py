@@ -168,8 +168,11 @@ def _correction_loop(wf, problem, design, check, rounds: list, timings: dict, pr
         corrected = wf.correct(problem, design, check, k, progress)
         if corrected is None:
             break
-        design, what = corrected
+        new, what = corrected
         entry.update(what)
+        if new is None:                  # the method found nothing its model can correct (entry says why)
+            break
+        design = new
         check = wf.verify(problem, design, progress)
         entry["seconds"] = time.perf_counter() - t0
     if len(rounds) > 1:

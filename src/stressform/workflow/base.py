@@ -34,6 +34,17 @@ def write_part(out: Path, name: str, V, F, units: str, prefix: str = "") -> dict
     return {"mesh": prefix + name, "mesh_3mf": prefix + name_3mf}
 
 
+def over_limit_nodes(check, limit: float):
+    """The verified solid's nodes outside the singular zone whose regular nodal von Mises exceeds
+    ``limit`` (Pa): (points (p, 3) m, von Mises (p,) Pa), empty arrays when none (the correction
+    loop's input, issue 22)."""
+    a = check.part.analysis
+    outside = ~a.stress_zone["in_zone"]
+    vm = a.vertex_von_mises[outside]
+    over = vm > limit
+    return a.model.points[outside][over], vm[over]
+
+
 @dataclass
 class Check:
     """The independent solid check of a part.
@@ -156,7 +167,9 @@ class Workflow:
 
     def correct(self, problem, design, check: Check, round_: int, progress: Progress):
         """The design re-optimized where its solid check exceeded the stress limit, and a dict of what
-        was corrected (result.json ``correction.rounds``); None when there is nothing to correct."""
+        was corrected (result.json ``correction.rounds``); None when there is nothing to correct, or
+        (None, dict) when the excess is where the method's model cannot correct it (the dict says
+        where and why, into the round's entry)."""
         return None
 
     def facts(self, problem, design, check: Check | None) -> dict:

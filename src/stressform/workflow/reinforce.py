@@ -27,7 +27,7 @@ from ..report.result import METRIC_KEYS, json_safe, run_result, write_result
 from ..report.vtu import write_polygon_vtu, write_vtu
 from ..verification import baseline_entry, uniform_shell_thickness, verify_height_field, verify_uniform_shell_sampled
 from ..options.reinforce import ReinforceOptions
-from .base import Baseline, Check, Workflow, write_part
+from .base import Baseline, Check, Workflow, over_limit_nodes, write_part
 from ..units import fmt_length, fmt_stress, fmt_volume
 from .format import units_of, verified_lines
 
@@ -289,6 +289,61 @@ class ReinforceWorkflow(Workflow):
                                             progress=progress)
         return Baseline(baseline_entry("uniform-shell", t_b, base, check.part))
 
+    def correction_rounds(self, problem) -> int:
+        return problem.options.correction_rounds
+
+    def correct(self, problem, res, check, round_, progress):
+        """Where the solid's regular nodal stress exceeds sigma_0 inside a rib, make the beam model
+        predict what the solid measured there -- every block with an over-limit solid node in its
+        rib gets the stress factor (largest such solid stress) / (its own beam-model stress, eq. 6),
+        never less than before -- and re-optimize the cells from the current design
+        (``pipeline.optimize(correction=...)``; the field and the layout stay).
+
+        "In its rib" (:func:`_rib_nodes`): within half the block's width of its centre line and
+        farther from the mid-surface than the base shell's face plus ``RIB_CLEARANCE`` of the block
+        height, i.e. clear of the rib's foot. Over-limit nodes elsewhere are in the skin (the base
+        shell between and beside the ribs, and the rib-skin junction): a block factor does not reach
+        them (on shelf-small it made them worse, issue 22 notes), so they are only counted
+        (``skin_nodes``, ``skin_stress_ratio``); a round with no over-limit rib node corrects nothing.
+        Returns (design, entry), or (None, entry) when there is nothing a block factor can correct.
+        """
+        limit = res.method["stress_limit"]
+        hot, vm_hot = over_limit_nodes(check, limit)
+        if not len(hot):
+            return None
+        c = res.cells
+        factor_old = c.stress_factor if c.stress_factor is not None else np.ones_like(c.widths)
+        mat = (c.widths > 0) & (c.heights > 0)
+        block, node = _rib_nodes(problem, res, hot, mat)
+        skin = np.ones(len(hot), bool)
+        skin[node] = False
+        entry = {"hot_nodes": int(len(hot)), "rib_nodes": int((~skin).sum()), "skin_nodes": int(skin.sum()),
+                 "skin_stress_ratio": float(vm_hot[skin].max(initial=0.0) / limit),
+                 "rib_stress_ratio": float(vm_hot[~skin].max(initial=0.0) / limit)}
+        if not len(block):
+            at = hot[np.argmax(np.where(skin, vm_hot, 0.0))] / problem.length_to_si
+            progress(f"correction round {round_}: the {len(hot)} over-limit solid nodes are in the skin (base shell "
+                     f"and rib feet; largest {entry['skin_stress_ratio']:.3f} x the limit at "
+                     f"{np.array2string(at, precision=2)} {problem.units}), none inside a rib: a block stress factor "
+                     "cannot correct them")
+            return None, dict(entry, corrected_blocks=0, uncorrectable="skin")
+        solid = np.zeros(mat.size)
+        np.maximum.at(solid, block, vm_hot[node])
+        hit = np.unique(block)
+        model_vm = (c.stress_ratio / factor_old).ravel() * limit                    # the beam model's own
+        ratio = solid[hit] / np.maximum(model_vm[hit], 1e-12 * limit)
+        factor = factor_old.copy()
+        factor.ravel()[hit] = np.maximum(factor.ravel()[hit], ratio)
+        progress(f"correction round {round_}: {len(hit)} blocks, solid / beam-model stress up to {ratio.max():.3f}; "
+                 f"{entry['skin_nodes']} of {len(hot)} over-limit nodes in the skin (not corrected)")
+        new = optimize(problem, progress=progress, correction=res, stress_factor=factor)
+        for rec in c.history:
+            rec.setdefault("round", round_)
+        new.cells.history = list(c.history) + [dict(rec, round=round_ + 1) for rec in new.cells.history]
+        entry.update(corrected_blocks=int(len(hit)), stress_factor_max=float(ratio.max()),
+                     volume_blocks=new.cells.volume)
+        return new, entry
+
     def write(self, out, problem, res, check, baseline, timings, error=None, facts=None):
         """reinforced.stl and .3mf (the printable solid), cells.vtu (sub-cells with w, h and stress ratio
         per block, in the problem's units), report.html and result.json. ``metrics`` are the verified solid's when checked,
@@ -340,6 +395,51 @@ class ReinforceWorkflow(Workflow):
 
 
 WORKFLOW = ReinforceWorkflow()
+
+
+#: A solid node is in a block's rib above the base shell's face plus this fraction of the block
+#: height: clear of the rib's foot, where the rib-skin junction's stress belongs to the skin.
+RIB_CLEARANCE = 0.25
+
+
+def _rib_nodes(problem, res, points, mat):
+    """Which over-limit solid nodes lie inside which block's rib.
+
+    points (p, 3) m; mat (k, 3) bool, the blocks with material (block ``3 f + j``: side
+    ``F[f, j] -> F[f, j + 1]`` of active sub-cell f, its rib centred on that side, ``w`` wide and
+    ``h + h_s`` tall about the mid-surface). A node is in the rib when its distance to the side,
+    in the sub-cell's plane, is at most ``w / 2`` and its distance from that plane exceeds
+    ``h_s / 2 + RIB_CLEARANCE h`` (and is at most ``(h + h_s) / 2`` plus the same margin).
+    Candidate pairs from k-d trees of the nodes and of the sides' midpoints, then the exact test:
+    no loop over nodes or blocks. Returns (flat block indices, node indices) of the pairs.
+    """
+    from scipy.spatial import cKDTree
+
+    to_si = problem.length_to_si
+    V = res.cell_mesh.vertices[res.cell_mesh.triangles[res.active]] * to_si      # (k, 3, 3) m
+    n = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    flat = np.flatnonzero(mat.ravel())
+    if not len(flat) or not len(points):
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    A, B = V.reshape(-1, 3)[flat], np.roll(V, -1, axis=1).reshape(-1, 3)[flat]
+    N = n[flat // 3]
+    w, h = res.cells.widths.ravel()[flat], res.cells.heights.ravel()[flat]
+    t_s = res.method["shell_thickness"]
+    mid, half = 0.5 * (A + B), 0.5 * np.linalg.norm(B - A, axis=1)
+    reach = float(np.max(np.hypot(half + 0.5 * w, 0.5 * (h + t_s)))) * (1 + 1e-9)
+    pairs = cKDTree(points).sparse_distance_matrix(cKDTree(mid), reach, output_type="ndarray")
+    node, j = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+    X = points[node] - A[j]
+    off = np.einsum("ij,ij->i", X, N[j])
+    X = X - off[:, None] * N[j]                                          # in the sub-cell's plane
+    d = B[j] - A[j]
+    s = np.clip(np.einsum("ij,ij->i", X, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
+    lateral = np.linalg.norm(X - s[:, None] * d, axis=1)
+    margin = RIB_CLEARANCE * h[j]
+    inside = ((lateral <= 0.5 * w[j] * (1 + 1e-6)) & (np.abs(off) > 0.5 * t_s + margin)
+              & (np.abs(off) <= 0.5 * (h[j] + t_s) + margin))
+    return flat[j[inside]], node[inside]
 
 
 def field(problem, out: Path, progress=None) -> dict:

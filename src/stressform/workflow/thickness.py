@@ -15,7 +15,7 @@ from ..report.vtu import write_analysis_vtu
 from ..verification import (baseline_entry, extruded_sheets, uniform_shell_thickness, verify_extruded,
                       verify_uniform_shell)
 from ..options.thickness import ThicknessOptions
-from .base import Baseline, Check, Workflow, write_part
+from .base import Baseline, Check, Workflow, over_limit_nodes, write_part
 from ..units import fmt_length, fmt_stress, fmt_volume
 from .format import verified_lines
 
@@ -62,20 +62,17 @@ class ThicknessWorkflow(Workflow):
 
         a = check.part.analysis
         limit = res.method["max_stress_limit"]
-        outside = ~a.stress_zone["in_zone"]
-        vm = a.vertex_von_mises[outside]
-        over = vm > limit
-        if not over.any():
+        hot, vm_over = over_limit_nodes(check, limit)
+        if not len(hot):
             return None
         shell = res.model
         tree = cKDTree(shell.points[shell.elements].mean(axis=1))
-        hot = a.model.points[outside][over]
         near = tree.query_ball_point(hot, a.stress_zone["radius"])
         _, nearest = tree.query(hot)
         counts = np.array([len(n) for n in near], dtype=np.int64)
         flat = np.concatenate([np.asarray(n, dtype=np.int64) for n in near]) if counts.sum() else np.zeros(0, np.int64)
         solid = np.zeros(len(shell.elements))
-        np.maximum.at(solid, np.r_[flat, nearest], np.r_[np.repeat(vm[over], counts), vm[over]])
+        np.maximum.at(solid, np.r_[flat, nearest], np.r_[np.repeat(vm_over, counts), vm_over])
         hit = solid > 0
         model_vm = np.maximum(res.final.element_von_mises, 1e-12 * limit)       # the shell's own (unscaled)
         factor = (res.stress_factor if res.stress_factor is not None else np.ones(len(solid))).copy()

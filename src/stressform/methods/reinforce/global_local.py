@@ -116,8 +116,9 @@ class CellResult:
     """Result of :func:`optimize_cells` (m cells = triangles, 3m blocks, block ``3 f + k``).
 
     widths, heights : (m, 3) float64 -- block width ``w`` and height ``h`` (m) per face side
-    stress_ratio : (m, 3) float64 -- ``max over load cases of E(|eps_m| + h/2 |kappa|) / sigma_0``
-        in the final global solve (NaN for blocks without material, ``w = 0``)
+    stress_ratio : (m, 3) float64 -- ``c max over load cases of E(|eps_m| + h/2 |kappa|) / sigma_0``
+        in the final global solve (NaN for blocks without material, ``w = 0``), ``c`` the block's
+        ``stress_factor`` (1 unless the correction loop set it)
     volume : float -- total volume (m^3) in the chosen ``volume_model`` (eq. 1 or ``sum w h l``)
     volume_exact, volume_convex : float -- both measures of the final design (m^3)
     cell_volume : (m,) float64 -- eq. 1 volume of every cell (m^3)
@@ -154,6 +155,8 @@ class CellResult:
     volume_before_repair: float = np.nan
     converged: bool = False
     status: str = ""
+    #: (m, 3) the per-block stress factor ``c`` the design was optimized under (ones by default).
+    stress_factor: np.ndarray | None = None
 
 
 def _as_loads(fixed, f, n):
@@ -236,6 +239,7 @@ class _Global:
         self.sub_take = sub.data.astype(np.int64) - 1
         nf = len(self.free)
         self.solver = make_solver(solver, nf, sub.nnz, dimension_hint="surface")
+        self.stress_factor = np.ones(3 * m)
 
     def solve(self, w, h):
         """Displacements (L, ndof) of blocks w, h (3m,) (m)."""
@@ -249,7 +253,14 @@ class _Global:
         return U
 
     def forces_and_ratio(self, U, w, h, sigma0):
-        """Envelope block forces g^m (N), g^b (N m) and stress ratios over load cases, (3m,) each."""
+        """Envelope block forces g^m (N), g^b (N m) and stress ratios over load cases, (3m,) each,
+        all times the block's stress factor ``c`` (``self.stress_factor``, ones by default).
+
+        The constraint ``c (g^m / (w h) + 6 g^b / (w h^2)) <= sigma_0`` (eq. 6-7 with the correction
+        loop's factor) is eq. 6-7 for the forces ``c g^m, c g^b``: the local step (eq. 16-18), the
+        narrow-beam optimum and the repair (eq. 17) read these scaled forces and meet the bound
+        ``c sigma <= sigma_0`` exactly, as ``ShellThicknessModel.stress_factor`` does for the
+        thickness method's shell stress. The global solve (the stiffness) is unchanged."""
         gm = np.zeros_like(w)
         gb = np.zeros_like(w)
         r = np.zeros_like(w)
@@ -257,7 +268,8 @@ class _Global:
             a, b = self.beams.block_forces(u, w, h, blocks=True)
             gm, gb = np.maximum(gm, a), np.maximum(gb, b)
             r = np.maximum(r, self.beams.max_block_stress(u, h, blocks=True) / sigma0)
-        return gm, gb, r
+        c = self.stress_factor
+        return gm * c, gb * c, r * c
 
 
 def _volumes(g, w, h):
@@ -418,7 +430,7 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
                    min_width=0.0, shell_thickness=0.0, poisson_ratio=0.3, volume_model="exact",
                    max_iterations=30, tolerance=1e-3, void_stiffness=1e-6, solver="auto",
                    progress=None, cell_of=None, diagonal=None, continuation=None, checkpoint=None,
-                   resume=None) -> CellResult:
+                   resume=None, stress_factor=None, initial=None) -> CellResult:
     """Minimum-volume block widths and heights by the local-global iteration of paper 001 §7.1.
 
     Parameters
@@ -470,6 +482,14 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
         A state given to ``checkpoint``: the iteration goes on from it (the global step of the
         design it holds first), exactly as the uninterrupted run; post-processing and repair
         follow as usual.
+    stress_factor : (m, 3) float64 or None
+        Per-block factor ``c >= 1`` on the block stress in the bound: every block meets
+        ``c sigma <= sigma_0`` (eq. 6-7; the correction loop's measured solid / beam-model stress,
+        issue 22; :meth:`_Global.forces_and_ratio`). None: ones (the paper's problem).
+    initial : (widths, heights) of (m, 3) float64 or None
+        Start the iteration from this design (m) instead of the filled cells at ``h_max`` (the
+        correction loop's warm start from the previous round). Blocks without material in it
+        (``w h = 0``) carry no force and stay empty.
 
     Returns
     -------
@@ -488,6 +508,12 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
                 void_stiffness, solver)
     m = len(F)
     sigma0 = float(stress_limit)
+    if stress_factor is not None:
+        c = np.asarray(stress_factor, dtype=np.float64)
+        if c.shape != (m, 3) or not np.all(np.isfinite(c) & (c > 0)):
+            raise InputError(f"optimize_cells: stress_factor must be (m, 3) = ({m}, 3), finite and > 0, "
+                             f"got shape {c.shape}")
+        g.stress_factor = c.ravel().copy()
     history = []
 
     def record(phase, it, w, h, r, vol):
@@ -511,6 +537,8 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
     w = g.a / 3.0
     h = np.full((m, 3), float(max_height))
     case = np.zeros(m, np.int64)
+    if initial is not None:
+        w, h = (np.array(x, dtype=np.float64).reshape(m, 3) for x in initial)
     ls = None
     converged = False
     previous = None
@@ -583,4 +611,5 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
                       volume_exact=float(cv.sum()), volume_convex=vc, cell_volume=cv,
                       fill=(w / g.a).sum(axis=1), case=case, u=U[0] if single else U,
                       history=history, iterations=iterations, repair_iterations=rounds,
-                      volume_before_repair=volume_before, converged=converged, status=status)
+                      volume_before_repair=volume_before, converged=converged, status=status,
+                      stress_factor=g.stress_factor.reshape(m, 3).copy())

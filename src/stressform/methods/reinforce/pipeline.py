@@ -88,15 +88,22 @@ def base_shell_stress(V, T, thickness, U, fill, material, stress_limit) -> dict:
             "uncovered_sub_cells": int(uncovered.sum())}
 
 
-def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False) -> ReinforceResult:
+def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False,
+             correction: ReinforceResult | None = None, stress_factor: np.ndarray | None = None) -> ReinforceResult:
     """Field, layout, cell optimization and inflation of a reinforce problem (mesh units out).
 
     ``checkpoint``: file written after every local-global iteration; with ``resume`` the run
     continues from it when it belongs to the same problem and mesh (field, layout, post-processing,
     repair and inflation are recomputed: they are deterministic), else starts over with a note.
+
+    ``correction`` (a previous result of this problem) and ``stress_factor`` ((k, 3), one per block
+    of its active sub-cells): the correction loop's re-optimization (issue 22). The field and the
+    layout are the previous result's (they depend on the stress limit only through ``sigma_0``,
+    which does not change); the cell optimization starts from its widths and heights and every
+    block meets ``stress_factor x block stress <= sigma_0`` (``optimize_cells``); no checkpoint.
     """
     step = progress or (lambda msg: None)
-    fl = field_and_layout(problem, progress=step)
+    fl = correction.layout if correction is not None else field_and_layout(problem, progress=step)
     opts = fl.options
     notes = list(fl.notes)
     timings = dict(fl.timings)
@@ -146,14 +153,21 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         return None if n == (len(T), 3) else f"its design has shape {n}, the layout {len(T)} sub-cells"
 
     resume_state = (ckpt.resume_state(checkpoint, fingerprint, notes, step, RESUME_KEYS, fits)
-                    if resume and checkpoint is not None else None)
+                    if resume and checkpoint is not None and correction is None else None)
+    initial = None
+    if correction is not None:
+        if correction.cells.widths.shape != (len(T), 3):
+            raise ValueError(f"reinforce correction: the previous design has {len(correction.cells.widths)} sub-cells, "
+                             f"the layout {len(T)}")
+        initial = (correction.cells.widths, correction.cells.heights)
     cells = optimize_cells(cm.vertices * to_si, T, fixed, f, youngs_modulus=problem.material.youngs_modulus,
                            stress_limit=fl.stress_limit, max_height=h_max * to_si, min_height=h_min * to_si,
                            min_width=w_min * to_si, shell_thickness=t_s * to_si,
                            poisson_ratio=problem.material.poisson_ratio, volume_model=opts.volume_model,
                            max_iterations=opts.max_iterations, tolerance=opts.tolerance, progress=report,
                            cell_of=cm.cell[active], diagonal=cm.diagonal[active], continuation=cont,
-                           checkpoint=saver, resume=resume_state)
+                           checkpoint=saver if correction is None else None, resume=resume_state,
+                           stress_factor=stress_factor, initial=initial)
     timings["optimization"] = time.perf_counter() - t0
     step(f"inflation: stream solids{' + base shell' if t_s > 0 else ''}, one manifold union")
     t0 = time.perf_counter()
@@ -190,6 +204,10 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         "streams": inf.streams, "stream_edges": inf.edges, "diagonal_beams": inf.diagonals,
         "solid_triangles": int(len(inf.faces)),
     }
+    if stress_factor is not None:
+        c = np.asarray(stress_factor)
+        method["stress_factor_max"] = float(c.max())
+        method["stress_factor_blocks"] = int((c > 1.0).sum())
     U = cells.u if np.ndim(cells.u) == 3 else cells.u[None]
     d = U.shape[-1]
     method["beam_model"] = {
