@@ -76,6 +76,14 @@ def test_demo_runs(tmp_path, capsys):
     result = json.loads((bracelet / "result.json").read_text())
     assert (bracelet / "thickened.stl").is_file() and "verification" in result and "baseline" in result
     assert result["method"]["max_stress_ratio"] <= 1.001
+    # issue 22's correction loop: the first check is 1.033 x the limit (31.5 MPa); one round that makes
+    # the shell predict the measured solid / shell ratio brings it within 2% (1.0002), for 1.6% volume
+    rounds = result["correction"]["rounds"]
+    assert len(rounds) == 2 and rounds[0]["stress_ratio"] > 1.02 and rounds[1]["stress_ratio"] <= 1.02
+    assert rounds[1]["kept"] and rounds[1]["volume"] > rounds[0]["volume"]
+    assert {h["round"] for h in result["history"]} == {1, 2}
+    stress = result["verdict"]["checks"][0]
+    assert stress["name"] == "stress" and stress["pass"] and stress["measure"] == "regular"
     shelf = json.loads((tmp_path / "demo" / "shelf" / "result.json").read_text())
     assert shelf["command"] == "run" and shelf["method"]["layout"]["t_junctions"] == 0
     assert shelf["method"]["max_stress_ratio"] <= 1.0 + 1e-9 and shelf["baseline"]["compliance_ratio"] > 1.0
