@@ -26,7 +26,7 @@ from .geometry.selectors import SelectionDomain, SelectionError, select
 from .geometry.topology import face_areas, face_normals, face_to_vertex_average
 from .linalg import check_supported, rigid_body_modes, solve
 from .linalg.solvers import make_solver
-from .problem import Problem
+from .problem import Problem, plausible
 from .regular_stress import default_zone_radius, regular_maximum, singular_sources
 
 log = logging.getLogger(__name__)
@@ -141,7 +141,9 @@ def build_model(problem: Problem) -> Model:
     t0 = time.perf_counter()
     mesh = read_mesh(problem.mesh_path)
     check_unit(mesh, problem.units, problem.scale)
-    V = mesh.vertices * problem.scale
+    with np.errstate(over="ignore"):
+        V = mesh.vertices * problem.scale
+    check_plausible_mesh(problem, V, size_only=True)     # before repair works on the coordinates
     file = problem.path.name
     if problem.kind == "shell":
         if mesh.faces is None or len(mesh.faces) == 0:
@@ -161,8 +163,39 @@ def build_model(problem: Problem) -> Model:
         if tets is None:
             V, tets = _tetrahedralize_surface(problem, mesh, V)
         model = solid_model(V, tets, problem.length_to_si, order=problem.order)
+    check_plausible_mesh(problem, model.domain.V)        # after the mesh's own errors
     model.timings["mesh"] = time.perf_counter() - t0
     return model
+
+
+def check_plausible_mesh(problem: Problem, V_mesh: np.ndarray, size_only: bool = False) -> None:
+    """InputError unless the values that need the mesh lie in their ``problem.PLAUSIBLE`` ranges:
+    the part's size (bounding-box diagonal of ``V_mesh`` (n, 3), mesh units after ``scale``, in
+    metres), a shell's thickness relative to that size, and every probe within one diagonal of the
+    part's bounding box (a probe is snapped to the nearest node: farther away it names no point of
+    the part). ``size_only``: the part's size alone (before repair works on the coordinates). The
+    values known without the mesh are checked when the problem is loaded."""
+    file = problem.path.name
+    units = problem.units
+    lo, hi = V_mesh.min(axis=0), V_mesh.max(axis=0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        diag = float(np.linalg.norm(hi - lo))
+    scaled = f" (after geometry.scale = {problem.scale:g})" if problem.scale != 1 else ""
+    plausible(diag * problem.length_to_si, "part size", f"{file}: geometry.mesh",
+              f"the part's size {diag * problem.length_to_si:.4g} m (bounding-box diagonal {diag:.4g} {units}"
+              f"{scaled})")
+    if size_only:
+        return
+    if problem.thickness is not None:
+        plausible(problem.thickness / diag, "thickness", f"{file}: geometry.thickness",
+                  f"{problem.thickness:.4g} {units}, {problem.thickness / diag:.3g} x the part's size "
+                  f"({diag:.4g} {units}),")
+    for i, probe in enumerate(problem.probes):
+        outside = float(np.linalg.norm(np.maximum(lo - probe.point, 0) + np.maximum(np.asarray(probe.point) - hi, 0)))
+        if outside > diag:
+            raise InputError(f"{file}: probes[{i}].point: {list(probe.point)} lies {outside:.4g} {units} outside the "
+                             f"part's bounding box, more than its diagonal ({diag:.4g} {units}); give a point on "
+                             f"the part (in {units}{scaled})")
 
 
 # Target tet edge length of an analysed closed surface: its measured wall thickness, but no coarser

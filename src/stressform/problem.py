@@ -205,6 +205,79 @@ def _describe(kind: str, params: dict, children: tuple) -> str:
 
 
 # ----------------------------------------------------------------------------------------------
+# Plausible ranges
+# ----------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Plausible:
+    """A physically generous range ``[low, high]`` of one kind of value, in ``unit`` (SI, or
+    ``"x the part's size"`` for a relative one); ``hint`` is the way out printed after it."""
+
+    low: float
+    high: float
+    unit: str
+    hint: str
+
+
+#: What a value of each kind can physically be (docs/problem-file.md "Plausible ranges" gives each
+#: one's reason). Outside its range a value is a slip of units or a typo, and left alone it
+#: overflows downstream (exit 1) or makes the stiffness matrix so ill-scaled that the solve fails
+#: as if supports were missing (issue 23). Checked once: the values a problem file gives when it is
+#: loaded (``plausible``), those that need the mesh when the model is built
+#: (``analysis.check_plausible_mesh``). Loads are checked by their non-zero magnitude (a zero
+#: load is the "no load" error's business).
+PLAUSIBLE = {
+    # the softest gels and foams ~1e3 Pa .. diamond 1.2e12 Pa, with a factor ~10 to spare
+    "modulus": Plausible(1e3, 1e13, "Pa", "check the units (Pa)"),
+    # massless (no gravity) .. osmium 2.26e4 kg/m^3, with a factor ~4 to spare
+    "density": Plausible(0.0, 1e5, "kg/m^3", "check the units (kg/m^3)"),
+    # foams ~1e4 Pa .. the ideal strength of graphene ~1.3e11 Pa, with a factor ~10 to spare
+    "strength": Plausible(1e3, 1e12, "Pa", "check the units (Pa)"),
+    # a micro-part's pico-newtons .. the weight of ~100 million tonnes
+    "force": Plausible(1e-12, 1e12, "N", "check the units (N)"),
+    # a breath of air (1e-6 Pa) .. three times the pressure at the centre of the earth
+    "surface load": Plausible(1e-6, 1e12, "Pa", "check the units (Pa)"),
+    # micro-gravity 1e-6 m/s^2 .. ultracentrifuges' ~1e7 m/s^2, with a factor 10 to spare
+    "acceleration": Plausible(1e-6, 1e8, "m/s^2", "check the units (m/s^2)"),
+    # unit conversions and model scale-ups are far inside; beyond, set geometry.units instead
+    "scale": Plausible(1e-6, 1e6, "", "geometry.scale multiplies the mesh's coordinates; for a change of "
+                       "units set geometry.units"),
+    # the bounding-box diagonal: a micro-part of 1 micrometre .. a 10 km structure
+    "part size": Plausible(1e-6, 1e4, "m", "check geometry.units and geometry.scale"),
+    # a wall of a millionth of the part (a film) .. a wall as thick as the part is large
+    "thickness": Plausible(1e-6, 1.0, "x the part's size", "check the value and geometry.units"),
+}
+
+
+#: The range of each kind of load's magnitude.
+LOAD_RANGE = {"force": "force", "traction": "surface load", "pressure": "surface load", "gravity": "acceleration"}
+
+
+def range_text(r: Plausible) -> str:
+    """``"1e3..1e13 Pa"``: the range of ``r`` as messages and the docs print it."""
+    def num(v: float) -> str:
+        if v == 0 or not math.isfinite(v):
+            return f"{v:g}"
+        m, e = f"{v:.0e}".split("e")
+        if float(f"{v:.0e}") != v or int(e) == 0:
+            return f"{v:g}"
+        return f"{m}e{int(e)}"
+    return f"{num(r.low)}..{num(r.high)}" + (f" {r.unit}" if r.unit else "")
+
+
+def plausible(value: float, kind: str | Plausible, where: str, shown: str | None = None) -> float:
+    """``value`` if it lies in ``PLAUSIBLE[kind]``, else an InputError naming ``where`` (``file:
+    key``) and the range: ``p.toml: material.E: 1e+300 Pa is outside the plausible range
+    1e3..1e13 Pa; check the units (Pa)``. ``kind`` names an entry of PLAUSIBLE or is a
+    range of its own; ``shown`` replaces the printed value (e.g. in mesh units)."""
+    r = PLAUSIBLE[kind] if isinstance(kind, str) else kind
+    if math.isfinite(value) and r.low <= value <= r.high:
+        return value
+    text = shown if shown is not None else f"{value:.4g}" + (f" {r.unit}" if r.unit else "")
+    raise InputError(f"{where}: {text} is outside the plausible range {range_text(r)}; {r.hint}")
+
+
+# ----------------------------------------------------------------------------------------------
 # Sections
 # ----------------------------------------------------------------------------------------------
 
@@ -425,16 +498,20 @@ def _resolve_material(spec: MaterialSpec, file: str) -> Material:
         raise InputError(f"{file}: material.E: missing; give E (Pa) or a preset ({', '.join(PRESETS)})")
     if nu is None:
         raise InputError(f"{file}: material.nu: missing; give nu or a preset")
-    if not (E > 0 and math.isfinite(E)):
+    if not E > 0:
         raise InputError(f"{file}: material.E: Young's modulus must be positive (Pa), got {E!r}")
+    plausible(E, "modulus", f"{file}: material.E")
     if not (-1.0 < nu < 0.5):
         raise InputError(f"{file}: material.nu: Poisson's ratio must lie in (-1, 0.5), got {nu!r}")
     if rho is None:
         rho = 0.0
-    if rho < 0 or not math.isfinite(rho):
+    if rho < 0:
         raise InputError(f"{file}: material.density: must be >= 0 (kg/m^3), got {rho!r}")
-    if ys is not None and not (ys > 0 and math.isfinite(ys)):
-        raise InputError(f"{file}: material.yield_strength: must be positive (Pa), got {ys!r}")
+    plausible(rho, "density", f"{file}: material.density")
+    if ys is not None:
+        if not ys > 0:
+            raise InputError(f"{file}: material.yield_strength: must be positive (Pa), got {ys!r}")
+        plausible(ys, "strength", f"{file}: material.yield_strength")
     name = base.name if base and spec.E is None and spec.nu is None else (spec.preset or "custom")
     return Material(name, float(E), float(nu), float(rho), None if ys is None else float(ys))
 
@@ -471,6 +548,13 @@ def parse_problem(data: dict, path: Path) -> Problem:
     if g.kind == "shell" and ext in VOLUME_EXTENSIONS:
         raise InputError(f"{file}: geometry.kind: a shell needs a surface mesh (mid-surface), got a {ext[1:].upper()} file")
 
+    plausible(g.scale, "scale", f"{file}: geometry.scale", f"{g.scale:.4g}")
+    if g.thickness is not None:                 # against the part's size once the mesh is read
+        size, rel = PLAUSIBLE["part size"], PLAUSIBLE["thickness"]
+        wall = Plausible(size.low * rel.low, size.high * rel.high, "m",
+                         f"a wall is {range_text(rel)}, parts are {range_text(size)}; {rel.hint}")
+        plausible(g.thickness * UNITS_TO_METRES[g.units], wall, f"{file}: geometry.thickness",
+                  f"{g.thickness:.4g} {g.units}")
     material = _resolve_material(raw.material, file)
 
     try:
@@ -489,6 +573,11 @@ def parse_problem(data: dict, path: Path) -> Problem:
             vals = [value] if kind == "pressure" else list(value)
             if not all(math.isfinite(v) for v in vals):
                 raise InputError(f"{file}: loads[{i}].{kind}: values must be finite")
+            magnitude = math.hypot(*vals)
+            if magnitude > 0:
+                plausible(magnitude, LOAD_RANGE[kind], f"{file}: loads[{i}].{kind}",
+                          f"{'|' + kind + '|' if kind != 'pressure' else ''} {magnitude:.4g} "
+                          f"{PLAUSIBLE[LOAD_RANGE[kind]].unit}".strip())
             if kind == "gravity" and material.density <= 0:
                 raise InputError(f"{file}: loads[{i}].gravity: needs material.density > 0")
             if ld.case is not None and not ld.case.strip():
@@ -505,6 +594,10 @@ def parse_problem(data: dict, path: Path) -> Problem:
 
     optimize = raw.optimize
     options = None if optimize is None else parse_optimize(optimize, file)
+    for key, value in (("optimize.max_stress", getattr(options, "max_stress", None)),
+                       ("verdict.max_stress", raw.verdict.max_stress)):
+        if isinstance(value, (int, float)):
+            plausible(float(value), "strength", f"{file}: {key}")
 
     return Problem(path=path.resolve(), name=path.stem, mesh_path=mesh_path, kind=g.kind, units=g.units,
                    scale=g.scale, thickness=g.thickness, material=material, supports=tuple(supports),

@@ -13,6 +13,7 @@ from stressform.linalg.rigid import (
     free_motions,
     free_rigid_motions,
     rigid_body_modes,
+    translational_supports,
 )
 from stressform.linalg.solvers import (
     AMGCGSolver,
@@ -40,4 +41,5 @@ __all__ = [
     "make_solver",
     "rigid_body_modes",
     "solve",
+    "translational_supports",
 ]

@@ -389,3 +389,48 @@ def _direction_words(direction: np.ndarray) -> str:
     if abs(direction[k]) > 1.0 - AXIS_TOL:
         return _AXIS_NAMES[k]
     return _vector(direction)
+
+
+def translational_supports(points: np.ndarray, elements: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """Fixed translations (n, 3) bool for a model with translational DOFs only, from fixed DOFs
+    (n, 6) bool written for six DOFs per node (``[x, y, z, rx, ry, rz]``); ``points (n, 3)``,
+    ``elements (m, k)`` the model's nodes and elements (triangles).
+
+    The reinforce method's field problem (paper 001 eq. 14) and its rotation-free beam network
+    (without base shell) have no rotational DOFs. Their rotation is a function of the nodes'
+    translations, so a clamp over a band or patch of nodes is held by its translations alone; but a
+    clamp on a single line of nodes (``fix = "all"`` on a plate's edge) becomes a hinge when its
+    rotational fixes are dropped: the part turns freely about the line, a mechanism that the
+    six-DOF shell of the same problem does not have (issue 23). So:
+
+    - where the translations alone stop every rigid-body motion (:func:`free_motions` of the
+      (n, 3) mask is empty), they are returned as they are -- the model is held, and the shipped
+      examples' figures (a plate on two clamped bracket lines, a tube's clamped inlet ring) stay;
+    - else the rotational fixes are emulated as rotation-free shells do: every node that fixes a
+      rotation and a translation, and belongs to no element whose nodes all have their translations
+      fixed, passes the translations it fixes to the nodes it shares an element with, so the first
+      row of elements cannot turn about the line (the clamp reaches one element further than on the
+      six-DOF shell, a little stiffer). A node that fixes rotations without translations has nothing
+      to pass on. If the model still moves, :func:`check_supported` names the motion as usual.
+
+    (n, 3) input is returned as a copy.
+    """
+    fixed = np.asarray(fixed, dtype=bool)
+    out = fixed[:, :3].copy()
+    if fixed.shape[1] <= 3:
+        return out
+    rotation = fixed[:, 3:].any(axis=1) & out.any(axis=1)
+    if not rotation.any() or not free_motions(points, elements, 3, out.ravel()):
+        return out
+    elements = np.asarray(elements, dtype=np.int64)
+    held = np.zeros(len(out), dtype=bool)                # nodes of an element with every node fixed
+    full = out.all(axis=1)[elements].all(axis=1)
+    held[elements[full].ravel()] = True
+    source = rotation & ~held
+    add = np.zeros_like(out)
+    for k in range(elements.shape[1]):                   # every node of an element at a source node
+        corner = elements[:, k]
+        at = source[corner]
+        for j in range(elements.shape[1]):
+            np.logical_or.at(add, elements[at, j], out[corner[at]])
+    return out | add

@@ -126,8 +126,71 @@ DEFAULT_PHYSICAL_MEMORY = 8 * 2**30
 SOLVER_KINDS = ("auto", "direct", "amg", "superlu")
 DIMENSION_HINTS = ("surface", "volume")
 
-_SINGULAR = ("the stiffness matrix is singular ({detail}): the structure has a mechanism or too few "
-             "supports; add supports")
+#: A failed solve is put down to ill-scaling, not to a mechanism, when the matrix's positive
+#: diagonal entries span more than ILL_SCALED_SPAN, or one lies outside ILL_SCALED_LIMITS, or the
+#: loads over the least diagonal entry (a displacement scale) exceed ILL_SCALED_LIMITS[1]. Supported
+#: shells of the shipped examples span 4e2..3e7 (translations against rotations, N/m against N m);
+#: coordinates x1e30 span ~1e60; E = 1e-300 gives entries ~1e-297; double precision has 16 digits.
+ILL_SCALED_SPAN = 1e20
+ILL_SCALED_LIMITS = (1e-150, 1e150)
+
+#: A rigid-body mode (restricted to the free DOFs) counts as free when ``||A r|| / ||r||`` is below
+#: this fraction of the largest diagonal entry (a supported mode is held with O(diagonal) stiffness).
+FREE_MODE_RTOL = 1e-9
+
+
+class _Singular(Exception):
+    """A factorization found the matrix singular; ``LinearSolver.factorize`` turns it into the
+    UnsolvableError of ``_unsolvable``."""
+
+
+def _unsolvable(A: sp.csr_matrix, found: str, B: np.ndarray | None = None,
+                near_null_space: np.ndarray | None = None) -> UnsolvableError:
+    """The error of a solve that failed with ``found`` (what the solver saw), saying what the
+    matrix ``A`` (and loads ``B``, rigid-body modes ``near_null_space`` on the free DOFs) show:
+
+    - ill-scaled: the diagonal spans more than ``ILL_SCALED_SPAN`` or leaves ``ILL_SCALED_LIMITS``,
+      or the loads are that far from the stiffness -- a units slip, not missing supports;
+    - free rigid-body motion: a combination of the rigid-body modes has no stiffness -- add supports
+      (``rigid.check_supported`` names the motion before the solve where the mesh is known);
+    - else a mechanism that is no rigid motion of the whole: parts joined at one node or along a
+      hinge line, or a part no support holds.
+    """
+    d = A.diagonal()
+    positive = d[(d > 0) & np.isfinite(d)]
+    overflow = not np.all(np.isfinite(A.data))
+    lo, hi = (float(positive.min()), float(positive.max())) if positive.size else (0.0, 0.0)
+    span = f"diagonal stiffness entries span {lo:.1e}..{hi:.1e}"
+    bmax = float(np.abs(B).max()) if B is not None and B.size else 0.0
+    if overflow or positive.size and (hi > ILL_SCALED_SPAN * lo or lo < ILL_SCALED_LIMITS[0] or hi > ILL_SCALED_LIMITS[1]):
+        why = (f"the matrix is ill-scaled ({span}), which no support fixes; check the units of material.E, "
+               "geometry.thickness and the coordinates (geometry.units, geometry.scale)")
+        return UnsolvableError(f"the stiffness matrix cannot be solved ({found}): {why}")
+    if positive.size and bmax > ILL_SCALED_LIMITS[1] * lo:
+        why = (f"the loads (up to {bmax:.1e}) are ill-scaled against the stiffness ({span}): the displacements "
+               "overflow; check the units of the loads")
+        return UnsolvableError(f"the stiffness matrix cannot be solved ({found}): {why}")
+    free = _free_rigid_modes(A, near_null_space, hi)
+    if free:
+        return UnsolvableError(f"the stiffness matrix is singular ({found}; {span}): {free} rigid-body "
+                               "motion(s) have no stiffness, the supports leave the structure free to move; "
+                               "add supports")
+    held = "; the rigid-body motions are held" if near_null_space is not None else ""
+    return UnsolvableError(f"the stiffness matrix is singular ({found}; well scaled, {span}{held}): the "
+                           "structure has a mechanism -- a part joined to the rest at one node or along a "
+                           "hinge line, or a part no support holds; connect the parts or add supports")
+
+
+def _free_rigid_modes(A: sp.csr_matrix, modes: np.ndarray | None, scale: float) -> int:
+    """How many independent combinations of ``modes`` (n, k) ``A`` leaves without stiffness."""
+    if modes is None or modes.shape[0] != A.shape[0] or modes.shape[0] == 0 or not scale > 0:
+        return 0
+    u, s, _ = np.linalg.svd(np.asarray(modes, dtype=np.float64), full_matrices=False)
+    basis = u[:, s > 1e-12 * s.max()] if s.size and s.max() > 0 else u[:, :0]
+    if basis.shape[1] == 0:
+        return 0
+    stiffness = np.linalg.svd(A @ basis, compute_uv=False)
+    return int(np.sum(stiffness < FREE_MODE_RTOL * scale))
 
 
 @dataclass
@@ -169,6 +232,9 @@ class LinearSolver(ABC):
 
     def __init__(self) -> None:
         self.info: SolveInfo | None = None
+        #: rigid-body modes on the free DOFs (n, k) or None: AMG's near-null-space, and what the
+        #: message of a failed solve tests for free rigid-body motion (``make_solver`` sets it)
+        self.near_null_space: np.ndarray | None = None
         self._matrix: sp.csr_matrix | None = None
         self._factor_time = 0.0
         self._refinement_futile = False
@@ -191,7 +257,10 @@ class LinearSolver(ABC):
             self._refinement_futile = False
         self._matrix = None
         if A.shape[0] > 0:
-            self._factorize(A)
+            try:
+                self._factorize(A)
+            except _Singular as exc:
+                raise _unsolvable(A, str(exc), None, self.near_null_space) from exc
         self._matrix = A
         self._factor_time = time.perf_counter() - start
         logger.debug("%s: factorized n=%d nnz=%d in %.3f s", self.name, A.shape[0], A.nnz, self._factor_time)
@@ -222,7 +291,8 @@ class LinearSolver(ABC):
         if not np.all(np.isfinite(b)):
             raise ValueError("the right-hand side has non-finite entries")
         B = b[:, None] if b.ndim == 1 else b
-        bnorm = np.linalg.norm(B, axis=0)
+        with np.errstate(over="ignore"):              # loads near the float limit: the residual says so
+            bnorm = np.linalg.norm(B, axis=0)
         X = np.zeros_like(B)
         nonzero = bnorm > 0
         start = time.perf_counter()
@@ -254,7 +324,10 @@ class LinearSolver(ABC):
         logger.debug("%s: solved %d rhs in %.3f s, relative residual %.2e, iterations %s",
                      self.name, B.shape[1], solve_time, residual, iterations)
         if not (residual <= MAX_RELATIVE_RESIDUAL):   # also catches NaN
-            raise UnsolvableError(_SINGULAR.format(detail=self._residual_detail(residual, iterations)))
+            found = (f"the solve did not converge: {self._residual_detail(residual, iterations)}, above the "
+                     f"limit {MAX_RELATIVE_RESIDUAL:g}" if np.isfinite(residual)
+                     else "the solution is not finite (an overflow)")
+            raise _unsolvable(A, found, B, self.near_null_space)
         return X.reshape(b.shape)
 
     def _residual_detail(self, residual: float, iterations: int | None) -> str:
@@ -362,7 +435,7 @@ class PardisoSolver(LinearSolver):
                 raise MemoryError(f"PARDISO ran out of memory (error {exc.value}) in phase {phase} "
                                   f"for n={upper.shape[0]}") from exc
             if exc.value == PARDISO_NOT_POSITIVE_DEFINITE:
-                raise UnsolvableError(_SINGULAR.format(detail="PARDISO found a non-positive pivot")) from exc
+                raise _Singular("PARDISO found a non-positive pivot") from exc
             raise
 
     def release(self) -> None:
@@ -469,7 +542,7 @@ class SuperLUSolver(LinearSolver):
             self._lu = splu(A.tocsc(), permc_spec=SUPERLU_ORDERING, diag_pivot_thresh=0.0,
                             options={"SymmetricMode": True})
         except RuntimeError as exc:   # "Factor is exactly singular"
-            raise UnsolvableError(_SINGULAR.format(detail=f"SuperLU: {exc}")) from exc
+            raise _Singular(f"SuperLU: {exc}") from exc
 
     def _solve(self, B: np.ndarray) -> tuple[np.ndarray, None]:
         return self._lu.solve(B), None
@@ -535,6 +608,17 @@ def direct_memory_estimate(n: int, nnz: int, dimension_hint: str = "volume") -> 
 
 def make_solver(kind: str, n: int, nnz: int, near_null_space: np.ndarray | None = None,
                 dimension_hint: str = "volume") -> LinearSolver:
+    """See :func:`_make_solver`; the solver keeps ``near_null_space`` (the message of a failed solve
+    tests it for free rigid-body motion)."""
+    solver = _make_solver(kind, n, nnz, near_null_space, dimension_hint)
+    if solver.near_null_space is None and near_null_space is not None:
+        modes = np.asarray(near_null_space, dtype=np.float64)
+        solver.near_null_space = modes[:, None] if modes.ndim == 1 else modes
+    return solver
+
+
+def _make_solver(kind: str, n: int, nnz: int, near_null_space: np.ndarray | None = None,
+                 dimension_hint: str = "volume") -> LinearSolver:
     """A solver for an SPD system of ``n`` unknowns and ``nnz`` stored entries.
 
     Parameters
@@ -623,12 +707,11 @@ def _system_matrix(A) -> sp.csr_matrix:
         A = A.copy()
         A.sort_indices()
     if not np.all(np.isfinite(A.data)):
-        raise ValueError("the matrix has non-finite entries")
+        raise _unsolvable(A, "the matrix has non-finite entries, an overflow")
     diagonal = A.diagonal()
     no_stiffness = np.flatnonzero(~(diagonal > 0))
     if no_stiffness.size:
-        raise UnsolvableError(_SINGULAR.format(
-            detail=f"{no_stiffness.size} DOFs, first {no_stiffness[0]}, have no stiffness"))
+        raise _unsolvable(A, f"{no_stiffness.size} DOFs, first {no_stiffness[0]}, have no stiffness")
     return A
 
 
@@ -638,7 +721,8 @@ def _relative_residual(A: sp.csr_matrix, X: np.ndarray, B: np.ndarray, bnorm: np
         return 0.0
     if not np.all(np.isfinite(X)):
         return math.inf
-    return float(np.max(np.linalg.norm(A @ X - B, axis=0) / bnorm))
+    with np.errstate(over="ignore", invalid="ignore"):   # an overflowing residual is inf: the solve failed
+        return float(np.max(np.linalg.norm(A @ X - B, axis=0) / bnorm))
 
 
 def _check_hint(dimension_hint: str) -> None:

@@ -15,7 +15,7 @@ import numpy as np
 from ...analysis import Analysis, analyze_model, build_model, load_cases, shell_model, support_dofs
 from ...errors import InputError
 from ...geometry.topology import connected_components_faces, face_areas
-from ...linalg import check_supported
+from ...linalg import check_supported, translational_supports
 from ..options import stress_limit
 from .options import ReinforceOptions, resolved_lengths
 
@@ -72,7 +72,9 @@ def _problem_vectors(problem, model, notes: list[str]) -> tuple[np.ndarray, np.n
     """Fixed translations (n, 3) bool and the nodal force (n, 3) N of all loads together.
 
     The field problem has displacements only (no rotations), so supports hold it through their
-    translations; every connected piece that carries load must be held (exit 3 otherwise).
+    translations, a clamp on a single line of nodes through the next row too
+    (``linalg.translational_supports``); every connected piece that carries load must be held
+    (exit 3 otherwise).
     Pieces without load (a car's separate wheels) need no support: they get no beams.
     """
     file = problem.path.name
@@ -84,12 +86,12 @@ def _problem_vectors(problem, model, notes: list[str]) -> tuple[np.ndarray, np.n
         notes.append(f"the field is optimal for all {len(cases)} load cases acting together (paper 001 "
                      "§9 leaves several load cases to future work)")
     f = np.sum(list(cases.values()), axis=0).reshape(-1, 6)[:, :3]
-    fixed = constrained.reshape(-1, 6)[:, :3]
     F = model.elements
     piece = connected_components_faces(F)
     loaded = np.zeros(piece.max() + 1, dtype=bool)
     face_load = np.abs(f).sum(axis=1)[F].max(axis=1) > 0
     loaded[piece[face_load]] = True
+    fixed = translational_supports(model.points, F[loaded[piece]], constrained.reshape(-1, 6))
     check_supported(model.points, F[loaded[piece]], 3, fixed.ravel())
     if not loaded.all():
         notes.append(f"{int((~loaded).sum())} of {len(loaded)} connected pieces carry no load: the field "

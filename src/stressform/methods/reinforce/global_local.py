@@ -69,7 +69,7 @@ import scipy.sparse as sp
 
 from ...errors import InputError
 from ...fem.shell import shell_stiffness
-from ...linalg import check_supported, make_solver
+from ...linalg import check_supported, make_solver, translational_supports
 from .beams import BeamStiffness
 from .cells import block_volume, narrow_beam_volume, triangle_heights
 from .local_step import LocalStep, optimal_blocks
@@ -205,7 +205,8 @@ class _Global:
             if np.any(loads[:, :, 3:] != 0):
                 raise InputError("optimize_cells: moments need the base shell (shell_thickness > 0); "
                                  "the beams have translational DOFs only")
-            fixed, loads = fixed[:, :3], loads[:, :, :3]
+            # rotational fixes: held by the translations, a clamp on a line of nodes by the next row too
+            fixed, loads = translational_supports(V, F, fixed), loads[:, :, :3]
         elif fixed.shape[1] == 3 and d == 6:                # rotations free and unloaded
             fixed = np.concatenate([fixed, np.zeros_like(fixed)], axis=1)
             loads = np.concatenate([loads, np.zeros_like(loads)], axis=2)

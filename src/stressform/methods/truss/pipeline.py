@@ -30,7 +30,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.stats import qmc
 
-from ...analysis import Analysis, Model, analyze_model, load_vectors, solid_model
+from ...analysis import Analysis, Model, analyze_model, check_plausible_mesh, load_vectors, solid_model
 from ...errors import InputError, UnsolvableError
 from ...fem import tet as tet_fem
 from ...analysis import FrameAnalysis
@@ -154,6 +154,7 @@ def truss_tet_mesh(problem, opts: TrussOptions) -> tuple[np.ndarray, np.ndarray,
     mesh = read_mesh(problem.mesh_path)
     check_unit(mesh, problem.units, problem.scale)
     V = mesh.vertices * problem.scale
+    check_plausible_mesh(problem, V)
     if mesh.tets is not None:
         return V, np.asarray(mesh.tets, dtype=np.int64)[:, :4], ""
     try:
