@@ -76,7 +76,15 @@ def main(argv: list[str]) -> int:
     names = QUICK if argv == ["--quick"] else (argv or list_examples())
     head = ("| example | verdict | failed checks | regular stress / limit per round | largest stress factor | "
             "run s | loop s | run / single pass |\n|---|---|---|---|---|---|---|---|")
-    rows = []
+    out = HERE / "results" / "verdicts.md"
+    if not out.exists():
+        out.write_text("# Verdicts of the shipped examples (bench/bench_verdicts.py)\n")
+    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    with open(out, "a") as fh:       # each row as it is measured: a long sweep keeps what it did
+        fh.write(f"\n## {stamp} — {platform.node()}, {os.cpu_count()} cores\n\n"
+                 "`stressform run` with the solid check; the verdict's stress is the verified regular maximum "
+                 "(docs/verdict.md); the correction loop runs for the stress-limited methods that have one.\n\n"
+                 + head + "\n")
     print(head, flush=True)
     for name in names:
         env = {**os.environ, **CNR_ENV}
@@ -87,18 +95,10 @@ def main(argv: list[str]) -> int:
                 {"name": name, "error": (p.stderr.strip().splitlines() or ["no output"])[-1], "seconds": 0.0}
         except subprocess.TimeoutExpired:
             d = {"name": name, "error": f"timeout after {CASE_TIMEOUT_S} s", "seconds": CASE_TIMEOUT_S}
-        rows.append(_row(d))
-        print(rows[-1], flush=True)
-    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    text = (f"\n## {stamp} — {platform.node()}, {os.cpu_count()} cores\n\n"
-            "`stressform run` with the solid check; the verdict's stress is the verified regular maximum "
-            "(docs/verdict.md); the correction loop runs for the stress-limited methods that have one.\n\n"
-            + head + "\n" + "\n".join(rows) + "\n")
-    out = HERE / "results" / "verdicts.md"
-    if not out.exists():
-        out.write_text("# Verdicts of the shipped examples (bench/bench_verdicts.py)\n")
-    with open(out, "a") as fh:
-        fh.write(text)
+        row = _row(d)
+        print(row, flush=True)
+        with open(out, "a") as fh:
+            fh.write(row + "\n")
     return 0
 
 
