@@ -42,11 +42,11 @@ def test_regular_maximum_per_node_and_per_element():
     largest of the rest, the peak the largest of all; a zone that covers everything gives the peak."""
     P = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0.0]])
     T = np.array([[0, 1, 2], [1, 2, 3]])
-    z = regular_maximum(P, T, np.array([5.0, 2.0]), np.array([[0, 0, 0.0]]), 0.5)
+    z = regular_maximum(P, T, np.array([5.0, 2.0]), np.array([[0, 0, 0.0]]), 0.5, per_node=False)
     assert (z["peak"], z["regular"], z["excluded"]) == (5.0, 2.0, 1)
-    z = regular_maximum(P, T, np.array([9.0, 1.0, 3.0, 2.0]), np.array([[0, 0, 0.0]]), 1.5)   # per node
+    z = regular_maximum(P, T, np.array([9.0, 1.0, 3.0, 2.0]), np.array([[0, 0, 0.0]]), 1.5, per_node=True)
     assert (z["peak"], z["regular"], z["excluded"]) == (9.0, 3.0, 2)
-    z = regular_maximum(P, T, np.array([5.0, 2.0]), np.array([[1.5, 0, 0.0]]), 10.0)
+    z = regular_maximum(P, T, np.array([5.0, 2.0]), np.array([[1.5, 0, 0.0]]), 10.0, per_node=False)
     assert z["all_excluded"] and z["regular"] == 5.0
 
 

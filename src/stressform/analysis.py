@@ -522,8 +522,7 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
     metrics = _metrics(problem, compliance=sum(c["metrics"]["compliance"] for c in cases.values()),
                        max_displacement=max(c["metrics"]["max_displacement"] for c in cases.values()),
                        max_von_mises=float(elem_vm.max()), volume=first["metrics"]["volume"])
-    zone = stress_zone(problem, model, constrained, per_load, elem_vm if model.kind == "shell" else vertex_vm,
-                       zone_radius, wall)
+    zone = stress_zone(problem, model, constrained, per_load, elem_vm, vertex_vm, zone_radius, wall)
     metrics["max_von_mises_regular"] = zone["regular"]
     metrics["regular_zone_radius"] = zone["radius"]
     if several:
@@ -541,9 +540,10 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
 
 
 def stress_zone(problem: Problem, model: Model, constrained: np.ndarray, per_load: dict[str, np.ndarray],
-                von_mises: np.ndarray, radius: float | None = None, wall: float | None = None) -> dict:
-    """``regular_stress.regular_maximum`` of ``model`` (SI) for ``von_mises`` (per element of a shell,
-    per node of a solid): sources are the nodes with a constrained DOF and the nodes of point-like
+                element_von_mises: np.ndarray, vertex_von_mises: np.ndarray, radius: float | None = None,
+                wall: float | None = None) -> dict:
+    """``regular_stress.regular_maximum`` of ``model`` (SI): a shell's element (face) stresses, a
+    solid's nodal ones. Sources are the nodes with a constrained DOF and the nodes of point-like
     loads (``per_load``: load vector (ndof,) by name)."""
     dpn = model.dofs_per_node
     n = len(model.points)
@@ -556,7 +556,9 @@ def stress_zone(problem: Problem, model: Model, constrained: np.ndarray, per_loa
     supported = constrained.reshape(n, dpn).any(axis=1)
     loaded = [np.linalg.norm(f.reshape(n, dpn)[:, :3], axis=1) > 0 for f in per_load.values()]
     sources = singular_sources(model.points, supported, loaded, radius)
-    return regular_maximum(model.points, model.elements, von_mises, sources, radius)
+    solid = model.kind != "shell"
+    return regular_maximum(model.points, model.elements, vertex_von_mises if solid else element_von_mises,
+                           sources, radius, per_node=solid)
 
 
 def _metrics(problem: Problem, compliance: float, max_displacement: float, max_von_mises: float,

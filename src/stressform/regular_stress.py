@@ -66,12 +66,12 @@ def singular_sources(points: np.ndarray, supported: np.ndarray, loaded: list[np.
 
 
 def regular_maximum(points: np.ndarray, elements: np.ndarray, von_mises: np.ndarray, sources: np.ndarray,
-                    radius: float) -> dict:
+                    radius: float, per_node: bool) -> dict:
     """The peak and the regular maximum of a von Mises field [Pa].
 
-    ``von_mises`` is per element (m,) -- a shell's face stresses, constant over each triangle: an
+    ``von_mises`` is per element (m,), ``per_node`` false -- a shell's face stresses, constant over each triangle: an
     element is in the singular zone when one of its corners lies within ``radius`` of a source point
-    -- or per node (n,) -- a solid's nodal stresses, each P2 tet's linear stress evaluated at its
+    -- or per node (n,), ``per_node`` true -- a solid's nodal stresses, each P2 tet's linear stress evaluated at its
     nodes and averaged (at a bending surface the quadrature points sit inside the wall, the nodes
     on it): a node is in the zone when it lies within ``radius``. ``sources (k, 3)`` and ``points
     (n, 3)`` in the same unit. Returns ``peak``, ``peak_at``, ``regular``, ``regular_at`` (element
@@ -80,7 +80,6 @@ def regular_maximum(points: np.ndarray, elements: np.ndarray, von_mises: np.ndar
     """
     c = corner_nodes(elements)
     vm = np.asarray(von_mises, dtype=float)
-    per_node = len(vm) == len(points) and len(vm) != len(elements)
     near = np.zeros(len(points), dtype=bool)
     used = np.arange(len(points)) if per_node else np.unique(c)
     if len(sources) and radius > 0:

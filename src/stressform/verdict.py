@@ -57,6 +57,18 @@ def stress_limit(problem) -> tuple[float | None, str]:
     return float(ys / v.safety_factor), f"material.yield_strength / verdict.safety_factor ({v.safety_factor:g})"
 
 
+def judged_stress(metrics: dict) -> tuple[float | None, str]:
+    """The von Mises stress a verdict judges in ``metrics`` (SI) and which it is: the regular
+    maximum where the analysis has singular zones, else the peak (a frame model)."""
+    regular = metrics.get("max_von_mises_regular")
+    return (regular, "regular") if regular is not None else (metrics.get("max_von_mises"), "peak")
+
+
+def stress_passes(value: float, limit: float) -> bool:
+    """The verdict's stress rule: ``value`` at most STRESS_TOLERANCE over ``limit`` (Pa)."""
+    return bool(value <= limit * (1 + STRESS_TOLERANCE))
+
+
 def connected_pieces(elements: np.ndarray, n_points: int) -> int:
     """Number of connected pieces of a mesh whose elements (m, k) share nodes."""
     from scipy.sparse import coo_matrix
@@ -81,8 +93,7 @@ def analysis_facts(analysis) -> dict:
     z = analysis.stress_zone
     if z:
         facts.update({"stress_at": np.asarray(z["regular_at"]).tolist(), "peak": z["peak"],
-                      "peak_at": np.asarray(z["peak_at"]).tolist(), "zone_excluded": z["excluded"],
-                      "zone_covers_part": z["all_excluded"]})
+                      "peak_at": np.asarray(z["peak_at"]).tolist()})
     return facts
 
 
@@ -111,12 +122,10 @@ def build_verdict(problem, result: dict, facts: dict | None = None, checked: boo
     m = (result.get("verification") or {}).get("metrics") or result.get("metrics") or {}
     checks = []
     limit, basis = stress_limit(problem)
-    regular = m.get("max_von_mises_regular")
-    value = regular if regular is not None else m.get("max_von_mises")
+    value, measure = judged_stress(m)
     if value is not None:
-        checks.append(check("stress", value, limit,
-                            None if limit is None else bool(value <= limit * (1 + STRESS_TOLERANCE)),
-                            facts.get("stress_at"), measure="regular" if regular is not None else "peak",
+        checks.append(check("stress", value, limit, None if limit is None else stress_passes(value, limit),
+                            facts.get("stress_at"), measure=measure,
                             peak=facts.get("peak", m.get("max_von_mises")), peak_at=facts.get("peak_at"),
                             zone_radius=m.get("regular_zone_radius"), limit_from=basis,
                             tolerance=STRESS_TOLERANCE, source="verified" if checked else "model"))

@@ -23,6 +23,7 @@ from .. import __version__
 from ..files import write_text_atomic
 from ..units import PA_PER_STRESS_UNIT, STRESS_UNIT, UNITS_TO_METRES, mass_unit, to_length, volume_unit
 from .render import colorbar, png_bytes, render_mesh
+from ..verdict import failed_checks
 from .verdict import VERDICT_CSS, verdict_section
 
 MISSING = "\u2013"  # en dash: a cell without a value
@@ -441,7 +442,7 @@ def setup_summary(problem, mesh: str, **method) -> dict:
 
 def failure_markers(verdict: dict | None) -> list[dict]:
     """``render_mesh`` "hotspot" markers (SI positions) at the places of a verdict's failed checks."""
-    points = [c["where"] for c in (verdict or {}).get("checks", []) if c["pass"] is False and c.get("where")]
+    points = [c["where"] for c in failed_checks(verdict) if c.get("where")]
     return [{"points": np.asarray(points, dtype=np.float64), "kind": "hotspot", "name": "failed checks"}] if points else []
 
 

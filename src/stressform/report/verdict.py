@@ -6,6 +6,7 @@ from __future__ import annotations
 from html import escape
 
 from ..units import fmt_length, fmt_point, fmt_stress, number
+from ..verdict import failed_checks
 
 #: How each check's comparison reads when it passes / fails.
 _RELATION = {"min_feature": (">=", "<")}
@@ -71,7 +72,7 @@ def verdict_section(verdict: dict | None, units: str) -> str:
     if not verdict:
         return ""
     status = verdict["status"]
-    failed = [c["name"] for c in verdict["checks"] if c["pass"] is False]
+    failed = [c["name"] for c in failed_checks(verdict)]
     head = _HEADLINE[status].format(failed=", ".join(failed) or "its checks")
     rows = []
     for c in verdict["checks"]:

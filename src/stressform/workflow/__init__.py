@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from ..errors import InputError, UnsolvableError
-from ..verdict import STRESS_TOLERANCE, stress_limit
+from ..verdict import STRESS_TOLERANCE, judged_stress, stress_limit
 from .base import Baseline, Check, RunResult, Workflow, quiet
 
 #: Method name -> the module that holds its ``WORKFLOW`` (imported on first use: the CLI's --help
@@ -88,9 +88,7 @@ def run(problem, out: str | Path | None = None, verify: bool = True, resume: boo
     try:
         design = wf.optimize(problem, progress, checkpoint, resume)
     except UnsolvableError as e:
-        partial = getattr(e, "result", None)
-        if partial is not None:          # the best design found is still written, unchecked
-            wf.write(out, problem, partial, None, None, {"total": time.perf_counter() - t_start}, error=str(e))
+        _write_unsolvable(wf, out, problem, e, t_start)
         raise
     timings: dict = {}
     check = baseline = None
@@ -102,9 +100,7 @@ def run(problem, out: str | Path | None = None, verify: bool = True, resume: boo
         try:
             design, check = _correction_loop(wf, problem, design, check, rounds, timings, progress)
         except UnsolvableError as e:
-            partial = getattr(e, "result", None)
-            if partial is not None:
-                wf.write(out, problem, partial, None, None, {"total": time.perf_counter() - t_start}, error=str(e))
+            _write_unsolvable(wf, out, problem, e, t_start)
             raise
         t0 = time.perf_counter()
         if check is not None and check.part is not None:
@@ -122,6 +118,13 @@ def run(problem, out: str | Path | None = None, verify: bool = True, resume: boo
     return RunResult(result, out, check)
 
 
+def _write_unsolvable(wf, out: Path, problem, error: UnsolvableError, t_start: float) -> None:
+    """Write the best design an UnsolvableError carries (``result``), unchecked, with the error."""
+    partial = getattr(error, "result", None)
+    if partial is not None:
+        wf.write(out, problem, partial, None, None, {"total": time.perf_counter() - t_start}, error=str(error))
+
+
 #: The correction loop stops when a round lowers the stress ratio by less than this fraction.
 STALL_FRACTION = 0.01
 
@@ -131,8 +134,7 @@ def _stress_ratio(problem, check) -> tuple[float | None, float | None]:
     if check is None or check.part is None:
         return None, None
     limit, _ = stress_limit(problem)
-    m = check.part.metrics
-    value = m.get("max_von_mises_regular", m.get("max_von_mises"))
+    value, _ = judged_stress(check.part.metrics)
     return value, (None if limit is None or value is None else value / limit)
 
 

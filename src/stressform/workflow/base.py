@@ -34,6 +34,15 @@ def write_part(out: Path, name: str, V, F, units: str, prefix: str = "") -> dict
     return {"mesh": prefix + name, "mesh_3mf": prefix + name_3mf}
 
 
+def round_history(previous: list[dict], new: list[dict], round_: int) -> list[dict]:
+    """The history of a corrected design: the entries of the design it was corrected from, then its
+    own (``round`` = ``round_ + 1``). The previous entries are tagged ``round`` = ``round_`` in place
+    where not yet tagged, so that design's own history says its round if the loop keeps it."""
+    for h in previous:
+        h.setdefault("round", round_)
+    return list(previous) + [dict(h, round=round_ + 1) for h in new]
+
+
 def over_limit_nodes(check, limit: float):
     """The verified solid's nodes outside the singular zone whose regular nodal von Mises exceeds
     ``limit`` (Pa): (points (p, 3) m, von Mises (p,) Pa), empty arrays when none (the correction

@@ -25,6 +25,7 @@ from ..errors import InputError, StressformError
 from ..files import write_text_atomic
 from ..methods.options import stress_limit
 from ..options import parse_optimize
+from ..verdict import judged_stress, stress_passes
 from ..units import fmt_energy, fmt_length, fmt_mass, fmt_stress
 from .base import quiet, write_part
 
@@ -116,12 +117,10 @@ def method_problem(problem, method: str, limit: float, extra: dict | None = None
 def _verdict(metrics: dict | None, limit: float, checked: bool) -> str:
     """The stress verdict of a compared part (``stressform.verdict``'s rule: the regular maximum
     where the check has one, within STRESS_TOLERANCE of the shared limit)."""
-    from ..verdict import STRESS_TOLERANCE
-
-    stress = metrics.get("max_von_mises_regular") or metrics.get("max_von_mises")
+    stress, _ = judged_stress(metrics)
     if not checked or stress is None:
         return "unverified"
-    return "pass" if stress <= limit * (1 + STRESS_TOLERANCE) else "fail"
+    return "pass" if stress_passes(stress, limit) else "fail"
 
 
 def _entry(method: str, metrics: dict | None, ratio: float | None, limit: float, checked: bool,
@@ -131,11 +130,11 @@ def _entry(method: str, metrics: dict | None, ratio: float | None, limit: float,
     spw = None
     if m and m.get("compliance") and m.get("mass"):
         spw = 1.0 / (m["compliance"] * m["mass"])
+    stress = judged_stress(m)[0] if m else None
     return {"method": method, "rank": None,
             "verdict": _verdict(m, limit, checked) if m else "not run",
             "metrics": m, "stress_limit": limit,
-            "stress_ratio": ((m.get("max_von_mises_regular") or m["max_von_mises"]) / limit
-                             if m and m.get("max_von_mises") else None),
+            "stress_ratio": stress / limit if stress else None,
             "compliance_ratio": ratio, "stiffness_per_weight": spw, "time_s": seconds,
             "outputs": outputs, "reason": reason}
 

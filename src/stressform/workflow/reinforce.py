@@ -27,7 +27,7 @@ from ..report.result import METRIC_KEYS, json_safe, run_result, write_result
 from ..report.vtu import write_polygon_vtu, write_vtu
 from ..verification import baseline_entry, uniform_shell_thickness, verify_height_field, verify_uniform_shell_sampled
 from ..options.reinforce import ReinforceOptions
-from .base import Baseline, Check, Workflow, over_limit_nodes, write_part
+from .base import Baseline, Check, Workflow, over_limit_nodes, round_history, write_part
 from ..units import fmt_length, fmt_stress, fmt_volume
 from .format import units_of, verified_lines
 
@@ -337,9 +337,7 @@ class ReinforceWorkflow(Workflow):
         progress(f"correction round {round_}: {len(hit)} blocks, solid / beam-model stress up to {ratio.max():.3f}; "
                  f"{entry['skin_nodes']} of {len(hot)} over-limit nodes in the skin (not corrected)")
         new = optimize(problem, progress=progress, correction=res, stress_factor=factor)
-        for rec in c.history:
-            rec.setdefault("round", round_)
-        new.cells.history = list(c.history) + [dict(rec, round=round_ + 1) for rec in new.cells.history]
+        new.cells.history = round_history(c.history, new.cells.history, round_)
         entry.update(corrected_blocks=int(len(hit)), stress_factor_max=float(ratio.max()),
                      volume_blocks=new.cells.volume)
         return new, entry

@@ -15,7 +15,7 @@ from ..report.vtu import write_analysis_vtu
 from ..verification import (baseline_entry, extruded_sheets, uniform_shell_thickness, verify_extruded,
                       verify_uniform_shell)
 from ..options.thickness import ThicknessOptions
-from .base import Baseline, Check, Workflow, over_limit_nodes, write_part
+from .base import Baseline, Check, Workflow, over_limit_nodes, round_history, write_part
 from ..units import fmt_length, fmt_stress, fmt_volume
 from .format import verified_lines
 
@@ -80,9 +80,7 @@ class ThicknessWorkflow(Workflow):
         progress(f"correction round {round_}: {int(hit.sum())} triangles, solid / shell stress up to "
                  f"{factor[hit].max():.3f}")
         new = optimize(problem, progress=progress, correction=res, stress_factor=factor)
-        for h in res.history:
-            h.setdefault("round", round_)
-        new.history = list(res.history) + [dict(h, round=round_ + 1) for h in new.history]
+        new.history = round_history(res.history, new.history, round_)
         new.method = dict(new.method, stress_factor_max=float(factor.max()),
                           stress_factor_triangles=int((factor > 1).sum()))
         return new, {"corrected_triangles": int(hit.sum()), "stress_factor_max": float(factor[hit].max())}
