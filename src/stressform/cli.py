@@ -43,11 +43,13 @@ EXIT_VERDICT_FAILED = 4
 
 
 def _verdict_line(res, problem) -> list[str]:
-    from .report.verdict import verdict_line
+    from .report.verdict import print_line, verdict_line
 
     verdict = getattr(res, "verdict", None)       # compare's result has one per method, in its summary
-    line = verdict_line(verdict, problem.units) if problem is not None else None
-    return [line] if line else []
+    if problem is None:
+        return []
+    block = (getattr(res, "result", None) or {}).get("print")
+    return [line for line in (print_line(block, problem.units), verdict_line(verdict, problem.units)) if line]
 
 
 def _finish(args, con: Console, res, lines, problem=None) -> int:

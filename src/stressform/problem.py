@@ -287,6 +287,10 @@ class GeometrySpec(_Strict):
     units: Literal["m", "cm", "mm", "in"]
     thickness: Optional[float] = None
     scale: float = 1.0
+    #: where the wall lies about the given surface: centred on it ("mid"), or on the side its normals
+    #: point to ("outside") or away from them ("inside") -- the given surface is then a face of the
+    #: part, flat on the bed for a flat sheet
+    offset: Literal["mid", "inside", "outside"] = "mid"
 
     @field_validator("thickness")
     @classmethod
@@ -364,6 +368,35 @@ class VerdictSpec(_Strict):
         return v
 
 
+class PrintSpec(_Strict):
+    """``[print]``: how the part will be printed (issue 23). Lengths in mesh units; every key optional."""
+
+    nozzle: Optional[float] = None            # mesh units; the least wall, rib or member (default 0.4 mm)
+    build_direction: Optional[Vec3Field] = None   # "up" on the printer; overhangs are reported
+    overhang_angle: float = 45.0              # degrees from the build direction a face may lean unsupported
+
+    @field_validator("nozzle")
+    @classmethod
+    def _nozzle_positive(cls, v):
+        if v is not None and not (v > 0 and math.isfinite(v)):
+            raise ValueError("must be a positive finite number")
+        return v
+
+    @field_validator("build_direction")
+    @classmethod
+    def _direction(cls, v):
+        if v is not None and not (all(math.isfinite(x) for x in v) and math.fsum(x * x for x in v) > 0):
+            raise ValueError("must be a finite, non-zero vector such as [0, 0, 1]")
+        return v
+
+    @field_validator("overhang_angle")
+    @classmethod
+    def _angle(cls, v):
+        if not (0 < v < 90):
+            raise ValueError("must be an angle in degrees between 0 and 90 (45 for most FDM printers)")
+        return v
+
+
 class ProblemFile(_Strict):
     geometry: GeometrySpec
     material: MaterialSpec = MaterialSpec()
@@ -372,6 +405,7 @@ class ProblemFile(_Strict):
     probes: list[ProbeSpec] = []
     analysis: AnalysisSpec = AnalysisSpec()
     verdict: VerdictSpec = VerdictSpec()
+    print: PrintSpec = PrintSpec()
     optimize: Optional[dict] = None
     check: Optional[dict] = None  # expected values for the examples' regression tests
 
@@ -430,6 +464,10 @@ class Problem:
     options: Optional[MethodOptions] = None
     #: ``[verdict]``: the limits a part is judged against (defaults when the table is absent).
     verdict: VerdictSpec = VerdictSpec()
+    #: ``[print]``: nozzle (least feature) and build direction (defaults when the table is absent).
+    printing: PrintSpec = PrintSpec()
+    #: ``geometry.offset``: the wall centred on the given surface ("mid") or on one side of it.
+    offset: str = "mid"
 
     @property
     def length_to_si(self) -> float:
@@ -543,6 +581,9 @@ def parse_problem(data: dict, path: Path) -> Problem:
                          + " ".join(e[1:].upper() for e in SURFACE_EXTENSIONS + VOLUME_EXTENSIONS))
     if not mesh_path.is_file():
         raise InputError(f"{file}: geometry.mesh: file '{g.mesh}' not found (paths are relative to the problem file)")
+    if g.kind == "solid" and g.offset != "mid":
+        raise InputError(f"{file}: geometry.offset = \"{g.offset}\" is for shells (kind = \"shell\"): a solid is "
+                         "printed as it is drawn; remove the key")
     if g.kind == "shell" and g.thickness is None:
         raise InputError(f"{file}: geometry.thickness: a shell needs a wall thickness (in {g.units})")
     if g.kind == "shell" and ext in VOLUME_EXTENSIONS:
@@ -600,10 +641,10 @@ def parse_problem(data: dict, path: Path) -> Problem:
             plausible(float(value), "strength", f"{file}: {key}")
 
     return Problem(path=path.resolve(), name=path.stem, mesh_path=mesh_path, kind=g.kind, units=g.units,
-                   scale=g.scale, thickness=g.thickness, material=material, supports=tuple(supports),
+                   scale=g.scale, thickness=g.thickness, offset=g.offset, material=material, supports=tuple(supports),
                    loads=tuple(loads), probes=tuple(probes), solver=raw.analysis.solver,
                    order=raw.analysis.order, repair=raw.analysis.repair, optimize=optimize,
-                   check=raw.check, options=options, verdict=raw.verdict)
+                   check=raw.check, options=options, verdict=raw.verdict, printing=raw.print)
 
 
 def load_problem(path: str | Path) -> Problem:

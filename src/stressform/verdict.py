@@ -139,11 +139,19 @@ def build_verdict(problem, result: dict, facts: dict | None = None, checked: boo
             dlim, dbasis = None, "the part's size is unknown"
         checks.append(check("displacement", d, dlim, None if dlim is None else bool(d <= dlim),
                             limit_from=dbasis))
-    if facts.get("pieces") is not None:
+    printed = facts.get("printed") or {}
+    if printed.get("bodies") is not None:          # the printed file's bodies (what the slicer gets)
+        checks.append(check("connected", int(printed["bodies"]), 1, printed["bodies"] == 1,
+                            checked_pieces=facts.get("pieces"), of="the printed mesh"))
+    elif facts.get("pieces") is not None:
         checks.append(check("connected", int(facts["pieces"]), 1, facts["pieces"] == 1))
     if facts.get("min_feature") is not None:
-        flim = (problem.verdict.min_feature * problem.length_to_si if problem.verdict.min_feature is not None
-                else MIN_FEATURE_M)
+        if problem.verdict.min_feature is not None:
+            flim = problem.verdict.min_feature * problem.length_to_si
+        elif problem.printing.nozzle is not None:
+            flim = problem.printing.nozzle * problem.length_to_si
+        else:
+            flim = MIN_FEATURE_M
         checks.append(check("min_feature", float(facts["min_feature"]), flim,
                             bool(facts["min_feature"] >= flim * (1 - 1e-9)), facts.get("min_feature_at")))
     checks += list(facts.get("checks", []))

@@ -457,17 +457,23 @@ def _harmonic_fill(P: np.ndarray, F: np.ndarray, free: np.ndarray) -> np.ndarray
     return out
 
 
+#: Share of the thickness on the side the normals point to, per ``geometry.offset``.
+SIDE_SHARE = {"mid": 0.5, "outside": 1.0, "inside": 0.0}
+
+
 def _build_solid(V: np.ndarray, F: np.ndarray, normals: np.ndarray, stretch: np.ndarray,
-                 t: np.ndarray, bnd: np.ndarray, relax: np.ndarray | None = None
+                 t: np.ndarray, bnd: np.ndarray, relax: np.ndarray | None = None, side: str = "mid"
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Top sheet, reversed bottom sheet, and two wall triangles per boundary half-edge.
 
     ``relax`` (``(k,) bool``): vertices whose sheet positions are harmonically interpolated
-    from their neighbours' (both sheets separately) instead of offset.
+    from their neighbours' (both sheets separately) instead of offset. ``side``: the share
+    ``SIDE_SHARE[side]`` of the thickness lies along +n, the rest along -n; or (k,) shares.
     """
     k = len(V)
-    half = (0.5 * t * stretch)[:, None] * normals
-    top, bottom = V + half, V - half
+    a = SIDE_SHARE[side] if isinstance(side, str) else np.asarray(side, dtype=np.float64)[:, None]
+    off = (t * stretch)[:, None] * normals
+    top, bottom = V + a * off, V - (1.0 - a) * off
     if relax is not None and np.any(relax):
         top, bottom = _harmonic_fill(top, F, relax), _harmonic_fill(bottom, F, relax)
     Vs = np.vstack([top, bottom])
@@ -519,7 +525,7 @@ def _extrusion_error(Vk: np.ndarray, Fk: np.ndarray, Vs: np.ndarray, Fs: np.ndar
 
 
 def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
-                  relax_folds: bool = False) -> tuple[np.ndarray, np.ndarray, ExtrusionInfo]:
+                  relax_folds: bool = False, side: str = "mid") -> tuple[np.ndarray, np.ndarray, ExtrusionInfo]:
     """Thicken a shell mid-surface into a closed, outward-oriented, self-intersection-free solid.
 
     Each vertex is moved by ``+t/2`` and ``-t/2`` along its area-weighted normal, stretched by
@@ -551,6 +557,11 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
         surrounding offset vertices instead of offsetting them: such folds make the sheets
         cross at every thickness. The solid then departs from the exact offset there (by about
         the fold's size); ``info.n_relaxed`` counts those vertices.
+    side : {"mid", "outside", "inside"} or (n,) float64
+        ``geometry.offset``: the wall centred on the surface (``+-t/2``), or all of it along the
+        normals (``outside``: the surface is the bottom sheet) or against them (``inside``: the
+        surface is the top sheet); or per vertex the share of the thickness along the normal
+        (0..1; reinforce's one-sided walls).
 
     Returns
     -------
@@ -572,6 +583,8 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
         The solid would intersect itself (an :class:`InputError`: exit code 2); its message
         names the first place and the thickness :func:`max_thickness` allows there.
     """
+    if isinstance(side, str) and side not in SIDE_SHARE:
+        raise InputError(f"extrude_shell: side must be one of {sorted(SIDE_SHARE)}, got {side!r}")
     V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
     F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
     _check_mid_surface(V, F)
@@ -598,6 +611,8 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
                          f"faces' normals cancel (first at {_fmt_point(Vk[v])}); remove the "
                          "folded or zero-area faces there")
     stretch = offset_stretch(Vk, Fk, normals)
+    share = SIDE_SHARE[side] if isinstance(side, str) else np.asarray(side, dtype=np.float64)[source]
+    side_k = side if isinstance(side, str) else share    # per (split) vertex
 
     # Boundary half-edges (each closes one wall quad) and their faces.
     on_bnd = _boundary_half_edges(Fk)
@@ -611,10 +626,12 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
     if clamp:
         # Capped just above the largest thickness asked for, so that unbounded vertices keep it.
         t_cap = max_thickness(Vk, Fk, cap=float(t[usedk].max()) / CLAMP_SAFETY)
+        # max_thickness offsets t / 2 each way; a one-sided wall reaches t on its side
+        t_cap = t_cap * (0.5 / np.maximum(share, 1.0 - share))
         if relax is not None:                           # positions there ignore the thickness
             t_cap[relax] = np.inf
         t = np.minimum(t, CLAMP_SAFETY * t_cap)
-    Vs, Fs = _build_solid(Vk, Fk, normals, stretch, t, bnd, relax)
+    Vs, Fs = _build_solid(Vk, Fk, normals, stretch, t, bnd, relax, side_k)
     pairs = self_intersections(Vs, Fs)
     for _ in range(CLAMP_ROUNDS if clamp else 0):       # bounded retries, each vectorized
         if len(pairs) == 0:
@@ -622,7 +639,7 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
         moved = np.zeros(len(Vk), dtype=bool)
         moved[_pair_vertices(pairs, Fk, bnd, m)] = True
         t[moved] *= CLAMP_SHRINK
-        Vs, Fs = _build_solid(Vk, Fk, normals, stretch, t, bnd, relax)
+        Vs, Fs = _build_solid(Vk, Fk, normals, stretch, t, bnd, relax, side_k)
         # Only faces on moved vertices changed: pairs of unchanged faces were clear already.
         sheet = np.flatnonzero(moved[Fk].any(axis=1))
         wall = np.flatnonzero(moved[bnd].any(axis=1))
@@ -724,19 +741,20 @@ def prism_union_shell(V: np.ndarray, F: np.ndarray, thickness) -> tuple[np.ndarr
     return union_meshes(prisms, what="prism of the shell")
 
 
-def thicken_shell(V: np.ndarray, F: np.ndarray, thickness) -> tuple[np.ndarray, np.ndarray, int]:
-    """A closed solid of the mid-surface at a thickness (float or (n,) per vertex, mesh units):
-    :func:`extrude_shell`, or where the mid-surface itself intersects, :func:`prism_union_shell`.
+def thicken_shell(V: np.ndarray, F: np.ndarray, thickness, side: str = "mid") -> tuple[np.ndarray, np.ndarray, int]:
+    """A closed solid of the mid-surface at a thickness (float or (n,) per vertex, mesh units) on
+    ``side`` (:func:`extrude_shell`), or where the mid-surface itself intersects,
+    :func:`prism_union_shell` (centred walls only).
 
     Returns (V_solid, F_solid, k): k the number of intersecting mid-surface face pairs that
     called for the prism union (0 for the plain extrusion). Other extrusion failures (a thickness
     too large for the surface's curvature) are raised.
     """
     try:
-        Vs, Fs, _ = extrude_shell(V, F, thickness)
+        Vs, Fs, _ = extrude_shell(V, F, thickness, side=side)
         return Vs, Fs, 0
     except ExtrusionError as e:
-        if not e.mid_surface:
+        if not e.mid_surface or not (isinstance(side, str) and side == "mid"):
             raise
         Vs, Fs = prism_union_shell(V, F, thickness)
         return Vs, Fs, len(e.pairs)

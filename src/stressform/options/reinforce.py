@@ -62,6 +62,11 @@ class ReinforceOptions(MethodOptions):
         "(Fig. 24 comparison)")
     diagonal: Literal["short", "long"] = Field(
         "short", description="which diagonals split the polygonal cells (Fig. 18)")
+    rib_side: Literal["both", "top", "bottom"] = Field(
+        "both", description="where ribs and walls stand on the base shell: centred on the mid-surface "
+        "(`both`), or on the side the surface normals point to (`top`) or the other (`bottom`), so the "
+        "other face stays flat for the print bed (the paper's ribs stand on one side); the beam model is "
+        "the same, the solid check measures the part as printed")
     max_iterations: Integer = Field(30, ge=1, description="local steps at most")
     tolerance: Number = Field(
         1e-3, gt=0, lt=1, description="stop at this relative volume change")

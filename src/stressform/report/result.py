@@ -114,6 +114,8 @@ def run_result(problem, *, model: dict, metrics: dict, method: dict, outputs: di
         result["baseline"] = baseline
     if facts and facts.get("correction"):
         result["correction"] = facts["correction"]
+    if facts and facts.get("printed"):
+        result["print"] = facts["printed"]
     result["verdict"] = build_verdict(problem, json_safe(result), facts, checked=verification is not None)
     notes = list(dict.fromkeys(notes))
     if notes:

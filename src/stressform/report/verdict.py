@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from html import escape
 
-from ..units import fmt_length, fmt_point, fmt_stress, number
+from ..units import UNITS_TO_METRES, fmt_length, fmt_point, fmt_stress, number
 from ..verdict import failed_checks
 
 #: How each check's comparison reads when it passes / fails.
@@ -45,6 +45,25 @@ def check_text(check: dict, units: str) -> str:
                      f"{_value(name, check.get('peak'), units)}")
         text += ")"
     return text
+
+
+def print_line(block: dict | None, units: str) -> str | None:
+    """``print      one body, watertight; overhang 12 mm² (3.1%) beyond 45° of [0, 0, 1]`` for the
+    console from result.json's ``print`` block (None without one)."""
+    if not block:
+        return None
+    n = block.get("bodies")
+    text = "one body" if n == 1 else f"{n} bodies"
+    text += ", watertight" if block.get("watertight") else ", NOT watertight"
+    if block.get("stray_bodies_dropped"):
+        text += f" ({block['stray_bodies_dropped']} stray zero-volume bodies left out)"
+    o = block.get("overhang")
+    if o is not None:
+        side = UNITS_TO_METRES[units] ** 2
+        text += (f"; overhang {number(o['area'] / side)} {units}\u00b2 ({number(100 * o['fraction'], 3)}% of the "
+                 f"surface) beyond {number(o['angle_deg'])}\u00b0 from the build direction "
+                 f"[{', '.join(number(x) for x in block['build_direction'])}]")
+    return f"  print      {text}"
 
 
 def verdict_line(verdict: dict | None, units: str) -> str | None:

@@ -22,16 +22,36 @@ def quiet(msg: str) -> None:
     """A progress callback that prints nothing."""
 
 
-def write_part(out: Path, name: str, V, F, units: str, prefix: str = "") -> dict:
+def write_part(out: Path, name: str, V, F, problem, prefix: str = "") -> tuple[dict, dict]:
     """The printed part as ``name`` (STL, the main mesh) and beside it as ``<stem>.3mf``, which
-    declares ``units``; ``V`` in those units. Returns result.json's ``outputs`` entries ``mesh`` and
-    ``mesh_3mf`` (``prefix``, e.g. a sub-folder, before each name)."""
-    from ..geometry.mesh_io import write_mesh
+    declares the problem's units; ``V`` in those units. Stray bodies of no volume (slivers of the
+    boolean, ``geometry.printability.drop_stray_bodies``) are left out of both files.
 
+    Returns (result.json's ``outputs`` entries ``mesh`` and ``mesh_3mf``, with ``prefix`` -- e.g. a
+    sub-folder -- before each name; the ``print`` block: ``bodies``, ``stray_bodies_dropped``,
+    ``watertight``, ``nozzle`` (m), and with ``[print] build_direction`` the ``overhang`` area (m^2)
+    and fraction beyond ``overhang_angle``).
+    """
+    from ..geometry.intersect import is_watertight
+    from ..geometry.mesh_io import write_mesh
+    from ..geometry.printability import bodies, drop_stray_bodies, overhang
+    from ..verdict import MIN_FEATURE_M
+
+    F, dropped = drop_stray_bodies(V, F)
     name_3mf = str(Path(name).with_suffix(".3mf"))
     write_mesh(out / name, V, F)
-    write_mesh(out / name_3mf, V, F, unit=units)
-    return {"mesh": prefix + name, "mesh_3mf": prefix + name_3mf}
+    write_mesh(out / name_3mf, V, F, unit=problem.units)
+    spec, to_si = problem.printing, problem.length_to_si
+    printed = {"bodies": int(bodies(F).max(initial=-1)) + 1, "stray_bodies_dropped": dropped,
+               "watertight": bool(is_watertight(F)),
+               "nozzle": spec.nozzle * to_si if spec.nozzle is not None else MIN_FEATURE_M,
+               "nozzle_from": "print.nozzle" if spec.nozzle is not None else "default (0.4 mm)"}
+    if spec.build_direction is not None:
+        o = overhang(V, F, spec.build_direction, spec.overhang_angle)
+        printed["build_direction"] = [float(x) for x in spec.build_direction]
+        printed["overhang"] = {"area": o["area"] * to_si**2, "fraction": o["fraction"],
+                               "angle_deg": float(spec.overhang_angle)}
+    return {"mesh": prefix + name, "mesh_3mf": prefix + name_3mf}, printed
 
 
 def round_history(previous: list[dict], new: list[dict], round_: int) -> list[dict]:

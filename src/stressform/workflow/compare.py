@@ -240,8 +240,8 @@ def _uniform_entry(problem, out: Path, runs: dict, shell_model, limit: float, pr
     folder = out / "uniform"
     folder.mkdir(parents=True, exist_ok=True)
     model = ver.analysis.model
-    part = write_part(folder, "uniform-shell.stl", model.points / problem.length_to_si, model.surface, problem.units,
-                      prefix="uniform/")
+    part, _ = write_part(folder, "uniform-shell.stl", model.points / problem.length_to_si, model.surface, problem,
+                         prefix="uniform/")
     write_analysis_vtu(folder / "verification.vtu", ver.analysis, problem.units)
     entry = _entry("uniform", ver.metrics, 1.0, limit, True, time.perf_counter() - t0,
                    {**part, "verification_vtu": "uniform/verification.vtu"},

@@ -147,7 +147,8 @@ class EngraveWorkflow(Workflow):
     def write(self, out, problem, res, check, baseline, timings, error=None, report: bool = True, facts=None):
         """engraved.stl (and .3mf), engrave-grid.vtu, report.html and result.json (SI)."""
         t0 = time.perf_counter()
-        part = write_part(out, MESH_NAME, res.solid_vertices, res.solid_faces, problem.units)
+        part, printed = write_part(out, MESH_NAME, res.solid_vertices, res.solid_faces, problem)
+        facts = {**(facts or {}), "printed": printed}
         write_grid_vtu(out / VTU_NAME, res, problem.units)
         outputs = {**part, "vtu": VTU_NAME, "result": RESULT_NAME}
         if report:

@@ -348,7 +348,8 @@ class ReinforceWorkflow(Workflow):
         else the beam model's (compliance f.u, largest block stress); ``initial`` is the problem's
         shell at its own thickness, ``final`` the beam model of the optimized cells."""
         to_si = problem.length_to_si
-        part = write_part(out, self.mesh_name, res.inflation.vertices, res.inflation.faces, problem.units)
+        part, printed = write_part(out, self.mesh_name, res.inflation.vertices, res.inflation.faces, problem)
+        facts = {**(facts or {}), "printed": printed}
         cm, c = res.cell_mesh, res.cells
         T = cm.triangles[res.active]
         u = np.asarray(c.u)

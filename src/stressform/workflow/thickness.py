@@ -94,7 +94,8 @@ class ThicknessWorkflow(Workflow):
               error: str | None = None, facts: dict | None = None) -> dict:
         """thickened.stl (and .3mf), thickness.vtu, part.ply, (verification.vtu), report.html, result.json."""
         final = res.final
-        part = write_part(out, self.mesh_name, res.solid_vertices, res.solid_faces, problem.units)
+        part, printed = write_part(out, self.mesh_name, res.solid_vertices, res.solid_faces, problem)
+        facts = {**(facts or {}), "printed": printed}
         write_analysis_vtu(out / "thickness.vtu", final, problem.units)
         # the printed part, coloured by the shell model's stress, with thickness per vertex
         n = len(res.t_vertex)

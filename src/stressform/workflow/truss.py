@@ -120,7 +120,8 @@ def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None
     adds its metrics; ``baseline_verification`` (the axis lattice's) the solid compliance ratio."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    part = write_part(out, "truss.stl", result.solid_vertices, result.solid_faces, problem.units)
+    part, printed = write_part(out, "truss.stl", result.solid_vertices, result.solid_faces, problem)
+    facts = {**(facts or {}), "printed": printed}
     write_truss_vtu(out / "truss.vtu", problem, result.truss)
     outputs = {**part, "vtu": "truss.vtu", "report": "report.html"}
     res = truss_result(problem, result, outputs, verification, baseline_verification, timings, notes, facts)

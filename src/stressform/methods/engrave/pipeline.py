@@ -797,6 +797,10 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     step = progress or (lambda msg: None)
     t_start = time.perf_counter()
     file = problem.path.name
+    if problem.offset != "mid":
+        raise InputError(f"{file}: geometry.offset = \"{problem.offset}\": engrave cuts its patterns through a wall "
+                         "centred on the mid-surface in this version; remove the key (a flat sheet's wall is "
+                         "flat on both faces anyway)")
     if problem.kind != "shell":
         raise InputError(f"{file}: optimize.method: 'engrave' engraves shells; set geometry.kind = \"shell\"")
     opts = method_options(problem, EngraveOptions)

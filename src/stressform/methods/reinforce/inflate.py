@@ -211,12 +211,22 @@ def _unit(x):
         return x / np.linalg.norm(x, axis=-1, keepdims=True)
 
 
-def stream_solids(V, T, diagonal, widths, heights, min_height=0.0, max_turn_deg=STREAM_ANGLE_DEG):
+#: Where a rib of section height h (block plus base shell t) lies along its sub-cell's normal n, per
+#: ``optimize.rib_side``: (lowest, highest) as functions of (h, t). "top" ribs stand on the +n face
+#: of the base shell, "bottom" ribs on its -n face, so the other face stays flat.
+RIB_SIDES = {"both": (lambda h, t: -0.5 * h, lambda h, t: 0.5 * h),
+             "top": (lambda h, t: -0.5 * t, lambda h, t: h - 0.5 * t),
+             "bottom": (lambda h, t: 0.5 * t - h, lambda h, t: 0.5 * t)}
+
+
+def stream_solids(V, T, diagonal, widths, heights, min_height=0.0, max_turn_deg=STREAM_ANGLE_DEG,
+                  rib_side="both", base_thickness=0.0):
     """The side tubes as separate closed meshes (list of (V, F)) and their sizes.
 
     V (n, 3), T (m, 3) triangular sub-cells, diagonal (m, 3) bool, widths/heights (m, 3) per block
     (block ``3 f + k`` beside the side ``T[f, k] -> T[f, (k + 1) % 3]``), same length unit as V.
-    Blocks with ``h <= min_height`` (inside a base shell that thick) are left out.
+    Blocks with ``h <= min_height`` (inside a base shell that thick) are left out. ``rib_side``
+    (RIB_SIDES) places each section about the mid-surface, on a base shell ``base_thickness`` thick.
 
     Returns (meshes, edges per tube (tubes,), material edges k, diagonals among them).
     """
@@ -292,10 +302,12 @@ def stream_solids(V, T, diagonal, widths, heights, min_height=0.0, max_turn_deg=
     n = np.where(linked[:, None], n_face + n_mate, n_face)
     n = _unit(n - np.einsum("ij,ij->i", n, t)[:, None] * t)
     s = np.cross(n, t)
-    half = 0.5 * h_sec[:, None]
+    low_of, high_of = RIB_SIDES[rib_side]
+    lo_n = np.broadcast_to(low_of(h_sec, base_thickness), h_sec.shape)[:, None]
+    hi_n = np.broadcast_to(high_of(h_sec, base_thickness), h_sec.shape)[:, None]
     lo_s, hi_s = s_min[:, None] * s, s_max[:, None] * s
-    corners = np.stack([centre + lo_s - half * n, centre + hi_s - half * n,
-                        centre + hi_s + half * n, centre + lo_s + half * n],
+    corners = np.stack([centre + lo_s + lo_n * n, centre + hi_s + lo_n * n,
+                        centre + hi_s + hi_n * n, centre + lo_s + hi_n * n],
                        axis=1)                                  # (2 n_el, 4, 3), used where owner == self
     section_corner = owner[:, None] * 4 + np.arange(4)[None, :]   # (2 n_el, 4) ids into corners
     reversed_ = owner != np.arange(2 * n_el)
@@ -390,7 +402,8 @@ def wall_thickness(points, V, T, widths, heights, walls, base_thickness, band):
     return thickness
 
 
-def inflate(V, T, diagonal, widths, heights, base=None, max_turn_deg=STREAM_ANGLE_DEG) -> Inflation:
+def inflate(V, T, diagonal, widths, heights, base=None, max_turn_deg=STREAM_ANGLE_DEG,
+            rib_side="both") -> Inflation:
     """One watertight manifold solid of the stream tubes and the base shell.
 
     base : (V_mid, F_mid, thickness) — the mid-surface and the base shell's thickness (blocks no
@@ -431,10 +444,16 @@ def inflate(V, T, diagonal, widths, heights, base=None, max_turn_deg=STREAM_ANGL
             if walls.any():
                 Vm, Fm = Vs, Fs
                 thickness = wall_thickness(Vm, V, T, widths, heights, walls, t_base, band=0.5 * side)
-        Vb, Fb, crossings = thicken_shell(Vm, Fm, thickness)
+        side = "mid"
+        if rib_side != "both":                    # one-sided walls: the base shell's other face stays
+            t_arr = np.broadcast_to(np.asarray(thickness, dtype=np.float64), (len(Vm),))
+            up = (t_arr - 0.5 * t_base) / t_arr
+            side = up if rib_side == "top" else 1.0 - up
+        Vb, Fb, crossings = thicken_shell(Vm, Fm, thickness, side=side)
     ribs = np.where(walls, 0.0, widths)
     meshes, lengths, k, n_diag = stream_solids(V, T, diagonal, ribs, heights, min_height=t_base + rise,
-                                               max_turn_deg=max_turn_deg)
+                                               max_turn_deg=max_turn_deg, rib_side=rib_side,
+                                               base_thickness=t_base)
     parts = list(meshes)
     if base is not None:
         parts.append((Vb, Fb))

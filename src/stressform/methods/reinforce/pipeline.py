@@ -103,6 +103,10 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     block meets ``stress_factor x block stress <= sigma_0`` (``optimize_cells``); no checkpoint.
     """
     step = progress or (lambda msg: None)
+    if problem.offset != "mid":
+        raise InputError(f"{problem.path.name}: geometry.offset = \"{problem.offset}\": reinforce keeps the base "
+                         "shell on its mid-surface; put the ribs on one side with optimize.rib_side = \"top\" or "
+                         "\"bottom\" (the other face is then flat)")
     fl = correction.layout if correction is not None else field_and_layout(problem, progress=step)
     opts = fl.options
     notes = list(fl.notes)
@@ -176,7 +180,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     # block stacked on the shell, h + h_s thick where it has material, so the part is at least as
     # stiff and strong as the model (I of the sum exceeds the sum of the I's)
     heights = np.where(cells.heights > 0, cells.heights / to_si + t_s, 0.0)
-    inf = inflate(cm.vertices, T, cm.diagonal[active], cells.widths / to_si, heights, base=base)
+    inf = inflate(cm.vertices, T, cm.diagonal[active], cells.widths / to_si, heights, base=base,
+                  rib_side=opts.rib_side)
     if inf.crossings:
         notes.append(f"the mid-surface intersects itself at {inf.crossings} face pairs: the base shell is the union "
                      "of one prism per triangle (it overlaps itself there)")

@@ -1,0 +1,69 @@
+"""What a slicer will meet in a printed mesh: its bodies, stray slivers, and the overhang area.
+
+Geometry layer: pure functions of a triangle surface (any consistent length unit). Used by every
+method's output writer (``workflow.base.write_part``) so the STL and 3MF hold exactly the design's
+bodies and result.json's ``print`` block says what they hold (issue 23, class 6).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .topology import connected_components_faces, face_areas, face_normals, signed_volume
+
+#: A connected body whose enclosed volume is below this fraction of the whole mesh's is a stray
+#: sliver of the boolean or the remeshing (truss-bar-bending's truss.stl held a 4-face body of zero
+#: volume), not a part of the design: it is dropped from the printed file.
+STRAY_VOLUME_RTOL = 1e-9
+
+#: Faces whose lowest point is within this fraction of the part's height along the build direction
+#: of its lowest point lie on the bed: they face down but need no support.
+BED_RTOL = 1e-6
+
+
+def bodies(F: np.ndarray) -> np.ndarray:
+    """(m,) int64 body label of every face: faces joined through shared vertices (a slicer prints
+    bodies that touch at a vertex as one)."""
+    return connected_components_faces(F, connectivity="vertex")
+
+
+def drop_stray_bodies(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
+    """``F`` without its stray bodies (|enclosed volume| <= STRAY_VOLUME_RTOL x the mesh's) and how
+    many were dropped. V (n, 3), F (m, 3); vertices are kept (unreferenced ones are harmless to
+    STL and 3MF writers, which write faces)."""
+    F = np.asarray(F, dtype=np.int64)
+    if len(F) == 0:
+        return F, 0
+    label = bodies(F)
+    count = int(label.max()) + 1
+    if count == 1:
+        return F, 0
+    vol = np.array([signed_volume(V, F[label == k]) for k in range(count)])     # few bodies
+    stray = np.abs(vol) <= STRAY_VOLUME_RTOL * max(abs(float(vol.sum())), float(np.abs(vol).max()))
+    if stray.all():
+        return F, 0
+    return F[~stray[label]], int(stray.sum())
+
+
+def overhang(V: np.ndarray, F: np.ndarray, build_direction, angle_deg: float = 45.0) -> dict:
+    """Area of the faces that lean more than ``angle_deg`` from the build direction over empty space.
+
+    A face overhangs when its outward normal points down, within ``90 - angle_deg`` degrees of
+    ``-build_direction`` (n . d < -sin(angle)), and it does not lie on the bed (its lowest point
+    above the part's lowest point by more than BED_RTOL of the part's height). Returns
+    ``{"area", "total_area", "fraction", "lowest_at"}`` in V's units (squared), ``lowest_at`` the
+    height along d of the bed plane.
+    """
+    d = np.asarray(build_direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    V, F = np.asarray(V, np.float64), np.asarray(F, np.int64)
+    area = face_areas(V, F)
+    n = face_normals(V, F)
+    height = V @ d
+    low, span = float(height.min()), float(np.ptp(height)) or 1.0
+    on_bed = height[F].max(axis=1) <= low + BED_RTOL * span
+    down = n @ d < -np.sin(np.radians(angle_deg))
+    hang = down & ~on_bed
+    total = float(area.sum())
+    return {"area": float(area[hang].sum()), "total_area": total,
+            "fraction": float(area[hang].sum() / total) if total > 0 else 0.0, "lowest_at": low}
