@@ -4,7 +4,8 @@ The suite skips examples that read a shared mesh and those in its ``SLOW_EXAMPLE
 even without the solid check). This script runs them as the test would
 (``stressform run --no-verify``), each in a subprocess, and checks the same tables
 (:func:`stressform.problem.check_failures`); it prints one row per example (seconds, peak RSS,
-checks held / failed, and whether its figures equal those c1a197e's command line recorded in
+checks held / failed (with the printed STL / 3MF files' problems: watertight, bodies, 0644, units,
+tests/conftest.py printed_output_problems), and whether its figures equal those c1a197e's command line recorded in
 tests/data/example_metrics.json, issue 21's "behaviour unchanged", under MKL's CNR mode) and
 appends the table to bench/results/examples.md.
 
@@ -64,7 +65,12 @@ def _child(name: str) -> dict:
         seconds = time.perf_counter() - t0
         result = json.loads((Path(tmp) / "result.json").read_text()) if rc == 0 else None
         failures = check_failures(result, checks) if rc == 0 else []
-    sys.path.insert(0, str(ROOT / "tests"))
+        sys.path.insert(0, str(ROOT / "tests"))
+        from conftest import printed_output_problems
+        from stressform.problem import load_problem
+
+        if rc == 0 and "mesh" in result.get("outputs", {}):      # issue 23: the printed files
+            failures += printed_output_problems(Path(tmp), result, load_problem(EXAMPLES_DIR / f"{name}.toml"))
     from test_examples import STORED, stored_figure_differences
 
     stored = None if name not in STORED or result is None else stored_figure_differences(result, STORED[name])

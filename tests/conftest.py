@@ -80,3 +80,44 @@ def assert_rel_close(actual, reference, rtol=KERNEL_RTOL):
     r = np.asarray(reference).reshape(len(reference), -1)
     err = np.abs(a - r).max(axis=1) / np.abs(r).max(axis=1)
     assert err.max() <= rtol, f"relative error {err.max():.3g} at element {err.argmax()}"
+
+
+def printed_output_problems(out: Path, result: dict, problem) -> list[str]:
+    """What is wrong with a run's printed part files (issue 23 class 6 acceptance), empty if nothing:
+    the STL and its 3MF twin both exist, are watertight and hold ``result["print"]["bodies"]`` bodies
+    (one unless the example states otherwise), are 0644, the 3MF declares the problem's units, and
+    both lie in the problem's units (their bounding-box diagonal within 0.5-2x the input mesh's,
+    a 25.4x or 1000x unit mix-up is far outside). Read with trimesh, an independent reader."""
+    import stat
+
+    import trimesh
+
+    from stressform.geometry.mesh_io import read_mesh
+    from stressform.units import UNITS_3MF
+
+    bad = []
+    outputs = result.get("outputs", {})
+    given = read_mesh(problem.mesh_path)
+    size = float(np.linalg.norm(np.ptp(np.asarray(given.points) * problem.scale, axis=0)))
+    for key in ("mesh", "mesh_3mf"):
+        path = out / outputs.get(key, "")
+        if key not in outputs or not path.is_file():
+            bad.append(f"{key}: missing")
+            continue
+        mode = stat.S_IMODE(path.stat().st_mode)
+        if mode != 0o644:
+            bad.append(f"{key}: mode {oct(mode)}")
+        mesh = trimesh.load(path, force="mesh", process=True)
+        if not mesh.is_watertight:
+            bad.append(f"{key}: not watertight")
+        want = result.get("print", {}).get("bodies", 1)
+        if mesh.body_count != want:
+            bad.append(f"{key}: {mesh.body_count} bodies, result.json says {want}")
+        ratio = float(np.linalg.norm(mesh.extents)) / size
+        if not 0.5 <= ratio <= 2.0:
+            bad.append(f"{key}: bounding-box diagonal {ratio:.3g} x the input mesh's (units?)")
+        if key == "mesh_3mf":
+            declared = read_mesh(path).unit
+            if declared != UNITS_3MF[problem.units]:
+                bad.append(f"{key}: declares unit {declared!r}, the problem's is {UNITS_3MF[problem.units]!r}")
+    return bad

@@ -12,7 +12,8 @@ import pytest
 import stressform
 from stressform.cli import main
 from stressform.examples import DEMO_CASES, EXAMPLES_DIR, list_examples
-from stressform.problem import check_failures, tomllib
+from conftest import printed_output_problems
+from stressform.problem import check_failures, load_problem, tomllib
 
 #: Examples whose run takes minutes even without the solid check (measured in the full suite,
 #: 2026-12-21, 2 cores: catenoid 325 s, dome 206 s, iwp 138 s, chair 135 s): bench/bench_example_checks.py
@@ -62,6 +63,8 @@ def test_example_checks(name, tmp_path):
     result = json.loads((tmp_path / "result.json").read_text())
     assert result == json.loads(run.to_json())
     assert check_failures(result, checks) == []
+    if "mesh" in result.get("outputs", {}):        # issue 23: the printed files as a slicer reads them
+        assert printed_output_problems(tmp_path, result, load_problem(EXAMPLES_DIR / f"{name}.toml")) == []
     if name in STORED:
         assert stored_figure_differences(result, STORED[name]) == []
 
