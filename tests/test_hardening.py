@@ -1,4 +1,4 @@
-"""Issue 23, classes 1 and 2, through the command line (exit code and the message's key words).
+"""Issue 23, classes 1 to 5, through the command line (exit code and the message's key words).
 
 Class 1: values outside their plausible ranges (``problem.PLAUSIBLE``) are exit 2 naming the key and
 the range, checked when the problem is loaded or the model built -- including the former exit-1
@@ -7,11 +7,23 @@ cases (thickness 1e308, E 1e300, scale 1e300) and those that were misdiagnosed a
 Class 2: a failed solve says what it found -- ill-scaling (the same cases with the ranges lifted),
 an internal mechanism -- and a reinforce plate clamped on one line of nodes (``fix = "all"``) is
 held in the field and the cell model as in the shell analysis.
+Class 3: messages give lengths in the problem's units (selectors, frame members), name the load
+table whose total is zero, say "must be finite" for inf / NaN, name an outlying vertex, and verify's
+advice for an open mesh is verify's own.
+Class 4: a load only on supported nodes, ``[analysis] order = 2`` on a shell, a vanishing load and
+a wall of 1e32 / 1e-12 of the part's size are exit 2; ``examples`` refuses to overwrite edits.
+Class 5: SIGTERM between a file's write and its rename leaves no temporary file, stale ones are
+removed at the next start, and an output folder is held by one run at a time (a real second process
+holds it; a dead holder's lock is taken over).
 """
 
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -62,9 +74,9 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("case", list(CASES))
-def test_implausible_values_are_exit_2_naming_key_and_range(tmp_path, capsys, case):
-    edit, words = CASES[case]
+def _assert_exit_2(tmp_path, capsys, edit, words, absent=()):
+    """``analyze`` of the plate problem after ``edit(folder, path)``: exit 2, one line naming
+    plate.toml that holds every one of ``words`` and none of ``absent``."""
     path = plate_problem(tmp_path)
     edit(tmp_path, path)
     code = main(["analyze", str(path), "-o", str(tmp_path / "out"), "--quiet"])
@@ -73,6 +85,13 @@ def test_implausible_values_are_exit_2_naming_key_and_range(tmp_path, capsys, ca
     assert err.startswith("error: plate.toml: ") and "\n" not in err, err
     for w in words:
         assert w in err, (w, err)
+    for w in absent:
+        assert w not in err, (w, err)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_implausible_values_are_exit_2_naming_key_and_range(tmp_path, capsys, case):
+    _assert_exit_2(tmp_path, capsys, *CASES[case])
 
 
 #: The issue's misdiagnosed cases with the plausible ranges lifted: the solver's message names the
@@ -171,3 +190,195 @@ def test_translational_supports_emulate_a_line_clamp_only_where_needed():
     band = np.zeros((len(V), 6), dtype=bool)
     band[V[:, 0] < 1.0 + 1e-9] = True
     assert np.array_equal(translational_supports(V, F, band), band[:, :3])
+
+
+# ------------------------------------------------------------------------------------------------
+# Class 3: precise messages -- lengths in the problem's units, the load table named, "must be
+# finite", an outlying vertex named as such, verify's advice matching what it found.
+
+def _add_outlier(d, p, far=1e6, degenerate=False):
+    obj = d / "plate.obj"
+    n = sum(1 for ln in obj.read_text().splitlines() if ln.startswith("v "))
+    obj.write_text(obj.read_text() + f"v {far} 0 0\n" + (f"f {n + 1} {n + 1} 1\n" if degenerate else ""))
+
+
+#: (case, edit of the plate problem, key words of the message, words it must not hold)
+PRECISE = {
+    "selector distance in mm": (
+        lambda d, p: _edit(p, '{ extreme = { axis = "x", side = "max", tol = 0.01 } }',
+                           '{ plane = { point = [200, 0, 0], normal = [1, 0, 0] }, tol = 0.01 }'),
+        ["loads[0] 'tip'", "the nearest vertex is 99.99 mm away"], ["mesh units", " m "]),
+    "selector bounding box in mm": (
+        lambda d, p: _edit(p, '{ extreme = { axis = "x", side = "max", tol = 0.01 } }',
+                           '{ all_of = [{ box = { min = [0, 0, -1], max = [10, 20, 1] } }, '
+                           '{ box = { min = [50, 0, -1], max = [60, 20, 1] } }] }'),
+        ["loads[0] 'tip'", "bounding box [0, 0, 0] .. [100, 20, 0] mm"], ["mesh units"]),
+    "zero total load": (lambda d, p: _edit(p, "force = [0, 0, -5.0]", "force = [0, 0, 0]"),
+                        ["loads[0] 'tip'", "zero total load (force = [0, 0, 0] N)", "[[loads]] table"],
+                        ["has no load"]),
+    "E = inf": (lambda d, p: _edit(p, 'preset = "ABS"', 'preset = "ABS"\nE = inf'),
+                ["material.E", "must be finite", "1e3..1e13 Pa"], ["positive"]),
+    "E = nan": (lambda d, p: _edit(p, 'preset = "ABS"', 'preset = "ABS"\nE = nan'),
+                ["material.E", "must be finite"], ["positive"]),
+    "unused outlying vertex": (lambda d, p: _add_outlier(d, p),
+                               ["geometry.mesh 'plate.obj'", "vertex 105", "[1e+06, 0, 0] mm", "outlying vertex",
+                                "used by no face", "remove it"], ["no faces left", "part's size"]),
+    "outlying vertex of a degenerate face": (lambda d, p: _add_outlier(d, p, 1e30, degenerate=True),
+                                             ["vertex 105", "outlying vertex", "only by degenerate faces"],
+                                             ["no faces left", "plausible range"]),
+}
+
+
+@pytest.mark.parametrize("case", list(PRECISE))
+def test_messages_are_precise(tmp_path, capsys, case):
+    _assert_exit_2(tmp_path, capsys, *PRECISE[case])
+
+
+def test_verify_of_an_open_mesh_advises_what_verify_needs(tmp_path, capsys):
+    """verify's mesh must be a closed solid: an open one is named with its holes (in mm), and the
+    advice is verify's, not a problem file's (no ``kind = "shell"``, no ``repair = true``)."""
+    path = plate_problem(tmp_path)
+    code = main(["verify", str(path), str(tmp_path / "plate.obj"), "-o", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert err.startswith("error: plate.obj: the part's mesh is not closed: 1 hole bounded by 48 edges "
+                          "(first at [0, 0, 0] mm)") and "\n" not in err, err
+    assert "close the holes" in err and "kind" not in err and "repair" not in err, err
+
+
+def test_zero_length_member_in_the_problems_units():
+    from stressform.errors import InputError
+    from stressform.fem.frame import FrameModel
+
+    nodes = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.1, 0, 0]])
+    with pytest.raises(InputError, match=r"member 1 \(nodes 1, 2 at \[100, 0, 0\] mm\) has length 0 mm"):
+        FrameModel(nodes, np.array([[0, 1], [1, 2]]), 2e9, 0.3, units="mm")
+
+
+# ------------------------------------------------------------------------------------------------
+# Class 4: nonsense is an error (exit 2), not accepted silently.
+
+NONSENSE = {
+    "load only on supported nodes": (
+        lambda d, p: _edit(p, 'side = "max", tol = 0.01 } }\nforce', 'side = "min", tol = 0.01 } }\nforce'),
+        ["loads[0] 'tip'", "supports[0] 'root'", "every displacement and stress would be zero",
+         "move the load"]),
+    "order 2 on a shell": (lambda d, p: _edit(p, "[geometry]", "[analysis]\norder = 2\n[geometry]"),
+                           ["analysis.order", "a shell is analysed by the flat shell element", "remove the key"]),
+    "vanishing load": (lambda d, p: _edit(p, "force = [0, 0, -5.0]", "force = [0, 0, -1e-300]"),
+                       ["loads[0].force", "|force| 1e-300 N", "plausible range 1e-12..1e12 N"]),
+    "thickness 1e32 x the part's size": (lambda d, p: _edit(p, "thickness = 2.0", "thickness = 1.02e34"),
+                                         ["geometry.thickness", "1.02e+34 mm", "plausible range"]),
+    "thickness 1e-12 x the part's size": (lambda d, p: _edit(p, "thickness = 2.0", "thickness = 1.02e-10"),
+                                          ["geometry.thickness", "1.02e-10 mm", "plausible range"]),
+}
+
+
+@pytest.mark.parametrize("case", list(NONSENSE))
+def test_nonsense_is_exit_2(tmp_path, capsys, case):
+    _assert_exit_2(tmp_path, capsys, *NONSENSE[case])
+
+
+def test_examples_does_not_overwrite_edited_files(tmp_path, capsys):
+    dest = tmp_path / "ex"
+    assert main(["examples", "bracelet", str(dest)]) == 0
+    toml = dest / "bracelet.toml"
+    shipped = toml.read_bytes()
+    assert main(["examples", "bracelet", str(dest)]) == 0          # unchanged copies: nothing to refuse
+    capsys.readouterr()
+    toml.write_text(toml.read_text() + "\n# my edit\n")
+    assert main(["examples", "bracelet", str(dest)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "bracelet.toml exists and differs from the shipped example" in err and "--force" in err, err
+    assert "\n" not in err and toml.read_text().endswith("# my edit\n")
+    assert main(["examples", "bracelet", str(dest), "--force"]) == 0
+    assert toml.read_bytes() == shipped
+
+
+# ------------------------------------------------------------------------------------------------
+# Class 5: nothing lost, nothing mixed -- temporary files removed on SIGTERM and at the next run's
+# start, one run at a time per output folder (a lock naming its holder).
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+#: A ``stressform analyze`` that sends itself SIGTERM between a VTU's write and its rename.
+TERM_BETWEEN_WRITE_AND_RENAME = r"""
+import os, signal, sys
+real = os.replace
+def replace(a, b):
+    if str(b).endswith(".vtu"):
+        os.kill(os.getpid(), signal.SIGTERM)
+    real(a, b)
+os.replace = replace
+from stressform.cli import main
+sys.exit(main(["analyze", sys.argv[1], "-o", sys.argv[2], "--quiet"]))
+"""
+
+#: A ``stressform analyze`` that holds its output folder until its standard input closes.
+HOLDS_THE_FOLDER = r"""
+import sys
+import stressform.workflow.static as static
+def analyze(*a, **kw):
+    print("holding", flush=True)
+    sys.stdin.read()
+    raise SystemExit(0)
+static.analyze = analyze
+from stressform.cli import main
+sys.exit(main(["analyze", sys.argv[1], "-o", sys.argv[2], "--quiet"]))
+"""
+
+
+def _child_env():
+    return {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
+
+
+def test_sigterm_leaves_no_temporary_file(tmp_path):
+    path, out = plate_problem(tmp_path), tmp_path / "out"
+    r = subprocess.run([sys.executable, "-c", TERM_BETWEEN_WRITE_AND_RENAME, str(path), str(out)],
+                       env=_child_env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 128 + 15, r.stderr
+    err = r.stderr.strip()
+    assert err.startswith("error: interrupted by SIGTERM") and "\n" not in err and "Traceback" not in err, err
+    left = sorted(f.name for f in out.iterdir())
+    assert not [n for n in left if n.startswith(".")], left      # no .analysis.xxxxxxxx.vtu, no lock
+    assert "analysis.vtu" not in left
+
+
+def test_stale_temporary_files_are_removed_at_the_next_start(tmp_path, capsys):
+    path, out = plate_problem(tmp_path), tmp_path / "out"
+    out.mkdir()
+    for name in (".analysis.k3j_9x2a.vtu", ".result.a1b2c3d4.json"):
+        (out / name).write_text("half")
+    (out / ".keep.me").write_text("not ours")
+    assert main(["analyze", str(path), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "removed 2 temporary files that an interrupted run left" in err, err
+    assert sorted(f.name for f in out.iterdir() if f.name.startswith(".")) == [".keep.me"]
+
+
+def test_second_run_into_a_held_folder_is_exit_2_naming_the_holder(tmp_path, capsys):
+    path, out = plate_problem(tmp_path), tmp_path / "out"
+    holder = subprocess.Popen([sys.executable, "-c", HOLDS_THE_FOLDER, str(path), str(out)], env=_child_env(),
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "holding", holder.stderr.read()
+        code = main(["analyze", str(path), "-o", str(out), "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert code == 2, err
+        assert f"another stressform run (pid {holder.pid}, started " in err and str(out) in err, err
+        assert "give another folder" in err and "\n" not in err, err
+    finally:
+        holder.communicate("", timeout=60)
+    assert holder.returncode == 0
+    assert main(["analyze", str(path), "-o", str(out), "--quiet"]) == 0   # released: the folder is free
+
+
+def test_a_dead_holders_lock_is_taken_over(tmp_path, capsys):
+    path, out = plate_problem(tmp_path), tmp_path / "out"
+    out.mkdir()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    (out / ".stressform.lock").write_text(f"pid={dead.stdout.strip()} started=1700000000.0\n")
+    assert main(["analyze", str(path), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert f"took over the lock of an earlier run that ended without releasing it (pid {dead.stdout.strip()}" in err
+    assert not (out / ".stressform.lock").exists()

@@ -216,14 +216,25 @@ def test_single_case_result_has_no_cases(tmp_path, capsys):
 
 
 def test_case_with_zero_load_is_named(tmp_path, capsys):
-    """A case whose loads are all zero: exit 2 naming the case."""
+    """A case whose only load is zero: exit 2 naming that load's table (issue 23, class 3)."""
     data = _plate(tmp_path)
     data["loads"].append({"name": "nothing", "case": "idle", "select": "all", "traction": [0.0, 0.0, 0.0]})
     rc, err, _ = _cli(tmp_path, data, capsys)
     assert rc == 2, err
-    assert err.startswith("error: p.toml: loads: load case 'idle' has no load") and "\n" not in err, err
-    with pytest.raises(InputError, match="load case 'idle' has no load"):
+    assert err.startswith(f"error: p.toml: loads[{len(data['loads']) - 1}] 'nothing': zero total load "
+                          "(traction = [0, 0, 0] Pa)") and "\n" not in err, err
+    with pytest.raises(InputError, match="'nothing': zero total load"):
         analyze(parse_problem(data, tmp_path / "p.toml"))
+
+
+def test_case_whose_loads_cancel_is_named(tmp_path, capsys):
+    """A case whose two loads cancel (equal and opposite on the same faces): exit 2 naming the case."""
+    data = _plate(tmp_path)
+    data["loads"] += [{"name": "up", "case": "idle", "select": "all", "traction": [0.0, 0.0, 5.0]},
+                      {"name": "down", "case": "idle", "select": "all", "traction": [0.0, 0.0, -5.0]}]
+    rc, err, _ = _cli(tmp_path, data, capsys)
+    assert rc == 2, err
+    assert err.startswith("error: p.toml: loads: load case 'idle' has no load (its loads cancel)"), err
 
 
 @pytest.mark.parametrize("case,message", [

@@ -104,7 +104,7 @@ def test_no_load_exits_2(tmp_path, capsys):
     (tmp_path / "shelf.obj").write_bytes((EXAMPLES_DIR / "shelf.obj").read_bytes())
     (tmp_path / "p.toml").write_text(text)
     assert main(["field", str(tmp_path / "p.toml"), "-o", str(tmp_path / "o"), "--quiet"]) == 2
-    assert "no load" in capsys.readouterr().err
+    assert "zero total load (pressure = 0 Pa)" in capsys.readouterr().err
 
 
 def test_unsupported_exits_3(tmp_path, capsys):

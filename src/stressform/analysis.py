@@ -21,8 +21,8 @@ from .fem.frame import FrameModel, FrameSolution, check_frame
 from .fem import tet as tet_fem
 from .fem.stress import principal_stresses, von_mises
 from .geometry.mesh_io import check_unit, read_mesh
-from .geometry.repair import repair_mesh
-from .geometry.selectors import SelectionDomain, SelectionError, select
+from .geometry.repair import outlying_vertices, repair_mesh
+from .geometry.selectors import SelectionDomain, SelectionError, select_in
 from .geometry.topology import face_areas, face_normals, face_to_vertex_average
 from .linalg import check_supported, rigid_body_modes, solve
 from .linalg.solvers import make_solver
@@ -143,6 +143,7 @@ def build_model(problem: Problem) -> Model:
     check_unit(mesh, problem.units, problem.scale)
     with np.errstate(over="ignore"):
         V = mesh.vertices * problem.scale
+    check_outlying_vertices(problem, mesh, V)
     check_plausible_mesh(problem, V, size_only=True)     # before repair works on the coordinates
     file = problem.path.name
     if problem.kind == "shell":
@@ -166,6 +167,26 @@ def build_model(problem: Problem) -> Model:
     check_plausible_mesh(problem, model.domain.V)        # after the mesh's own errors
     model.timings["mesh"] = time.perf_counter() - t0
     return model
+
+
+def check_outlying_vertices(problem: Problem, mesh, V_mesh: np.ndarray) -> None:
+    """InputError naming a stray vertex of the mesh file (``geometry.repair.outlying_vertices``:
+    used by no face with area, or by none at all, and farther than the part's size from it),
+    before it sets the part's size and tolerances."""
+    cells = mesh.tets if mesh.tets is not None else mesh.faces
+    if cells is None or len(cells) == 0:
+        return
+    far, dist, size = outlying_vertices(V_mesh, cells)
+    if not len(far):
+        return
+    i, u = int(far[np.argmax(dist)]), problem.units
+    used = np.isin(far, np.asarray(cells).ravel())
+    how = "only by degenerate faces (zero area or a repeated vertex)" if used[np.argmax(dist)] else "by no face"
+    more = f" ({len(far)} such vertices)" if len(far) > 1 else ""
+    raise InputError(f"{problem.path.name}: geometry.mesh '{mesh.source.name}': vertex {i} (counting from 0) at "
+                     f"[{', '.join(f'{x:.4g}' for x in V_mesh[i])}] {u} is an outlying vertex{more}: used "
+                     f"{how} and {dist.max():.4g} {u} away from the rest of the mesh (whose size is {size:.4g} "
+                     f"{u}); remove it from the file")
 
 
 def check_plausible_mesh(problem: Problem, V_mesh: np.ndarray, size_only: bool = False) -> None:
@@ -224,10 +245,7 @@ def _tetrahedralize_surface(problem: Problem, mesh, V: np.ndarray) -> tuple[np.n
 # ----------------------------------------------------------------------------------------------
 
 def _select(problem: Problem, model: Model, sel, where: str):
-    try:
-        return select(sel, model.domain)
-    except SelectionError as e:
-        raise SelectionError(f"{problem.path.name}: {where}: {e}") from None
+    return select_in(problem, sel, model.domain, where)
 
 
 def support_dofs(problem: Problem, model: Model) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -366,14 +384,48 @@ def _cases_of(problem: Problem, vecs: dict[str, np.ndarray]) -> dict[str, np.nda
             for case in problem.load_cases}
 
 
-def _check_loaded(problem: Problem, cases: dict[str, np.ndarray]) -> None:
-    """InputError unless every load case has a non-zero load vector."""
+def supports_and_loads(problem: Problem, model: Model, notes: list[str], **kwargs
+                       ) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """``(constrained, owned, per_load, cases)``: ``support_dofs``, ``load_vectors`` (keyword
+    arguments as there) and their sum per load case, checked so that every load acts on the part
+    (:func:`check_loads`). Every analysis and every method's own model starts here."""
+    constrained, owned = support_dofs(problem, model)
+    per_load = load_vectors(problem, model, notes, **kwargs)
+    cases = _cases_of(problem, per_load)
+    check_loads(problem, model, per_load, cases, constrained, owned)
+    return constrained, owned, per_load, cases
+
+
+def _load_text(ld) -> str:
+    unit = {"force": "N", "traction": "Pa", "pressure": "Pa", "gravity": "m/s^2"}[ld.kind]
+    value = f"{ld.value:g}" if ld.kind == "pressure" else "[" + ", ".join(f"{v:g}" for v in ld.value) + "]"
+    return f"{ld.kind} = {value} {unit}"
+
+
+def check_loads(problem: Problem, model: Model, per_load: dict[str, np.ndarray], cases: dict[str, np.ndarray],
+                constrained: np.ndarray, owned: dict[str, np.ndarray]) -> None:
+    """InputError (exit 2) unless every load acts on the part: a problem without ``[[loads]]``; a
+    load table whose load is zero in total (a zero force, traction or pressure) named with its value;
+    a load that acts only on supported degrees of freedom (its work is zero and so is every result)
+    named with the supports that hold its nodes; a load case whose loads cancel."""
     file = problem.path.name
-    if not cases or (len(cases) == 1 and not np.any(next(iter(cases.values())))):
+    if not problem.loads:
         raise InputError(f"{file}: loads: the problem has no load (add a [[loads]] table)")
+    names = {ld.name: i for i, ld in enumerate(problem.loads)}
+    for ld in problem.loads:
+        f, where = per_load[ld.name], f"{file}: loads[{names[ld.name]}] '{ld.name}'"
+        if not np.any(f):
+            raise InputError(f"{where}: zero total load ({_load_text(ld)}); give it a non-zero "
+                             f"{ld.kind} or remove this [[loads]] table")
+        if not np.any(f[~constrained]):
+            held = [f"supports[{i}] '{s.name}'" for i, s in enumerate(problem.supports)
+                    if np.any(f[owned.get(s.name, np.zeros(0, dtype=np.int64))])]
+            raise InputError(f"{where}: acts only on nodes that {' and '.join(held) or 'the supports'} "
+                             f"hold{'s' if len(held) == 1 else ''} in its directions, so every displacement "
+                             "and stress would be zero; move the load (its select) or the support")
     for name, f in cases.items():
         if not np.any(f):
-            raise InputError(f"{file}: loads: load case {name!r} has no load (all its loads are zero); "
+            raise InputError(f"{file}: loads: load case {name!r} has no load (its loads cancel); "
                              "give it a non-zero load or remove the case")
 
 
@@ -483,11 +535,8 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
     timings = dict(model.timings)
     notes: list[str] = []
     step = progress or (lambda msg: None)
-    constrained, owned = support_dofs(problem, model)
-    per_load = load_vectors(problem, model, notes, **(load_options or {}))
-    loads = _cases_of(problem, per_load)
+    constrained, owned, per_load, loads = supports_and_loads(problem, model, notes, **(load_options or {}))
     check_supported(model.points, model.elements, model.dofs_per_node, constrained)
-    _check_loaded(problem, loads)
     several = len(loads) > 1
     if several and model.kind == "shell":
         clash = [c for c in loads if c in SHELL_SIDES]
@@ -647,8 +696,9 @@ class FrameAnalysis(FrameModel):
     """A :class:`stressform.fem.frame.FrameModel` that solves: the linear solver of its free DOFs is
     kept, so that a resize loop re-uses the solver's symbolic analysis (same pattern, new values)."""
 
-    def __init__(self, nodes: np.ndarray, edges: np.ndarray, youngs_modulus: float, poisson_ratio: float):
-        super().__init__(nodes, edges, youngs_modulus, poisson_ratio)
+    def __init__(self, nodes: np.ndarray, edges: np.ndarray, youngs_modulus: float, poisson_ratio: float,
+                 units: str = "m"):
+        super().__init__(nodes, edges, youngs_modulus, poisson_ratio, units)
         self._solver_key, self._free, self._solver = None, None, None
 
     def solve(self, radii: np.ndarray, fixed, loads: np.ndarray, solver: str = "auto") -> FrameSolution:

@@ -14,10 +14,11 @@ problem file or a dictionary of the problem file's tables, and returns a
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 from . import problem as _problem
-from .files import output_folder
+from .files import output_folder, output_lock
 from . import workflow as _workflow
 from .workflow.base import RunResult
 
@@ -33,9 +34,16 @@ def load_problem(source, base_dir: str | Path | None = None, name: str = "proble
     return _problem.load_problem(source)
 
 
-def _out(problem, out) -> Path:
-    """The output folder (default ``out/<problem-name>/``), checked and created before any work."""
-    return output_folder(Path(out) if out is not None else _workflow.default_out(problem))
+@contextlib.contextmanager
+def _out(problem, out, progress=None, default=None):
+    """The output folder (default ``out/<problem-name>/``, or ``default(problem)``), checked and
+    created before any work, and held for the call (``files.output_lock``: a second run into it
+    is exit 2; temporary files a killed run left there are removed)."""
+    folder = output_folder(Path(out) if out is not None else (default or _workflow.default_out)(problem))
+    with output_lock(folder) as notes:
+        for note in notes:
+            (progress or (lambda msg: None))(note)
+        yield folder
 
 
 def analyze(problem, out: str | Path | None = None, progress=None) -> RunResult:
@@ -44,14 +52,16 @@ def analyze(problem, out: str | Path | None = None, progress=None) -> RunResult:
     from .workflow.static import analyze as _analyze
 
     p = load_problem(problem)
-    return _analyze(p, _out(p, out), progress)
+    with _out(p, out, progress) as out:
+        return _analyze(p, out, progress)
 
 
 def run(problem, out: str | Path | None = None, verify: bool = True, resume: bool = False,
         progress=None) -> RunResult:
     """``stressform run``: analyse, or with ``[optimize]`` optimize, check and write the part."""
     p = load_problem(problem)
-    return _workflow.run(p, _out(p, out), verify=verify, resume=resume, progress=progress)
+    with _out(p, out, progress) as out:
+        return _workflow.run(p, out, verify=verify, resume=resume, progress=progress)
 
 
 def verify(problem, mesh_path: str | Path, out: str | Path | None = None, refine: int = 0,
@@ -61,8 +71,9 @@ def verify(problem, mesh_path: str | Path, out: str | Path | None = None, refine
     from .workflow.static import verify as _verify
 
     p = load_problem(problem)
-    return _verify(p, mesh_path, _out(p, out), refine=refine, convergence=convergence, baseline=baseline,
-                   progress=progress)
+    with _out(p, out, progress) as out:
+        return _verify(p, mesh_path, out, refine=refine, convergence=convergence, baseline=baseline,
+                       progress=progress)
 
 
 def field(problem, out: str | Path | None = None, progress=None) -> RunResult:
@@ -70,8 +81,8 @@ def field(problem, out: str | Path | None = None, progress=None) -> RunResult:
     from .workflow.reinforce import field as _field
 
     p = load_problem(problem)
-    out = _out(p, out)
-    return RunResult(_field(p, out, progress), out)
+    with _out(p, out, progress) as out:
+        return RunResult(_field(p, out, progress), out)
 
 
 def compare(problem, methods=None, out: str | Path | None = None, progress=None):
@@ -81,8 +92,8 @@ def compare(problem, methods=None, out: str | Path | None = None, progress=None)
     from .workflow.compare import default_out
 
     p = load_problem(problem)
-    out = output_folder(Path(out) if out is not None else default_out(p))
-    return _compare(p, methods=methods, out=out, progress=progress)
+    with _out(p, out, progress, default_out) as out:
+        return _compare(p, methods=methods, out=out, progress=progress)
 
 
 __all__ = ["load_problem", "analyze", "run", "verify", "field", "compare", "RunResult"]

@@ -10,14 +10,18 @@ Errors are one line, ``error: ...``. Progress goes to stderr; ``--json`` prints 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
 from . import __version__
 from .errors import StressformError
+from .files import remove_in_flight
 from .examples import DEMO_CASES, DEMO_EXAMPLE, EXAMPLES_DIR, copy_example, list_examples
 
 
@@ -138,7 +142,7 @@ def cmd_examples(args) -> int:
             print(f"{name:24s} {first}")
         print("\ncopy one with: stressform examples NAME [DIR]")
         return 0
-    path = copy_example(args.name, Path(args.dir or "."))
+    path = copy_example(args.name, Path(args.dir or "."), force=args.force)
     print(f"copied {path} (run it with: stressform run {path})")
     return 0
 
@@ -154,7 +158,7 @@ def cmd_demo(args) -> int:
              *DEMO_CASES)
     for k, (folder, example, what) in enumerate(cases, start=1):
         out = base / folder
-        problem = api.load_problem(copy_example(example, out / "problem"))
+        problem = api.load_problem(copy_example(example, out / "problem", force=True))  # the demo's own copy
         con.out(f"stressform demo {k}/{total}: {what}")
         res = api.run(problem, out, progress=con.step)
         con.out(_method_summary(res, problem, out) + _verdict_line(res, problem))
@@ -211,8 +215,39 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("examples", help="list the shipped problems, or copy one")
     a.add_argument("name", nargs="?", help="example to copy")
     a.add_argument("dir", nargs="?", help="destination folder (default: here)")
+    a.add_argument("--force", action="store_true",
+                   help="overwrite files in DIR that differ from the shipped example (default: refuse, exit 2)")
     a.set_defaults(func=cmd_examples)
     return p
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM or SIGINT arrived: raised by the handler, so every atomic write in progress removes
+    its temporary file on the way out (``files.atomic_path``)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_signal(signum, frame):
+    remove_in_flight()                 # also those of other threads, which the exception does not reach
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def _signals_cleaned_up():
+    """SIGTERM and SIGINT end the command through :class:`Interrupted` while it runs (main thread
+    only: elsewhere the handlers cannot be installed); the previous handlers come back after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -220,13 +255,17 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
     try:
-        return args.func(args)
+        with _signals_cleaned_up():
+            return args.func(args)
     except StressformError as e:
         print(f"error: {e}", file=sys.stderr)
         return e.exit_code
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        # the conventional 128 + signal number; no partial file stays (renamed only when complete)
+        signum = e.signum if isinstance(e, Interrupted) else signal.SIGINT
+        print(f"error: interrupted by {signal.Signals(signum).name}; no partial output was left (an "
+              "optimization continues from its last iteration with --resume)", file=sys.stderr)
+        return 128 + signum
     except Exception as e:  # a bug: one line, the traceback only on request
         if os.environ.get("STRESSFORM_DEBUG"):
             raise

@@ -273,6 +273,9 @@ def plausible(value: float, kind: str | Plausible, where: str, shown: str | None
     r = PLAUSIBLE[kind] if isinstance(kind, str) else kind
     if math.isfinite(value) and r.low <= value <= r.high:
         return value
+    if not math.isfinite(value):
+        raise InputError(f"{where}: must be finite, got {value!r}; give a number in the plausible range "
+                         f"{range_text(r)}")
     text = shown if shown is not None else f"{value:.4g}" + (f" {r.unit}" if r.unit else "")
     raise InputError(f"{where}: {text} is outside the plausible range {range_text(r)}; {r.hint}")
 
@@ -292,14 +295,14 @@ class GeometrySpec(_Strict):
     @classmethod
     def _positive_thickness(cls, v):
         if v is not None and not (v > 0 and math.isfinite(v)):
-            raise ValueError("must be a positive number (in the mesh's units)")
+            raise ValueError("must be a positive finite number (in the mesh's units)")
         return v
 
     @field_validator("scale")
     @classmethod
     def _positive_scale(cls, v):
         if not (v > 0 and math.isfinite(v)):
-            raise ValueError("must be a positive number")
+            raise ValueError("must be a positive finite number")
         return v
 
 
@@ -498,7 +501,7 @@ def _resolve_material(spec: MaterialSpec, file: str) -> Material:
         raise InputError(f"{file}: material.E: missing; give E (Pa) or a preset ({', '.join(PRESETS)})")
     if nu is None:
         raise InputError(f"{file}: material.nu: missing; give nu or a preset")
-    if not E > 0:
+    if math.isfinite(E) and not E > 0:           # a non-finite E: plausible() says "must be finite"
         raise InputError(f"{file}: material.E: Young's modulus must be positive (Pa), got {E!r}")
     plausible(E, "modulus", f"{file}: material.E")
     if not (-1.0 < nu < 0.5):
@@ -509,7 +512,7 @@ def _resolve_material(spec: MaterialSpec, file: str) -> Material:
         raise InputError(f"{file}: material.density: must be >= 0 (kg/m^3), got {rho!r}")
     plausible(rho, "density", f"{file}: material.density")
     if ys is not None:
-        if not ys > 0:
+        if math.isfinite(ys) and not ys > 0:
             raise InputError(f"{file}: material.yield_strength: must be positive (Pa), got {ys!r}")
         plausible(ys, "strength", f"{file}: material.yield_strength")
     name = base.name if base and spec.E is None and spec.nu is None else (spec.preset or "custom")
@@ -548,6 +551,10 @@ def parse_problem(data: dict, path: Path) -> Problem:
     if g.kind == "shell" and ext in VOLUME_EXTENSIONS:
         raise InputError(f"{file}: geometry.kind: a shell needs a surface mesh (mid-surface), got a {ext[1:].upper()} file")
 
+    if g.kind == "shell" and raw.analysis.order != 1:
+        raise InputError(f"{file}: analysis.order: order = {raw.analysis.order} sets the tetrahedra of a solid (P2); "
+                         "a shell is analysed by the flat shell element, which has no order: remove the key "
+                         "(or give a solid mesh with kind = \"solid\")")
     plausible(g.scale, "scale", f"{file}: geometry.scale", f"{g.scale:.4g}")
     if g.thickness is not None:                 # against the part's size once the mesh is read
         size, rel = PLAUSIBLE["part size"], PLAUSIBLE["thickness"]

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 from ..errors import InputError
-from ..files import output_folder
+from ..files import output_folder, write_bytes_atomic
 
 EXAMPLES_DIR = Path(__file__).parent
 DEMO_EXAMPLE = "scordelis-lo"
@@ -37,8 +36,12 @@ def example_path(name: str) -> Path:
     return src
 
 
-def copy_example(name: str, dest: Path) -> Path:
-    """Copy the example problem ``name`` and the mesh it names into ``dest``; returns the TOML path."""
+def copy_example(name: str, dest: Path, force: bool = False) -> Path:
+    """Copy the example problem ``name`` and the mesh it names into ``dest``; returns the TOML path.
+
+    A file of the same name already in ``dest`` that differs from the shipped one (an edited copy)
+    is not overwritten unless ``force``: InputError (exit 2) naming it and the way out. Identical
+    files are left as they are."""
     from ..problem import tomllib
 
     src = example_path(name)
@@ -47,12 +50,17 @@ def copy_example(name: str, dest: Path) -> Path:
         mesh = tomllib.load(fh)["geometry"]["mesh"]
     mesh_path = (EXAMPLES_DIR / mesh).resolve()
     if mesh_path.parent == EXAMPLES_DIR.resolve():
-        shutil.copy2(src, dest / src.name)
-        shutil.copy2(mesh_path, dest / mesh)
+        files = {src.name: src.read_bytes(), mesh: mesh_path.read_bytes()}
     else:  # a shared test mesh outside the package (e.g. the Stanford bunny): point at it
         if not mesh_path.is_file():
             raise InputError(f"example {name!r} reads the shared mesh {mesh_path}, which is not here; "
                              "it needs the project's ../shared/meshes folder")
-        text = src.read_text().replace(f'mesh = "{mesh}"', f'mesh = "{mesh_path.as_posix()}"')
-        (dest / src.name).write_text(text)
+        files = {src.name: src.read_text().replace(f'mesh = "{mesh}"', f'mesh = "{mesh_path.as_posix()}"').encode()}
+    edited = [n for n, data in files.items() if (dest / n).is_file() and (dest / n).read_bytes() != data]
+    if edited and not force:
+        raise InputError(f"examples {name} {dest}: {dest / edited[0]} exists and differs from the shipped example "
+                         "(edited?); it is not overwritten: pass --force to overwrite it, or give another folder")
+    for n, data in files.items():
+        if not ((dest / n).is_file() and (dest / n).read_bytes() == data):
+            write_bytes_atomic(dest / n, data)
     return dest / src.name

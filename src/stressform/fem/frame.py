@@ -28,6 +28,7 @@ import scipy.sparse as sp
 
 from stressform.errors import InputError
 from stressform.fem.assembly import AssemblyPattern, node_dofs
+from stressform.units import fmt_length, fmt_point
 
 #: Members shorter than this fraction of the bounding-box diagonal of the nodes are rejected as
 #: zero-length (their stiffness ~ 1/l^3 would swamp the system); far above round-off (1e-16),
@@ -172,13 +173,16 @@ class FrameModel:
         E (Pa).
     poisson_ratio : float
         nu; only the torsional stiffness depends on it.
+    units : str
+        The length unit messages print (the problem's ``geometry.units``; the nodes stay in m).
 
     Attributes ``lengths`` (e,), ``rotations`` (e, 3, 3) (see :func:`member_axes`), ``dofs``
     (e, 12) global DOF map, ``Ka``/``Kb`` (e, 12, 12) the local unit matrices and ``Ka_global``/
     ``Kb_global`` the same in global axes.
     """
 
-    def __init__(self, nodes: np.ndarray, edges: np.ndarray, youngs_modulus: float, poisson_ratio: float):
+    def __init__(self, nodes: np.ndarray, edges: np.ndarray, youngs_modulus: float, poisson_ratio: float,
+                 units: str = "m"):
         nodes, edges, _ = check_frame(nodes, edges, None, youngs_modulus, poisson_ratio)
         self.nodes, self.edges = nodes, edges
         self.youngs_modulus, self.poisson_ratio = float(youngs_modulus), float(poisson_ratio)
@@ -186,8 +190,9 @@ class FrameModel:
         diagonal = float(np.linalg.norm(np.ptp(nodes, axis=0))) if len(nodes) else 0.0
         short = np.flatnonzero(self.lengths <= MIN_RELATIVE_LENGTH * max(diagonal, 1e-300))
         if short.size:
-            raise InputError(f"member {short[0]} (nodes {edges[short[0], 0]}, {edges[short[0], 1]}) has "
-                             f"length {self.lengths[short[0]]:.3g} m: merge its nodes or drop it")
+            a, b = edges[short[0]]
+            raise InputError(f"member {short[0]} (nodes {a}, {b} at {fmt_point(nodes[a], units)}) has length "
+                             f"{fmt_length(self.lengths[short[0]], units, 3)}: merge its nodes or drop it")
         self.Ka, self.Kb = _local_unit_matrices(self.lengths, self.youngs_modulus, self.poisson_ratio)
         self.Ka_global = _to_global(self.Ka, self.rotations)
         self.Kb_global = _to_global(self.Kb, self.rotations)

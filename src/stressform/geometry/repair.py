@@ -67,6 +67,7 @@ __all__ = [
     "split_non_manifold_vertices",
     "fill_holes",
     "remove_unreferenced_vertices",
+    "outlying_vertices",
     "repair_mesh",
 ]
 
@@ -123,12 +124,15 @@ class OpenSolidError(InputError):
     ----------
     holes : int
         Number of boundary loops.
+    edges : int
+        Number of boundary edges.
     where : tuple of float
         Position ``(x, y, z)`` of a vertex of the first loop.
     """
 
     def __init__(self, holes: int, edges_: int, where):
         self.holes = int(holes)
+        self.edges = int(edges_)
         self.where = tuple(float(x) for x in where)
         noun = "hole" if self.holes == 1 else "holes"
         super().__init__(f"solid mesh is not closed: {self.holes} {noun} bounded by {edges_} "
@@ -260,6 +264,36 @@ def remove_duplicate_faces(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         repeat = np.all(S[order[1:]] == S[order[:-1]], axis=1)
         kept[order[1:][repeat]] = False
     return F[kept], kept
+
+
+def outlying_vertices(V: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Vertices that lie apart from the part: used by no cell that has extent (triangles with area,
+    tetrahedra without a repeated vertex) and farther than the part's size outside its bounding box.
+
+    The part is the vertices of the cells with extent; its size is their bounding-box diagonal (the
+    tolerance probes get too). Such a vertex is a stray point of the file: it would set the
+    bounding box, and with it every relative tolerance (vertex merging, selectors), of the part.
+
+    Returns ``(index (k,), distance (k,) from the part's box, size)``; empty when the mesh has no
+    cell with extent (the cleaning's own errors speak then).
+    """
+    V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
+    cells = np.asarray(cells, dtype=np.int64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        if cells.shape[1] == 3:
+            _, good = remove_degenerate_faces(V, cells)
+        else:
+            s = np.sort(cells, axis=1)
+            good = (s[:, 1:] != s[:, :-1]).all(axis=1)
+        used = np.zeros(len(V), dtype=bool)
+        used[cells[good].ravel()] = True
+        if not used.any():
+            return np.zeros(0, dtype=np.int64), np.zeros(0), 0.0
+        lo, hi = V[used].min(axis=0), V[used].max(axis=0)
+        size = float(np.linalg.norm(hi - lo))
+        dist = np.linalg.norm(np.maximum(lo - V, 0) + np.maximum(V - hi, 0), axis=1)
+    far = np.flatnonzero(~used & ~(dist <= size))
+    return far, dist[far], size
 
 
 def remove_unreferenced_vertices(V: np.ndarray, F: np.ndarray

@@ -125,12 +125,23 @@ def _id_mask(sel: Selector, size: int, one: str, many: str) -> np.ndarray:
     return mask
 
 
-def select(sel: Selector, dom: SelectionDomain, strict: bool = True) -> Selection:
+def _numbers(x) -> str:
+    return f"{float(x):.4g}" if np.ndim(x) == 0 else "[" + ", ".join(f"{float(v):.4g}" for v in x) + "]"
+
+
+def _fmt_coords(x, units: str | None) -> str:
+    """A distance or position in the domain's coordinates, with the name of their unit."""
+    return f"{_numbers(x)} {units or 'mesh units'}"
+
+
+def select(sel: Selector, dom: SelectionDomain, strict: bool = True, units: str | None = None) -> Selection:
     """Evaluate ``sel`` on ``dom``. With ``strict`` an empty vertex set raises InputError
-    whose message says how far the nearest vertex was (the caller prefixes file and key)."""
+    whose message says how far the nearest vertex was, in ``units`` (the name of the domain's
+    coordinates' unit: the problem's ``geometry.units``); the caller prefixes file and key
+    (:func:`select_in` does both)."""
     n, m = len(dom.V), len(dom.F)
     if dom.source_domain is not None:
-        src = select(sel, dom.source_domain, strict)
+        src = select(sel, dom.source_domain, strict, units)
         v = src.vertices[dom.source].reshape(n, -1).all(axis=1) & dom.candidates
         return Selection(v, _faces_of(v, dom.F))
     k = sel.kind
@@ -143,8 +154,8 @@ def select(sel: Selector, dom: SelectionDomain, strict: bool = True) -> Selectio
         f = _faces_of(v, dom.F)
         if strict and not v.any():
             near = float(dist[dom.candidates].min())
-            raise SelectionError(f"{sel.text} selects no vertex (the nearest vertex is {near:.4g} "
-                                 f"mesh units away; move it or increase tol)")
+            raise SelectionError(f"{sel.text} selects no vertex (the nearest vertex is "
+                                 f"{_fmt_coords(near, units)} away; move it or increase tol)")
     elif k == "point":
         p = _position(sel, dom, sel.params["point"])
         idx = np.flatnonzero(dom.candidates)
@@ -188,8 +199,18 @@ def select(sel: Selector, dom: SelectionDomain, strict: bool = True) -> Selectio
         raise AssertionError(k)
     if strict and not v.any():
         raise SelectionError(f"{sel.text} selects no vertex; check the selector against the mesh's "
-                             f"bounding box {np.round(dom.bbox_min, 6).tolist()} .. {np.round(dom.bbox_max, 6).tolist()}")
+                             f"bounding box {_numbers(dom.bbox_min)} .. "
+                             f"{_fmt_coords(dom.bbox_max, units)}")
     return Selection(v, f)
+
+
+def select_in(problem, sel: Selector, dom: SelectionDomain, where: str) -> Selection:
+    """``select`` for a problem's ``where`` (e.g. ``supports[0] 'root'``): its errors name the
+    problem file and the key and give lengths in the problem's units."""
+    try:
+        return select(sel, dom, units=problem.units)
+    except SelectionError as e:
+        raise SelectionError(f"{problem.path.name}: {where}: {e}") from None
 
 
 class SelectionError(InputError):

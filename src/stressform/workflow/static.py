@@ -12,7 +12,7 @@ from ..analysis import analyze as analyze_problem
 from ..analysis import build_model
 from ..errors import InputError
 from ..geometry.mesh_io import check_unit, read_mesh
-from ..geometry.repair import repair_mesh
+from ..geometry.repair import OpenSolidError, repair_mesh
 from ..report.html import analysis_report
 from ..report.ply import write_part_ply
 from ..report.result import analysis_result, json_safe, write_result
@@ -104,6 +104,12 @@ def verify(problem, mesh_path: str | Path, out: Path, refine: int = 0, convergen
         V, F, _ = repair_mesh(mesh.vertices, mesh.faces, kind="solid", split_non_manifold=False, fill=False)
         progress(f"verifying {name} ({len(F)} triangles) under {problem.path.name}")
         ver = verify_mesh(problem, V, F, refine=refine, convergence=convergence, progress=progress, shell_model=shell)
+    except OpenSolidError as e:     # its advice (repair = true, kind = "shell") is for a problem's mesh
+        noun = "hole" if e.holes == 1 else "holes"
+        raise InputError(f"{name}: the part's mesh is not closed: {e.holes} {noun} bounded by {e.edges} edges "
+                         f"(first at {fmt_point(np.multiply(e.where, problem.length_to_si), problem.units)}); verify "
+                         "checks a closed solid: give the part's closed mesh (the STL an optimization writes, not "
+                         "a mid-surface) or close the holes in a mesh editor") from None
     except InputError as e:
         if str(e).startswith(name):
             raise

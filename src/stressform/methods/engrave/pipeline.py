@@ -55,7 +55,7 @@ from ...fem.superelement import (
     trilinear_weights,
 )
 from ...geometry.distance import TriangleGrid, shell_implicit
-from ...geometry.selectors import SelectionError, select
+from ...geometry.selectors import SelectionError, select_in
 from ...geometry.topology import edges as mesh_edges
 from ...geometry.topology import face_areas, face_normals, signed_volume, vertex_normals
 from ...linalg.multigrid import MAX_LEVELS, GridMultigrid
@@ -438,10 +438,7 @@ def usable_cells(layout: VoronoiLayout, opts: EngraveOptions, thickness: float, 
 
 
 def _select(problem, model, sel, where):
-    try:
-        return select(sel, model.domain)
-    except SelectionError as e:
-        raise SelectionError(f"{problem.path.name}: {where}: {e}") from None
+    return select_in(problem, sel, model.domain, where)
 
 
 def shell_grid(V: np.ndarray, F: np.ndarray, thickness: float, cell: float, eta: float, n: int

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ...analysis import Analysis, analyze_model, build_model, load_cases, shell_model, support_dofs
+from ...analysis import Analysis, analyze_model, build_model, shell_model, supports_and_loads
 from ...errors import InputError
 from ...geometry.topology import connected_components_faces, face_areas
 from ...linalg import check_supported, translational_supports
@@ -77,11 +77,7 @@ def _problem_vectors(problem, model, notes: list[str]) -> tuple[np.ndarray, np.n
     (exit 3 otherwise).
     Pieces without load (a car's separate wheels) need no support: they get no beams.
     """
-    file = problem.path.name
-    constrained, _ = support_dofs(problem, model)
-    cases = load_cases(problem, model, notes)
-    if not cases or not any(np.any(f) for f in cases.values()):
-        raise InputError(f"{file}: loads: the problem has no load (add a [[loads]] table)")
+    constrained, _, _, cases = supports_and_loads(problem, model, notes)
     if len(cases) > 1:
         notes.append(f"the field is optimal for all {len(cases)} load cases acting together (paper 001 "
                      "§9 leaves several load cases to future work)")

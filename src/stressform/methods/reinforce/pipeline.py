@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...analysis import Model, load_cases, shell_model, support_dofs
+from ...analysis import Model, shell_model, supports_and_loads
 from ...errors import InputError
 from ...fem.shell import shell_stresses
 from ...geometry.topology import connected_components_faces, face_areas, signed_volume
@@ -62,8 +62,7 @@ class ReinforceResult:
 
 def _cell_loads(problem, model: Model, notes: list[str]):
     """Supports (n, 6) bool and loads (L, n, 6) N of the problem on the sub-cell mesh."""
-    constrained, _ = support_dofs(problem, model)
-    cases = load_cases(problem, model, notes)
+    constrained, _, _, cases = supports_and_loads(problem, model, notes)
     f = np.stack([v.reshape(-1, 6) for v in cases.values()])
     return constrained.reshape(-1, 6), f
 

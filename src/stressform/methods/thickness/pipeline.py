@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...analysis import Analysis, analyze_model, build_model, load_cases, shell_model, support_dofs
+from ...analysis import Analysis, analyze_model, build_model, shell_model, supports_and_loads
 from ...errors import InputError, UnsolvableError
 from ...geometry.extrude import ExtrusionError, extrude_shell, max_thickness
 from ...geometry.topology import cotangent_weights
@@ -75,13 +75,14 @@ class ThicknessResult:
     stress_factor: np.ndarray | None = None
 
 
-def _load_matrix(problem, model, notes) -> tuple[np.ndarray, list[str]]:
-    """(ndof, n_cases) load vectors, and the case names (one "default" case without cases)."""
+def _load_matrix(problem, model, notes) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The constrained-DOF mask (ndof,), the (ndof, n_cases) load vectors, and the case names (one
+    "default" case without cases), checked by ``analysis.supports_and_loads``."""
     if any(ld.kind == "gravity" for ld in problem.loads):
         raise InputError(f"{problem.path.name}: loads: gravity depends on the wall thickness, which the "
                          "thickness method does not differentiate yet; use a force or traction instead")
-    cases = load_cases(problem, model, notes)
-    return np.column_stack(list(cases.values())), list(cases)
+    constrained, _, _, cases = supports_and_loads(problem, model, notes)
+    return constrained, np.column_stack(list(cases.values())), list(cases)
 
 
 def _region_text(points_mesh: np.ndarray, F: np.ndarray, mask: np.ndarray, units: str) -> str:
@@ -156,11 +157,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     model = build_model(problem)
     t_min, t_max = thickness_bounds(problem, model, opts, notes)
     E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
-    constrained, _ = support_dofs(problem, model)
-    loads, cases = _load_matrix(problem, model, notes)
+    constrained, loads, cases = _load_matrix(problem, model, notes)
     check_supported(model.points, model.elements, 6, constrained)
-    if not np.any(loads):
-        raise InputError(f"{file}: loads: the problem has no load (add a [[loads]] table)")
     step("initial design: the problem's own thickness")
     initial = analyze_model(problem, model)
     timings["setup"] = time.perf_counter() - t0

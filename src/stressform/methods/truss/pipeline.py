@@ -40,7 +40,7 @@ from ...geometry.distance import surface_distance
 from ...geometry.mesh_io import check_unit, read_mesh
 from ...units import fmt_length, fmt_stress, fmt_volume
 from ...geometry.repair import repair_mesh
-from ...geometry.selectors import SelectionError, select
+from ...geometry.selectors import select_in
 from ...geometry.tetrahedralize import tetrahedralize
 from ...geometry.topology import signed_volume
 from ...geometry.tubes import shell_union, truss_solid
@@ -287,10 +287,7 @@ def frame_supports(problem, model: Model, nodes_mesh: np.ndarray, candidates: np
     surf = model.surface
     edge_len = float(np.mean(np.linalg.norm(dom.V[surf[:, 1]] - dom.V[surf[:, 0]], axis=1)))
     for i, s in enumerate(problem.supports):
-        try:
-            sel = select(s.selector, dom)
-        except SelectionError as e:
-            raise SelectionError(f"{problem.path.name}: supports[{i}] '{s.name}': {e}") from None
+        sel = select_in(problem, s.selector, dom, f"supports[{i}] '{s.name}'")
         P = nodes_mesh[cand]
         if sel.faces.any():
             tol = SUPPORT_FACE_RTOL * dom.diagonal
@@ -418,7 +415,7 @@ def _phase(problem, model: Model, points_mesh, tets, phi, shift, opts: TrussOpti
     graph = extract_truss(points_mesh, tets, phi + shift, feature_angle_deg=opts.feature_angle, straighten=True)
     notes: list[str] = []
     edges, family, fixed, loads = frame_conditions(problem, model, graph, notes)
-    fm = FrameAnalysis(graph.nodes * problem.length_to_si, edges, E, nu)
+    fm = FrameAnalysis(graph.nodes * problem.length_to_si, edges, E, nu, problem.units)
     if fixed_radius is None:
         radius = uniform_radius_for_volume(fm.lengths, budget)
     else:
