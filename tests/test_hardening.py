@@ -220,6 +220,8 @@ PRECISE = {
                 ["material.E", "must be finite", "1e3..1e13 Pa"], ["positive"]),
     "E = nan": (lambda d, p: _edit(p, 'preset = "ABS"', 'preset = "ABS"\nE = nan'),
                 ["material.E", "must be finite"], ["positive"]),
+    "a key with a newline": (lambda d, p: _edit(p, "thickness = 2.0", 'thickness = 2.0\n"a\\nb" = 1'),
+                             ["geometry.a\\nb: unknown key"], []),
     "unused outlying vertex": (lambda d, p: _add_outlier(d, p),
                                ["geometry.mesh 'plate.obj'", "vertex 105", "[1e+06, 0, 0] mm", "outlying vertex",
                                 "used by no face", "remove it"], ["no faces left", "part's size"]),

@@ -221,6 +221,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def one_line(text: str) -> str:
+    """``text`` as one printable line: a newline or other control character that a file's key or
+    value brought in is written as its escape (``\\n``), so an error stays one line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 class Interrupted(KeyboardInterrupt):
     """SIGTERM or SIGINT arrived: raised by the handler, so every atomic write in progress removes
     its temporary file on the way out (``files.atomic_path``)."""
@@ -258,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         with _signals_cleaned_up():
             return args.func(args)
     except StressformError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {one_line(str(e))}", file=sys.stderr)
         return e.exit_code
     except KeyboardInterrupt as e:
         # the conventional 128 + signal number; no partial file stays (renamed only when complete)
@@ -269,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # a bug: one line, the traceback only on request
         if os.environ.get("STRESSFORM_DEBUG"):
             raise
-        print(f"error: internal error ({type(e).__name__}: {e}); this is a bug, please report it "
+        print(f"error: internal error ({type(e).__name__}: {one_line(str(e))}); this is a bug, please report it "
               "(set STRESSFORM_DEBUG=1 for the traceback)", file=sys.stderr)
         return 1
 
