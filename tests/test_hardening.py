@@ -352,10 +352,13 @@ def test_stale_temporary_files_are_removed_at_the_next_start(tmp_path, capsys):
     for name in (".analysis.k3j_9x2a.vtu", ".result.a1b2c3d4.json"):
         (out / name).write_text("half")
     (out / ".keep.me").write_text("not ours")
+    (out / "mine").mkdir()
+    (out / "mine" / ".notes.abcd1234.txt").write_text("a folder of the user's: not looked into")
     assert main(["analyze", str(path), "-o", str(out)]) == 0
     err = capsys.readouterr().err
     assert "removed 2 temporary files that an interrupted run left" in err, err
     assert sorted(f.name for f in out.iterdir() if f.name.startswith(".")) == [".keep.me"]
+    assert (out / "mine" / ".notes.abcd1234.txt").exists()
 
 
 def test_second_run_into_a_held_folder_is_exit_2_naming_the_holder(tmp_path, capsys):

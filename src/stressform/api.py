@@ -35,12 +35,12 @@ def load_problem(source, base_dir: str | Path | None = None, name: str = "proble
 
 
 @contextlib.contextmanager
-def _out(problem, out, progress=None, default=None):
+def _out(problem, out, progress=None, default=None, subfolders=()):
     """The output folder (default ``out/<problem-name>/``, or ``default(problem)``), checked and
     created before any work, and held for the call (``files.output_lock``: a second run into it
-    is exit 2; temporary files a killed run left there are removed)."""
+    is exit 2; temporary files a killed run left there, and in its ``subfolders``, are removed)."""
     folder = output_folder(Path(out) if out is not None else (default or _workflow.default_out)(problem))
-    with output_lock(folder) as notes:
+    with output_lock(folder, subfolders=subfolders) as notes:
         for note in notes:
             (progress or (lambda msg: None))(note)
         yield folder
@@ -89,10 +89,10 @@ def compare(problem, methods=None, out: str | Path | None = None, progress=None)
     """``stressform compare``: every method that applies, on the same supports, loads and limit,
     each checked by the same P2 analysis, ranked (see docs/compare.md)."""
     from .workflow.compare import compare as _compare
-    from .workflow.compare import default_out
+    from .workflow.compare import SHELL_ENTRIES, SOLID_ENTRIES, default_out
 
     p = load_problem(problem)
-    with _out(p, out, progress, default_out) as out:
+    with _out(p, out, progress, default_out, SHELL_ENTRIES + SOLID_ENTRIES) as out:   # a folder per entry
         return _compare(p, methods=methods, out=out, progress=progress)
 
 

@@ -64,14 +64,15 @@ def remove_in_flight() -> None:
         _IN_FLIGHT.discard(tmp)
 
 
-def remove_stale_temporaries(out: str | Path) -> list[Path]:
-    """Remove the temporary files of atomic writes that a killed run left in ``out`` or a folder
-    right below it (compare's per-method folders); call it holding ``out``'s lock, so that no
-    other run's files are in flight there. Returns the files removed."""
+def remove_stale_temporaries(out: str | Path, subfolders=()) -> list[Path]:
+    """Remove the temporary files of atomic writes that a killed run left in ``out`` and in its
+    ``subfolders`` (names: compare's per-method folders), no deeper; call it holding ``out``'s
+    lock, so that no other run's files are in flight there. Returns the files removed."""
     out = Path(out)
     removed = []
-    folders = [out] + [d for d in out.iterdir() if d.is_dir()] if out.is_dir() else []
-    for folder in folders:
+    for folder in [out, *(out / name for name in subfolders)]:
+        if not folder.is_dir():
+            continue
         for f in folder.iterdir():
             if f.name != LOCK_NAME and TEMPORARY_NAME.match(f.name) and f.is_file() and str(f) not in _IN_FLIGHT:
                 with contextlib.suppress(OSError):
@@ -125,13 +126,14 @@ def _holder(path: Path) -> str:
 
 
 @contextlib.contextmanager
-def output_lock(out: str | Path, what: str = "-o/--out"):
+def output_lock(out: str | Path, what: str = "-o/--out", subfolders=()):
     """Hold ``out`` (a folder) for this run: an exclusive ``flock`` on ``out/.stressform.lock``,
     which records the holder's pid and start time. A folder another live run holds is an
     InputError (exit 2) naming that run; the lock of a run that died is released by the system
     and taken over. Yields the notes for the console (stale temporary files removed, the previous
-    holder's lock taken over); the lock file is removed on release. Filesystems without locks
-    (some network mounts) run unlocked."""
+    holder's lock taken over; ``subfolders`` are cleaned too, see :func:`remove_stale_temporaries`);
+    the lock file is removed on release. Filesystems without locks (some network mounts) run
+    unlocked."""
     out = Path(out)
     path = out / LOCK_NAME
     notes: list[str] = []
@@ -165,10 +167,10 @@ def output_lock(out: str | Path, what: str = "-o/--out"):
                              f"({_holder(path)})")
             os.ftruncate(fd, 0)
             os.pwrite(fd, f"pid={os.getpid()} started={time.time():.3f}\n".encode(), 0)
-        removed = remove_stale_temporaries(out)
+        removed = remove_stale_temporaries(out, subfolders)
         if removed:
             notes.append(f"removed {len(removed)} temporary file{'s' if len(removed) > 1 else ''} that an "
-                         f"interrupted run left in {out} ({', '.join(f.name for f in removed[:3])}"
+                         f"interrupted run left in {out} ({', '.join(str(f.relative_to(out)) for f in removed[:3])}"
                          f"{', ...' if len(removed) > 3 else ''})")
         yield notes
     finally:
