@@ -138,7 +138,11 @@ def output_lock(out: str | Path, what: str = "-o/--out", subfolders=()):
     path = out / LOCK_NAME
     notes: list[str] = []
     while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise InputError(f"{what} {out}: cannot open the folder's lock file {LOCK_NAME} ({e.strerror or e}); "
+                             "give another folder") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
