@@ -98,7 +98,7 @@ def printed_output_problems(out: Path, result: dict, problem) -> list[str]:
     bad = []
     outputs = result.get("outputs", {})
     given = read_mesh(problem.mesh_path)
-    size = float(np.linalg.norm(np.ptp(np.asarray(given.points) * problem.scale, axis=0)))
+    size = float(np.linalg.norm(np.ptp(np.asarray(given.vertices) * problem.scale, axis=0)))
     for key in ("mesh", "mesh_3mf"):
         path = out / outputs.get(key, "")
         if key not in outputs or not path.is_file():
