@@ -10,6 +10,13 @@ the nodes of a point-like load; the peak is reported beside it. The zone is chos
 coarse mesh, and kept under refinement, so that the change of the regular value under one
 refinement is the evidence that the zone is large enough.
 
+Sharp steps in a wall (a rib's foot on its skin: the surface turns by more than 45 degrees within
+one sampling edge) are idealized re-entrant corners, singular too (the note lists "a sharp step in
+thickness"): :func:`sharp_steps` finds them on a layered height-field check and :func:`with_steps`
+leaves out ``STEP_ZONE_WALLS`` thinnest walls around them. Measured on shelf-small's ribs: the
+nodal maximum rose 3.25 -> 4.40 sigma_0 (+36%) when the sampling at the steps was halved, the
+regular value with the step zones 1.376 -> 1.357 (-1.4%), compliance 0.1%.
+
 Layer: analysis (plain arrays in, SI).
 """
 
@@ -23,6 +30,12 @@ ZONE_ELEMENT_SIZES = 2.0
 #: A load is point-like when its loaded nodes span at most this many zone radii (bounding-box
 #: diagonal): a point force, or a patch no wider than the zone it would get.
 POINT_LIKE_SPAN_RADII = 2.0
+
+#: Sharp steps: a sheet rising more than this (rise / run along a sampling edge: 1 = 45 degrees).
+STEP_SLOPE = 1.0
+#: The zone around a sharp step, in thinnest walls at the part's steps (the note: "of the order of
+#: the wall thickness"; one wall did not converge on shelf-small, +6% under refinement, two did).
+STEP_ZONE_WALLS = 2.0
 
 #: Corner nodes per element kind: triangles (shell mid-surfaces) and tetrahedra (tet4 / tet10).
 _CORNERS = {3: 3, 4: 4, 10: 4}
@@ -99,3 +112,57 @@ def regular_maximum(points: np.ndarray, elements: np.ndarray, von_mises: np.ndar
     return {"peak": float(vm[ip]), "peak_at": at(ip), "regular": float(vm[ir]), "regular_at": at(ir),
             "radius": float(radius), "excluded": int(in_zone.sum()), "in_zone": in_zone,
             "all_excluded": all_excluded}
+
+
+def sharp_steps(bottom: np.ndarray, top: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, float]:
+    """The sharp steps of a wall sampled as columns over a mid-surface triangulation.
+
+    bottom, top (n, 3): the two sheets over the sampled vertices; F (m, 3) the sampled triangles
+    (columns with material only). An edge is a sharp step when either sheet rises across it by
+    more than STEP_SLOPE times the edge's run, the rise measured along the wall's direction
+    ``top - bottom``, and neither end lies on the sampled region's boundary: a hole's rim or the
+    part's edge is a free edge whose stress concentration is real (an engraved hole's), not a
+    re-entrant corner, even where grazing rays thin its last columns. Returns (the step edges' column points,
+    (k, 3): both sheets at both ends; the zone radius STEP_ZONE_WALLS x the thinnest wall at a
+    step, 0 when there is none).
+    """
+    from .geometry.topology import boundary_edges, edges
+
+    E, _ = edges(F)
+    if not len(E):
+        return np.zeros((0, 3)), 0.0
+    a, b = E[:, 0], E[:, 1]
+    t = np.linalg.norm(top - bottom, axis=1)
+    axis = (top - bottom) / np.maximum(t, 1e-300)[:, None]
+    nu = axis[a] + axis[b]
+    nu /= np.maximum(np.linalg.norm(nu, axis=1), 1e-300)[:, None]
+    mid = 0.5 * (top + bottom)
+    d = mid[b] - mid[a]
+    run = np.linalg.norm(d - np.einsum("ij,ij->i", d, nu)[:, None] * nu, axis=1)
+    rise = np.maximum(np.abs(np.einsum("ij,ij->i", top[b] - top[a], nu)),
+                      np.abs(np.einsum("ij,ij->i", bottom[b] - bottom[a], nu)))
+    rim = np.zeros(len(top), dtype=bool)
+    rim[boundary_edges(F).ravel()] = True
+    sharp = (rise > STEP_SLOPE * np.maximum(run, 1e-300)) & ~rim[a] & ~rim[b]
+    if not sharp.any():
+        return np.zeros((0, 3)), 0.0
+    ends = np.unique(E[sharp].ravel())
+    wall = float(np.minimum(t[a[sharp]], t[b[sharp]]).min())
+    return np.vstack([bottom[ends], top[ends]]), STEP_ZONE_WALLS * wall
+
+
+def with_steps(zone: dict, points: np.ndarray, von_mises: np.ndarray, steps: np.ndarray, radius: float) -> dict:
+    """``zone`` (a per-node :func:`regular_maximum` dict) with the nodes within ``radius`` of the
+    ``steps`` points (:func:`sharp_steps`) also left out: the regular maximum outside both zones,
+    ``step_radius`` and ``step_points`` added."""
+    out = dict(zone, step_radius=float(radius), step_points=int(len(steps)))
+    if not len(steps) or radius <= 0:
+        return out
+    d, _ = cKDTree(steps).query(points, distance_upper_bound=radius)
+    in_zone = zone["in_zone"] | (d < radius)
+    vm = np.asarray(von_mises, dtype=float)
+    all_excluded = bool(in_zone.all())
+    ir = int(np.argmax(vm)) if all_excluded else int(np.flatnonzero(~in_zone)[np.argmax(vm[~in_zone])])
+    out.update(regular=float(vm[ir]), regular_at=points[ir], excluded=int(in_zone.sum()), in_zone=in_zone,
+               all_excluded=all_excluded)
+    return out

@@ -29,6 +29,7 @@ from .errors import InputError
 from .geometry.shell_tets import layered_prism_tets, valid_prism_columns
 from .geometry.topology import edges, face_areas, face_normals, vertex_normals
 from .problem import Problem
+from .regular_stress import sharp_steps, with_steps
 
 log = logging.getLogger(__name__)
 
@@ -532,6 +533,12 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
     source = np.tile(np.arange(len(used)), DEFAULT_LAYERS + 1)
     a = analyze_solid(problem, pts, tets, mid, progress, source=source, totals_model=shell_model,
                       wall=problem.thickness_si)
+    # a rib's foot is a re-entrant corner: singular, left out like supports (regular_stress.sharp_steps)
+    steps, step_radius = sharp_steps(bottom[used], top[used], Fk)
+    to_si = problem.length_to_si
+    a.stress_zone = with_steps(a.stress_zone, a.model.points, a.vertex_von_mises, steps * to_si, step_radius * to_si)
+    a.metrics["max_von_mises_regular"] = a.stress_zone["regular"]
+    a.metrics["step_zone_radius"] = step_radius * to_si
     checked = float(signed_volume(np.vstack([top[used], bottom[used]]), _column_boundary(Fk, len(used))))
     solid_volume = float(signed_volume(V_solid, F_solid))
     wall = np.linalg.norm(top[used] - bottom[used], axis=1)
