@@ -12,9 +12,11 @@ import numpy as np
 from .topology import connected_components_faces, face_areas, face_normals, signed_volume
 
 #: A connected body whose enclosed volume is below this fraction of the whole mesh's is a stray
-#: sliver of the boolean or the remeshing (truss-bar-bending's truss.stl held a 4-face body of zero
-#: volume), not a part of the design: it is dropped from the printed file.
-STRAY_VOLUME_RTOL = 1e-9
+#: sliver of the boolean or the remeshing, not a part of the design: it is dropped from the printed
+#: file. truss-bar-bending's truss.stl held a 4-face body of zero volume; a reinforced elbow's
+#: union left eleven 2-28-face bodies of 0 to 0.007 mm3 (1.6e-7 of its 41 cm3), each smaller than
+#: one nozzle line could print.
+STRAY_VOLUME_RTOL = 1e-6
 
 #: Faces whose lowest point is within this fraction of the part's height along the build direction
 #: of its lowest point lie on the bed: they face down but need no support.
