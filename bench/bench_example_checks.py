@@ -50,10 +50,11 @@ def _child(name: str) -> dict:
     import stressform
     from stressform.errors import StressformError
     from stressform.examples import EXAMPLES_DIR
-    from stressform.problem import check_failures, tomllib
+    from stressform.problem import check_failures, split_checks, tomllib
 
     with open(EXAMPLES_DIR / f"{name}.toml", "rb") as fh:
-        checks = tomllib.load(fh).get("check", {})
+        # --no-verify: the verdict is the model's; bench/bench_verdicts.py asserts the verdict.* entries
+        checks, _ = split_checks(tomllib.load(fh).get("check", {}))
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         try:

@@ -109,9 +109,10 @@ def run_case(case: str) -> dict:
                "saved": res.method["volume_saved_fraction"], "max_stress_ratio": res.method["max_stress_ratio"],
                "gradient_norm": res.method["thickness_gradient_norm"], "solves": res.method["solves"]}
         if case == "bunny-69k":   # the shipped example's [check] table (tests/test_examples.py skips it)
-            from stressform.problem import check_failures
+            from stressform.problem import check_failures, split_checks
 
-            bad = check_failures({"method": res.method}, problem.check or {})
+            # the method's entries (bench/bench_verdicts.py asserts the verdict.* ones on the verified run)
+            bad = check_failures({"method": res.method}, split_checks(problem.check or {})[0])
             out["check"] = "ok" if not bad else "FAILED " + ", ".join(bad)
         if verify:
             from stressform.verification import extruded_sheets, verify_extruded

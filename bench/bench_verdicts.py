@@ -4,8 +4,10 @@ loop's rounds (issue 22) and the time the loop adds.
 Each example runs in its own subprocess (MKL's CNR mode, as the suite). One row per example:
 verdict status, the failed checks, the verified regular stress over the limit per round, the
 largest stress factor the loop applied, the run's seconds, the loop's seconds and their ratio to the
-single pass (target: the whole run at most 2x the single pass). The table is printed and appended
-to bench/results/verdicts.md.
+single pass (target: the whole run at most 2x the single pass), the largest displacement over its
+limit, the volume the method saved, and the example's ``verdict.*`` [check] entries (issue 22 item 5:
+"ok", the failing entries, or "-" where its table asserts no verdict). The table is printed and
+appended to bench/results/verdicts.md; the exit status is 1 when an example's verdict.* entry fails.
 
 Usage: .venv/bin/python bench/bench_verdicts.py [example ...]   (default: every shipped example;
 ``--quick``: the demo cases, table and compare-plate)
@@ -34,7 +36,10 @@ def _child(name: str) -> dict:
     import stressform
     from stressform.errors import StressformError
     from stressform.examples import EXAMPLES_DIR
+    from stressform.problem import check_failures, split_checks, tomllib
 
+    with open(EXAMPLES_DIR / f"{name}.toml", "rb") as fh:
+        _, verdict_checks = split_checks(tomllib.load(fh).get("check", {}))
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         try:
@@ -48,6 +53,9 @@ def _child(name: str) -> dict:
     return {"name": name, "seconds": seconds, "status": v.get("status"),
             "failed": [c["name"] for c in v.get("checks", []) if c["pass"] is False],
             "stress": next((c for c in v.get("checks", []) if c["name"] == "stress"), None),
+            "displacement": next((c for c in v.get("checks", []) if c["name"] == "displacement"), None),
+            "saved": (r.get("method") or {}).get("volume_saved_fraction"),
+            "check": check_failures(r, verdict_checks) if verdict_checks else None,
             "rounds": [{"round": x["round"], "ratio": x.get("stress_ratio"), "factor": x.get("stress_factor_max"),
                         "stalled": x.get("stalled", False)} for x in rounds],
             "correction_s": r.get("timings", {}).get("correction", 0.0)}
@@ -55,15 +63,20 @@ def _child(name: str) -> dict:
 
 def _row(d: dict) -> str:
     if "error" in d:
-        return f"| {d['name']} | error | {d['error'][:90]} | | | {d['seconds']:.0f} | | |"
+        return f"| {d['name']} | error | {d['error'][:90]} | | | {d['seconds']:.0f} | | | | | |"
     ratios = " → ".join(f"{x['ratio']:.3f}" + (" (stalled)" if x["stalled"] else "")
                         for x in d["rounds"] if x["ratio"] is not None)
     if not ratios and d["stress"] and d["stress"]["limit"]:
         ratios = f"{d['stress']['value'] / d['stress']['limit']:.3f} ({d['stress'].get('source')})"
     factor = max((x["factor"] or 1.0 for x in d["rounds"]), default=1.0)
     single = d["seconds"] - d["correction_s"]
+    disp = d.get("displacement")
+    disp = f"{disp['value'] / disp['limit']:.3f}" if disp and disp["limit"] else "-"
+    saved = f"{d['saved']:.3f}" if d.get("saved") is not None else "-"
+    check = "-" if d.get("check") is None else "ok" if not d["check"] else "FAILED: " + "; ".join(d["check"])
     return (f"| {d['name']} | {d['status']} | {', '.join(d['failed']) or '-'} | {ratios or '-'} | {factor:.3f} | "
-            f"{d['seconds']:.0f} | {d['correction_s']:.0f} | {d['seconds'] / max(single, 1e-9):.2f} |")
+            f"{d['seconds']:.0f} | {d['correction_s']:.0f} | {d['seconds'] / max(single, 1e-9):.2f} | {disp} | "
+            f"{saved} | {check} |")
 
 
 def main(argv: list[str]) -> int:
@@ -75,7 +88,8 @@ def main(argv: list[str]) -> int:
 
     names = QUICK if argv == ["--quick"] else (argv or list_examples())
     head = ("| example | verdict | failed checks | regular stress / limit per round | largest stress factor | "
-            "run s | loop s | run / single pass |\n|---|---|---|---|---|---|---|---|")
+            "run s | loop s | run / single pass | displacement / limit | volume saved | [check] verdict.* |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|")
     out = HERE / "results" / "verdicts.md"
     if not out.exists():
         out.write_text("# Verdicts of the shipped examples (bench/bench_verdicts.py)\n")
@@ -86,6 +100,7 @@ def main(argv: list[str]) -> int:
                  "(docs/verdict.md); the correction loop runs for the stress-limited methods that have one.\n\n"
                  + head + "\n")
     print(head, flush=True)
+    failed = []
     for name in names:
         env = {**os.environ, **CNR_ENV}
         try:
@@ -99,7 +114,11 @@ def main(argv: list[str]) -> int:
         print(row, flush=True)
         with open(out, "a") as fh:
             fh.write(row + "\n")
-    return 0
+        if "error" in d or d.get("check"):
+            failed.append(name)
+    if failed:
+        print(f"verdict.* [check] entries not met (or the run failed): {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -32,10 +32,10 @@ def test_shell_compare_ranks_three_methods_and_the_uniform_shell(plate_compare):
     for e in doc["entries"]:
         m = e["metrics"]
         assert e["verdict"] in ("pass", "fail") and m["mass"] > 0 and m["compliance"] > 0
-        # the verdict is the verified regular maximum against the one limit (max_stress = 25 MPa, within
-        # the verdict's 2%: stressform.verdict.STRESS_TOLERANCE); the method's own verdict beside it
-        assert e["stress_limit"] == 25e6
-        assert (e["verdict"] == "pass") == (m["max_von_mises_regular"] <= 25e6 * 1.02)
+        # the verdict is the verified regular maximum against the one limit (max_stress = 12.5 MPa,
+        # within the verdict's 2%: stressform.verdict.STRESS_TOLERANCE); the method's own verdict beside it
+        assert e["stress_limit"] == 12.5e6
+        assert (e["verdict"] == "pass") == (m["max_von_mises_regular"] <= 12.5e6 * 1.02)
         assert e.get("run_verdict", "pass") in ("pass", "fail", "unverified")
         assert e["stiffness_per_weight"] == pytest.approx(1.0 / (m["compliance"] * m["mass"]), rel=1e-12)
         assert e["time_s"] > 0

@@ -58,7 +58,7 @@ method = "engrave"
 
 def _shipped_plate(folder, optimize: str):
     """The shipped validity example ``engrave-plate`` (40 x 16 x 2 mm PLA cantilever, pinned through
-    its wall at x = 0, 5 N down on the tip edge), its mesh read in place, with ``optimize`` lines
+    its wall at x = 0, 2.5 N down on the tip edge), its mesh read in place, with ``optimize`` lines
     added to its [optimize] table (later keys of the same name replace the shipped ones)."""
     text = (EXAMPLES_DIR / "engrave-plate.toml").read_text()
     text = text.replace('mesh = "engrave-plate.obj"', f'mesh = "{(EXAMPLES_DIR / "engrave-plate.obj").as_posix()}"')
@@ -78,7 +78,7 @@ def test_super_element_compliance_approaches_the_p2_solid_as_the_ratio_grows(tmp
     Each ratio's grid compliance C_se is compared with the P2 compliance C_p2 of the solid that
     run writes from the same design (marching cubes of Phi on the background lattice), checked
     as ``stressform run`` does (height-field prisms over the mid-surface, one P2 layer), with the
-    same supports (the wall through the thickness at x = 0) and the same 5 N on the tip vertices.
+    same supports (the wall through the thickness at x = 0) and the same 2.5 N on the tip vertices.
     Measured 2026-12-13: C_se / C_p2 - 1 = -22.8 %, -12.6 %, -7.5 %; at the default t/2 -41 %,
     -23 %, -13.5 %; at t -74 %, -60 %, -47 %. The grid is stiffer: the background cubes blur the
     wall's faces over a cube, which adds about (cube / t)^2 to its bending stiffness. Before the

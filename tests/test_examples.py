@@ -11,17 +11,28 @@ import pytest
 
 import stressform
 from stressform.cli import main
-from stressform.examples import DEMO_CASES, EXAMPLES_DIR, list_examples
-from stressform.problem import check_failures, tomllib
+from stressform.examples import DEMO_CASES, DEMO_EXAMPLE, EXAMPLES_DIR, list_examples
+from stressform.problem import check_failures, split_checks, tomllib
 
 #: Examples whose run takes minutes even without the solid check (measured in the full suite,
 #: 2026-12-21, 2 cores: catenoid 325 s, dome 206 s, iwp 138 s, chair 135 s): bench/bench_example_checks.py
 #: runs them and checks the same tables (the suite stays near 15 minutes).
 SLOW_EXAMPLES = {"engrave-catenoid", "engrave-dome", "engrave-iwp", "engrave-chair"}
 
+#: Examples whose verified run (the solid check, the correction loop) takes seconds: test_example_verdicts
+#: asserts their ``verdict.*`` [check] entries. The demo's cases (bracelet ~50 s, engrave-plate ~90 s
+#: verified, 2 cores) are asserted by test_demo_runs, which runs them verified anyway; every example's
+#: by bench/bench_verdicts.py.
+FAST_VERIFIED = ("compare-plate",)
+#: Demo cases whose [check] table does not assert a verdict yet: they fail it today (reinforce's skin,
+#: the truss's frame model: bench/results/verdicts.md), issue 22 item 5 for those methods is open.
+VERDICT_PENDING = {"shelf-small", "truss-bar-bending"}
+
 #: Each small example's result.json figures as the command line computed them before the workflow
 #: layer existed (commit c1a197e, MKL CNR mode: scripts/record_example_metrics.py). The suite runs
-#: in CNR mode (conftest.py), so the same inputs give the same numbers to round-off.
+#: in CNR mode (conftest.py), so the same inputs give the same numbers to round-off. The examples
+#: whose loads or limits issue 22 item 5 changed (bracelet, table, compare-plate, engrave-plate,
+#: engrave-chair, engrave-iwp) were re-recorded from that commit's code (2026-12-24).
 STORED = json.loads((Path(__file__).parent / "data" / "example_metrics.json").read_text())
 #: Relative tolerance of "behaviour unchanged" (issue 21).
 SAME_RTOL = 1e-9
@@ -61,9 +72,29 @@ def test_example_checks(name, tmp_path):
     run = stressform.run(EXAMPLES_DIR / f"{name}.toml", out=tmp_path, verify=False)
     result = json.loads((tmp_path / "result.json").read_text())
     assert result == json.loads(run.to_json())
-    assert check_failures(result, checks) == []
+    # the verdict.* entries only: without the solid check the verdict is the model's (check_failures
+    # fails them); test_example_verdicts, test_demo_runs and bench/bench_verdicts.py assert them
+    method_checks, _ = split_checks(checks)
+    assert check_failures(result, method_checks) == []
     if name in STORED:
         assert stored_figure_differences(result, STORED[name]) == []
+
+
+def verdict_checks(name: str) -> dict:
+    """The ``verdict.*`` entries of example ``name``'s [check] table."""
+    with open(EXAMPLES_DIR / f"{name}.toml", "rb") as fh:
+        return split_checks(tomllib.load(fh).get("check", {}))[1]
+
+
+@pytest.mark.parametrize("name", FAST_VERIFIED)
+def test_example_verdicts(name, tmp_path):
+    """The example run as `stressform run` does (the solid check; the correction loop where the method
+    has one) meets the verdict its [check] table asserts."""
+    stressform.run(EXAMPLES_DIR / f"{name}.toml", out=tmp_path)
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert result.get("verification") or "method" not in result
+    checks = verdict_checks(name)
+    assert checks and check_failures(result, checks) == []
 
 
 def test_demo_runs(tmp_path, capsys):
@@ -76,8 +107,9 @@ def test_demo_runs(tmp_path, capsys):
     result = json.loads((bracelet / "result.json").read_text())
     assert (bracelet / "thickened.stl").is_file() and "verification" in result and "baseline" in result
     assert result["method"]["max_stress_ratio"] <= 1.001
-    # issue 22's correction loop: the first check is 1.033 x the limit (31.5 MPa); one round that makes
-    # the shell predict the measured solid / shell ratio brings it within 2% (1.0002), for 1.6% volume
+    # issue 22's correction loop: the first check is 1.033 x the limit (1.26 MPa, ABS / 25); one round
+    # that makes the shell predict the measured solid / shell ratio brings it within 2% (1.0002), for
+    # 1.6% volume
     rounds = result["correction"]["rounds"]
     assert len(rounds) == 2 and rounds[0]["stress_ratio"] > 1.02 and rounds[1]["stress_ratio"] <= 1.02
     assert rounds[1]["kept"] and rounds[1]["volume"] > rounds[0]["volume"]
@@ -97,6 +129,12 @@ def test_demo_runs(tmp_path, capsys):
     for folder, example, _ in DEMO_CASES:
         result = json.loads((tmp_path / "demo" / folder / "result.json").read_text())
         assert stored_figure_differences(result, STORED[example + "+verify"]) == [], example
+    # and meet the verdicts their [check] tables assert (issue 22 item 5)
+    for folder, example in [("scordelis-lo", DEMO_EXAMPLE), *((f, e) for f, e, _ in DEMO_CASES)]:
+        result = json.loads((tmp_path / "demo" / folder / "result.json").read_text())
+        checks = verdict_checks(example)
+        assert checks or example in VERDICT_PENDING, f"{example}: no verdict.* entry in its [check] table"
+        assert check_failures(result, checks) == [], example
 
 
 def test_check_failures_names_what_misses():

@@ -17,6 +17,7 @@ from stressform.geometry.topology import (_repeated_half_edges, boundary_edges, 
                                           connected_components_faces, face_areas, face_normals,
                                           non_manifold_edges, non_manifold_vertices)
 from stressform.problem import load_problem, tomllib
+from stressform.verdict import stress_limit
 
 BRACELET_SIZE = (123.0, 43.0, 116.0)   # paper 003, Table 2 (x, y = band axis, z)
 TABLE_SIZE = (136.0, 88.0, 42.0)       # paper 003, Table 2 (top 136 x 88, height 42)
@@ -123,23 +124,25 @@ def test_shipped_mesh_is_the_generated_one(name, make):
 
 
 def check_solved(name, lo, hi):
-    """Solve example ``name``; reactions balance the loads; max von Mises in [lo, hi] x limit."""
+    """Solve example ``name``; reactions balance the loads; max von Mises in [lo, hi] x the method's
+    limit, which keeps a safety factor of at least 1.5 on the yield strength (issue 22 item 5)."""
     problem = load_problem(EXAMPLES_DIR / f"{name}.toml")
     assert problem.kind == "shell"
     assert problem.optimize["method"] == "thickness"
-    assert problem.optimize["max_stress"] == problem.material.yield_strength
+    limit, _ = stress_limit(problem)
+    assert limit <= problem.material.yield_strength / 1.5
     a = analyze(problem)
     f = a.f.reshape(-1, a.model.dofs_per_node)[:, :3]
     total = sum(a.reactions.values()) + f.sum(axis=0)
     scale = np.abs(f).sum()
     assert np.all(np.abs(total) <= 1e-8 * scale), (total, scale)
     vm = a.metrics["max_von_mises"]
-    assert lo * problem.material.yield_strength <= vm <= hi * problem.material.yield_strength
+    assert lo * limit <= vm <= hi * limit
     return problem, a
 
 
 def test_bracelet_example_solves():
-    # 1.3 N per end: at 2 mm the band is at ~0.19 x the limit (the optimizer thins it)
+    # 0.052 N per end: at 2 mm the band is at ~0.19 x the limit (1.26 MPa; the optimizer thins it)
     problem, a = check_solved("bracelet", 0.1, 0.5)
     assert problem.material.yield_strength == 31.5e6 and problem.thickness == 2.0
     # equal and opposite pinch: the clamp carries (almost) nothing, the ends move towards each other

@@ -82,6 +82,13 @@ def test_check_table_asserts_the_verdict():
     assert check_failures(result, {"verdict.status": {"expected": "pass", "source": "issue 22"}})
     assert not check_failures({"verdict": {"status": "pass"}},
                               {"verdict.status": {"expected": "pass", "source": "issue 22"}})
+    # a method's run without its solid check: the verdict is the model's, a verdict.* entry never holds
+    model_only = {"method": {"name": "thickness"}, "verdict": {"status": "pass", "checks": [{"pass": True}]}}
+    for key, expected in (("verdict.status", "pass"), ("verdict.checks.0.pass", True)):
+        bad = check_failures(model_only, {key: {"expected": expected, "source": "issue 22 item 5"}})
+        assert len(bad) == 1 and "not verified" in bad[0]
+    assert not check_failures({**model_only, "verification": {"metrics": {}}},
+                              {"verdict.status": {"expected": "pass", "source": "issue 22 item 5"}})
 
 
 def _solid_of_plate(tmp_path):

@@ -629,18 +629,43 @@ def load_problem(path: str | Path) -> Problem:
     return parse_problem(data, path)
 
 
+#: ``[check]`` entries under this prefix assert the verdict, which only a checked part has (a verified
+#: run, or an analysis: its own analysis is the check); a ``--no-verify`` run's verdict is the model's.
+VERDICT_CHECK_PREFIX = "verdict."
+
+
+def split_checks(checks: dict) -> tuple[dict, dict]:
+    """An example's ``[check]`` table as (the method's and analysis' entries, the ``verdict.*`` entries)."""
+    verdict = {k: v for k, v in checks.items() if k.startswith(VERDICT_CHECK_PREFIX)}
+    return {k: v for k, v in checks.items() if k not in verdict}, verdict
+
+
+def _checked(result: dict) -> bool:
+    """Whether ``result``'s verdict judges a checked part: a solid check ran, or it is an analysis
+    (no method: the analysis of the part as given is the check)."""
+    return bool(result.get("verification")) or "method" not in result
+
+
 def check_failures(result: dict, checks: dict) -> list[str]:
     """The entries of an example's ``[check]`` table that ``result`` (result.json as a dict) misses.
 
     Every entry is ``"dotted.path" = {expected, rel_tol (default 1e-6), abs_tol (default 0), source}``;
     a value passes when ``|got - expected| <= max(rel_tol |expected|, abs_tol)`` (pytest.approx's
-    rule). Integer parts of a path index lists. Returns one line per failing, missing or unsourced
-    entry (empty: all hold).
+    rule). Integer parts of a path index lists. A ``verdict.*`` entry fails on the result of a method
+    run without its solid check (the verdict is then the model's; an entry expecting
+    ``"unverified"`` excepted): assert those on a verified run, and leave them out of an unverified
+    one's table explicitly (:func:`split_checks`). Returns one line per failing, missing or
+    unsourced entry (empty: all hold).
     """
     failures = []
     for key, spec in checks.items():
         if not spec.get("source"):
             failures.append(f"{key}: the check must name its source")
+            continue
+        if (key.startswith(VERDICT_CHECK_PREFIX) and spec.get("expected") != "unverified"
+                and not _checked(result)):
+            failures.append(f"{key}: the run was not verified (its verdict is the method model's); "
+                            "a verified run asserts it")
             continue
         value = result
         try:

@@ -14,7 +14,7 @@ DEMO_EXAMPLE = "scordelis-lo"
 #: ``stressform demo``: (output folder, example, what it shows), after the analysis benchmark
 #: (DEMO_EXAMPLE): one small case per method.
 DEMO_CASES = (
-    ("bracelet", "bracelet", "method thickness on the bracelet of paper 003 (ABS, 31.5 MPa)"),
+    ("bracelet", "bracelet", "method thickness on the bracelet of paper 003 (ABS at a safety factor of 25: 1.26 MPa)"),
     ("shelf", "shelf-small", "method reinforce (paper 001): ribs on a small shelf, verified against the uniform "
                              "plate of the same weight"),
     ("plate", "engrave-plate", "method engrave (paper 000): 8 holes in a cantilever plate at 80 % of its volume, "
