@@ -70,24 +70,22 @@ def test_base_shell_as_thick_as_the_ribs_is_refused(tmp_path):
     assert main(["run", str(path), "-o", str(tmp_path / "out"), "--quiet"]) == 2
 
 
-def test_base_shell_stress_of_a_uniform_stretch():
-    """base_shell_stress on a flat 1 m x 1 m sheet stretched by u_x = eps x, u_y = 0 (rotations 0):
-    plane stress s_xx = E eps / (1 - nu^2), s_yy = nu s_xx, von Mises
-    s_xx sqrt(1 - nu + nu^2) in every sub-cell (exact for a linear field); sub-cells covered by walls
-    (fill 1) are left out."""
+def test_skin_ratio_of_a_uniform_stretch():
+    """global_local._skin_ratio on a flat 1 m x 1 m sheet stretched by u_x = eps x, u_y = 0
+    (rotations 0): plane stress s_xx = E eps / (1 - nu^2), s_yy = nu s_xx, von Mises
+    s_xx sqrt(1 - nu + nu^2) in every sub-cell (exact for a linear field), the envelope of two
+    load cases (the second at half the strain); zero without a base shell."""
     from types import SimpleNamespace
 
     from stressform.geometry.primitives import rectangle_mesh
-    from stressform.methods.reinforce.pipeline import base_shell_stress
+    from stressform.methods.reinforce.global_local import _skin_ratio
 
     V, T = rectangle_mesh(1.0, 1.0, 4, 4)
-    E, nu, eps, sigma0 = 2e9, 0.3, 1e-3, 1e6
-    U = np.zeros((1, len(V), 6))
+    E, nu, eps = 2e9, 0.3, 1e-3
+    U = np.zeros((2, len(V), 6))
     U[0, :, 0] = eps * V[:, 0]
-    mat = SimpleNamespace(youngs_modulus=E, poisson_ratio=nu)
-    expected = E * eps / (1 - nu**2) * np.sqrt(1 - nu + nu**2) / sigma0
-    open_ = base_shell_stress(V, T, 0.002, U, np.zeros(len(T)), mat, sigma0)
-    assert open_["max_stress_ratio"] == pytest.approx(expected, rel=1e-9)
-    assert open_["overstressed_sub_cells"] == len(T) == open_["uncovered_sub_cells"]
-    covered = base_shell_stress(V, T, 0.002, U, np.ones(len(T)), mat, sigma0)
-    assert covered == {"max_stress_ratio": 0.0, "overstressed_sub_cells": 0, "uncovered_sub_cells": 0}
+    U[1] = 0.5 * U[0]
+    expected = E * eps / (1 - nu**2) * np.sqrt(1 - nu + nu**2)
+    vm = _skin_ratio(SimpleNamespace(V=V, F=T, shell_thickness=0.002, E=E, nu=nu), U.reshape(2, -1))
+    assert vm == pytest.approx(np.full(len(T), expected), rel=1e-9)
+    assert not _skin_ratio(SimpleNamespace(V=V, F=T, shell_thickness=0.0, E=E, nu=nu), U.reshape(2, -1)).any()

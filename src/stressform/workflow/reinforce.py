@@ -293,20 +293,24 @@ class ReinforceWorkflow(Workflow):
         return problem.options.correction_rounds
 
     def correct(self, problem, res, check, round_, progress):
-        """Where the solid's regular nodal stress exceeds sigma_0 inside a rib, make the beam model
-        predict what the solid measured there -- every block with an over-limit solid node in its
-        rib gets the stress factor (largest such solid stress) / (its own beam-model stress, eq. 6),
-        never less than before -- and re-optimize the cells from the current design
-        (``pipeline.optimize(correction=...)``; the field and the layout stay).
+        """Where the solid's regular nodal stress exceeds sigma_0, make the model predict what the
+        solid measured there and re-optimize the cells from the current design
+        (``pipeline.optimize(correction=...)``; the field and the layout stay):
 
-        "In its rib" (:func:`_rib_nodes`): within half the block's width of its centre line and
-        farther from the mid-surface than the base shell's face plus ``RIB_CLEARANCE`` of the block
-        height, i.e. clear of the rib's foot. Over-limit nodes elsewhere are in the skin (the base
-        shell between and beside the ribs, and the rib-skin junction): a block factor does not reach
-        them (on shelf-small it made them worse, issue 22 notes), so they are only counted
-        (``skin_nodes``, ``skin_stress_ratio``); a round with no over-limit rib node corrects nothing.
-        Returns (design, entry), or (None, entry) when there is nothing a block factor can correct.
+        - an over-limit node inside a rib (:func:`_rib_nodes`: within half the block's width of its
+          centre line and clear of the base shell's face by ``RIB_CLEARANCE`` of the block height)
+          gives its block the stress factor (largest such solid stress) / (its own beam-model
+          stress, eq. 6);
+        - every other over-limit node (the skin: the base shell and the walls on it, the rib feet)
+          gives the sub-cell nearest to it the skin factor (largest such solid stress) / (the
+          model's base-shell stress there), which the skin bound (``global_local._skin_repair``)
+          meets by thickening that sub-cell's wall.
+
+        Factors never decrease from round to round. Returns (design, entry), or None when no node
+        is over the limit.
         """
+        from scipy.spatial import cKDTree
+
         limit = res.method["stress_limit"]
         hot, vm_hot = over_limit_nodes(check, limit)
         if not len(hot):
@@ -320,25 +324,39 @@ class ReinforceWorkflow(Workflow):
         entry = {"hot_nodes": int(len(hot)), "rib_nodes": int((~skin).sum()), "skin_nodes": int(skin.sum()),
                  "skin_stress_ratio": float(vm_hot[skin].max(initial=0.0) / limit),
                  "rib_stress_ratio": float(vm_hot[~skin].max(initial=0.0) / limit)}
-        if not len(block):
-            at = hot[np.argmax(np.where(skin, vm_hot, 0.0))] / problem.length_to_si
-            progress(f"correction round {round_}: the {len(hot)} over-limit solid nodes are in the skin (base shell "
-                     f"and rib feet; largest {entry['skin_stress_ratio']:.3f} x the limit at "
-                     f"{np.array2string(at, precision=2)} {problem.units}), none inside a rib: a block stress factor "
-                     "cannot correct them")
-            return None, dict(entry, corrected_blocks=0, uncorrectable="skin")
-        solid = np.zeros(mat.size)
-        np.maximum.at(solid, block, vm_hot[node])
-        hit = np.unique(block)
-        model_vm = (c.stress_ratio / factor_old).ravel() * limit                    # the beam model's own
-        ratio = solid[hit] / np.maximum(model_vm[hit], 1e-12 * limit)
         factor = factor_old.copy()
-        factor.ravel()[hit] = np.maximum(factor.ravel()[hit], ratio)
-        progress(f"correction round {round_}: {len(hit)} blocks, solid / beam-model stress up to {ratio.max():.3f}; "
-                 f"{entry['skin_nodes']} of {len(hot)} over-limit nodes in the skin (not corrected)")
-        new = optimize(problem, progress=progress, correction=res, stress_factor=factor)
+        ratio = np.zeros(0)
+        if len(block):
+            solid = np.zeros(mat.size)
+            np.maximum.at(solid, block, vm_hot[node])
+            hit = np.unique(block)
+            model_vm = (c.stress_ratio / factor_old).ravel() * limit                # the beam model's own
+            ratio = solid[hit] / np.maximum(model_vm[hit], 1e-12 * limit)
+            factor.ravel()[hit] = np.maximum(factor.ravel()[hit], ratio)
+        skin_old = c.skin_factor if c.skin_factor is not None else np.ones(len(c.widths))
+        skin_factor = skin_old.copy()
+        skin_ratio = np.zeros(0)
+        if skin.any() and c.skin_ratio is not None:
+            T = res.cell_mesh.triangles[res.active]
+            centres = res.cell_mesh.vertices[T].mean(axis=1) * problem.length_to_si
+            # every sub-cell within one cell size of the node: a single thickened sub-cell is a new step
+            pairs = cKDTree(hot[skin]).sparse_distance_matrix(cKDTree(centres), res.method["cell_size"],
+                                                              output_type="ndarray")
+            _, near = cKDTree(centres).query(hot[skin])
+            node_i = np.concatenate([pairs["i"].astype(np.int64), np.arange(len(near))])
+            sub = np.concatenate([pairs["j"].astype(np.int64), near])
+            solid = np.zeros(len(T))
+            np.maximum.at(solid, sub, vm_hot[skin][node_i])
+            hit_s = np.unique(sub)
+            skin_ratio = solid[hit_s] / np.maximum(c.skin_ratio[hit_s] * limit, 1e-12 * limit)
+            skin_factor[hit_s] = np.maximum(skin_factor[hit_s], skin_ratio)
+        progress(f"correction round {round_}: {len(ratio)} blocks (solid / beam-model stress up to "
+                 f"{ratio.max(initial=0.0):.3f}) and {len(skin_ratio)} sub-cells' skin (solid / model up to "
+                 f"{skin_ratio.max(initial=0.0):.3f}) of {len(hot)} over-limit nodes")
+        new = optimize(problem, progress=progress, correction=res, stress_factor=factor, skin_factor=skin_factor)
         new.cells.history = round_history(c.history, new.cells.history, round_)
-        entry.update(corrected_blocks=int(len(hit)), stress_factor_max=float(ratio.max()),
+        entry.update(corrected_blocks=int(len(ratio)), stress_factor_max=float(ratio.max(initial=1.0)),
+                     corrected_sub_cells=int(len(skin_ratio)), skin_factor_max=float(skin_ratio.max(initial=1.0)),
                      volume_blocks=new.cells.volume)
         return new, entry
 

@@ -68,7 +68,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ...errors import InputError
-from ...fem.shell import shell_stiffness
+from ...fem.shell import shell_stiffness, shell_stresses
 from ...linalg import check_supported, make_solver, translational_supports
 from .beams import BeamStiffness
 from .cells import block_volume, narrow_beam_volume, triangle_heights
@@ -107,6 +107,14 @@ HISTOGRAM_EDGES = np.linspace(0.0, 1.0, 11)
 VOLUME_MODELS = ("exact", "convex")
 #: Runner-up candidates kept per cell in the local steps for the coherence post-processing.
 COHERENCE_CANDIDATES = 4
+
+#: Rounds of the skin repair (:func:`_skin_repair`): each thickens the walls of the sub-cells whose
+#: base shell is over the bound, solves, and repairs the blocks.
+SKIN_ROUNDS = 12
+
+#: The skin repair ends when a round lowers the largest skin ratio by less than this fraction while
+#: a sub-cell over the bound is already a full wall at ``max_height`` (it cannot get thicker).
+SKIN_STALL_FRACTION = 0.01
 #: The coherence post-processing picks among candidates within this volume fraction of the best.
 COHERENCE_VOLUME_RTOL = 0.05
 
@@ -157,6 +165,13 @@ class CellResult:
     status: str = ""
     #: (m, 3) the per-block stress factor ``c`` the design was optimized under (ones by default).
     stress_factor: np.ndarray | None = None
+    #: (m,) the base shell's von Mises over sigma_0 in the final solve, envelope over load cases
+    #: (the model's own, without ``skin_factor``); None without a base shell.
+    skin_ratio: np.ndarray | None = None
+    #: (m,) the per-sub-cell factor on the skin stress the design was bounded under (ones by default).
+    skin_factor: np.ndarray | None = None
+    #: skin repair rounds done (each thickens the walls over overstressed skin, then repairs blocks).
+    skin_rounds: int = 0
 
 
 def _as_loads(fixed, f, n):
@@ -211,6 +226,9 @@ class _Global:
             fixed = np.concatenate([fixed, np.zeros_like(fixed)], axis=1)
             loads = np.concatenate([loads, np.zeros_like(loads)], axis=2)
         self.d, self.n = d, n
+        self.V, self.F = V, F
+        self.shell_thickness, self.E, self.nu = shell_thickness, youngs_modulus, poisson_ratio
+        self.skin_factor = np.ones(len(F))
         shell = None
         if shell_thickness > 0:
             shell = shell_stiffness(V, F, shell_thickness, youngs_modulus, poisson_ratio)
@@ -244,7 +262,8 @@ class _Global:
 
     def solve(self, w, h):
         """Displacements (L, ndof) of blocks w, h (3m,) (m)."""
-        K = self.beams.update(w, h, blocks=True, extra_sections=self.void_sections)
+        K = self.beams.update(effective_widths(w, self.a.ravel()), h, blocks=True,
+                              extra_sections=self.void_sections)
         nf = len(self.free)
         Kf = sp.csr_matrix((K.data[self.sub_take], *self.sub_pattern), shape=(nf, nf))
         self.solver.factorize(Kf)
@@ -261,16 +280,116 @@ class _Global:
         loop's factor) is eq. 6-7 for the forces ``c g^m, c g^b``: the local step (eq. 16-18), the
         narrow-beam optimum and the repair (eq. 17) read these scaled forces and meet the bound
         ``c sigma <= sigma_0`` exactly, as ``ShellThicknessModel.stress_factor`` does for the
-        thickness method's shell stress. The global solve (the stiffness) is unchanged."""
+        thickness method's shell stress. The global solve (the stiffness) is unchanged.
+
+        The ratio's extreme fibre is the printed rib's, ``(h + h_s) / 2``: the block stands on the
+        base shell (the part is ``h + h_s`` thick where a block has material, ``pipeline.optimize``),
+        and eq. 6's ``h / 2`` read the low ribs on shelf-small's 0.5 mm skin at a fraction of the P2
+        solid's stress. The local step's forces keep eq. 15; the repair, which reads this ratio, adds
+        what that misses."""
         gm = np.zeros_like(w)
         gb = np.zeros_like(w)
         r = np.zeros_like(w)
         for u in U:                                          # load cases (few)
             a, b = self.beams.block_forces(u, w, h, blocks=True)
             gm, gb = np.maximum(gm, a), np.maximum(gb, b)
-            r = np.maximum(r, self.beams.max_block_stress(u, h, blocks=True) / sigma0)
+            r = np.maximum(r, self.beams.max_block_stress(u, h + self.shell_thickness, blocks=True) / sigma0)
         c = self.stress_factor
         return gm * c, gb * c, r * c
+
+
+def effective_widths(w, a):
+    """(3m,) the widths whose rectangle ``w_eff l`` has the area of each block's trapezoid (eq. 1),
+    ``w_eff = w (1 - y / 2)``, ``y = w / a`` (``a`` the altitude onto the block's side).
+
+    Paper 001 eq. 5 gives a block the section ``w h`` over the whole side length ``l``, but eq. 1's
+    block is a trapezoid of area ``w l (1 - y / 2)``: a wall (``y`` near 1) holds half the material
+    the beam stiffness counts, and a uniform strain along the side stores ``E eps^2 / 2`` per unit
+    of *material*. On the straight pipe the paper's sections made the model 1.34x stiffer than the
+    P2 solid of the printed part and its hoop walls 1.3-1.4x over the bound in the solid. The
+    stiffness uses these widths; the block forces of the local step keep eq. 15's ``w`` (its
+    fully stressed update ``w <- w E eps / sigma_0`` then has ``E eps = sigma_0`` as fixed point).
+    """
+    y = np.clip(w / np.where(a > 0, a, 1.0), 0.0, 1.0)
+    return w * (1.0 - 0.5 * y)
+
+
+def _skin_ratio(g, U):
+    """(m,) the base shell's larger face von Mises per sub-cell (``fem.shell.shell_stresses``),
+    the envelope over the load cases of ``U`` (L, ndof), in Pa; zeros without a base shell."""
+    vm = np.zeros(len(g.F))
+    if g.shell_thickness <= 0:
+        return vm
+    for u in U:
+        s = shell_stresses(g.V, g.F, g.shell_thickness, u, g.E, g.nu)["von_mises"]
+        vm = np.maximum(vm, s.max(axis=1))
+    return vm
+
+
+def _skin_repair(g, w, h, U, r, sigma0, max_height, record_skin, record_repair, first):
+    """Bound the base shell too (issue 22: paper 001 bounds the blocks only, and its optimum lets
+    a thin skin carry what the blocks shed -- measured on the straight pipe: every block at the
+    bound, the skin at up to 1.36 sigma_0, the P2 solid at 1.4 sigma_0 between the ribs).
+
+    While a sub-cell's skin stress ``c_s sigma_skin`` (``g.skin_factor``, the correction loop's
+    measured solid / model ratio, ones by default) exceeds sigma_0, the sub-cell becomes a wall:
+    its blocks widen in proportion until they fill it (``sum y = 1``, eq. 2; a sub-cell without
+    material gets three equal blocks) and rise to one height ``H`` with
+    ``h_s + H = (h_s + sum y h) s^p``, ``s`` its skin ratio: the composite section grows as the
+    membrane stress asks (``p = 1``); a sub-cell still over the bound after a move gets
+    ``p = 1 / q`` from its measured response ``q = log(s' / s) / log(T / T')`` (a secant step, at
+    most ``REPAIR_MAX_POWER``), as :func:`_repair` does for blocks. Heights never decrease. Then one
+    global solve and the block repair (:func:`_repair`) for the new forces. At most SKIN_ROUNDS
+    rounds; a full wall at ``max_height`` cannot grow (the status then says infeasible cells).
+    Returns ``w, h, U, r, skin (m,) ratio, rounds, repair rounds, infeasible``.
+    """
+    m = w.shape[0]
+    t_s = g.shell_thickness
+    rounds = repair_rounds = 0
+    infeasible = False
+    it = first
+    prev_s = prev_log = None
+    best_before = np.inf
+    skin = _skin_ratio(g, U) / sigma0
+    while t_s > 0:
+        s = skin * g.skin_factor
+        bad = s > 1.0 + REPAIR_RTOL
+        if not bad.any() or rounds >= SKIN_ROUNDS:
+            break
+        y = w / g.a
+        fill = y.sum(axis=1)
+        full = (fill >= 1.0 - 1e-9) & np.all(h >= max_height * (1 - 1e-12), axis=1)
+        if (bad & full).any():
+            infeasible = True
+            if s.max() > (1.0 - SKIN_STALL_FRACTION) * best_before:
+                break
+        best_before = min(best_before, float(s.max()))
+        rounds += 1
+        T_old = t_s + (y * h).sum(axis=1)
+        power = np.ones(m)
+        if prev_s is not None:
+            seen = bad & (prev_log > 0)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                q = np.where(seen, (np.log(prev_s) - np.log(np.maximum(s, 1e-300))) / prev_log, 1.0)
+            power = 1.0 / np.clip(np.where(np.isfinite(q), q, 1.0), 1.0 / REPAIR_MAX_POWER, 1.0)
+        T_new = T_old * (s * (1.0 + REPAIR_OVERSHOOT)) ** power
+        H = np.minimum(max_height, T_new - t_s)
+        y_new = np.where(fill[:, None] > 0, y / np.where(fill > 0, fill, 1.0)[:, None], 1.0 / 3.0)
+        y = np.where(bad[:, None], np.maximum(y, y_new), y)
+        h = np.where(bad[:, None], np.maximum(h, H[:, None]), h)
+        w = y * g.a
+        T_now = t_s + (y * h).sum(axis=1)
+        prev_s, prev_log = s, np.where(bad, np.log(np.maximum(T_now, 1e-300) / T_old), 0.0)
+        U = g.solve(w.ravel(), h.ravel())
+        gm, gb, r = g.forces_and_ratio(U, w.ravel(), h.ravel(), sigma0)
+        it += 1
+        record_skin(it, w, h, r)
+        w, h, U, r, k, inf_blocks = _repair(g, w, h, U, gm, gb, r, sigma0, max_height, record_repair, it)
+        it += k
+        repair_rounds += k
+        infeasible |= inf_blocks
+        skin = _skin_ratio(g, U) / sigma0
+    return w, h, U, r, skin, rounds, repair_rounds, infeasible
 
 
 def _volumes(g, w, h):
@@ -431,7 +550,7 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
                    min_width=0.0, shell_thickness=0.0, poisson_ratio=0.3, volume_model="exact",
                    max_iterations=30, tolerance=1e-3, void_stiffness=1e-6, solver="auto",
                    progress=None, cell_of=None, diagonal=None, continuation=None, checkpoint=None,
-                   resume=None, stress_factor=None, initial=None) -> CellResult:
+                   resume=None, stress_factor=None, initial=None, skin_factor=None) -> CellResult:
     """Minimum-volume block widths and heights by the local-global iteration of paper 001 §7.1.
 
     Parameters
@@ -487,6 +606,9 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
         Per-block factor ``c >= 1`` on the block stress in the bound: every block meets
         ``c sigma <= sigma_0`` (eq. 6-7; the correction loop's measured solid / beam-model stress,
         issue 22; :meth:`_Global.forces_and_ratio`). None: ones (the paper's problem).
+    skin_factor : (m,) float64 or None
+        Per-sub-cell factor ``c_s >= 1`` on the base shell's stress in its bound
+        (:func:`_skin_repair`; the correction loop's measured solid / model ratio). None: ones.
     initial : (widths, heights) of (m, 3) float64 or None
         Start the iteration from this design (m) instead of the filled cells at ``h_max`` (the
         correction loop's warm start from the previous round). Blocks without material in it
@@ -515,6 +637,12 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
             raise InputError(f"optimize_cells: stress_factor must be (m, 3) = ({m}, 3), finite and > 0, "
                              f"got shape {c.shape}")
         g.stress_factor = c.ravel().copy()
+    if skin_factor is not None:
+        c = np.asarray(skin_factor, dtype=np.float64)
+        if c.shape != (m,) or not np.all(np.isfinite(c) & (c > 0)):
+            raise InputError(f"optimize_cells: skin_factor must be (m,) = ({m},), finite and > 0, "
+                             f"got shape {c.shape}")
+        g.skin_factor = c.copy()
     history = []
 
     def record(phase, it, w, h, r, vol):
@@ -601,8 +729,17 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
     w, h, U, r, rounds, infeasible = _repair(g, w, h, U, gm, gb, r, sigma0, max_height,
                                              lambda it, w, h, r: record("repair", it, w, h, r, chosen),
                                              iterations)
+    # the skin too (paper 001 bounds the blocks only): walls where the base shell is over the bound
+    w, h, U, r, skin, skin_rounds, k, inf_skin = _skin_repair(
+        g, w, h, U, r, sigma0, max_height, lambda it, w, h, r: record("skin", it, w, h, r, chosen),
+        lambda it, w, h, r: record("repair", it, w, h, r, chosen), iterations + rounds)
+    rounds += k
+    infeasible |= inf_skin
+    if history and shell_thickness > 0:
+        history[-1]["skin_stress_ratio"] = float((skin * g.skin_factor).max(initial=0.0))
     ratio = np.where(w.ravel() > 0, r, np.nan).reshape(m, 3)
-    if np.nanmax(ratio, initial=0.0) > 1.0 + REPAIR_RTOL:
+    skin_over = shell_thickness > 0 and float((skin * g.skin_factor).max(initial=0.0)) > 1.0 + REPAIR_RTOL
+    if np.nanmax(ratio, initial=0.0) > 1.0 + REPAIR_RTOL or skin_over:
         status += ", infeasible cells" if infeasible else ", repair failed"
     cv, vc = _volumes(g, w, h)
     U = U.reshape(g.loads_shape[0], g.n, g.d)
@@ -613,4 +750,6 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
                       fill=(w / g.a).sum(axis=1), case=case, u=U[0] if single else U,
                       history=history, iterations=iterations, repair_iterations=rounds,
                       volume_before_repair=volume_before, converged=converged, status=status,
-                      stress_factor=g.stress_factor.reshape(m, 3).copy())
+                      stress_factor=g.stress_factor.reshape(m, 3).copy(),
+                      skin_ratio=skin if shell_thickness > 0 else None, skin_factor=g.skin_factor.copy(),
+                      skin_rounds=skin_rounds)

@@ -14,7 +14,6 @@ import numpy as np
 
 from ...analysis import Model, load_cases, shell_model, support_dofs
 from ...errors import InputError
-from ...fem.shell import shell_stresses
 from ...geometry.topology import connected_components_faces, face_areas, signed_volume
 from .cell_mesh import CellMesh, triangulate_cells
 from .field_layout import FieldLayout, field_and_layout
@@ -68,28 +67,9 @@ def _cell_loads(problem, model: Model, notes: list[str]):
     return constrained.reshape(-1, 6), f
 
 
-def base_shell_stress(V, T, thickness, U, fill, material, stress_limit) -> dict:
-    """The base shell's own stress in the beam model's solution (the model bounds only the blocks).
-
-    V (n, 3) m, T (m, 3) sub-cells, thickness (m), U (L, n, 6) displacements, fill (m,) the
-    sub-cells' ``sum y`` (eq. 2; 1 where walls cover the whole sub-cell). Per sub-cell the larger
-    von Mises stress of the shell's two faces (``fem.shell.shell_stresses``), the envelope over
-    load cases, over ``stress_limit`` (Pa). Returns the largest ratio and the count above 1 over
-    the sub-cells not covered by walls (``fill < 1``), and that count of uncovered sub-cells.
-    """
-    ratio = np.zeros(len(T))
-    for u in U:
-        vm = shell_stresses(V, T, thickness, u.reshape(-1), material.youngs_modulus,
-                            material.poisson_ratio)["von_mises"]
-        ratio = np.maximum(ratio, vm.max(axis=1) / stress_limit)
-    uncovered = fill < 1.0 - 1e-9
-    r = ratio[uncovered]
-    return {"max_stress_ratio": float(r.max(initial=0.0)), "overstressed_sub_cells": int((r > 1.0).sum()),
-            "uncovered_sub_cells": int(uncovered.sum())}
-
-
 def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False,
-             correction: ReinforceResult | None = None, stress_factor: np.ndarray | None = None) -> ReinforceResult:
+             correction: ReinforceResult | None = None, stress_factor: np.ndarray | None = None,
+             skin_factor: np.ndarray | None = None) -> ReinforceResult:
     """Field, layout, cell optimization and inflation of a reinforce problem (mesh units out).
 
     ``checkpoint``: file written after every local-global iteration; with ``resume`` the run
@@ -100,7 +80,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     of its active sub-cells): the correction loop's re-optimization (issue 22). The field and the
     layout are the previous result's (they depend on the stress limit only through ``sigma_0``,
     which does not change); the cell optimization starts from its widths and heights and every
-    block meets ``stress_factor x block stress <= sigma_0`` (``optimize_cells``); no checkpoint.
+    block meets ``stress_factor x block stress <= sigma_0`` and every sub-cell's base shell
+    ``skin_factor x skin stress <= sigma_0`` ((m,) per active sub-cell; ``optimize_cells``); no checkpoint.
     """
     step = progress or (lambda msg: None)
     fl = correction.layout if correction is not None else field_and_layout(problem, progress=step)
@@ -167,7 +148,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
                            max_iterations=opts.max_iterations, tolerance=opts.tolerance, progress=report,
                            cell_of=cm.cell[active], diagonal=cm.diagonal[active], continuation=cont,
                            checkpoint=saver if correction is None else None, resume=resume_state,
-                           stress_factor=stress_factor, initial=initial)
+                           stress_factor=stress_factor, initial=initial, skin_factor=skin_factor)
     timings["optimization"] = time.perf_counter() - t0
     step(f"inflation: stream solids{' + base shell' if t_s > 0 else ''}, one manifold union")
     t0 = time.perf_counter()
@@ -208,21 +189,28 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         c = np.asarray(stress_factor)
         method["stress_factor_max"] = float(c.max())
         method["stress_factor_blocks"] = int((c > 1.0).sum())
+    if skin_factor is not None:
+        c = np.asarray(skin_factor)
+        method["skin_factor_max"] = float(c.max())
+        method["skin_factor_sub_cells"] = int((c > 1.0).sum())
     U = cells.u if np.ndim(cells.u) == 3 else cells.u[None]
     d = U.shape[-1]
     method["beam_model"] = {
         "compliance": float(np.sum(f[..., :d] * U)), "max_displacement": float(np.linalg.norm(U[..., :3], axis=-1).max()),
         "max_von_mises": method["max_stress_ratio"] * fl.stress_limit, "volume": printed,
         "mass": printed * problem.material.density, "safety_factor": None}
-    if t_s > 0 and d == 6:
-        method["base_shell"] = base_shell_stress(cm.vertices * to_si, T, t_s * to_si, U, cells.fill,
-                                                 problem.material, fl.stress_limit)
+    if cells.skin_ratio is not None:
+        skin = cells.skin_ratio * cells.skin_factor
+        method["base_shell"] = {"max_stress_ratio": float(skin.max(initial=0.0)),
+                                "model_max_stress_ratio": float(cells.skin_ratio.max(initial=0.0)),
+                                "overstressed_sub_cells": int((skin > 1.0 + 1e-9).sum()),
+                                "skin_rounds": int(cells.skin_rounds)}
         bs = method["base_shell"]
         if bs["overstressed_sub_cells"]:
             notes.append(f"the base shell ({t_s:g} {problem.units}) exceeds the stress limit in "
-                         f"{bs['overstressed_sub_cells']} of the {bs['uncovered_sub_cells']} sub-cells that walls do "
-                         f"not cover (largest {bs['max_stress_ratio']:.3g} x, beam model; paper 001 bounds the "
-                         "blocks only): a thicker optimize.shell_thickness or smaller cells help")
+                         f"{bs['overstressed_sub_cells']} of {len(T)} sub-cells (largest {bs['max_stress_ratio']:.3g} x, "
+                         "beam model) where walls at optimize.max_height cannot relieve it: a thicker "
+                         "optimize.shell_thickness, a larger max_height or smaller cells help")
     for rec in cells.history:
         if rec["phase"] == "postprocess":
             method["postprocess"] = {k: rec[k] for k in ("coherence_cells_changed", "diagonal_blocks_raised")
