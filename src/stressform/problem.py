@@ -273,6 +273,9 @@ def plausible(value: float, kind: str | Plausible, where: str, shown: str | None
     r = PLAUSIBLE[kind] if isinstance(kind, str) else kind
     if math.isfinite(value) and r.low <= value <= r.high:
         return value
+    if not math.isfinite(value):
+        raise InputError(f"{where}: must be finite, got {value!r}; give a number in the plausible range "
+                         f"{range_text(r)}")
     text = shown if shown is not None else f"{value:.4g}" + (f" {r.unit}" if r.unit else "")
     raise InputError(f"{where}: {text} is outside the plausible range {range_text(r)}; {r.hint}")
 
@@ -287,19 +290,23 @@ class GeometrySpec(_Strict):
     units: Literal["m", "cm", "mm", "in"]
     thickness: Optional[float] = None
     scale: float = 1.0
+    #: where the wall lies about the given surface: centred on it ("mid"), or on the side its normals
+    #: point to ("outside") or away from them ("inside") -- the given surface is then a face of the
+    #: part, flat on the bed for a flat sheet
+    offset: Literal["mid", "inside", "outside"] = "mid"
 
     @field_validator("thickness")
     @classmethod
     def _positive_thickness(cls, v):
         if v is not None and not (v > 0 and math.isfinite(v)):
-            raise ValueError("must be a positive number (in the mesh's units)")
+            raise ValueError("must be a positive finite number (in the mesh's units)")
         return v
 
     @field_validator("scale")
     @classmethod
     def _positive_scale(cls, v):
         if not (v > 0 and math.isfinite(v)):
-            raise ValueError("must be a positive number")
+            raise ValueError("must be a positive finite number")
         return v
 
 
@@ -364,6 +371,35 @@ class VerdictSpec(_Strict):
         return v
 
 
+class PrintSpec(_Strict):
+    """``[print]``: how the part will be printed (issue 23). Lengths in mesh units; every key optional."""
+
+    nozzle: Optional[float] = None            # mesh units; the least wall, rib or member (default 0.4 mm)
+    build_direction: Optional[Vec3Field] = None   # "up" on the printer; overhangs are reported
+    overhang_angle: float = 45.0              # degrees from the build direction a face may lean unsupported
+
+    @field_validator("nozzle")
+    @classmethod
+    def _nozzle_positive(cls, v):
+        if v is not None and not (v > 0 and math.isfinite(v)):
+            raise ValueError("must be a positive finite number")
+        return v
+
+    @field_validator("build_direction")
+    @classmethod
+    def _direction(cls, v):
+        if v is not None and not (all(math.isfinite(x) for x in v) and math.fsum(x * x for x in v) > 0):
+            raise ValueError("must be a finite, non-zero vector such as [0, 0, 1]")
+        return v
+
+    @field_validator("overhang_angle")
+    @classmethod
+    def _angle(cls, v):
+        if not (0 < v < 90):
+            raise ValueError("must be an angle in degrees between 0 and 90 (45 for most FDM printers)")
+        return v
+
+
 class ProblemFile(_Strict):
     geometry: GeometrySpec
     material: MaterialSpec = MaterialSpec()
@@ -372,6 +408,7 @@ class ProblemFile(_Strict):
     probes: list[ProbeSpec] = []
     analysis: AnalysisSpec = AnalysisSpec()
     verdict: VerdictSpec = VerdictSpec()
+    print: PrintSpec = PrintSpec()
     optimize: Optional[dict] = None
     check: Optional[dict] = None  # expected values for the examples' regression tests
 
@@ -430,6 +467,10 @@ class Problem:
     options: Optional[MethodOptions] = None
     #: ``[verdict]``: the limits a part is judged against (defaults when the table is absent).
     verdict: VerdictSpec = VerdictSpec()
+    #: ``[print]``: nozzle (least feature) and build direction (defaults when the table is absent).
+    printing: PrintSpec = PrintSpec()
+    #: ``geometry.offset``: the wall centred on the given surface ("mid") or on one side of it.
+    offset: str = "mid"
 
     @property
     def length_to_si(self) -> float:
@@ -498,7 +539,7 @@ def _resolve_material(spec: MaterialSpec, file: str) -> Material:
         raise InputError(f"{file}: material.E: missing; give E (Pa) or a preset ({', '.join(PRESETS)})")
     if nu is None:
         raise InputError(f"{file}: material.nu: missing; give nu or a preset")
-    if not E > 0:
+    if math.isfinite(E) and not E > 0:           # a non-finite E: plausible() says "must be finite"
         raise InputError(f"{file}: material.E: Young's modulus must be positive (Pa), got {E!r}")
     plausible(E, "modulus", f"{file}: material.E")
     if not (-1.0 < nu < 0.5):
@@ -509,7 +550,7 @@ def _resolve_material(spec: MaterialSpec, file: str) -> Material:
         raise InputError(f"{file}: material.density: must be >= 0 (kg/m^3), got {rho!r}")
     plausible(rho, "density", f"{file}: material.density")
     if ys is not None:
-        if not ys > 0:
+        if math.isfinite(ys) and not ys > 0:
             raise InputError(f"{file}: material.yield_strength: must be positive (Pa), got {ys!r}")
         plausible(ys, "strength", f"{file}: material.yield_strength")
     name = base.name if base and spec.E is None and spec.nu is None else (spec.preset or "custom")
@@ -543,11 +584,18 @@ def parse_problem(data: dict, path: Path) -> Problem:
                          + " ".join(e[1:].upper() for e in SURFACE_EXTENSIONS + VOLUME_EXTENSIONS))
     if not mesh_path.is_file():
         raise InputError(f"{file}: geometry.mesh: file '{g.mesh}' not found (paths are relative to the problem file)")
+    if g.kind == "solid" and g.offset != "mid":
+        raise InputError(f"{file}: geometry.offset = \"{g.offset}\" is for shells (kind = \"shell\"): a solid is "
+                         "printed as it is drawn; remove the key")
     if g.kind == "shell" and g.thickness is None:
         raise InputError(f"{file}: geometry.thickness: a shell needs a wall thickness (in {g.units})")
     if g.kind == "shell" and ext in VOLUME_EXTENSIONS:
         raise InputError(f"{file}: geometry.kind: a shell needs a surface mesh (mid-surface), got a {ext[1:].upper()} file")
 
+    if g.kind == "shell" and raw.analysis.order != 1:
+        raise InputError(f"{file}: analysis.order: order = {raw.analysis.order} sets the tetrahedra of a solid (P2); "
+                         "a shell is analysed by the flat shell element, which has no order: remove the key "
+                         "(or give a solid mesh with kind = \"solid\")")
     plausible(g.scale, "scale", f"{file}: geometry.scale", f"{g.scale:.4g}")
     if g.thickness is not None:                 # against the part's size once the mesh is read
         size, rel = PLAUSIBLE["part size"], PLAUSIBLE["thickness"]
@@ -600,10 +648,10 @@ def parse_problem(data: dict, path: Path) -> Problem:
             plausible(float(value), "strength", f"{file}: {key}")
 
     return Problem(path=path.resolve(), name=path.stem, mesh_path=mesh_path, kind=g.kind, units=g.units,
-                   scale=g.scale, thickness=g.thickness, material=material, supports=tuple(supports),
+                   scale=g.scale, thickness=g.thickness, offset=g.offset, material=material, supports=tuple(supports),
                    loads=tuple(loads), probes=tuple(probes), solver=raw.analysis.solver,
                    order=raw.analysis.order, repair=raw.analysis.repair, optimize=optimize,
-                   check=raw.check, options=options, verdict=raw.verdict)
+                   check=raw.check, options=options, verdict=raw.verdict, printing=raw.print)
 
 
 def load_problem(path: str | Path) -> Problem:

@@ -29,6 +29,7 @@ from .errors import InputError
 from .geometry.shell_tets import layered_prism_tets, valid_prism_columns
 from .geometry.topology import edges, face_areas, face_normals, vertex_normals
 from .problem import Problem
+from .regular_stress import sharp_steps, with_steps
 
 log = logging.getLogger(__name__)
 
@@ -532,6 +533,12 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
     source = np.tile(np.arange(len(used)), DEFAULT_LAYERS + 1)
     a = analyze_solid(problem, pts, tets, mid, progress, source=source, totals_model=shell_model,
                       wall=problem.thickness_si)
+    # a rib's foot is a re-entrant corner: singular, left out like supports (regular_stress.sharp_steps)
+    steps, step_radius = sharp_steps(bottom[used], top[used], Fk)
+    to_si = problem.length_to_si
+    a.stress_zone = with_steps(a.stress_zone, a.model.points, a.vertex_von_mises, steps * to_si, step_radius * to_si)
+    a.metrics["max_von_mises_regular"] = a.stress_zone["regular"]
+    a.metrics["step_zone_radius"] = step_radius * to_si
     checked = float(signed_volume(np.vstack([top[used], bottom[used]]), _column_boundary(Fk, len(used))))
     solid_volume = float(signed_volume(V_solid, F_solid))
     wall = np.linalg.norm(top[used] - bottom[used], axis=1)
@@ -577,7 +584,7 @@ def verify_uniform_shell_sampled(problem: Problem, thickness_mesh: float, shell_
     from .geometry.extrude import thicken_shell
 
     V, F = shell_model.domain.V, shell_model.elements
-    Vs, Fs, _ = thicken_shell(V, F, thickness_mesh)         # a self-intersecting scan: a prism union
+    Vs, Fs, _ = thicken_shell(V, F, thickness_mesh, side=problem.offset)   # a self-intersecting scan: a prism union
     return verify_height_field(problem, Vs, Fs, V, F, SHELL_SAMPLING_REACH * thickness_mesh, thickness_mesh,
                                shell_model=shell_model, progress=progress, sampling=part.sampling)
 
@@ -600,9 +607,9 @@ def verify_uniform_shell(problem: Problem, thickness_mesh: float, shell_model=No
     shell_model = shell_model or build_model(problem)
     V, F = shell_model.domain.V, shell_model.elements
     try:
-        Vs, Fs, info = extrude_shell(V, F, thickness_mesh)
+        Vs, Fs, info = extrude_shell(V, F, thickness_mesh, side=problem.offset)
     except ExtrusionError:
-        Vs, Fs, info = extrude_shell(V, F, thickness_mesh, clamp=True, relax_folds=True)
+        Vs, Fs, info = extrude_shell(V, F, thickness_mesh, clamp=True, relax_folds=True, side=problem.offset)
     top, bottom = extruded_sheets(Vs, info, len(V))
     return verify_extruded(problem, F, top, bottom, shell_model, layers=layers, refine=refine,
                            progress=progress)

@@ -55,7 +55,7 @@ from ...fem.superelement import (
     trilinear_weights,
 )
 from ...geometry.distance import TriangleGrid, shell_implicit
-from ...geometry.selectors import SelectionError, select
+from ...geometry.selectors import SelectionError, select_in
 from ...geometry.topology import edges as mesh_edges
 from ...geometry.topology import face_areas, face_normals, signed_volume, vertex_normals
 from ...linalg.multigrid import MAX_LEVELS, GridMultigrid
@@ -438,10 +438,7 @@ def usable_cells(layout: VoronoiLayout, opts: EngraveOptions, thickness: float, 
 
 
 def _select(problem, model, sel, where):
-    try:
-        return select(sel, model.domain)
-    except SelectionError as e:
-        raise SelectionError(f"{problem.path.name}: {where}: {e}") from None
+    return select_in(problem, sel, model.domain, where)
 
 
 def shell_grid(V: np.ndarray, F: np.ndarray, thickness: float, cell: float, eta: float, n: int
@@ -797,6 +794,10 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     step = progress or (lambda msg: None)
     t_start = time.perf_counter()
     file = problem.path.name
+    if problem.offset != "mid":
+        raise InputError(f"{file}: geometry.offset = \"{problem.offset}\": engrave cuts its patterns through a wall "
+                         "centred on the mid-surface in this version; remove the key (a flat sheet's wall is "
+                         "flat on both faces anyway)")
     if problem.kind != "shell":
         raise InputError(f"{file}: optimize.method: 'engrave' engraves shells; set geometry.kind = \"shell\"")
     opts = method_options(problem, EngraveOptions)

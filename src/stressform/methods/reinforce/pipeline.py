@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...analysis import Model, load_cases, shell_model, support_dofs
+from ...analysis import Model, shell_model, supports_and_loads
 from ...errors import InputError
 from ...geometry.topology import connected_components_faces, face_areas, signed_volume
 from .cell_mesh import CellMesh, triangulate_cells
@@ -61,8 +61,7 @@ class ReinforceResult:
 
 def _cell_loads(problem, model: Model, notes: list[str]):
     """Supports (n, 6) bool and loads (L, n, 6) N of the problem on the sub-cell mesh."""
-    constrained, _ = support_dofs(problem, model)
-    cases = load_cases(problem, model, notes)
+    constrained, _, _, cases = supports_and_loads(problem, model, notes)
     f = np.stack([v.reshape(-1, 6) for v in cases.values()])
     return constrained.reshape(-1, 6), f
 
@@ -84,6 +83,10 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     ``skin_factor x skin stress <= sigma_0`` ((m,) per active sub-cell; ``optimize_cells``); no checkpoint.
     """
     step = progress or (lambda msg: None)
+    if problem.offset != "mid":
+        raise InputError(f"{problem.path.name}: geometry.offset = \"{problem.offset}\": reinforce keeps the base "
+                         "shell on its mid-surface; put the ribs on one side with optimize.rib_side = \"top\" or "
+                         "\"bottom\" (the other face is then flat)")
     fl = correction.layout if correction is not None else field_and_layout(problem, progress=step)
     opts = fl.options
     notes = list(fl.notes)
@@ -157,7 +160,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     # block stacked on the shell, h + h_s thick where it has material, so the part is at least as
     # stiff and strong as the model (I of the sum exceeds the sum of the I's)
     heights = np.where(cells.heights > 0, cells.heights / to_si + t_s, 0.0)
-    inf = inflate(cm.vertices, T, cm.diagonal[active], cells.widths / to_si, heights, base=base)
+    inf = inflate(cm.vertices, T, cm.diagonal[active], cells.widths / to_si, heights, base=base,
+                  rib_side=opts.rib_side)
     if inf.crossings:
         notes.append(f"the mid-surface intersects itself at {inf.crossings} face pairs: the base shell is the union "
                      "of one prism per triangle (it overlaps itself there)")

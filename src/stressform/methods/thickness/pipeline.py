@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...analysis import Analysis, analyze_model, build_model, load_cases, shell_model, support_dofs
+from ...analysis import Analysis, analyze_model, build_model, shell_model, supports_and_loads
 from ...errors import InputError, UnsolvableError
 from ...geometry.extrude import ExtrusionError, extrude_shell, max_thickness
 from ...geometry.topology import cotangent_weights
@@ -75,13 +75,14 @@ class ThicknessResult:
     stress_factor: np.ndarray | None = None
 
 
-def _load_matrix(problem, model, notes) -> tuple[np.ndarray, list[str]]:
-    """(ndof, n_cases) load vectors, and the case names (one "default" case without cases)."""
+def _load_matrix(problem, model, notes) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The constrained-DOF mask (ndof,), the (ndof, n_cases) load vectors, and the case names (one
+    "default" case without cases), checked by ``analysis.supports_and_loads``."""
     if any(ld.kind == "gravity" for ld in problem.loads):
         raise InputError(f"{problem.path.name}: loads: gravity depends on the wall thickness, which the "
                          "thickness method does not differentiate yet; use a force or traction instead")
-    cases = load_cases(problem, model, notes)
-    return np.column_stack(list(cases.values())), list(cases)
+    constrained, _, _, cases = supports_and_loads(problem, model, notes)
+    return constrained, np.column_stack(list(cases.values())), list(cases)
 
 
 def _region_text(points_mesh: np.ndarray, F: np.ndarray, mask: np.ndarray, units: str) -> str:
@@ -100,7 +101,7 @@ def thickness_bounds(problem, model, opts: ThicknessOptions, notes: list[str]) -
     cap = opts.max_thickness if opts.max_thickness is not None else MAX_THICKNESS_DIAGONAL_FRACTION * model.domain.diagonal
     t_max = np.minimum(max_thickness(V, F, cap=cap), cap)
     try:   # relax_folds: a scan that folds back on itself (flipped slivers) gets relaxed walls there
-        _, _, info = extrude_shell(V, F, t_max, clamp=True, relax_folds=True)
+        _, _, info = extrude_shell(V, F, t_max, clamp=True, relax_folds=True, side=problem.offset)
     except ExtrusionError as e:
         raise InputError(f"{problem.path.name}: geometry.mesh: the mid-surface cannot be thickened without "
                          f"self-intersection even at its smallest allowed thickness ({e})") from None
@@ -156,11 +157,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     model = build_model(problem)
     t_min, t_max = thickness_bounds(problem, model, opts, notes)
     E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
-    constrained, _ = support_dofs(problem, model)
-    loads, cases = _load_matrix(problem, model, notes)
+    constrained, loads, cases = _load_matrix(problem, model, notes)
     check_supported(model.points, model.elements, 6, constrained)
-    if not np.any(loads):
-        raise InputError(f"{file}: loads: the problem has no load (add a [[loads]] table)")
     step("initial design: the problem's own thickness")
     initial = analyze_model(problem, model)
     timings["setup"] = time.perf_counter() - t0
@@ -279,12 +277,13 @@ def _finish(problem, model, initial, space, alpha, beta, labels, vertex_patch, h
     t0 = time.perf_counter()
     to_si = problem.length_to_si
     try:
-        Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si)
+        Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si, side=problem.offset)
     except ExtrusionError:
         # a steep thickness change can fold the offset sheets where each thickness alone would not,
         # and a scan may fold back on itself: thin those vertices (never thicken), relax folds, and
         # analyse what is actually printed
-        Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si, clamp=True, relax_folds=True)
+        Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si, clamp=True, relax_folds=True,
+                                     side=problem.offset)
         printed = np.minimum(info.thickness * to_si, t_v)
         thinned = printed < t_v * (1 - 1e-9)
         notes.append(f"{int(thinned.sum())} vertices were thinned (by at most "
