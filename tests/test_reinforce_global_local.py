@@ -244,3 +244,25 @@ def test_repair_stops_when_stalled_behind_cells_at_their_limit(monkeypatch):
     # the stall rule only ends rounds that gain little: measured 2 rounds at 1.537 sigma_0 against
     # 20 at 1.515 (2026-12-22)
     assert np.nanmax(stopped.stress_ratio) <= 1.05 * np.nanmax(full.stress_ratio)
+
+
+def test_trapezoid_sections_hold_the_material_eq1_counts():
+    """global_local.effective_widths: a block alone in its cell, of normalized width y = w / a, holds
+    eq. 1's volume (cells.block_volume) as a rectangle w_eff x h over its side: w_eff l h equals the
+    trapezoid's volume A y (2 - y) h for y in (0, 1] on a scalene triangle (to 1e-12; reference:
+    eq. 1 itself), so a wall (y = 1) counts half the w h l eq. 5 gives it. "trapezoid" is what the
+    reinforce method assembles; optimize_cells' default stays the paper's eq. 5."""
+    from stressform.methods.reinforce.cells import block_volume, triangle_heights
+    from stressform.methods.reinforce.global_local import effective_widths
+
+    lengths = np.array([[3.0, 4.0, 5.0]])
+    area, a = triangle_heights(lengths)
+    for k in range(3):
+        for y in (0.1, 0.5, 1.0):
+            w = np.zeros((1, 3))
+            w[0, k] = y * a[0, k]
+            h = np.full((1, 3), 0.2)
+            eq1 = float(block_volume(lengths, w, h)[0])
+            w_eff = effective_widths(w.ravel(), a.ravel())[k]
+            assert w_eff * lengths[0, k] * 0.2 == pytest.approx(eq1, rel=1e-12)
+            assert eq1 == pytest.approx(float(np.ravel(area)[0]) * y * (2 - y) * 0.2, rel=1e-12)

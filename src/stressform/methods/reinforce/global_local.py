@@ -105,6 +105,9 @@ REPAIR_RTOL = 1e-12
 #: counted in ``history[i]["overstressed"]`` (and not in the bins).
 HISTOGRAM_EDGES = np.linspace(0.0, 1.0, 11)
 VOLUME_MODELS = ("exact", "convex")
+#: Block sections in the stiffness: "paper" (eq. 5, ``w h`` over the side) or "trapezoid"
+#: (:func:`effective_widths`, the area eq. 1 gives the block).
+BLOCK_STIFFNESS = ("paper", "trapezoid")
 #: Runner-up candidates kept per cell in the local steps for the coherence post-processing.
 COHERENCE_CANDIDATES = 4
 
@@ -213,7 +216,7 @@ class _Global:
     """Assembly and solution of the global step for fixed supports and loads."""
 
     def __init__(self, V, F, fixed, loads, youngs_modulus, shell_thickness, poisson_ratio,
-                 max_height, void_stiffness, solver):
+                 max_height, void_stiffness, solver, block_stiffness="paper"):
         n = len(V)
         d = 6 if shell_thickness > 0 else 3
         if fixed.shape[1] == 6 and d == 3:
@@ -226,6 +229,9 @@ class _Global:
             fixed = np.concatenate([fixed, np.zeros_like(fixed)], axis=1)
             loads = np.concatenate([loads, np.zeros_like(loads)], axis=2)
         self.d, self.n = d, n
+        if block_stiffness not in BLOCK_STIFFNESS:
+            raise InputError(f"optimize_cells: block_stiffness must be one of {BLOCK_STIFFNESS}, got {block_stiffness!r}")
+        self.trapezoid = block_stiffness == "trapezoid"
         self.V, self.F = V, F
         self.shell_thickness, self.E, self.nu = shell_thickness, youngs_modulus, poisson_ratio
         self.skin_factor = np.ones(len(F))
@@ -262,7 +268,7 @@ class _Global:
 
     def solve(self, w, h):
         """Displacements (L, ndof) of blocks w, h (3m,) (m)."""
-        K = self.beams.update(effective_widths(w, self.a.ravel()), h, blocks=True,
+        K = self.beams.update(effective_widths(w, self.a.ravel()) if self.trapezoid else w, h, blocks=True,
                               extra_sections=self.void_sections)
         nf = len(self.free)
         Kf = sp.csr_matrix((K.data[self.sub_take], *self.sub_pattern), shape=(nf, nf))
@@ -550,7 +556,8 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
                    min_width=0.0, shell_thickness=0.0, poisson_ratio=0.3, volume_model="exact",
                    max_iterations=30, tolerance=1e-3, void_stiffness=1e-6, solver="auto",
                    progress=None, cell_of=None, diagonal=None, continuation=None, checkpoint=None,
-                   resume=None, stress_factor=None, initial=None, skin_factor=None) -> CellResult:
+                   resume=None, stress_factor=None, initial=None, skin_factor=None,
+                   block_stiffness="paper") -> CellResult:
     """Minimum-volume block widths and heights by the local-global iteration of paper 001 §7.1.
 
     Parameters
@@ -606,6 +613,9 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
         Per-block factor ``c >= 1`` on the block stress in the bound: every block meets
         ``c sigma <= sigma_0`` (eq. 6-7; the correction loop's measured solid / beam-model stress,
         issue 22; :meth:`_Global.forces_and_ratio`). None: ones (the paper's problem).
+    block_stiffness : {"paper", "trapezoid"}
+        A block's section in ``K``: eq. 5's ``w h`` (the paper), or the trapezoid's
+        (:func:`effective_widths`; the method's default, measured against the P2 solid).
     skin_factor : (m,) float64 or None
         Per-sub-cell factor ``c_s >= 1`` on the base shell's stress in its bound
         (:func:`_skin_repair`; the correction loop's measured solid / model ratio). None: ones.
@@ -628,7 +638,7 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
     fixed, loads, single = _as_loads(fixed, f, len(V))
     t0 = time.perf_counter()
     g = _Global(V, F, fixed, loads, youngs_modulus, shell_thickness, poisson_ratio, max_height,
-                void_stiffness, solver)
+                void_stiffness, solver, block_stiffness)
     m = len(F)
     sigma0 = float(stress_limit)
     if stress_factor is not None:

@@ -151,7 +151,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
                            max_iterations=opts.max_iterations, tolerance=opts.tolerance, progress=report,
                            cell_of=cm.cell[active], diagonal=cm.diagonal[active], continuation=cont,
                            checkpoint=saver if correction is None else None, resume=resume_state,
-                           stress_factor=stress_factor, initial=initial, skin_factor=skin_factor)
+                           stress_factor=stress_factor, initial=initial, skin_factor=skin_factor,
+                           block_stiffness="trapezoid")
     timings["optimization"] = time.perf_counter() - t0
     step(f"inflation: stream solids{' + base shell' if t_s > 0 else ''}, one manifold union")
     t0 = time.perf_counter()
