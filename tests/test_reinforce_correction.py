@@ -83,21 +83,22 @@ def test_rib_nodes_inside_a_rib_not_its_foot():
     assert sorted(node.tolist()) == [0, 1] and set(block.tolist()) == {0}
 
 
-def test_shelf_small_excess_is_in_the_skin(tmp_path):
-    """shelf-small: the verified part exceeds 20 MPa in the base shell beside the ends of the rib
-    stubs near the brackets (about 3.2 x, issue 22 notes), not in a rib: the loop records the round,
-    says why nothing is corrected and keeps the design."""
+def test_shelf_small_passes_after_correcting_its_skin(tmp_path):
+    """shelf-small (issue 22 acceptance): the first check exceeds 20 MPa in the base shell beside the
+    ribs near the brackets (1.355 x, measured 2026-12-24), where the beam model's skin reads a
+    fraction of it; one round gives those sub-cells the solid / model skin factor, the skin bound
+    thickens their walls (repairing the current design, only adding material) and the next check is
+    within 2% of the limit (0.853 x): verdict pass, the history tagged with both rounds."""
     import json
 
     from stressform.problem import load_problem
     from stressform.workflow import run
 
     r = run(load_problem(EXAMPLES / "shelf-small.toml"), out=tmp_path)
-    rounds = json.loads((tmp_path / "result.json").read_text())["correction"]["rounds"]
-    assert len(rounds) == 1 and rounds[0]["kept"]
-    first = rounds[0]
-    assert first["stress_ratio"] > 1.02
-    assert first["uncorrectable"] == "skin" and first["corrected_blocks"] == 0
-    assert first["skin_nodes"] == first["hot_nodes"] > 0 and first["rib_nodes"] == 0
-    assert first["skin_stress_ratio"] == pytest.approx(first["stress_ratio"])
-    assert r.verdict["status"] == "fail"
+    result = json.loads((tmp_path / "result.json").read_text())
+    rounds = result["correction"]["rounds"]
+    first, last = rounds[0], rounds[-1]
+    assert first["stress_ratio"] > 1.02 and first["corrected_sub_cells"] > 0 and first["skin_nodes"] > 0
+    assert last["kept"] and last["stress_ratio"] <= 1.02 and last["volume"] > first["volume"]
+    assert {h["round"] for h in result["history"]} == set(range(1, len(rounds) + 1))
+    assert r.verdict["status"] == "pass"
