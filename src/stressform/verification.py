@@ -424,8 +424,14 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
                         F_mid: np.ndarray, max_height: float, min_feature: float, shell_model=None,
                         progress=None, max_triangles: int = HEIGHT_FIELD_MAX_TRIANGLES,
                         surface: tuple[np.ndarray, np.ndarray] | None = None,
-                        sampling: tuple[np.ndarray, np.ndarray] | None = None) -> Verification:
+                        sampling: tuple[np.ndarray, np.ndarray] | None = None,
+                        ribbed: bool = False) -> Verification:
     """Solid check of a part that is a height field over a mid-surface (a ribbed or perforated shell).
+
+    ``ribbed``: the part is ribs and walls on a base shell, whose feet are sharp steps left out of
+    the regular stress (``regular_stress.sharp_steps``). A perforated uniform wall (engrave) has no
+    steps: its grazing columns at hole rims must not be read as steps (on engrave-plate that hid the
+    holes' real concentration, 25.7 -> 14.8 MPa).
 
     The mid-surface ``(V_mid, F_mid)`` (mesh units; for ``reinforce`` the sub-cells, whose edges
     are the ribs' centre lines) is first split in four while that keeps within
@@ -533,12 +539,13 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
     source = np.tile(np.arange(len(used)), DEFAULT_LAYERS + 1)
     a = analyze_solid(problem, pts, tets, mid, progress, source=source, totals_model=shell_model,
                       wall=problem.thickness_si)
-    # a rib's foot is a re-entrant corner: singular, left out like supports (regular_stress.sharp_steps)
-    steps, step_radius = sharp_steps(bottom[used], top[used], Fk)
-    to_si = problem.length_to_si
-    a.stress_zone = with_steps(a.stress_zone, a.model.points, a.vertex_von_mises, steps * to_si, step_radius * to_si)
-    a.metrics["max_von_mises_regular"] = a.stress_zone["regular"]
-    a.metrics["step_zone_radius"] = step_radius * to_si
+    if ribbed:   # a rib's foot is a re-entrant corner: singular, left out like supports
+        steps, step_radius = sharp_steps(bottom[used], top[used], Fk)
+        to_si = problem.length_to_si
+        a.stress_zone = with_steps(a.stress_zone, a.model.points, a.vertex_von_mises, steps * to_si,
+                                   step_radius * to_si)
+        a.metrics["max_von_mises_regular"] = a.stress_zone["regular"]
+        a.metrics["step_zone_radius"] = step_radius * to_si
     checked = float(signed_volume(np.vstack([top[used], bottom[used]]), _column_boundary(Fk, len(used))))
     solid_volume = float(signed_volume(V_solid, F_solid))
     wall = np.linalg.norm(top[used] - bottom[used], axis=1)

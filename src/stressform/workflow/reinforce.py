@@ -275,7 +275,7 @@ class ReinforceWorkflow(Workflow):
         reach = sampling_reach(res.cell_mesh.vertices, T, *surface, h_max)
         ver = verify_height_field(problem, res.inflation.vertices, res.inflation.faces, res.cell_mesh.vertices,
                                   T, reach, feature, shell_model=res.layout.model, progress=progress,
-                                  surface=surface)
+                                  surface=surface, ribbed=True)
         return Check(ver)
 
     def baseline(self, problem, res, check, progress):
