@@ -36,10 +36,11 @@ OLD_DEFAULTS = {
     "engrave": dict(pattern="regular", dual=False, cells=40, volume_fraction=0.8, outline=None, n_ellipsoids=1, p=4.0,
                     orientation="free", ratio=3, resolution=None, element="incompatible", eta=None, min_feature=None,
                     max_iterations=120, tolerance=1e-4, seed=0, verify=True, protect=True, initial_size=None),
-    "truss": dict(resolution=8.0, regularity=1.0, field="stress", radius=None, sizing="uniform", volume_fraction=0.1,
+    "truss": dict(resolution=8.0, regularity=1.0, field="stress", radius=None, volume_fraction=0.1,
                   skin=None, min_radius=None, max_radius=None, feature_angle=30.0, edge_length=None, max_volume=None,
-                  max_stress=None, safety_factor=1.0, frame_rounds=30, segments=12, baseline=True, phase_search=8,
-                  verify=True),
+                  max_stress=None, frame_rounds=30, segments=12, baseline=True, phase_search=8,
+                  verify=True,
+                  sizing=None, safety_factor=1.5),   # issue 26: "auto" (stress where a limit is known), SF 1.5
 }
 
 #: A small problem of each method on a shipped mesh (only its existence is checked at load).
@@ -146,8 +147,8 @@ BAD = [
      "optimize.outline[2]: expected [x, y] (two finite numbers), got [0, 'a']"),
     ("engrave", 'pattern = "custom"\noutline = [[0, 0], [1, 0]]',
      "optimize.outline: expected a list of at least 3 [x, y] points, got [[0, 0], [1, 0]]"),
-    ("truss", 'sizing = "heavy"', "optimize.sizing: expected one of \"uniform\", \"stress\", \"compliance\", "
-     "got 'heavy'"),
+    ("truss", 'sizing = "heavy"', "optimize.sizing: expected one of \"uniform\", \"stress\", \"compliance\" "
+     "or \"auto\", got 'heavy'"),
     ("truss", 'skin = "thin"', "optimize.skin: expected a number > 0 or \"none\" or 0, got 'thin'"),
     ("truss", "resolution = 3.0e400", "optimize.resolution: expected a number > 0, got inf"),
     # out of range

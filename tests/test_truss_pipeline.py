@@ -46,7 +46,7 @@ def bar_problem(tmp_path: Path, **optimize_keys):
 @pytest.fixture(scope="module")
 def bending(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("bending")
-    problem = bar_problem(tmp)
+    problem = bar_problem(tmp, sizing="uniform")          # the paper's sizing (the example sizes for stress)
     messages: list[str] = []
     result = optimize(problem, progress=messages.append)
     written = write_truss_outputs(tmp / "out", problem, result)

@@ -4,7 +4,8 @@ References: statically determinate structures, whose member forces follow from s
 the fully stressed radii are closed-form: a bar ``r = sqrt(N / (pi s))``, a bent member the root of
 ``N/(pi r^2) + 4 M/(pi r^3) = s`` (Timoshenko & Gere, Mechanics of Materials, ch. 2 and 9; the
 classic fully-stressed-design result, e.g. Haftka & Guerdal, Elements of Structural Optimization,
-§9.1). Compliance sizing: the KKT condition of min C s.t. V = V0 (equal ``-dC/dr / dV/dr`` on all
+§9.1). Buckling: Euler's column ``P_cr = pi^2 E I / (K l)^2`` (Timoshenko & Gere, Theory of Elastic
+Stability, §2.1), ``K = 1`` for ends held against sideways motion and free to rotate. Compliance sizing: the KKT condition of min C s.t. V = V0 (equal ``-dC/dr / dV/dr`` on all
 members between bounds) and the comparison with uniform radii at the same volume.
 """
 
@@ -16,6 +17,8 @@ import pytest
 from stressform.errors import InputError, UnsolvableError
 from stressform.analysis import FrameAnalysis as FrameModel
 from stressform.methods.truss.sizing import (
+    BUCKLING_LENGTH_FACTOR,
+    euler_load,
     fully_stressed_radius,
     member_volume,
     size_for_compliance,
@@ -121,6 +124,67 @@ def test_stress_sizing_infeasible_at_max_radius():
     f[1, 2] = -1e4
     with pytest.raises(UnsolvableError, match="max_radius"):
         size_for_stress(nodes, np.array([[0, 1]]), [0], f, E, NU, LIMIT, R_MIN, 0.005)
+
+
+def test_two_load_cases_on_a_bar_are_sized_for_both():
+    """A clamped bar of four members along x, case "pull": tip tension P (N = P everywhere), case
+    "bend": tip load Q along z (M = Q (L - x) at each member's root end). Determinate, so each
+    member's radius is the larger of the two single-case radii, and each case's stresses stay
+    within the limit with the governing case at it."""
+    L, n = 0.4, 4
+    nodes = np.column_stack([np.linspace(0, L, n + 1), np.zeros(n + 1), np.zeros(n + 1)])
+    edges = np.column_stack([np.arange(n), np.arange(1, n + 1)])
+    P, Q = 2000.0, 10.0
+    cases = np.zeros((2, n + 1, 6))
+    cases[0, n, 0] = P
+    cases[1, n, 2] = -Q
+    res = size_for_stress(nodes, edges, [0], cases, E, NU, LIMIT, R_MIN, R_MAX)
+    r_pull = np.sqrt(P / (np.pi * LIMIT)) * np.ones(n)
+    r_bend = fully_stressed_radius(np.zeros(n), Q * (L - nodes[:-1, 0]), LIMIT)
+    governs = r_bend > r_pull
+    assert governs.any() and not governs.all()                   # each case governs some member
+    np.testing.assert_allclose(res.radii, np.maximum(r_pull, r_bend), rtol=DETERMINATE_RTOL)
+    # each case alone, at the envelope's radii: within the limit, at it where it governs
+    model = FrameModel(nodes, edges, E, NU)
+    for c, governed in ((0, ~governs), (1, governs)):
+        u = model.solve(res.radii, [0], cases[c]).displacements
+        stress, _ = model.stresses(res.radii, u)
+        assert np.all(stress <= LIMIT * (1 + DETERMINATE_RTOL))
+        np.testing.assert_allclose(stress[governed], LIMIT, rtol=DETERMINATE_RTOL)
+    np.testing.assert_allclose(res.case_max_stress, LIMIT, rtol=DETERMINATE_RTOL)
+    np.testing.assert_allclose(res.compliance, res.case_compliance.sum(), rtol=1e-14)
+    assert res.stresses.max() == pytest.approx(LIMIT, rel=DETERMINATE_RTOL)
+
+
+def test_slender_column_is_sized_by_euler_buckling():
+    """Two collinear members of lengths 0.3 and 0.6 m under a compression P, their joints held
+    sideways (K = 1): the stress alone would give sqrt(P / (pi s)); buckling asks for
+    P_cr = pi^2 E (pi r^4 / 4) / l^2 = SF P, i.e. r = (4 SF P l^2 / (pi^3 E))^(1/4), larger."""
+    nodes = np.array([[0.0, 0, 0], [0.3, 0, 0], [0.9, 0, 0]])
+    edges = np.array([[0, 1], [1, 2]])
+    lengths = np.array([0.3, 0.6])
+    P, SF = 500.0, 1.5
+    fixed = np.zeros((3, 6), dtype=bool)
+    fixed[0] = True
+    fixed[1:, 1:3] = True                                       # ends held sideways, free to rotate
+    f = np.zeros((3, 6))
+    f[2, 0] = -P
+    plain = size_for_stress(nodes, edges, fixed, f, E, NU, LIMIT, R_MIN, R_MAX)
+    res = size_for_stress(nodes, edges, fixed, f, E, NU, LIMIT, R_MIN, R_MAX, buckling_safety=SF)
+    assert BUCKLING_LENGTH_FACTOR == 1.0
+    r_euler = (4 * SF * P * lengths**2 / (np.pi**3 * E)) ** 0.25
+    np.testing.assert_allclose(plain.radii, np.sqrt(P / (np.pi * LIMIT)), rtol=DETERMINATE_RTOL)
+    assert np.all(r_euler > 2 * plain.radii)                    # slender: buckling governs
+    np.testing.assert_allclose(res.radii, r_euler, rtol=DETERMINATE_RTOL)
+    np.testing.assert_allclose(res.axial_forces, -P, rtol=DETERMINATE_RTOL)
+    # the Euler formula itself, written out
+    I = np.pi * res.radii**4 / 4
+    np.testing.assert_allclose(np.pi**2 * E * I / lengths**2, SF * P, rtol=DETERMINATE_RTOL)
+    np.testing.assert_allclose(euler_load(lengths, res.radii, E), SF * P, rtol=DETERMINATE_RTOL)
+    np.testing.assert_allclose(res.buckling_factor, SF, rtol=DETERMINATE_RTOL)
+    assert np.all(res.stresses < LIMIT)
+    with pytest.raises(UnsolvableError, match="buckling"):
+        size_for_stress(nodes, edges, fixed, f, E, NU, LIMIT, R_MIN, 0.9 * r_euler.max(), buckling_safety=SF)
 
 
 def test_fully_stressed_indeterminate_lattice():

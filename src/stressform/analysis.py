@@ -661,29 +661,40 @@ class FrameAnalysis(FrameModel):
         UnsolvableError
             If the supports leave a rigid-body motion free (named in the message).
         """
+        loads = np.asarray(loads, dtype=np.float64)
+        if loads.shape != (len(self.nodes), 6):
+            raise InputError(f"frame loads must have shape ({len(self.nodes)}, 6), got {loads.shape}")
+        return self.solve_cases(radii, fixed, loads[None], solver)[0]
+
+    def solve_cases(self, radii: np.ndarray, fixed, loads: np.ndarray, solver: str = "auto") -> list[FrameSolution]:
+        """One solution per load case of ``loads`` (c, k, 6) (N, N m), with one factorization of K;
+        otherwise as :meth:`solve`."""
         k = len(self.nodes)
         loads = np.asarray(loads, dtype=np.float64)
-        if loads.shape != (k, 6):
-            raise InputError(f"frame loads must have shape ({k}, 6), got {loads.shape}")
+        if loads.ndim != 3 or loads.shape[1:] != (k, 6) or len(loads) == 0:
+            raise InputError(f"frame load cases must have shape (c, {k}, 6) with c >= 1, got {loads.shape}")
         if not np.all(np.isfinite(loads)):
             raise InputError("frame loads have non-finite entries")
-        idle = ~self.used_nodes & np.any(loads != 0, axis=1)
+        idle = ~self.used_nodes & np.any(loads != 0, axis=(0, 2))
         if idle.any():
             raise InputError(f"load on frame node {np.flatnonzero(idle)[0]}, which no member touches")
         fixed = self.fixed_mask(fixed)
         free, linear_solver = self._free_dofs_and_solver(fixed, solver)
         K = self.stiffness(radii)
-        f = loads.ravel()
-        u = np.zeros(self.ndof)
+        f = loads.reshape(len(loads), -1).T                        # (6k, c)
+        u = np.zeros_like(f)
         if free.size:
             linear_solver.factorize(K[free][:, free])
-            u[free] = linear_solver.solve(f[free])
+            u[free] = linear_solver.solve(np.ascontiguousarray(f[free])).reshape(free.size, -1)
             name, residual = linear_solver.info.name, linear_solver.info.relative_residual
         else:
             name, residual = "none", 0.0
-        reactions = (K @ u - f).reshape(k, 6)
-        reactions[~fixed] = 0.0
-        return FrameSolution(u.reshape(k, 6), float(f @ u), reactions, name, residual)
+        out = []
+        for c in range(len(loads)):
+            reactions = (K @ u[:, c] - f[:, c]).reshape(k, 6)
+            reactions[~fixed] = 0.0
+            out.append(FrameSolution(u[:, c].reshape(k, 6), float(f[:, c] @ u[:, c]), reactions, name, residual))
+        return out
 
     def _free_dofs_and_solver(self, fixed: np.ndarray, kind: str):
         """Free DOFs (unfixed DOFs of used nodes) and a linear solver kept for them, so that a

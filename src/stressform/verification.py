@@ -664,7 +664,7 @@ def truss_check_tetrahedra(nodes_mesh: np.ndarray, edges_: np.ndarray, radii_mes
 
 def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, radii_mesh: np.ndarray,
                  fixed: np.ndarray, loads: np.ndarray, spacing: float | None = None,
-                 progress=None) -> Verification:
+                 progress=None, cases: tuple = ()) -> Verification:
     """P2 solid check of a truss: its union of capsules, with the frame model's supports and loads.
 
     Parameters
@@ -673,8 +673,8 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
     fixed : (k, 6) bool, the frame's fixed DOFs; a node with fixed translations holds those
         components on the boundary vertices of its joint (within ``TRUSS_NODE_PATCH`` × its sphere
         radius, the largest radius of its members).
-    loads : (k, 6) nodal forces (N); each node's force is spread by area over its joint's boundary
-        faces (moments: none in a truss problem).
+    loads : (k, 6) nodal forces (N), or (c, k, 6) for c load cases named ``cases``; each node's
+        force is spread by area over its joint's boundary faces (moments: none in a truss problem).
     spacing : background grid spacing (mesh units); default the smallest radius / 1.5.
 
     The truss solid is meshed from its signed distance field (geometry.capsule_tets: the same union
@@ -725,10 +725,17 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
                                 Selector("vertices", {"ids": tuple(int(v) for v in ids)}, text="truss joints"),
                                 tuple(int(d) for d in pattern)))
     truss_loads = []
-    for i in np.flatnonzero(np.any(loads[:, :3] != 0, axis=1)):
-        truss_loads.append(Load(f"truss node {i}", Selector("vertices", {"ids": tuple(int(v) for v in joint(i))},
-                                                           text=f"truss node {i}"),
-                                "force", tuple(float(v) for v in loads[i, :3])))
+    loads = np.asarray(loads, dtype=np.float64)
+    loads = loads[None] if loads.ndim == 2 else loads
+    names = tuple(cases) or tuple(f"case {c}" for c in range(len(loads)))
+    for c, (case, f) in enumerate(zip(names, loads)):
+        tag = "" if len(loads) == 1 else f" ({case})"
+        for i in np.flatnonzero(np.any(f[:, :3] != 0, axis=1)):
+            truss_loads.append(Load(f"truss node {i}{tag}",
+                                    Selector("vertices", {"ids": tuple(int(v) for v in joint(i))},
+                                             text=f"truss node {i}"),
+                                    "force", tuple(float(v) for v in f[i, :3]),
+                                    **({} if len(loads) == 1 else {"case": case})))
     derived = replace(problem, supports=tuple(supports), loads=tuple(truss_loads), probes=())
     mesh_time = time.perf_counter() - t0
     solid = solid_model(cm.points, cm.tets, problem.length_to_si, order=2)
@@ -780,7 +787,8 @@ def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: 
             continue
         step(f"verifying the {what} (P2 solid of its members and joints)")
         t0 = time.perf_counter()
-        out.append(verify_truss(problem, lay.graph.nodes, lay.edges, radii / to_si, lay.fixed, lay.loads,
-                                spacing=h, progress=step))
+        out.append(verify_truss(problem, lay.graph.nodes, lay.edges, radii / to_si, lay.fixed,
+                                lay.loads if lay.case_loads is None else lay.case_loads,
+                                spacing=h, progress=step, cases=lay.cases))
         timings["verify" if what == "truss" else "verify_baseline"] = time.perf_counter() - t0
     return out[0], (out[1] if len(out) > 1 else None)

@@ -34,6 +34,12 @@ DEFAULT_PHASE_SEARCH = 8
 #: Facets around a member tube (geometry.tubes.truss_solid).
 DEFAULT_SEGMENTS = 12
 
+#: Default safety factor on yield of the stress sizing (and against buckling), issue 26.
+DEFAULT_SAFETY_FACTOR = 1.5
+
+#: A sizing, or "auto" (None): ``"stress"`` when a stress limit is known, see ``sizing``.
+Sizing = Annotated[Optional[Literal["uniform", "stress", "compliance"]], Keyword("auto")]
+
 #: A skin thickness, or "none" (or 0): no skin.
 SkinThickness = Annotated[Optional[Number], Keyword("none", zero=True)]
 
@@ -54,25 +60,30 @@ class TrussOptions(MethodOptions):
         "axis-aligned lattice")
     volume_fraction: Number = Field(
         DEFAULT_VOLUME_FRACTION, gt=0, lt=1, description="member volume ∑ π r² l as a fraction of the "
-        "solid's volume (uniform and compliance sizing)")
+        "solid's volume: the budget of uniform and compliance sizing; with stress sizing the volume at "
+        "which the lattice phases are ranked and the axis baseline's uniform design is built")
     radius: AutoNumber = Field(
         None, gt=0, description="one radius for every member instead of `volume_fraction` (sizing "
         "`\"uniform\"` only, and not together with `volume_fraction`); `\"auto\"`: from `volume_fraction`")
-    sizing: Literal["uniform", "stress", "compliance"] = Field(
-        "uniform", description="`\"uniform\"`: one radius for the budget (the paper, §5); `\"stress\"`: fully "
-        "stressed design at the stress limit (least volume); `\"compliance\"`: minimum frame compliance for "
-        "the budget (optimality criteria)")
+    sizing: Sizing = Field(
+        None, description="`\"stress\"`: the least radii with every member's frame stress |N|/A + M r/I within "
+        "the stress limit and every compressed member `safety_factor` from Euler buckling, over all load cases "
+        "(fully stressed design); `\"uniform\"`: one radius for the budget (the paper, §5); `\"compliance\"`: "
+        "minimum frame compliance for the budget (optimality criteria); `\"auto\"`: `\"stress\"` when a "
+        "stress limit is known (`max_stress` or `material.yield_strength`) and the file names neither "
+        "`volume_fraction` nor `radius`, else `\"uniform\"`")
     min_radius: AutoNumber = Field(
         None, gt=0, description=f"least radius of the sized members; `\"auto\"`: "
         f"{DEFAULT_MIN_RADIUS_M * 1e3:g} mm (a nozzle)")
     max_radius: AutoNumber = Field(
         None, gt=0, description="largest radius of the sized members; `\"auto\"`: cell / 4 (cell = longest "
-        "side / ρ), at least the least radius")
+        "side / ρ), cell / 2 with stress sizing, at least the least radius")
     max_stress: AutoNumber = Field(
         None, gt=0, description="limit of `sizing = \"stress\"` (largest normal stress |N|/A + M r/I), Pa; "
         "`\"auto\"`: `material.yield_strength / safety_factor`")
     safety_factor: Number = Field(
-        1.0, gt=0, description="divides the yield strength when `max_stress` is not given")
+        DEFAULT_SAFETY_FACTOR, gt=0, description="divides the yield strength when `max_stress` is not given; "
+        "the stress sizing also keeps every compressed member's Euler load this many times its force")
     skin: SkinThickness = Field(
         None, gt=0, description="thickness of a solid skin (the part's surface offset inwards) united with "
         "the truss (Fig. 17 right); `\"none\"` or 0: no skin")
@@ -102,7 +113,7 @@ class TrussOptions(MethodOptions):
         if self.radius is not None and "volume_fraction" in self.model_fields_set:
             raise ValueError("optimize.radius: a fixed radius sets the volume; remove volume_fraction "
                              "or use radius = \"auto\"")
-        if self.radius is not None and self.sizing != "uniform":
+        if self.radius is not None and self.sizing not in (None, "uniform"):
             raise ValueError(f"optimize.radius: a fixed radius needs sizing = \"uniform\" (got {self.sizing!r}); "
                              "use volume_fraction for the budget")
         if self.min_radius is not None and self.max_radius is not None and self.min_radius > self.max_radius:

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..methods.truss.pipeline import TrussLayout, TrussResult, frame_metrics, optimize
+from ..methods.truss.sizing import BUCKLING_LENGTH_FACTOR
 from ..report.html import (DEFAULT_VIEW, LEGEND_SIZE, PICTURE_SIZE, _number, problem_markers, setup_summary,
                            write_report)
 from ..report.render import colorbar, render_mesh
@@ -143,6 +144,20 @@ def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None
     return res
 
 
+def buckling_check(sized, safety_factor: float) -> dict:
+    """The verdict's ``buckling`` entry: the least Euler load over compression ``P_cr / |N|`` of
+    the frame's compressed members (inf when none is compressed) against ``safety_factor``
+    (``optimize.safety_factor``), passing within the stress rule's tolerance (the sizing stops at
+    its tolerance, an indeterminate frame then sits ~1e-5 off). Always the frame model's (the
+    solid check is linear, it cannot buckle)."""
+    from ..verdict import STRESS_TOLERANCE, check
+
+    value = sized.min_buckling_factor
+    return check("buckling", value if np.isfinite(value) else None, float(safety_factor),
+                 bool(value * (1 + STRESS_TOLERANCE) >= safety_factor), limit_from="optimize.safety_factor",
+                 source="model", length_factor=BUCKLING_LENGTH_FACTOR, tolerance=STRESS_TOLERANCE)
+
+
 class TrussWorkflow(Workflow):
     name = "truss"
     options = TrussOptions
@@ -164,9 +179,15 @@ class TrussWorkflow(Workflow):
 
         facts = super().facts(problem, res, check)
         me = res.method
+        if "size" not in facts:                      # unchecked: the frame's extent judges its displacement
+            nodes = res.truss.graph.nodes[np.unique(res.truss.edges)] * problem.length_to_si
+            facts["size"] = float(np.linalg.norm(nodes.max(axis=0) - nodes.min(axis=0)))
         facts["min_feature"] = 2.0 * float(me["radius"]["min"])     # the thinnest member's diameter (m)
+        checks = []
         if me.get("sizing") != "stress" and me.get("volume_fraction") and me.get("solid_volume"):
-            facts["checks"] = [budget_check(me["volume"] / me["solid_volume"], me["volume_fraction"], "the solid")]
+            checks.append(budget_check(me["volume"] / me["solid_volume"], me["volume_fraction"], "the solid"))
+        checks.append(buckling_check(res.truss.sized, res.options.safety_factor))
+        facts["checks"] = checks
         return facts
 
     def write(self, out, problem, res, check, baseline, timings, error=None, facts=None):

@@ -9,9 +9,10 @@ Steps (paper Table 2's columns in brackets):
 3. **Tex**: frame-aligned volume parametrization, eq. 11, normalised to the resolution ρ (§4.3-4.4).
 4. **Extract**: the truss graph of the integer iso-curves (§4.4, eqs. 12-14), straightened.
 5. **Sizing**: a rigid-jointed 3D frame of round members on that graph with the problem's
-   supports and loads mapped to its nodes (see :func:`frame_supports`, :func:`frame_loads`); one
-   radius for the volume budget (the paper's choice, §5), or fully stressed / minimum-compliance
-   radii (:mod:`.sizing`).
+   supports and loads mapped to its nodes (see :func:`frame_supports`, :func:`frame_loads`; every
+   load case); by default (:func:`resolved_sizing`) the least radii that keep every member's
+   stress within the limit and every compressed one safe from buckling over all cases, else one
+   radius for the volume budget (the paper's choice, §5) or minimum-compliance radii (:mod:`.sizing`).
 6. **Geometry**: the union of tubes and node spheres (§5), optionally with a skin.
 
 ``optimize(problem)`` returns a :class:`TrussResult`; :func:`.outputs.write_truss_outputs` writes
@@ -49,7 +50,9 @@ from ...param.volume import VolumeParam, fit_parametrization, gradient_alignment
 from ..options import method_options, stress_limit
 from .options import DEFAULT_MIN_RADIUS_M, TrussOptions
 from .sizing import (
+    BUCKLING_LENGTH_FACTOR,
     SizingResult,
+    frame_response,
     member_volume,
     size_for_compliance,
     size_for_stress,
@@ -81,6 +84,12 @@ SIZING_ITERATIONS = 400
 #: then stay apart).
 MAX_RADIUS_PER_CELL = 0.25
 
+#: ... and with stress sizing, which must meet the limit where the loads and the supports gather
+#: on a few nodes: half the cell (neighbouring lines may then touch; the union stays printable).
+#: At a safety factor of 1.5 the shipped bars need 0.26 (bending), 0.33 (compression), 0.35
+#: (sliding) and 0.40 (torsion) cells.
+MAX_RADIUS_PER_CELL_STRESS = 0.5
+
 
 @dataclass
 class TrussLayout:
@@ -88,7 +97,8 @@ class TrussLayout:
 
     graph : the extracted truss (mesh units). ``edges`` (e, 2): the members kept (supported,
     loaded components). ``fixed`` (k, 6) bool and ``loads`` (k, 6) N: the frame's supports and
-    nodal loads. ``uniform``: the frame at one radius for ``budget`` (m^3); ``sized``: the chosen
+    nodal loads of the first load case; ``case_loads`` (c, k, 6) those of every case, named
+    ``cases``. ``uniform``: the frame at one radius for ``budget`` (m^3); ``sized``: the chosen
     sizing's result (the same object for sizing = "uniform"). ``frames`` (m, 3, 3) and ``param``:
     the field and parametrization it came from.
     """
@@ -107,6 +117,8 @@ class TrussLayout:
     sized: SizingResult
     timings: dict
     stats: dict
+    case_loads: np.ndarray | None = None
+    cases: tuple = ()
 
 
 @dataclass
@@ -338,8 +350,9 @@ def frame_loads(problem, model: Model, nodes_mesh: np.ndarray, candidates: np.nd
 
 
 def frame_conditions(problem, model: Model, graph: TrussGraph, notes: list[str]
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Members kept, their families, fixed DOFs (k, 6) and loads (k, 6) of the frame on ``graph``.
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple]:
+    """Members kept, their families, fixed DOFs (k, 6), loads (c, k, 6) of each load case and the
+    cases' names, of the frame on ``graph``.
 
     Only connected components that touch a support are candidates for supports and loads; of
     those, the components that carry no load are dropped (a loose piece adds no stiffness).
@@ -359,19 +372,16 @@ def frame_conditions(problem, model: Model, graph: TrussGraph, notes: list[str]
     candidates = used & supported[label]
     fixed[~candidates] = False
     cases = frame_loads(problem, model, graph.nodes, candidates, notes)
-    if len(cases) != 1:
-        raise InputError(f"{file}: loads.case: the truss method sizes for one load case, got {len(cases)}; "
-                         "remove the case keys")
-    loads = next(iter(cases.values()))
+    loads = np.array(list(cases.values()))
     loaded = np.zeros(label.max() + 1, dtype=bool)
-    loaded[label[np.any(loads != 0, axis=1)]] = True
+    loaded[label[np.any(loads != 0, axis=(0, 2))]] = True
     keep = loaded[label[graph.edges[:, 0]]]
     dropped = int(np.count_nonzero(~keep))
     if dropped:
         notes.append(f"{dropped} members in pieces of the truss without load or support were dropped")
     if not keep.any():
         raise UnsolvableError(f"{file}: loads: no load reaches a supported part of the truss")
-    return graph.edges[keep], graph.edge_family[keep], fixed, loads
+    return graph.edges[keep], graph.edge_family[keep], fixed, loads, tuple(cases)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -399,9 +409,10 @@ class _Phase:
     family: np.ndarray
     fixed: np.ndarray
     loads: np.ndarray
+    cases: tuple
     frame: FrameAnalysis
     radius: float
-    solution: object
+    solution: SizingResult
     compliance_at_budget: float
     notes: list
 
@@ -417,26 +428,37 @@ def _phase(problem, model: Model, points_mesh, tets, phi, shift, opts: TrussOpti
     E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
     graph = extract_truss(points_mesh, tets, phi + shift, feature_angle_deg=opts.feature_angle, straighten=True)
     notes: list[str] = []
-    edges, family, fixed, loads = frame_conditions(problem, model, graph, notes)
+    edges, family, fixed, loads, cases = frame_conditions(problem, model, graph, notes)
     fm = FrameAnalysis(graph.nodes * problem.length_to_si, edges, E, nu)
     if fixed_radius is None:
         radius = uniform_radius_for_volume(fm.lengths, budget)
     else:
         radius = fixed_radius
-    sol = fm.solve(np.full(len(edges), radius), fixed, loads, problem.solver)
-    volume = member_volume(fm.lengths, np.full(len(edges), radius))
-    return _Phase(np.asarray(shift, dtype=np.float64), graph, edges, family, fixed, loads, fm, radius, sol,
-                  sol.compliance * volume / budget, notes)
+    sol = frame_response(fm, np.full(len(edges), radius), fixed, loads, problem.solver)
+    return _Phase(np.asarray(shift, dtype=np.float64), graph, edges, family, fixed, loads, cases, fm, radius, sol,
+                  sol.compliance * sol.volume / budget, notes)
+
+
+def resolved_sizing(problem, opts: TrussOptions) -> str:
+    """The sizing a problem gets: ``optimize.sizing``, or for "auto" ``"stress"`` when a stress
+    limit is known (``max_stress`` or the material's yield strength) and the file names neither a
+    budget (``volume_fraction``) nor a ``radius``, else ``"uniform"``."""
+    if opts.sizing is not None:
+        return opts.sizing
+    budgeted = opts.radius is not None or "volume_fraction" in opts.model_fields_set
+    limit_known = opts.max_stress is not None or problem.material.yield_strength is not None
+    return "stress" if limit_known and not budgeted else "uniform"
 
 
 def build_layout(problem, model: Model, points_mesh: np.ndarray, tets: np.ndarray, stress: np.ndarray,
                  opts: TrussOptions, field_kind: str, budget: float, notes: list[str], step,
-                 frame_field: FrameField | None = None) -> TrussLayout:
+                 frame_field: FrameField | None = None, sizing: str | None = None) -> TrussLayout:
     """Frames -> parametrization -> extraction -> frame model -> sizing for one field kind.
 
     ``budget`` (m^3) is the member volume of the uniform design (and of the compliance sizing);
-    ``frame_field`` re-uses an already fitted field.
+    ``frame_field`` re-uses an already fitted field; ``sizing`` defaults to :func:`resolved_sizing`.
     """
+    sizing = sizing or resolved_sizing(problem, opts)
     timings: dict = {}
     E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
     to_si = problem.length_to_si
@@ -461,7 +483,8 @@ def build_layout(problem, model: Model, points_mesh: np.ndarray, tets: np.ndarra
 
     cell = cell_size(points_mesh, opts.resolution) * to_si
     min_r = opts.min_radius * to_si if opts.min_radius is not None else DEFAULT_MIN_RADIUS_M
-    max_r = opts.max_radius * to_si if opts.max_radius is not None else max(MAX_RADIUS_PER_CELL * cell, min_r)
+    per_cell = MAX_RADIUS_PER_CELL_STRESS if sizing == "stress" else MAX_RADIUS_PER_CELL
+    max_r = opts.max_radius * to_si if opts.max_radius is not None else max(per_cell * cell, min_r)
     fixed_radius = opts.radius * to_si if opts.radius is not None and field_kind == opts.field else None
 
     step(f"truss extraction{tag}: {opts.phase_search} lattice phase(s)")
@@ -478,8 +501,8 @@ def build_layout(problem, model: Model, points_mesh: np.ndarray, tets: np.ndarra
     if not found:
         raise failure
     best = min(found, key=lambda ph: ph.compliance_at_budget)
-    graph, edges, family, fixed, loads, fm, sol = (best.graph, best.edges, best.family, best.fixed, best.loads,
-                                                    best.frame, best.solution)
+    graph, edges, family, fixed, loads, fm = (best.graph, best.edges, best.family, best.fixed, best.loads,
+                                              best.frame)
     timings["extract"] = time.perf_counter() - t0
     if not tag:
         notes.extend(best.notes)                                       # the chosen phase's notes
@@ -492,26 +515,24 @@ def build_layout(problem, model: Model, points_mesh: np.ndarray, tets: np.ndarra
         notes.append(f"the uniform radius of the volume budget, {r0 / to_si:.3g} {problem.units}, is below "
                      f"min_radius; lower the resolution or raise volume_fraction to print it")
     step(f"frame model{tag}: {len(nodes)} nodes, {len(edges)} members, radius {r0 / to_si:.3g} {problem.units}")
-    radii = np.full(len(edges), r0)
-    stresses, axial = fm.stresses(radii, sol.displacements)
-    uniform = SizingResult(radii=radii, compliance=sol.compliance, max_stress=float(stresses.max(initial=0.0)),
-                           stresses=stresses, axial_forces=axial, volume=member_volume(fm.lengths, radii),
-                           displacements=sol.displacements, converged=True)
+    uniform = best.solution
     sized = uniform
     try:
-        if opts.sizing == "stress":
+        if sizing == "stress":
             limit = stress_limit(problem, opts.max_stress, opts.safety_factor)
-            step(f"sizing{tag}: fully stressed design at {fmt_stress(limit)}")
+            step(f"sizing{tag}: least radii at {fmt_stress(limit)}, buckling safety {opts.safety_factor:g}"
+                 + (f", {len(best.cases)} load cases" if len(best.cases) > 1 else ""))
             sized = size_for_stress(nodes, edges, fixed, loads, E, nu, limit, min_r, max_r,
-                                        iterations=SIZING_ITERATIONS, solver=problem.solver, units=problem.units)
-        elif opts.sizing == "compliance":
+                                    iterations=SIZING_ITERATIONS, solver=problem.solver, units=problem.units,
+                                    buckling_safety=opts.safety_factor)
+        elif sizing == "compliance":
             step(f"sizing{tag}: minimum compliance at {fmt_volume(budget, problem.units)}")
             sized = size_for_compliance(nodes, edges, fixed, loads, E, nu, budget, min_r, max(max_r, r0),
                                         iterations=SIZING_ITERATIONS, solver=problem.solver, units=problem.units)
     except UnsolvableError as e:
         if not tag:
             raise UnsolvableError(f"{problem.path.name}: optimize.sizing: {e}") from None
-        notes.append(f"baseline{tag}: {opts.sizing} sizing failed ({e}); only its uniform design is compared")
+        notes.append(f"baseline{tag}: {sizing} sizing failed ({e}); only its uniform design is compared")
     timings["sizing"] = time.perf_counter() - t0
     counts = {"nodes": len(np.unique(edges)), "members": len(edges),
               "members_per_family": {name: int(np.count_nonzero(family == k))
@@ -524,9 +545,9 @@ def build_layout(problem, model: Model, points_mesh: np.ndarray, tets: np.ndarra
                                                         for ph in phases],
                                "spread": max(ph.compliance_at_budget for ph in found) / best.compliance_at_budget},
              "fixed_nodes": int(np.count_nonzero(fixed[:, :3].any(axis=1))),
-             "loaded_nodes": int(np.count_nonzero(np.any(loads != 0, axis=1)))}
-    return TrussLayout(field_kind, frames, frame_field, param, graph, edges, family, fixed, loads, budget,
-                       uniform, sized, timings, stats)
+             "loaded_nodes": int(np.count_nonzero(np.any(loads != 0, axis=(0, 2))))}
+    return TrussLayout(field_kind, frames, frame_field, param, graph, edges, family, fixed, loads[0], budget,
+                       uniform, sized, timings, stats, case_loads=loads, cases=best.cases)
 
 
 def _radius_stats(radii: np.ndarray) -> dict:
@@ -565,7 +586,8 @@ def optimize(problem, progress=None) -> TrussResult:
     if problem.kind != "solid":
         raise InputError(f"{file}: optimize.method: 'truss' fills a closed solid; set geometry.kind = \"solid\"")
     opts = method_options(problem, TrussOptions)
-    if opts.sizing == "stress":
+    sizing = resolved_sizing(problem, opts)
+    if sizing == "stress":
         stress_limit(problem, opts.max_stress, opts.safety_factor)          # fail early without a limit
     notes: list[str] = []
     timings: dict = {}
@@ -590,7 +612,8 @@ def optimize(problem, progress=None) -> TrussResult:
     budget = opts.volume_fraction * solid_volume
 
     # --- the truss --------------------------------------------------------------------------
-    truss = build_layout(problem, model, points_mesh, tets, stress, opts, opts.field, budget, notes, step)
+    truss = build_layout(problem, model, points_mesh, tets, stress, opts, opts.field, budget, notes, step,
+                         sizing=sizing)
     for k in ("frames", "tex", "extract", "sizing"):
         timings[k] = truss.timings[k]
     volumes = tet_fem.tet_volumes(model.points, tets)
@@ -619,7 +642,7 @@ def optimize(problem, progress=None) -> TrussResult:
         t0 = time.perf_counter()
         step("baseline: the axis-aligned lattice at equal volume")
         axis = build_layout(problem, model, points_mesh, tets, stress, opts, "axis", truss.uniform.volume,
-                            notes, step)
+                            notes, step, sizing=sizing)
         timings["baseline"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_start
 
@@ -627,7 +650,7 @@ def optimize(problem, progress=None) -> TrussResult:
     s = truss.sized
     method = {
         "name": "truss",
-        "field": opts.field, "sizing": opts.sizing, "resolution": opts.resolution, "regularity": opts.regularity,
+        "field": opts.field, "sizing": sizing, "resolution": opts.resolution, "regularity": opts.regularity,
         "volume_fraction": opts.volume_fraction, "volume_budget": truss.budget, "solid_volume": solid_volume,
         "counts": truss.stats["counts"],
         "lattice_phase": truss.stats["lattice_phase"],
@@ -648,15 +671,24 @@ def optimize(problem, progress=None) -> TrussResult:
         "tets": len(tets), "vertices": len(points_mesh),
         "solid_compliance": analysis.metrics["compliance"],
     }
-    if opts.sizing == "stress":
+    if len(truss.cases) > 1:
+        method["load_cases"] = {name: {"frame_compliance": float(c), "frame_max_stress": float(m)}
+                                for name, c, m in zip(truss.cases, s.case_compliance, s.case_max_stress)}
+    if sizing == "stress":
         limit = stress_limit(problem, opts.max_stress, opts.safety_factor)
         fm = FrameAnalysis(truss.graph.nodes * to_si, truss.edges, problem.material.youngs_modulus,
-                        problem.material.poisson_ratio)
+                           problem.material.poisson_ratio)
         r_eq = np.full(len(truss.edges), uniform_radius_for_volume(fm.lengths, s.volume))
-        sol = fm.solve(r_eq, truss.fixed, truss.loads, problem.solver)
+        sol = frame_response(fm, r_eq, truss.fixed, truss.case_loads, problem.solver)
         method["stress_limit"] = limit
-        method["uniform_at_sized_volume"] = {"compliance": sol.compliance,
-                                             "max_stress": float(fm.stresses(r_eq, sol.displacements)[0].max()),
+        method["safety_factor"] = opts.safety_factor
+        method["frame_stress_over_limit"] = s.max_stress / limit
+        method["buckling"] = {"safety_factor": opts.safety_factor, "length_factor": BUCKLING_LENGTH_FACTOR,
+                              "min_factor": s.min_buckling_factor,
+                              "compressed_members": int(np.count_nonzero(np.isfinite(s.buckling_factor))),
+                              "governed_members": int(np.count_nonzero(
+                                  s.buckling_factor <= opts.safety_factor * (1 + 1e-6)))}
+        method["uniform_at_sized_volume"] = {"compliance": sol.compliance, "max_stress": sol.max_stress,
                                              "radius": float(r_eq[0])}
     if truss.frame_field is not None:
         ff = truss.frame_field
@@ -683,7 +715,7 @@ def frame_metrics(problem, layout: TrussLayout, printed_volume: float) -> dict:
     s = layout.sized
     ys = problem.material.yield_strength
     return {"compliance": s.compliance,
-            "max_displacement": float(np.linalg.norm(s.displacements[:, :3], axis=1).max(initial=0.0)),
+            "max_displacement": float(np.linalg.norm(s.case_displacements[..., :3], axis=-1).max(initial=0.0)),
             "max_von_mises": s.max_stress, "volume": printed_volume,
             "mass": printed_volume * problem.material.density,
             "safety_factor": float(ys / s.max_stress) if ys is not None and s.max_stress > 0 else None}
