@@ -279,7 +279,7 @@ def test_truss_and_lattice_are_checked_in_p2(tmp_path):
     (frame ratio 2.15, solid 2.03 at 1.5 cells per radius)."""
     from stressform.verification import verify_truss_result
 
-    problem = bar_problem(tmp_path, resolution=3, volume_fraction=0.3)
+    problem = bar_problem(tmp_path, resolution=3, volume_fraction=0.3, sizing="uniform")   # the example sizes for stress
     result = optimize(problem)
     ver, base = verify_truss_result(problem, result, cells_per_radius=1.0)
     assert ver is not None and base is not None
