@@ -163,9 +163,11 @@ def test_result_json_contract(tmp_path, capsys):
     assert set(result["model"]) == {"kind", "vertices", "elements", "dofs", "order"}
     assert set(result["metrics"]) == {"compliance", "max_displacement", "max_von_mises", "volume",
                                       "mass", "safety_factor", "max_von_mises_regular", "regular_zone_radius"}
-    # the benchmark's material has no yield strength: its stress is reported, not judged
+    # the benchmark's material has no yield strength: the example states a validation limit
+    # ([verdict] max_stress, issue 22 item 5), which its stress meets
     stress = result["verdict"]["checks"][0]
-    assert result["verdict"]["status"] == "unverified" and stress["name"] == "stress" and stress["pass"] is None
+    assert result["verdict"]["status"] == "pass" and stress["name"] == "stress" and stress["pass"] is True
+    assert stress["limit_from"] == "verdict.max_stress"
     assert set(result["probes"]["free-edge-mid"]) == {"point", "node", "displacement"}
     assert set(result["reactions"]) == {"crown-symmetry", "midspan-symmetry", "diaphragm"}
     assert "cases" not in result  # one load case: no per-case results (tests/test_load_cases.py)

@@ -81,13 +81,14 @@ def test_ranking_rule_puts_no_failing_part_first():
 
 @pytest.fixture(scope="module")
 def truss_compare(tmp_path_factory):
-    """The bar of truss-bar-bending.toml with few, thick members (resolution 2, 30 % of the volume)
-    so that both P2 checks are small."""
+    """The bar of truss-bar-bending.toml with few, thick members (resolution 2, uniform sizing at 30 %
+    of the volume) so that both P2 checks are small."""
     tmp = tmp_path_factory.mktemp("compare-bar")
     text = (EXAMPLES_DIR / "truss-bar-bending.toml").read_text().split("[check]")[0]
     text = text.replace('mesh = "truss-bar.vtu"', f'mesh = "{(EXAMPLES_DIR / "truss-bar.vtu").as_posix()}"')
     text = re.sub(r"^resolution = .*$", "resolution = 2", text, flags=re.M)
-    text = re.sub(r"^volume_fraction = .*$", "volume_fraction = 0.3", text, flags=re.M)
+    # the example sizes for stress (thin members: its check would be skipped); uniform at 30 % here
+    text = re.sub(r"^sizing = .*$", 'sizing = "uniform"\nvolume_fraction = 0.3', text, flags=re.M)
     (tmp / "bar.toml").write_text(text)
     return stressform.compare(tmp / "bar.toml", out=tmp / "out"), tmp / "out"
 
