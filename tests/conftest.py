@@ -111,8 +111,9 @@ def printed_output_problems(out: Path, result: dict, problem) -> list[str]:
         if not mesh.is_watertight:
             bad.append(f"{key}: not watertight")
         want = result.get("print", {}).get("bodies", 1)
-        if mesh.body_count != want:
-            bad.append(f"{key}: {mesh.body_count} bodies, result.json says {want}")
+        solid = sum(1 for piece in mesh.split(only_watertight=False) if piece.volume > 0)   # cavities aside
+        if solid != want:
+            bad.append(f"{key}: {solid} bodies, result.json says {want}")
         ratio = float(np.linalg.norm(mesh.extents)) / size
         if not 0.5 <= ratio <= 2.0:
             bad.append(f"{key}: bounding-box diagonal {ratio:.3g} x the input mesh's (units?)")

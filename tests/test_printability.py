@@ -11,7 +11,7 @@ import trimesh
 
 from conftest import thickness_plate_problem
 from stressform.cli import main
-from stressform.geometry.printability import bodies, drop_stray_bodies, overhang
+from stressform.geometry.printability import bodies, body_counts, drop_stray_bodies, overhang
 
 
 def _cube():
@@ -55,6 +55,10 @@ def test_stray_zero_volume_bodies_are_dropped_and_real_ones_kept():
     V2, F2 = np.vstack([V, V + [3.0, 0, 0]]), np.vstack([F, F + len(V)])
     kept, dropped = drop_stray_bodies(V2, F2)
     assert dropped == 0 and len(kept) == len(F2)
+    # a small inverted cube inside the cube is a cavity of the one body, not a second body
+    Vc = np.vstack([V, 0.2 * V])
+    Fc = np.vstack([F, F[:, ::-1] + len(V)])
+    assert body_counts(Vc, Fc) == (1, 1) and body_counts(V2, F2) == (2, 0)
 
 
 def test_print_table_sets_nozzle_and_reports_overhang(tmp_path, capsys):

@@ -29,6 +29,18 @@ def bodies(F: np.ndarray) -> np.ndarray:
     return connected_components_faces(F, connectivity="vertex")
 
 
+def body_counts(V: np.ndarray, F: np.ndarray) -> tuple[int, int]:
+    """(bodies, cavities) of a closed outward-oriented mesh: its connected components of positive
+    enclosed volume, and those of negative volume -- inner sheets facing a void inside a body (a
+    bubble the union left in the bowl's walls: 16 faces, -0.14 mm3), which are not separate pieces."""
+    F = np.asarray(F, dtype=np.int64)
+    if len(F) == 0:
+        return 0, 0
+    label = bodies(F)
+    vol = np.array([signed_volume(V, F[label == k]) for k in range(int(label.max()) + 1)])
+    return int((vol > 0).sum()), int((vol < 0).sum())
+
+
 def drop_stray_bodies(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     """``F`` without its stray bodies (|enclosed volume| <= STRAY_VOLUME_RTOL x the mesh's) and how
     many were dropped. V (n, 3), F (m, 3); vertices are kept (unreferenced ones are harmless to

@@ -28,13 +28,14 @@ def write_part(out: Path, name: str, V, F, problem, prefix: str = "") -> tuple[d
     boolean, ``geometry.printability.drop_stray_bodies``) are left out of both files.
 
     Returns (result.json's ``outputs`` entries ``mesh`` and ``mesh_3mf``, with ``prefix`` -- e.g. a
-    sub-folder -- before each name; the ``print`` block: ``bodies``, ``stray_bodies_dropped``,
+    sub-folder -- before each name; the ``print`` block: ``bodies`` (of positive volume), ``cavities``
+    (closed voids inside them), ``stray_bodies_dropped``,
     ``watertight``, ``nozzle`` (m), and with ``[print] build_direction`` the ``overhang`` area (m^2)
     and fraction beyond ``overhang_angle``).
     """
     from ..geometry.intersect import is_watertight
     from ..geometry.mesh_io import write_mesh
-    from ..geometry.printability import bodies, drop_stray_bodies, overhang
+    from ..geometry.printability import body_counts, drop_stray_bodies, overhang
     from ..verdict import MIN_FEATURE_M
 
     F, dropped = drop_stray_bodies(V, F)
@@ -42,7 +43,8 @@ def write_part(out: Path, name: str, V, F, problem, prefix: str = "") -> tuple[d
     write_mesh(out / name, V, F)
     write_mesh(out / name_3mf, V, F, unit=problem.units)
     spec, to_si = problem.printing, problem.length_to_si
-    printed = {"bodies": int(bodies(F).max(initial=-1)) + 1, "stray_bodies_dropped": dropped,
+    n_bodies, n_cavities = body_counts(V, F)
+    printed = {"bodies": n_bodies, "cavities": n_cavities, "stray_bodies_dropped": dropped,
                "watertight": bool(is_watertight(F)),
                "nozzle": spec.nozzle * to_si if spec.nozzle is not None else MIN_FEATURE_M,
                "nozzle_from": "print.nozzle" if spec.nozzle is not None else "default (0.4 mm)"}
