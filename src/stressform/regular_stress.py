@@ -107,10 +107,16 @@ def regular_maximum(points: np.ndarray, elements: np.ndarray, von_mises: np.ndar
         in_zone = near[c].any(axis=1)
         at = lambda e: points[c[e]].mean(axis=0)  # noqa: E731
     ip = int(np.argmax(vm))
+    return {"peak": float(vm[ip]), "peak_at": at(ip), "radius": float(radius),
+            **_regular_outside(vm, in_zone, at)}
+
+
+def _regular_outside(vm: np.ndarray, in_zone: np.ndarray, at) -> dict:
+    """The largest of ``vm`` outside ``in_zone`` (the peak where the zone covers everything) and
+    where (``at(index)``), with the zone's size: the entries a zone changes."""
     all_excluded = bool(in_zone.all())
-    ir = ip if all_excluded else int(np.flatnonzero(~in_zone)[np.argmax(vm[~in_zone])])
-    return {"peak": float(vm[ip]), "peak_at": at(ip), "regular": float(vm[ir]), "regular_at": at(ir),
-            "radius": float(radius), "excluded": int(in_zone.sum()), "in_zone": in_zone,
+    ir = int(np.argmax(vm)) if all_excluded else int(np.flatnonzero(~in_zone)[np.argmax(vm[~in_zone])])
+    return {"regular": float(vm[ir]), "regular_at": at(ir), "excluded": int(in_zone.sum()), "in_zone": in_zone,
             "all_excluded": all_excluded}
 
 
@@ -159,10 +165,6 @@ def with_steps(zone: dict, points: np.ndarray, von_mises: np.ndarray, steps: np.
     if not len(steps) or radius <= 0:
         return out
     d, _ = cKDTree(steps).query(points, distance_upper_bound=radius)
-    in_zone = zone["in_zone"] | (d < radius)
-    vm = np.asarray(von_mises, dtype=float)
-    all_excluded = bool(in_zone.all())
-    ir = int(np.argmax(vm)) if all_excluded else int(np.flatnonzero(~in_zone)[np.argmax(vm[~in_zone])])
-    out.update(regular=float(vm[ir]), regular_at=points[ir], excluded=int(in_zone.sum()), in_zone=in_zone,
-               all_excluded=all_excluded)
+    out.update(_regular_outside(np.asarray(von_mises, dtype=float), zone["in_zone"] | (d < radius),
+                                lambda i: points[i]))
     return out

@@ -29,15 +29,18 @@ def bodies(F: np.ndarray) -> np.ndarray:
     return connected_components_faces(F, connectivity="vertex")
 
 
+def _body_volumes(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(m,) body label of every face and (bodies,) each body's signed enclosed volume."""
+    label = bodies(F)
+    vol = np.array([signed_volume(V, F[label == k]) for k in range(int(label.max(initial=-1)) + 1)])  # few bodies
+    return label, vol
+
+
 def body_counts(V: np.ndarray, F: np.ndarray) -> tuple[int, int]:
     """(bodies, cavities) of a closed outward-oriented mesh: its connected components of positive
     enclosed volume, and those of negative volume -- inner sheets facing a void inside a body (a
     bubble the union left in the bowl's walls: 16 faces, -0.14 mm3), which are not separate pieces."""
-    F = np.asarray(F, dtype=np.int64)
-    if len(F) == 0:
-        return 0, 0
-    label = bodies(F)
-    vol = np.array([signed_volume(V, F[label == k]) for k in range(int(label.max()) + 1)])
+    _, vol = _body_volumes(V, np.asarray(F, dtype=np.int64))
     return int((vol > 0).sum()), int((vol < 0).sum())
 
 
@@ -48,11 +51,9 @@ def drop_stray_bodies(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     F = np.asarray(F, dtype=np.int64)
     if len(F) == 0:
         return F, 0
-    label = bodies(F)
-    count = int(label.max()) + 1
-    if count == 1:
+    label, vol = _body_volumes(V, F)
+    if len(vol) == 1:
         return F, 0
-    vol = np.array([signed_volume(V, F[label == k]) for k in range(count)])     # few bodies
     stray = np.abs(vol) <= STRAY_VOLUME_RTOL * max(abs(float(vol.sum())), float(np.abs(vol).max()))
     if stray.all():
         return F, 0
