@@ -28,7 +28,8 @@ OLD_DEFAULTS = {
                       mode="patches", smoothness=None, alternate=True, max_iterations=60, tolerance=1e-3,
                       transition_rings=1, crease_angle=40.0, exact_constraints=16, aggregate_clusters=16,
                       aggregation_p=12.0, direct_limit=1500, verify=True,
-                      correction_rounds=4),   # issue 22: new, the correction loop's rounds
+                      correction_rounds=4,    # issue 22: new, the correction loop's rounds
+                      fair_creases=False),    # issue 22: new, off (the mid-surface as given)
     "reinforce": dict(max_stress=None, safety_factor=1.0, cell_size=None, field="optimal", field_thickness=None,
                       max_height=None, min_height=None, min_width=None, shell_thickness=None, volume_model="exact",
                       diagonal="short", max_iterations=30, tolerance=1e-3, verify=True,
@@ -122,7 +123,7 @@ def test_values_are_converted_as_the_pipelines_expect(tmp_path):
 BAD = [
     # unknown keys
     ("thickness", "speed = 3", "optimize.speed: unknown option of method 'thickness' (known: aggregate_clusters, "
-     "aggregation_p, alternate, correction_rounds, crease_angle, direct_limit, exact_constraints, max_iterations, max_stress, "
+     "aggregation_p, alternate, correction_rounds, crease_angle, direct_limit, exact_constraints, fair_creases, max_iterations, max_stress, "
      "max_thickness, min_thickness, mode, patches, safety_factor, smoothness, tolerance, transition_rings, verify)"),
     ("reinforce", "ribs = 3", "optimize.ribs: unknown option of method 'reinforce' (known: cell_size, correction_rounds, "
      "diagonal, field, field_thickness, max_height, max_iterations, max_stress, min_height, min_width, rib_side, "

@@ -286,3 +286,25 @@ def test_volume_sensitivities_match_central_differences(phase):
         e[j] = h
         fd = (volume(z + e) - volume(z - e)) / (2 * h)
         assert fd == pytest.approx(gradient[j], rel=1e-5)
+
+
+def test_floor_bounds_every_variable_from_below():
+    # issue 22's repair round: with a floor (a design the round may only thicken), the optimum of the
+    # fully stressed cantilever keeps every vertex at or above the floor -- the floor is 1.2 x the
+    # unfloored optimum at the tip half, where the limit then does not bind, so that half sits on it.
+    V, F, cons, f = cantilever(20, 4)
+    free, space = _optimize(V, F, cons, f, -np.ones(len(V), int), exact_constraints=10**6)
+    floor = np.where(V[:, 0] > 0.05, 1.2 * free.t_vertex, 0.0)
+    model = ShellThicknessModel(V, F, E_ABS, 0.0, cons, f)
+    space2 = design_space(V, F, -np.ones(len(V), int), 0.4e-3, np.full(len(V), 5e-3), cotangent_weights(V, F))
+    space2.beta_floor = floor[space2.transitional]
+    opt = SLPOptimizer(model, F, space2, 30e6, 1e-4, ThicknessOptions(exact_constraints=10**6))
+    res = opt.run(space2.alpha_min(), np.maximum(space2.beta_min(), free.beta))
+    assert res.feasible and res.state.max_von_mises <= 30e6 * 1.001
+    assert np.all(res.t_vertex >= np.maximum(floor, 0.4e-3) * (1 - 1e-9))
+    tip = V[:, 0] > 0.05
+    s = space2.vertex_volume[tip]
+    assert s @ res.t_vertex[tip] <= 1.05 * (s @ np.maximum(floor[tip], 0.4e-3))   # (smoothness lifts a few)
+    # the root half, unfloored, keeps its optimum to the optimizer's tolerance
+    root = V[:, 0] < 0.04
+    assert np.allclose(res.t_vertex[root], free.t_vertex[root], rtol=0.05)

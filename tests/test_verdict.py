@@ -154,3 +154,59 @@ def test_failing_part_shows_the_red_banner_in_chromium(failing_verify, tmp_path)
     img = decode_png(shot.read_bytes())[:450].astype(int)
     red = (np.abs(img[..., 0] - 0xC0) < 12) & (np.abs(img[..., 1] - 0x39) < 12) & (np.abs(img[..., 2] - 0x2B) < 12)
     assert red.sum() > 1000
+
+
+class _ScriptedWorkflow:
+    """The correction loop's partner with scripted verified stress ratios (the loop's control flow is
+    what is tested; the methods' own corrections are tested with them). A design is the list of the
+    steps that made it; ``verify`` reads the next ratio of the step that made it."""
+
+    def __init__(self, correct_ratios, repair_ratios, repairs=True):
+        self.ratios = {"correct": list(correct_ratios), "repair": list(repair_ratios)}
+        self.repairs = repairs
+        self.repaired_from = []
+
+    def correction_rounds(self, problem):
+        return 4
+
+    def _step(self, kind, design):
+        return design + [kind], {"what": kind}
+
+    def correct(self, problem, design, check, round_, progress):
+        return self._step("correct", design)
+
+    def repair(self, problem, design, check, round_, progress):
+        self.repaired_from.append(list(design))
+        return self._step("repair", design)
+
+    def verify(self, problem, design, progress):
+        from types import SimpleNamespace
+
+        from stressform.workflow.base import Check
+
+        ratio = self.ratios[design[-1]].pop(0)
+        return Check(SimpleNamespace(metrics={"max_von_mises_regular": ratio * self.limit, "volume": 1.0}))
+
+
+@pytest.mark.parametrize("repairs", [True, False])
+def test_a_stalled_correction_gets_one_repair_from_the_best_round(tmp_path, repairs):
+    """issue 22's loop: round 2 makes it worse (1.10 -> 1.12, a stall); with ``repairs`` the loop goes
+    back to round 1's design and repairs it (-> 1.01, passes), else it stops and keeps round 1."""
+    from stressform.workflow import _correction_loop
+
+    problem = load_problem(plate_problem(tmp_path, "[verdict]\nmax_stress = 10e6\n"))
+    wf = _ScriptedWorkflow([1.12], [1.01], repairs=repairs)
+    wf.limit, _ = stress_limit(problem)
+    start = ["initial"]
+    wf.ratios["initial"] = [1.10]
+    check = wf.verify(problem, start, None)
+    rounds = []
+    design, kept = _correction_loop(wf, problem, start, check, rounds, {}, lambda msg: None)
+    ratios = [r["stress_ratio"] for r in rounds]
+    if repairs:
+        assert ratios == pytest.approx([1.10, 1.12, 1.01])
+        assert rounds[1]["stalled"] and rounds[1]["repair_from_round"] == 1 and rounds[2]["kept"]
+        assert wf.repaired_from == [start] and design == start + ["repair"]
+    else:
+        assert ratios == pytest.approx([1.10, 1.12]) and rounds[1]["stalled"] and rounds[0]["kept"]
+        assert wf.repaired_from == [] and design == start

@@ -53,6 +53,10 @@ class ThicknessOptions(MethodOptions):
     crease_angle: Number = Field(
         40.0, gt=0, le=180, description="degrees: triangles at concave creases sharper than this are "
         "transitional (scanned meshes are noisy below ~30°)")
+    fair_creases: Flag = Field(
+        False, description="smooth the mid-surface locally (Taubin, at most a few rings around each spot) "
+        "where a sharp crease or spike allows no wall of `min_thickness` before the offset sheets meet; "
+        "without it those walls are thinned below `min_thickness` (the verdict's `min_feature`)")
     exact_constraints: Integer = Field(
         16, ge=1, description="stress points kept as individual rows when the variables are many (adjoint "
         "method: one solve each)")

@@ -141,15 +141,17 @@ def _stress_ratio(problem, check) -> tuple[float | None, float | None]:
 def _correction_loop(wf, problem, design, check, rounds: list, timings: dict, progress):
     """Issue 22's loop: while the verified regular stress exceeds the limit by more than
     STRESS_TOLERANCE, let the method correct its model where it was exceeded and re-optimize from
-    its design, then check again; at most ``wf.correction_rounds(problem)`` corrections, and none
-    after a round that lowered the excess by less than STALL_FRACTION. Appends one entry per
+    its design, then check again; at most ``wf.correction_rounds(problem)`` corrections. After a round
+    that lowered the excess by less than STALL_FRACTION, one repair round from the best design so far
+    (``wf.repair``: material added only where the limit was exceeded), if the method has one, then
+    none. Appends one entry per
     checked round to ``rounds``; returns the (design, check) of the round with the lowest stress
     (its entry says ``"kept": true``)."""
     most = wf.correction_rounds(problem)
     if most <= 0:
         return design, check
     t_loop = time.perf_counter()
-    best = None
+    best, repaired = None, False
     for k in range(1, most + 2):
         value, ratio = _stress_ratio(problem, check)
         entry = {"round": k, "max_von_mises_regular": value, "stress_ratio": ratio,
@@ -159,15 +161,25 @@ def _correction_loop(wf, problem, design, check, rounds: list, timings: dict, pr
             best = (design, check, entry)
         if ratio is None or ratio <= 1 + STRESS_TOLERANCE or k > most:
             break
+        fix = wf.correct
         if k > 1 and rounds[-2]["stress_ratio"] is not None and ratio > rounds[-2]["stress_ratio"] * (1 - STALL_FRACTION):
             entry["stalled"] = True       # the excess does not answer to the method's variables there
-            progress(f"correction stopped: round {k} left the stress at {ratio:.3f} x the limit "
+            progress(f"correction stalled: round {k} left the stress at {ratio:.3f} x the limit "
                      f"(round {k - 1}: {rounds[-2]['stress_ratio']:.3f})")
-            break
-        progress(f"correction round {k}: the verified regular stress is {ratio:.3f} x the limit; correcting "
-                 "the model where it is exceeded and re-optimizing")
+            if repaired or not wf.repairs:
+                break
+            # one repair from the best design so far: only thickening where it was exceeded
+            repaired, fix = True, wf.repair
+            design, check = best[0], best[1]
+            ratio = best[2]["stress_ratio"]
+            entry["repair_from_round"] = best[2]["round"]
+            progress(f"correction round {k}: repairing round {best[2]['round']}'s design ({ratio:.3f} x the "
+                     "limit), adding material only where it was exceeded")
+        else:
+            progress(f"correction round {k}: the verified regular stress is {ratio:.3f} x the limit; correcting "
+                     "the model where it is exceeded and re-optimizing")
         t0 = time.perf_counter()
-        corrected = wf.correct(problem, design, check, k, progress)
+        corrected = fix(problem, design, check, k, progress)
         if corrected is None:
             break
         new, what = corrected

@@ -203,6 +203,15 @@ class Workflow:
         where and why, into the round's entry)."""
         return None
 
+    #: Whether :meth:`repair` is implemented (the loop then tries it once after a stall).
+    repairs = False
+
+    def repair(self, problem, design, check: Check, round_: int, progress: Progress):
+        """As :meth:`correct`, for the loop's one try after a stalled round: from the best design so
+        far, correct where its check exceeded the limit while only adding material, so the excess
+        cannot move elsewhere. None: the method has no such round (the loop stops at the stall)."""
+        return None
+
     def facts(self, problem, design, check: Check | None) -> dict:
         """What the verdict needs beyond result.json's metrics (``stressform.verdict.build_verdict``):
         the checked solid's size, pieces and stress locations; methods add ``min_feature`` and their

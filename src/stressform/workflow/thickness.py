@@ -50,7 +50,13 @@ class ThicknessWorkflow(Workflow):
     def correction_rounds(self, problem) -> int:
         return problem.options.correction_rounds
 
-    def correct(self, problem, res, check, round_, progress):
+    repairs = True
+
+    def repair(self, problem, res, check, round_, progress):
+        """:meth:`correct` with every thickness bounded below by ``res``'s (material only added)."""
+        return self.correct(problem, res, check, round_, progress, only_thicken=True)
+
+    def correct(self, problem, res, check, round_, progress, only_thicken: bool = False):
         """Where the solid's regular nodal stress exceeds the limit, make the shell model predict what
         the solid measured -- each triangle's stress factor becomes (solid stress near it) / (its shell
         stress), never less than before -- and re-optimize from the current design. "Near": the
@@ -79,11 +85,12 @@ class ThicknessWorkflow(Workflow):
         factor[hit] = np.maximum(factor[hit], solid[hit] / model_vm[hit])
         progress(f"correction round {round_}: {int(hit.sum())} triangles, solid / shell stress up to "
                  f"{factor[hit].max():.3f}")
-        new = optimize(problem, progress=progress, correction=res, stress_factor=factor)
+        new = optimize(problem, progress=progress, correction=res, stress_factor=factor, only_thicken=only_thicken)
         new.history = round_history(res.history, new.history, round_)
         new.method = dict(new.method, stress_factor_max=float(factor.max()),
                           stress_factor_triangles=int((factor > 1).sum()))
-        return new, {"corrected_triangles": int(hit.sum()), "stress_factor_max": float(factor[hit].max())}
+        return new, {"corrected_triangles": int(hit.sum()), "stress_factor_max": float(factor[hit].max()),
+                     **({"only_thicken": True} if only_thicken else {})}
 
     def facts(self, problem, res, check):
         facts = super().facts(problem, res, check)

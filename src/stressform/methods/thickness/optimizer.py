@@ -76,7 +76,8 @@ class DesignSpace:
     H : (n_t, n_s) Laplace interpolation of transitional thickness from the patch values.
     t_min : float; t_max : (n,) per vertex (m). vertex_volume : (n,) s, volume = s . t_v (m^2).
     smooth_rows : (n_t, n) the rows ``I - W`` (row-normalised cotangent weights) of transitional
-    vertices.
+    vertices. alpha_floor (n_s,), beta_floor (n_t,): lower bounds above t_min (m), e.g. a design a
+    correction may only thicken (issue 22's repair round); None: t_min.
     """
 
     vertex_patch: np.ndarray
@@ -88,6 +89,8 @@ class DesignSpace:
     t_max: np.ndarray
     vertex_volume: np.ndarray
     smooth_rows: sp.csr_matrix
+    alpha_floor: np.ndarray | None = None
+    beta_floor: np.ndarray | None = None
 
     @property
     def n_patches(self) -> int:
@@ -106,6 +109,16 @@ class DesignSpace:
 
     def beta_max(self) -> np.ndarray:
         return np.maximum(self.t_max[self.transitional], self.t_min)
+
+    def alpha_min(self) -> np.ndarray:
+        """Least patch thickness (n_s,): t_min, or the floor where one is set (never above alpha_max)."""
+        lo = np.full(self.n_patches, self.t_min) if self.alpha_floor is None else np.maximum(self.alpha_floor, self.t_min)
+        return np.minimum(lo, self.alpha_max())
+
+    def beta_min(self) -> np.ndarray:
+        """Least transitional thickness (n_t,), as :meth:`alpha_min`."""
+        lo = np.full(self.n_transitional, self.t_min) if self.beta_floor is None else np.maximum(self.beta_floor, self.t_min)
+        return np.minimum(lo, self.beta_max())
 
     def vertex_thickness(self, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
         return self.P_S @ alpha + self.P_T @ beta
@@ -231,21 +244,22 @@ class SLPOptimizer:
 
     # ------------------------------------------------------------------ one phase's linear map
     def _phase_map(self, phase: str, alpha: np.ndarray, beta: np.ndarray):
-        """(M (n, n_z), c (n,), z (n_z,), z_max (n_z,), smoothing?) with t_v = M z + c."""
+        """(M (n, n_z), c (n,), z (n_z,), z_min (n_z,), z_max (n_z,), smoothing?) with t_v = M z + c."""
         s = self.space
         if phase == "patch":   # eq. 12; transitional vertices follow: beta = H alpha + delta
             delta = beta - s.H @ alpha
             M = (s.P_S + s.P_T @ sp.csr_matrix(s.H)).tocsr()
-            return M, s.P_T @ delta, alpha.copy(), s.alpha_max(), False
+            return M, s.P_T @ delta, alpha.copy(), s.alpha_min(), s.alpha_max(), False
         if phase == "transition":
-            return s.P_T, s.P_S @ alpha, beta.copy(), s.beta_max(), True
+            return s.P_T, s.P_S @ alpha, beta.copy(), s.beta_min(), s.beta_max(), True
         M = sp.hstack([s.P_S, s.P_T]).tocsr()
-        return M, np.zeros(M.shape[0]), np.r_[alpha, beta], np.r_[s.alpha_max(), s.beta_max()], True
+        return (M, np.zeros(M.shape[0]), np.r_[alpha, beta], np.r_[s.alpha_min(), s.beta_min()],
+                np.r_[s.alpha_max(), s.beta_max()], True)
 
     def _split(self, phase: str, z: np.ndarray, alpha: np.ndarray, beta: np.ndarray):
         s = self.space
         if phase == "patch":
-            beta = np.clip(s.H @ z + (beta - s.H @ alpha), s.t_min, s.beta_max())
+            beta = np.clip(s.H @ z + (beta - s.H @ alpha), s.beta_min(), s.beta_max())
             return z, beta
         if phase == "transition":
             return alpha, z
@@ -455,13 +469,13 @@ class SLPOptimizer:
                 return cur, True
         while self.iteration < opt.max_iterations and inner < PHASE_ITERATIONS:
             t0 = time.perf_counter()
-            M, c, z, z_max, smooth = self._phase_map(phase, cur.alpha, cur.beta)
+            M, c, z, z_min, z_max, smooth = self._phase_map(phase, cur.alpha, cur.beta)
             # MMA where an LP would be poorly posed: too many variables for the LP, or vertex mode
             # with aggregated measures (nothing anchors the variables but a few rows)
             aggregated = len(z) > opt.exact_constraints + opt.aggregate_clusters
             use_mma = len(z) > opt.direct_limit or (self.space.n_patches == 0 and aggregated)
             if use_mma and mma is None:
-                mma = MMA(np.full(len(z), self.space.t_min), z_max)
+                mma = MMA(z_min, z_max)
             A = (self.Avf @ M).tocsr()
             st = cur.state
             rows_J, rows_r, method = [], [], "direct"
@@ -470,7 +484,7 @@ class SLPOptimizer:
                 mu_vec = np.full(len(z), scheduled)
             mu = float(np.median(mu_vec))
             move = mu_vec * z_max
-            lo = np.maximum(self.space.t_min - z, -move)
+            lo = np.minimum(np.maximum(z_min - z, -move), 0.0)
             hi = np.minimum(z_max - z, move)
             for q in range(self.model.n_cases):
                 r = st.vm[q].ravel() / self.limit
@@ -506,7 +520,7 @@ class SLPOptimizer:
                 step = LinearStepInfo(lp.stress_slack, lp.smooth_slack, lp.seconds)
                 z_new = z + lp.dz
             t_sens = time.perf_counter() - t0
-            z_new = np.clip(z_new, self.space.t_min, z_max)
+            z_new = np.clip(z_new, z_min, z_max)
             alpha, beta = self._split(phase, z_new, cur.alpha, cur.beta)
             prev = cur
             cur = self.evaluate(alpha, beta)

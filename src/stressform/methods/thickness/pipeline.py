@@ -16,6 +16,7 @@ import numpy as np
 from ...analysis import Analysis, analyze_model, build_model, shell_model, supports_and_loads
 from ...errors import InputError, UnsolvableError
 from ...geometry.extrude import ExtrusionError, extrude_shell, max_thickness
+from ...geometry.fairing import fair_thin_spots
 from ...geometry.topology import cotangent_weights
 from ...linalg import check_supported
 from .. import checkpoint as ckpt
@@ -114,9 +115,27 @@ def thickness_bounds(problem, model, opts: ThicknessOptions, notes: list[str]) -
     thin = t_max < t_min
     if np.any(thin):
         notes.append(f"{int(thin.sum())} vertices allow less than min_thickness before the walls would "
-                     f"meet; they get min_thickness ({fmt_length(t_min, problem.units)})")
+                     f"meet; they get min_thickness ({fmt_length(t_min, problem.units)}) and the printed wall is "
+                     "thinned there" + ("" if opts.fair_creases else " (optimize.fair_creases = true smooths sharp creases)"))
         t_max = np.maximum(t_max, t_min)
     return t_min, t_max
+
+
+def faired_model(problem, model, opts: ThicknessOptions, notes: list[str]):
+    """``model`` on its mid-surface faired where it allows no wall of ``min_thickness``
+    (``fair_creases``, :func:`fair_thin_spots`); ``model`` itself when nothing needs it. The move
+    is reported in ``notes`` in the problem's units."""
+    to_si = problem.length_to_si
+    t_min = opts.min_thickness if opts.min_thickness is not None else DEFAULT_MIN_THICKNESS_M / to_si
+    V_f, rep = fair_thin_spots(model.domain.V, model.elements, t_min, side=problem.offset)
+    if rep.thin_before == 0:
+        return model
+    notes.append(f"fair_creases: {rep.thin_before} vertices at sharp creases allowed walls thinner than "
+                 f"min_thickness; {rep.moved} vertices around them were smoothed ({rep.rounds} rounds, largest "
+                 f"move {fmt_length(rep.max_move * to_si, problem.units, 3)})"
+                 + (f"; {rep.thin_after} still allow less (walls that come close, first near "
+                    f"({', '.join(f'{x:.4g}' for x in rep.worst_at)}) {problem.units})" if rep.thin_after else ""))
+    return _with_surface(model, V_f, np.asarray(problem.thickness, dtype=np.float64) * to_si, to_si)
 
 
 def _with_surface(model, V_mesh: np.ndarray, thickness_si, to_si: float):
@@ -130,12 +149,15 @@ def _with_surface(model, V_mesh: np.ndarray, thickness_si, to_si: float):
 
 
 def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False,
-             correction: ThicknessResult | None = None, stress_factor: np.ndarray | None = None) -> ThicknessResult:
+             correction: ThicknessResult | None = None, stress_factor: np.ndarray | None = None,
+             only_thicken: bool = False) -> ThicknessResult:
     """Minimum-volume wall thickness of a shell under a von Mises limit (paper 003).
 
     ``stress_factor (m,)`` multiplies each triangle's shell stress in the constraints (the
     correction loop's measured solid / shell ratio, issue 22); ``correction`` (the previous round's
-    result) is then the start design instead of the fully stressed start.
+    result) is then the start design instead of the fully stressed start; with ``only_thicken`` also
+    every variable's lower bound (a repair round: material is only added, so the stress elsewhere
+    cannot rise by thinning).
 
     ``checkpoint``: file written after every iteration (the optimizer's whole state, see
     ``SLPOptimizer._checkpoint_state``); with ``resume`` the run continues from it when it belongs
@@ -155,6 +177,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
 
     t0 = time.perf_counter()
     model = build_model(problem)
+    if opts.fair_creases:
+        model = faired_model(problem, model, opts, notes)
     t_min, t_max = thickness_bounds(problem, model, opts, notes)
     E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
     constrained, loads, cases = _load_matrix(problem, model, notes)
@@ -187,6 +211,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         vertex_patch = np.full(len(V_mesh), -2, dtype=np.int64)
         vertex_patch[np.unique(F)] = -1
     space = design_space(model.points, F, vertex_patch, t_min, t_max, cotangent_weights(model.points, F))
+    if only_thicken and correction is not None and correction.alpha is not None:
+        space.alpha_floor, space.beta_floor = correction.alpha.copy(), correction.beta.copy()
     timings["segmentation"] = time.perf_counter() - t0
     step(f"{space.n_patches} patches, {space.n_transitional} vertices with their own thickness; "
          f"t_min {fmt_length(t_min, problem.units, 3)}, t_max {fmt_length(t_max.min(), problem.units, 3)} to "
