@@ -29,18 +29,14 @@ FAST_VERIFIED = ("compare-plate", "plate-flat-bed")
 #: frame model: bench/results/verdicts.md), issue 22 item 5 for that method is open.
 VERDICT_PENDING = {"truss-bar-bending"}
 
-#: Printed-file defects known and open (issue 23 notes), asserted as they are so that a new one fails:
-#: reinforce's stream tubes of unequal height meeting across an edge's centre line share vertices at
-#: one position that the union keeps apart; a slicer's position weld (trimesh's here) then finds
-#: edges of four faces (shelf: 22 at y = 125 mm on the rib tops). Our own index topology is closed
-#: (result.json print.watertight).
-KNOWN_PRINT_DEFECTS = {"shelf": ["mesh: not watertight"], "pipe-straight": ["mesh: not watertight"]}
-
 #: Each small example's result.json figures as the command line computed them before the workflow
 #: layer existed (commit c1a197e, MKL CNR mode: scripts/record_example_metrics.py). The suite runs
 #: in CNR mode (conftest.py), so the same inputs give the same numbers to round-off. The examples
 #: whose loads or limits issue 22 item 5 changed (bracelet, table, compare-plate, engrave-plate,
-#: engrave-chair, engrave-iwp) were re-recorded from that commit's code (2026-12-24).
+#: engrave-chair, engrave-iwp) were re-recorded from that commit's code (2026-12-24). The reinforce
+#: examples' printed volume and mass (and shelf-small's verified run, which checks that part) were
+#: re-recorded with issue 23's seam step of the tubes (inflate.SEAM_RTOL: +0.002% to +0.03%); their
+#: other figures are unchanged.
 STORED = json.loads((Path(__file__).parent / "data" / "example_metrics.json").read_text())
 #: Relative tolerance of "behaviour unchanged" (issue 21).
 SAME_RTOL = 1e-9
@@ -85,8 +81,7 @@ def test_example_checks(name, tmp_path):
     method_checks, _ = split_checks(checks)
     assert check_failures(result, method_checks) == []
     if "mesh" in result.get("outputs", {}):        # issue 23: the printed files as a slicer reads them
-        problems = printed_output_problems(tmp_path, result, load_problem(EXAMPLES_DIR / f"{name}.toml"))
-        assert problems == KNOWN_PRINT_DEFECTS.get(name, [])
+        assert printed_output_problems(tmp_path, result, load_problem(EXAMPLES_DIR / f"{name}.toml")) == []
     if name in STORED:
         assert stored_figure_differences(result, STORED[name]) == []
 

@@ -3,8 +3,9 @@ lines the coherence post-processing walks along.
 
 Reference: on a regular grid of square cells with one width ``w`` and height ``h`` for every
 block, each side of a grid line is one box-shaped tube, so that a line is ``2w`` wide inside and
-``w`` along the boundary (where only the inner side has a cell), and the union's volume is exact
-by inclusion-exclusion:
+``w + s`` along the boundary (where only the inner side has a cell; a one-sided tube reaches the
+seam step ``s`` across its line), of height ``h`` rounded up to a multiple of ``s``, and the union's
+volume is exact by inclusion-exclusion:
 ``h [sum_lines width L - sum_crossings overlap]`` with overlaps ``(2w)^2`` inside, ``2w x w`` where
 an inner line meets the boundary and ``w^2`` at the corners.
 """
@@ -17,7 +18,8 @@ import pytest
 from stressform.geometry.intersect import is_watertight, self_intersections
 from stressform.geometry.topology import signed_volume
 from stressform.methods.reinforce.cell_mesh import triangulate_cells
-from stressform.methods.reinforce.inflate import block_continuations, inflate, stream_solids
+from stressform.methods.reinforce import inflate as inflate_module
+from stressform.methods.reinforce.inflate import block_continuations, inflate, seam_step, stream_solids
 
 NX, NY, H = 6, 4, 10.0
 
@@ -47,6 +49,19 @@ def _cylinder_cells(radius, length, half_angle_deg, nx, ny, k):
     return Vm, Fm, Vc, _quad_cells(Vc, nx, ny)
 
 
+def _on_grid(h, step):
+    """A section height as the tubes print it: rounded up to a multiple of the seam step."""
+    return float(np.ceil(h / step) * step)
+
+
+def _welded_watertight(V, F) -> bool:
+    """Whether the mesh is closed as a slicer reads its STL: float32 positions welded by position
+    (trimesh, process=True), every edge in two faces."""
+    import trimesh
+
+    return trimesh.Trimesh(np.asarray(V, np.float32).astype(np.float64), F, process=True).is_watertight
+
+
 def test_uniform_grid_union_volume_is_exact_and_watertight():
     V, cm = _grid()
     w, h = 0.7, 3.0
@@ -57,9 +72,10 @@ def test_uniform_grid_union_volume_is_exact_and_watertight():
     assert inf.streams == 2 * ((NX - 1) + (NY - 1)) + 4
     assert is_watertight(inf.faces)
     assert len(self_intersections(inf.vertices, inf.faces)) == 0
-    lines = 2 * w * ((NX - 1) * NY * H + (NY - 1) * NX * H) + w * 2 * (NX * H + NY * H)
+    s = seam_step(V)
+    lines = 2 * w * ((NX - 1) * NY * H + (NY - 1) * NX * H) + (w + s) * 2 * (NX * H + NY * H)
     overlaps = 4 * w * w * (NX - 1) * (NY - 1) + 2 * w * w * 2 * ((NX - 1) + (NY - 1)) + 4 * w * w
-    assert signed_volume(inf.vertices, inf.faces) == pytest.approx(h * (lines - overlaps), rel=1e-6)
+    assert signed_volume(inf.vertices, inf.faces) == pytest.approx(_on_grid(h, s) * (lines - overlaps), rel=1e-9)
 
 
 def test_random_blocks_and_base_shell_give_one_closed_manifold():
@@ -105,7 +121,8 @@ def test_each_side_of_an_edge_keeps_its_own_width_and_height():
     summed width at the mean height (which would add (w1 + w2)(h1 + h2)/2 - w1 h1 - w2 h2 per length).
 
     Reference: the cross-section of the union is w1 h1 + w2 h2 plus the two overlaps across the
-    centre line, where the lower tube's SIDE_OVERLAP strip sits inside the taller one's height."""
+    centre line, where the lower tube's SIDE_OVERLAP strip sits inside the taller one's height
+    (heights rounded up to the seam grid)."""
     from stressform.methods.reinforce.inflate import SIDE_OVERLAP
 
     V, cm = _grid()
@@ -122,6 +139,7 @@ def test_each_side_of_an_edge_keeps_its_own_width_and_height():
     assert inf.streams == 2
     assert is_watertight(inf.faces)
     e1, e2 = SIDE_OVERLAP * w1, SIDE_OVERLAP * w2
+    h1, h2 = _on_grid(h1, seam_step(V)), _on_grid(h2, seam_step(V))
     section = w1 * h1 + w2 * h2 + e2 * (max(h1, h2) - h1) + e1 * (max(h1, h2) - h2)
     assert signed_volume(inf.vertices, inf.faces) == pytest.approx(NY * H * section, rel=1e-9)
 
@@ -201,3 +219,33 @@ def test_the_solid_check_reaches_the_inner_faces_of_ribs_on_chords_of_a_curved_s
     assert np.all((thick > 0.96 * (h + t)) & (thick < (1 + 1e-9) * (h + t)))
     _, _, inside_short = height_field_sheets(inf.vertices, inf.faces, Vm, Fm, 0.6 * (h + t))
     assert not inside_short[under].any()
+
+
+@pytest.mark.parametrize("case", ["two sides 1e-9 apart", "one-sided ribs on a cylinder"])
+def test_tubes_that_nearly_meet_print_watertight(case, monkeypatch):
+    """Issue 23: faces of different tubes a few nanometres apart come out of the union as distinct
+    vertices that close, and a slicer's weld by position finds edges of four faces there. The
+    shelf's mirror-symmetric middle rib had the two sides' heights 2e-9 mm apart; pipe-straight's
+    one-sided ribs all had their inner faces through the vertices' normal lines. Reference: the
+    same blocks without the seam step (SEAM_RTOL = 0: the former tubes) are closed as the union
+    made them but not once welded; with the step they are both."""
+    if case == "two sides 1e-9 apart":
+        V, cm = _grid()
+        T = cm.triangles
+        centre = V[T].mean(axis=1)
+        widths = np.where(cm.diagonal, 0.0, 0.6)
+        # mirror-symmetric about y = 20 but for 1e-9 mm: both sides of that line all but level
+        heights = (3.0 + 0.5 * np.sin(centre[:, :1] / 7.0) + 1e-9 * (centre[:, 1:2] > 20)) * np.ones((1, 3))
+        base = (V, T, 1.0)
+    else:
+        Vb, Fb, V, cm = _cylinder_cells(40.0, 150.0, 180.0, 8, 10, 1)
+        T = cm.triangles
+        rng = np.random.default_rng(2)
+        widths = rng.uniform(0.3, 0.8, T.shape) * (rng.random(T.shape) < 0.35)   # mostly one-sided
+        heights = np.full(T.shape, _on_grid(4.4, seam_step(V)))                  # on the grid already
+        base = (Vb, Fb, 0.4)
+    inf = inflate(V, T, cm.diagonal, widths, heights, base=base)
+    assert is_watertight(inf.faces) and _welded_watertight(inf.vertices, inf.faces)
+    monkeypatch.setattr(inflate_module, "SEAM_RTOL", 0.0)
+    former = inflate(V, T, cm.diagonal, widths, heights, base=base)
+    assert is_watertight(former.faces) and not _welded_watertight(former.vertices, former.faces)

@@ -15,7 +15,10 @@ of the stream:
   (``n x t``, ``n``) plane, on its side of the edge, reaching ``SIDE_OVERLAP w`` across the
   centre line where the other side has material too (so the two overlap rather than touch);
 * consecutive edges share their cross-sections, so a side is one closed tube (capped where it
-  ends); diagonals of polygonal cells (inner beams) are tubes of their own.
+  ends); diagonals of polygonal cells (inner beams) are tubes of their own;
+* the tubes' faces are kept apart by at least a *seam step* (``SEAM_RTOL`` of the part's size)
+  wherever they are not meant to coincide: section heights lie on a grid of that step, and a side
+  without a neighbour across its edge reaches one step across the centre line (see SEAM_RTOL).
 
 With a base shell, blocks wide enough to be resolved on the (subdivided) mid-surface are *walls*:
 not tubes but thickness of the shell (:func:`wall_thickness`), so that on a curved surface they
@@ -70,6 +73,21 @@ MAX_WALL_TRIANGLES = 250_000
 #: Where an edge has material on both sides, each side's tube reaches this fraction of its width
 #: across the edge's centre line into the other's.
 SIDE_OVERLAP = 0.02
+
+#: Seam step of the tube geometry, as a fraction of the bounding-box diagonal of the sub-cells.
+#: The union (manifold3d) resolves faces of different pieces that coincide to round-off, and faces
+#: that cross at an angle, but faces a few nanometres apart come out as distinct vertices as close
+#: (1e-9 to 1e-5 mm apart), which a slicer's weld by position (the float32 STL; trimesh) merges
+#: into edges of four faces. Tubes built on the same vertices met that way (issue 23): the two
+#: sides of the shelf's mirror-symmetric middle rib, whose optimized heights differ by 2e-9 mm (24
+#: such edges), and one-sided tubes, whose inner faces all passed through their vertex's normal
+#: line, where the base shell's mesh edges cross them too (pipe-straight, 18). So section heights
+#: are rounded up to multiples of the step (tubes meeting at a vertex are level there or at least a
+#: step apart), and a side without material across its edge reaches one step across the centre
+#: line. About ten times the union's ``SIMPLIFY_RTOL``, so that simplification keeps the steps:
+#: 6.5 um on the 650 mm shelf, far below a printed layer (the shipped examples' printed volumes
+#: grow by 0.002% to 0.03%).
+SEAM_RTOL = 1e-5
 
 # corner order of a cross-section seen in the frame of the opposite orientation (s -> -s swaps
 # the two widths: corners (-wR,-h) (wL,-h) (wL,h) (-wR,h) become 1, 0, 3, 2)
@@ -219,6 +237,12 @@ RIB_SIDES = {"both": (lambda h, t: -0.5 * h, lambda h, t: 0.5 * h),
              "bottom": (lambda h, t: 0.5 * t - h, lambda h, t: 0.5 * t)}
 
 
+def seam_step(V) -> float:
+    """The seam step (SEAM_RTOL) of sub-cells with vertices V (n, 3), in V's unit."""
+    V = np.asarray(V, dtype=np.float64)
+    return SEAM_RTOL * float(np.linalg.norm(np.ptp(V, axis=0))) if len(V) else 0.0
+
+
 def stream_solids(V, T, diagonal, widths, heights, min_height=0.0, max_turn_deg=STREAM_ANGLE_DEG,
                   rib_side="both", base_thickness=0.0):
     """The side tubes as separate closed meshes (list of (V, F)) and their sizes.
@@ -227,6 +251,8 @@ def stream_solids(V, T, diagonal, widths, heights, min_height=0.0, max_turn_deg=
     (block ``3 f + k`` beside the side ``T[f, k] -> T[f, (k + 1) % 3]``), same length unit as V.
     Blocks with ``h <= min_height`` (inside a base shell that thick) are left out. ``rib_side``
     (RIB_SIDES) places each section about the mid-surface, on a base shell ``base_thickness`` thick.
+    Section heights are rounded up to the seam grid and one-sided tubes reach a seam step across
+    their edge (:func:`seam_step`, SEAM_RTOL).
 
     Returns (meshes, edges per tube (tubes,), material edges k, diagonals among them).
     """
@@ -277,11 +303,15 @@ def stream_solids(V, T, diagonal, widths, heights, min_height=0.0, max_turn_deg=
     # this end's section, averaged with the partner's where linked (widths and heights per side)
     w_own, h_own = W[e_end, s_end], Hh[e_end, s_end]
     w_sec = np.where(linked, 0.5 * (w_own + W[e2, s2]), w_own)
+    step = seam_step(V)
     h_sec = np.where(linked, 0.5 * (h_own + Hh[e2, s2]), h_own)
+    if step > 0:
+        h_sec = np.ceil(h_sec / step) * step
     # the two sides of an edge overlap by SIDE_OVERLAP of their width across its centre line, so that
-    # they do not touch along a face in the union; a one-sided edge stops at the line
+    # they do not touch along a face in the union; a one-sided edge reaches one seam step across it,
+    # so that no face passes through the vertices' normal lines (SEAM_RTOL)
     both = (W[e_end] > 0).all(axis=1)
-    eps = np.where(both, SIDE_OVERLAP * w_sec, 0.0)
+    eps = np.where(both, SIDE_OVERLAP * w_sec, step)
     s_min = np.where(s_end == 0, -eps, -w_sec)
     s_max = np.where(s_end == 0, w_sec, eps)
     t = np.where(linked[:, None], _unit(tangent[e_end] + sign[:, None] * tangent[e2]), tangent[e_end])
