@@ -337,6 +337,8 @@ def test_pinched_vertex_is_reported():
         extrude_shell(V, F, 0.1)
     assert err.value.mid_surface
     assert np.allclose(err.value.where[0], [0.0, 0.0, 0.0], atol=0.5)
+    with pytest.raises(ExtrusionError, match=r"\(first near \([^)]*\) mm\)"):
+        extrude_shell(V, F, 0.1, units="mm")
 
 
 def test_bad_input_is_an_input_error():
@@ -349,6 +351,8 @@ def test_bad_input_is_an_input_error():
     flipped[0] = flipped[0, ::-1]
     with pytest.raises(InputError, match="inconsistently oriented"):
         extrude_shell(V, flipped, 0.1)
+    with pytest.raises(InputError, match=r"inconsistently oriented at \d+ edges \(first at \([^)]*\) in\)"):
+        extrude_shell(V, flipped, 0.1, units="in")              # positions in the caller's unit
     fin = np.vstack([V, [[0.5, 0.5, 1.0]]])
     nm = np.vstack([F, [[0, 1, len(V)]], [[1, 0, len(V)]]])
     with pytest.raises(InputError, match="non-manifold"):

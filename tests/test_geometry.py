@@ -375,6 +375,8 @@ def test_three_sheets_non_manifold_edge():
     assert err.count == 1 and err.where == pytest.approx((0.5, 0.0, 0.0))
     assert "1 non-manifold edge (first at (0.5, 0, 0))" in str(err)
     assert "repair = true" in str(err)
+    with pytest.raises(repair.NonManifoldError, match=r"first at \(0\.5, 0, 0\) mm\)"):
+        repair.repair_mesh(V, F, kind="shell", units="mm")       # the caller knows the unit
     V2, F2, report = repair.repair_mesh(V, F, kind="shell", split_non_manifold=True)
     assert len(topology.non_manifold_edges(F2)) == 0 and len(F2) == 3
     assert report.split_edges == 1 and "split 1 non-manifold" in report.summary()

@@ -7,9 +7,9 @@ cases (thickness 1e308, E 1e300, scale 1e300) and those that were misdiagnosed a
 Class 2: a failed solve says what it found -- ill-scaling (the same cases with the ranges lifted),
 an internal mechanism -- and a reinforce plate clamped on one line of nodes (``fix = "all"``) is
 held in the field and the cell model as in the shell analysis.
-Class 3: messages give lengths in the problem's units (selectors, frame members), name the load
-table whose total is zero, say "must be finite" for inf / NaN, name an outlying vertex, and verify's
-advice for an open mesh is verify's own.
+Class 3: messages give lengths in the problem's units (selectors, frame members, a non-manifold
+edge's position), name the load table whose total is zero, say "must be finite" for inf / NaN, name
+an outlying vertex, and verify's advice for an open mesh is verify's own.
 Class 4: a load only on supported nodes, ``[analysis] order = 2`` on a shell, a vanishing load and
 a wall of 1e32 / 1e-12 of the part's size are exit 2; ``examples`` refuses to overwrite edits.
 Class 5: SIGTERM between a file's write and its rename leaves no temporary file, stale ones are
@@ -194,12 +194,24 @@ def test_translational_supports_emulate_a_line_clamp_only_where_needed():
 
 # ------------------------------------------------------------------------------------------------
 # Class 3: precise messages -- lengths in the problem's units, the load table named, "must be
-# finite", an outlying vertex named as such, verify's advice matching what it found.
+# finite", an outlying vertex named as such, a mesh defect's position in the problem's units,
+# verify's advice matching what it found.
 
 def _add_outlier(d, p, far=1e6, degenerate=False):
     obj = d / "plate.obj"
     n = sum(1 for ln in obj.read_text().splitlines() if ln.startswith("v "))
     obj.write_text(obj.read_text() + f"v {far} 0 0\n" + (f"f {n + 1} {n + 1} 1\n" if degenerate else ""))
+
+
+def _add_fin(d, p):
+    """A third face on an inner edge of the plate (to a new vertex 5 mm above): a non-manifold edge."""
+    obj = d / "plate.obj"
+    lines = obj.read_text().splitlines()
+    n = sum(1 for ln in lines if ln.startswith("v "))
+    faces = [ln.split()[1:4] for ln in lines if ln.startswith("f ")]
+    sides = [tuple(sorted((f[i], f[(i + 1) % 3]))) for f in faces for i in range(3)]
+    a, b = next(e for e in sides if sides.count(e) == 2)
+    obj.write_text(obj.read_text() + f"v 0 0 5\nf {a} {b} {n + 1}\n")
 
 
 #: (case, edit of the plate problem, key words of the message, words it must not hold)
@@ -228,6 +240,8 @@ PRECISE = {
     "outlying vertex of a degenerate face": (lambda d, p: _add_outlier(d, p, 1e30, degenerate=True),
                                              ["vertex 105", "outlying vertex", "only by degenerate faces"],
                                              ["no faces left", "plausible range"]),
+    "non-manifold edge in mm": (_add_fin, ["geometry.mesh 'plate.obj'", "1 non-manifold edge (first at (",
+                                           ") mm); set [analysis] repair = true"], []),
 }
 
 

@@ -151,7 +151,7 @@ def build_model(problem: Problem) -> Model:
             raise InputError(f"{file}: geometry.mesh: '{mesh.source.name}' has no surface triangles")
         try:
             V2, F2, report = repair_mesh(V, mesh.faces, kind="shell", split_non_manifold=problem.repair,
-                                         fill=False)
+                                         fill=False, units=problem.units)
         except InputError as e:
             raise InputError(f"{file}: geometry.mesh '{mesh.source.name}': {e}") from None
         groups = None
@@ -232,7 +232,7 @@ def _tetrahedralize_surface(problem: Problem, mesh, V: np.ndarray) -> tuple[np.n
     file = problem.path.name
     try:
         Vr, Fr, _ = repair_mesh(V, mesh.faces, kind="solid", split_non_manifold=problem.repair,
-                                fill=problem.repair)
+                                fill=problem.repair, units=problem.units)
         diag = float(np.linalg.norm(Vr.max(axis=0) - Vr.min(axis=0)))
         edge = min(measured_wall_thickness(Vr, Fr), SURFACE_TET_EDGE_FRACTION * diag)
         return tetrahedralize(Vr, Fr, edge)

@@ -591,7 +591,8 @@ def verify_uniform_shell_sampled(problem: Problem, thickness_mesh: float, shell_
     from .geometry.extrude import thicken_shell
 
     V, F = shell_model.domain.V, shell_model.elements
-    Vs, Fs, _ = thicken_shell(V, F, thickness_mesh, side=problem.offset)   # a self-intersecting scan: a prism union
+    # a self-intersecting scan: a prism union
+    Vs, Fs, _ = thicken_shell(V, F, thickness_mesh, side=problem.offset, units=problem.units)
     return verify_height_field(problem, Vs, Fs, V, F, SHELL_SAMPLING_REACH * thickness_mesh, thickness_mesh,
                                shell_model=shell_model, progress=progress, sampling=part.sampling)
 
@@ -614,9 +615,10 @@ def verify_uniform_shell(problem: Problem, thickness_mesh: float, shell_model=No
     shell_model = shell_model or build_model(problem)
     V, F = shell_model.domain.V, shell_model.elements
     try:
-        Vs, Fs, info = extrude_shell(V, F, thickness_mesh, side=problem.offset)
+        Vs, Fs, info = extrude_shell(V, F, thickness_mesh, side=problem.offset, units=problem.units)
     except ExtrusionError:
-        Vs, Fs, info = extrude_shell(V, F, thickness_mesh, clamp=True, relax_folds=True, side=problem.offset)
+        Vs, Fs, info = extrude_shell(V, F, thickness_mesh, clamp=True, relax_folds=True, side=problem.offset,
+                                     units=problem.units)
     top, bottom = extruded_sheets(Vs, info, len(V))
     return verify_extruded(problem, F, top, bottom, shell_model, layers=layers, refine=refine,
                            progress=progress)

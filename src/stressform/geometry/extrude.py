@@ -115,18 +115,22 @@ class ExtrusionError(InputError):
     fold : bool
         The first pair lies where the mid-surface folds back on itself (:data:`FOLD_COS`): its
         sheets cross at every thickness unless ``relax_folds=True``.
+    units : str or None
+        The unit of the mesh, named after the position and the thickness in the message where given.
     """
 
     def __init__(self, where: np.ndarray, pairs: np.ndarray, max_allowed: float,
-                 mid_surface: bool = False, fold: bool = False):
+                 mid_surface: bool = False, fold: bool = False, units: str | None = None):
         self.where = np.asarray(where, dtype=np.float64).reshape(-1, 3)
         self.pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
         self.max_allowed = float(max_allowed)
         self.mid_surface = bool(mid_surface)
         self.fold = bool(fold)
+        self.units = units
         k = len(self.pairs)
         noun = "pair" if k == 1 else "pairs"
-        first = _fmt_point(self.where[0])
+        first = _fmt_point(self.where[0], units)
+        unit = f" {units}" if units else ""
         if self.mid_surface:
             text = (f"shell mid-surface itself intersects at {k} face {noun} (first near "
                     f"{first}), so no thickness gives a valid solid; separate or trim the "
@@ -135,7 +139,7 @@ class ExtrusionError(InputError):
             way_out = ("or smooth the mesh (it folds back on itself there: relax_folds moves "
                        "the walls off the fold)" if self.fold else "or smooth the mesh")
             text = (f"extruded solid self-intersects at {k} face {noun} (first near {first}); "
-                    f"reduce the thickness there (max allowed ~ {self.max_allowed:.3g}) "
+                    f"reduce the thickness there (max allowed ~ {self.max_allowed:.3g}{unit}) "
                     + way_out)
         super().__init__(text)
 
@@ -373,8 +377,9 @@ def max_thickness(V: np.ndarray, F: np.ndarray, cap: float | None = None) -> np.
 # Extrusion
 # ----------------------------------------------------------------------------------------------
 
-def _check_mid_surface(V: np.ndarray, F: np.ndarray) -> None:
-    """Raise InputError unless ``F`` is a non-empty, manifold, consistently oriented surface."""
+def _check_mid_surface(V: np.ndarray, F: np.ndarray, units: str | None = None) -> None:
+    """Raise InputError unless ``F`` is a non-empty, manifold, consistently oriented surface
+    (positions in the message followed by ``units`` where given)."""
     if len(F) == 0:
         raise InputError("shell mid-surface has no faces; give a triangle mesh")
     if F.min() < 0 or F.max() >= len(V):
@@ -383,13 +388,13 @@ def _check_mid_surface(V: np.ndarray, F: np.ndarray) -> None:
     nm = non_manifold_edges(F)
     if len(nm):
         raise InputError(f"shell mid-surface has {len(nm)} non-manifold edges (first at "
-                         f"{_fmt_point(V[nm[0]].mean(axis=0))}); split them with "
+                         f"{_fmt_point(V[nm[0]].mean(axis=0), units)}); split them with "
                          "repair_mesh(..., split_non_manifold=True) before extruding")
     bad = _repeated_half_edges(F)
     if len(bad):
         a, b = bad[0]
         raise InputError(f"shell mid-surface is inconsistently oriented at {len(bad)} edges "
-                         f"(first at {_fmt_point(0.5 * (V[a] + V[b]))}); orient it with "
+                         f"(first at {_fmt_point(0.5 * (V[a] + V[b]), units)}); orient it with "
                          "repair_mesh before extruding")
 
 
@@ -507,7 +512,7 @@ def _pair_vertices(faces: np.ndarray, F: np.ndarray, bnd: np.ndarray, m: int) ->
 
 def _extrusion_error(Vk: np.ndarray, Fk: np.ndarray, Vs: np.ndarray, Fs: np.ndarray,
                      pairs: np.ndarray, bnd: np.ndarray, t: np.ndarray,
-                     folds: np.ndarray) -> ExtrusionError:
+                     folds: np.ndarray, units: str | None = None) -> ExtrusionError:
     """The :class:`ExtrusionError` for the solid's intersecting face ``pairs``.
 
     Only on this failure path: whether the mid-surface itself intersects (then no thickness
@@ -515,17 +520,18 @@ def _extrusion_error(Vk: np.ndarray, Fk: np.ndarray, Vs: np.ndarray, Fs: np.ndar
     """
     mid = self_intersections(Vk, Fk)
     if len(mid):
-        return ExtrusionError(_pair_points(Vk, Fk, mid), mid, 0.0, mid_surface=True)
+        return ExtrusionError(_pair_points(Vk, Fk, mid), mid, 0.0, mid_surface=True, units=units)
     m = len(Fk)
     near = _pair_vertices(pairs[0], Fk, bnd, m)
     used = np.unique(Fk)
     t_cap = max_thickness(Vk, Fk, cap=float(t[used].max()))
     return ExtrusionError(_pair_points(Vs, Fs, pairs), pairs, float(np.min(t_cap[near])),
-                          fold=bool(np.any(folds[near])))
+                          fold=bool(np.any(folds[near])), units=units)
 
 
 def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
-                  relax_folds: bool = False, side: str = "mid") -> tuple[np.ndarray, np.ndarray, ExtrusionInfo]:
+                  relax_folds: bool = False, side: str = "mid", units: str | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, ExtrusionInfo]:
     """Thicken a shell mid-surface into a closed, outward-oriented, self-intersection-free solid.
 
     Each vertex is moved by ``+t/2`` and ``-t/2`` along its area-weighted normal, stretched by
@@ -562,6 +568,9 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
         normals (``outside``: the surface is the bottom sheet) or against them (``inside``: the
         surface is the top sheet); or per vertex the share of the thickness along the normal
         (0..1; reinforce's one-sided walls).
+    units : str, optional
+        The unit of ``V`` (the problem's ``geometry.units``), named after the positions and
+        thicknesses the error messages give.
 
     Returns
     -------
@@ -587,7 +596,7 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
         raise InputError(f"extrude_shell: side must be one of {sorted(SIDE_SHARE)}, got {side!r}")
     V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
     F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
-    _check_mid_surface(V, F)
+    _check_mid_surface(V, F, units)
     n, m = len(V), len(F)
     used = _used_vertices(F, n)
     t_in = _thickness_array(thickness, n, used)
@@ -608,7 +617,7 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
     if np.any(no_normal):
         v = int(np.flatnonzero(no_normal)[0])
         raise InputError(f"shell mid-surface has {np.count_nonzero(no_normal)} vertices whose "
-                         f"faces' normals cancel (first at {_fmt_point(Vk[v])}); remove the "
+                         f"faces' normals cancel (first at {_fmt_point(Vk[v], units)}); remove the "
                          "folded or zero-area faces there")
     stretch = offset_stretch(Vk, Fk, normals)
     share = SIDE_SHARE[side] if isinstance(side, str) else np.asarray(side, dtype=np.float64)[source]
@@ -647,7 +656,7 @@ def extrude_shell(V: np.ndarray, F: np.ndarray, thickness, clamp: bool = False,
         pairs = self_intersections(Vs, Fs, faces=changed)
     if len(pairs):
         raise _extrusion_error(Vk, Fk, Vs, Fs, pairs, bnd, t,
-                               folds if relax is None else np.zeros_like(folds))
+                               folds if relax is None else np.zeros_like(folds), units)
     if not is_watertight(Fs):                           # cannot happen for a checked input
         raise AssertionError("extruded solid is not watertight")
     volume = signed_volume(Vs, Fs)
@@ -741,17 +750,18 @@ def prism_union_shell(V: np.ndarray, F: np.ndarray, thickness) -> tuple[np.ndarr
     return union_meshes(prisms, what="prism of the shell")
 
 
-def thicken_shell(V: np.ndarray, F: np.ndarray, thickness, side: str = "mid") -> tuple[np.ndarray, np.ndarray, int]:
+def thicken_shell(V: np.ndarray, F: np.ndarray, thickness, side: str = "mid", units: str | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, int]:
     """A closed solid of the mid-surface at a thickness (float or (n,) per vertex, mesh units) on
-    ``side`` (:func:`extrude_shell`), or where the mid-surface itself intersects,
-    :func:`prism_union_shell` (centred walls only).
+    ``side`` (:func:`extrude_shell`, which names ``units`` in its messages), or where the
+    mid-surface itself intersects, :func:`prism_union_shell` (centred walls only).
 
     Returns (V_solid, F_solid, k): k the number of intersecting mid-surface face pairs that
     called for the prism union (0 for the plain extrusion). Other extrusion failures (a thickness
     too large for the surface's curvature) are raised.
     """
     try:
-        Vs, Fs, _ = extrude_shell(V, F, thickness, side=side)
+        Vs, Fs, _ = extrude_shell(V, F, thickness, side=side, units=units)
         return Vs, Fs, 0
     except ExtrusionError as e:
         if not e.mid_surface or not (isinstance(side, str) and side == "mid"):

@@ -72,8 +72,11 @@ __all__ = [
 ]
 
 
-def _fmt_point(p) -> str:
-    return "(" + ", ".join(f"{float(x):.6g}" for x in p) + ")"
+def _fmt_point(p, units: str | None = None) -> str:
+    """A position ``(x, y, z)`` (6 significant digits), followed by ``units`` where the caller
+    knows them (the problem's ``geometry.units``: "(12.3, 4.5, 6) mm")."""
+    text = "(" + ", ".join(f"{float(x):.6g}" for x in p) + ")"
+    return f"{text} {units}" if units else text
 
 
 class NonManifoldError(InputError):
@@ -85,14 +88,17 @@ class NonManifoldError(InputError):
         Number of non-manifold edges.
     where : tuple of float
         Midpoint ``(x, y, z)`` of the first one, in the mesh's coordinates.
+    units : str or None
+        The unit of those coordinates, named in the message where given.
     """
 
-    def __init__(self, count: int, where):
+    def __init__(self, count: int, where, units: str | None = None):
         self.count = int(count)
         self.where = tuple(float(x) for x in where)
+        self.units = units
         noun = "edge" if self.count == 1 else "edges"
         super().__init__(f"mesh has {self.count} non-manifold {noun} (first at "
-                         f"{_fmt_point(self.where)}); set [analysis] repair = true to split them")
+                         f"{_fmt_point(self.where, units)}); set [analysis] repair = true to split them")
 
 
 class NonOrientableError(InputError, ValueError):
@@ -107,13 +113,16 @@ class NonOrientableError(InputError, ValueError):
         Number of faces in the offending piece.
     where : tuple of float
         Centroid ``(x, y, z)`` of one of its faces (``nan`` when no vertices were given).
+    units : str or None
+        The unit of those coordinates, named in the message where given.
     """
 
-    def __init__(self, faces: int, where):
+    def __init__(self, faces: int, where, units: str | None = None):
         self.faces = int(faces)
         self.where = tuple(float(x) for x in where)
+        self.units = units
         super().__init__(f"mesh has a non-orientable (Moebius-like) piece of {self.faces} faces "
-                         f"near {_fmt_point(self.where)}; a shell mid-surface or a solid's "
+                         f"near {_fmt_point(self.where, units)}; a shell mid-surface or a solid's "
                          "boundary must be two-sided: remodel that region")
 
 
@@ -128,15 +137,18 @@ class OpenSolidError(InputError):
         Number of boundary edges.
     where : tuple of float
         Position ``(x, y, z)`` of a vertex of the first loop.
+    units : str or None
+        The unit of those coordinates, named in the message where given.
     """
 
-    def __init__(self, holes: int, edges_: int, where):
+    def __init__(self, holes: int, edges_: int, where, units: str | None = None):
         self.holes = int(holes)
         self.edges = int(edges_)
         self.where = tuple(float(x) for x in where)
+        self.units = units
         noun = "hole" if self.holes == 1 else "holes"
         super().__init__(f"solid mesh is not closed: {self.holes} {noun} bounded by {edges_} "
-                         f"edges (first at {_fmt_point(self.where)}); set [analysis] repair = true "
+                         f"edges (first at {_fmt_point(self.where, units)}); set [analysis] repair = true "
                          "to fill them, or use kind = \"shell\"")
 
 
@@ -389,7 +401,7 @@ def _cavity_mask(V: np.ndarray, F: np.ndarray, comp: np.ndarray, closed: np.ndar
     return depth % 2 == 1
 
 
-def orient_consistently(F: np.ndarray, V: np.ndarray | None = None
+def orient_consistently(F: np.ndarray, V: np.ndarray | None = None, units: str | None = None
                         ) -> tuple[np.ndarray, np.ndarray]:
     """Flip faces so that neighbours traverse their shared edge in opposite directions.
 
@@ -412,6 +424,8 @@ def orient_consistently(F: np.ndarray, V: np.ndarray | None = None
     V : (n, 3) float64, optional
         Vertex positions; needed to orient closed components outward (without them closed
         components are treated like open ones).
+    units : str, optional
+        The unit of ``V``, named after the position a :class:`NonOrientableError` gives.
 
     Returns
     -------
@@ -444,7 +458,7 @@ def orient_consistently(F: np.ndarray, V: np.ndarray | None = None
         f = int(np.flatnonzero(one_sided)[0])
         size = int(np.count_nonzero(comp == comp[f]))
         where = V[F[f]].mean(axis=0) if V is not None else (np.nan,) * 3
-        raise NonOrientableError(size, where)
+        raise NonOrientableError(size, where, units)
     root = np.full(n_comp, m, dtype=np.int64)
     np.minimum.at(root, comp, np.arange(m))
     flipped = cover[:m] != cover[root[comp]]            # (f, 0) not on the root's sheet
@@ -870,7 +884,7 @@ class RepairReport:
 
 
 def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: bool = False,
-                fill: bool = False, merge_tol: float = MERGE_RTOL
+                fill: bool = False, merge_tol: float = MERGE_RTOL, units: str | None = None
                 ) -> tuple[np.ndarray, np.ndarray, RepairReport]:
     """Clean a surface mesh for analysis, in this order: merge duplicate vertices, drop degenerate
     faces, drop duplicate faces, split non-manifold edges (if asked), orient consistently (closed
@@ -897,6 +911,9 @@ def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: boo
         Ignored for shells.
     merge_tol : float
         Vertex merge distance relative to the bounding-box diagonal (:data:`MERGE_RTOL`).
+    units : str, optional
+        The unit of ``V`` (the problem's ``geometry.units``), named after the positions the error
+        messages give.
 
     Returns
     -------
@@ -940,17 +957,17 @@ def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: boo
     nm = non_manifold_edges(F1)
     if len(nm):
         if not split_non_manifold:
-            raise NonManifoldError(len(nm), V1[nm[0]].mean(axis=0))
+            raise NonManifoldError(len(nm), V1[nm[0]].mean(axis=0), units)
         F1, new_to_old, report.split_edges = _split_non_manifold_edges(
             V1, F1, pairing="wedge" if kind == "solid" else "flat")
         V1 = V1[new_to_old]                             # copies appended: old indices still valid
 
-    F1, flipped = orient_consistently(F1, V1)
+    F1, flipped = orient_consistently(F1, V1, units)
     if kind == "solid":
         loops = boundary_loops(F1)
         if loops:
             if not fill:
-                raise OpenSolidError(len(loops), sum(len(lp) for lp in loops), V1[loops[0][0]])
+                raise OpenSolidError(len(loops), sum(len(lp) for lp in loops), V1[loops[0][0]], units)
             m_before = len(F1)
             F1 = _fill_loops(V1, F1, loops)
             report.filled_holes = len(loops)
@@ -959,9 +976,9 @@ def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: boo
             if len(nm):
                 raise InputError(f"could not fill the {len(loops)} holes of the solid cleanly "
                                  f"({len(nm)} non-manifold edges result, first at "
-                                 f"{_fmt_point(V1[nm[0]].mean(axis=0))}); close the holes in a "
+                                 f"{_fmt_point(V1[nm[0]].mean(axis=0), units)}); close the holes in a "
                                  "mesh editor")
-            F1, flipped2 = orient_consistently(F1, V1)
+            F1, flipped2 = orient_consistently(F1, V1, units)
             flipped = np.concatenate([flipped, np.zeros(len(F1) - m_before, bool)]) ^ flipped2
     report.flipped_faces = int(np.count_nonzero(flipped[origin >= 0]))
 

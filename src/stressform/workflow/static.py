@@ -101,7 +101,8 @@ def verify(problem, mesh_path: str | Path, out: Path, refine: int = 0, convergen
         raise InputError(f"{name}: verify needs a closed triangle mesh of the part, got no surface triangles")
     shell = build_model(problem) if problem.kind == "shell" else None  # the problem's mid-surface
     try:
-        V, F, _ = repair_mesh(mesh.vertices, mesh.faces, kind="solid", split_non_manifold=False, fill=False)
+        V, F, _ = repair_mesh(mesh.vertices, mesh.faces, kind="solid", split_non_manifold=False, fill=False,
+                              units=problem.units)
         progress(f"verifying {name} ({len(F)} triangles) under {problem.path.name}")
         ver = verify_mesh(problem, V, F, refine=refine, convergence=convergence, progress=progress, shell_model=shell)
     except OpenSolidError as e:     # its advice (repair = true, kind = "shell") is for a problem's mesh

@@ -433,7 +433,7 @@ def wall_thickness(points, V, T, widths, heights, walls, base_thickness, band):
 
 
 def inflate(V, T, diagonal, widths, heights, base=None, max_turn_deg=STREAM_ANGLE_DEG,
-            rib_side="both") -> Inflation:
+            rib_side="both", units=None) -> Inflation:
     """One watertight manifold solid of the stream tubes and the base shell.
 
     base : (V_mid, F_mid, thickness) — the mid-surface and the base shell's thickness (blocks no
@@ -447,7 +447,7 @@ def inflate(V, T, diagonal, widths, heights, base=None, max_turn_deg=STREAM_ANGL
     median sub-cell side, within ``MAX_WALL_TRIANGLES``): a wide block on a flat sub-cell would
     stand off a curved shell by the sagitta ``l^2 / 8R`` (a third of a millimetre on a 25 mm pipe
     with 8 mm cells), more than a thin wall's own rise, and print that much more material than
-    the model holds.
+    the model holds. ``units`` (the problem's) are named in the base shell's error messages.
     """
     widths = np.asarray(widths, dtype=np.float64)
     heights = np.asarray(heights, dtype=np.float64)
@@ -479,7 +479,7 @@ def inflate(V, T, diagonal, widths, heights, base=None, max_turn_deg=STREAM_ANGL
             t_arr = np.broadcast_to(np.asarray(thickness, dtype=np.float64), (len(Vm),))
             up = (t_arr - 0.5 * t_base) / t_arr
             side = up if rib_side == "top" else 1.0 - up
-        Vb, Fb, crossings = thicken_shell(Vm, Fm, thickness, side=side)
+        Vb, Fb, crossings = thicken_shell(Vm, Fm, thickness, side=side, units=units)
     ribs = np.where(walls, 0.0, widths)
     meshes, lengths, k, n_diag = stream_solids(V, T, diagonal, ribs, heights, min_height=t_base + rise,
                                                max_turn_deg=max_turn_deg, rib_side=rib_side,

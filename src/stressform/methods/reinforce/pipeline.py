@@ -163,7 +163,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     # stiff and strong as the model (I of the sum exceeds the sum of the I's)
     heights = np.where(cells.heights > 0, cells.heights / to_si + t_s, 0.0)
     inf = inflate(cm.vertices, T, cm.diagonal[active], cells.widths / to_si, heights, base=base,
-                  rib_side=opts.rib_side)
+                  rib_side=opts.rib_side, units=problem.units)
     if inf.crossings:
         notes.append(f"the mid-surface intersects itself at {inf.crossings} face pairs: the base shell is the union "
                      "of one prism per triangle (it overlaps itself there)")

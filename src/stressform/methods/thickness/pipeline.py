@@ -101,7 +101,8 @@ def thickness_bounds(problem, model, opts: ThicknessOptions, notes: list[str]) -
     cap = opts.max_thickness if opts.max_thickness is not None else MAX_THICKNESS_DIAGONAL_FRACTION * model.domain.diagonal
     t_max = np.minimum(max_thickness(V, F, cap=cap), cap)
     try:   # relax_folds: a scan that folds back on itself (flipped slivers) gets relaxed walls there
-        _, _, info = extrude_shell(V, F, t_max, clamp=True, relax_folds=True, side=problem.offset)
+        _, _, info = extrude_shell(V, F, t_max, clamp=True, relax_folds=True, side=problem.offset,
+                                   units=problem.units)
     except ExtrusionError as e:
         raise InputError(f"{problem.path.name}: geometry.mesh: the mid-surface cannot be thickened without "
                          f"self-intersection even at its smallest allowed thickness ({e})") from None
@@ -277,13 +278,14 @@ def _finish(problem, model, initial, space, alpha, beta, labels, vertex_patch, h
     t0 = time.perf_counter()
     to_si = problem.length_to_si
     try:
-        Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si, side=problem.offset)
+        Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si, side=problem.offset,
+                                     units=problem.units)
     except ExtrusionError:
         # a steep thickness change can fold the offset sheets where each thickness alone would not,
         # and a scan may fold back on itself: thin those vertices (never thicken), relax folds, and
         # analyse what is actually printed
         Vs, Fs, info = extrude_shell(model.domain.V, model.elements, t_v / to_si, clamp=True, relax_folds=True,
-                                     side=problem.offset)
+                                     side=problem.offset, units=problem.units)
         printed = np.minimum(info.thickness * to_si, t_v)
         thinned = printed < t_v * (1 - 1e-9)
         notes.append(f"{int(thinned.sum())} vertices were thinned (by at most "
