@@ -529,3 +529,24 @@ def test_solid_report_colours_the_boundary(tmp_path):
     assert pos.min() <= 20 and pos.max() >= 235
     assert np.all(np.abs(img.astype(int) - [215, 35, 45]) < 3, axis=2).sum() > 20
     assert "tetrahedra (P2)" in text
+
+
+def test_optimization_row_gives_stresses_in_mpa_and_lengths_in_the_problems_units(tmp_path):
+    """The report's "Optimization" row (issue 23): the shelf's ``max_stress = 20e6`` (Pa) reads
+    "20 MPa" (it read "2.00000e+07"), its lengths carry the problem's unit, other values stay as
+    the file gives them; a plate drawn in inches gets inches."""
+    from conftest import plate_problem
+    from stressform.report.html import optimization_summary
+
+    row = optimization_summary(load_problem(EXAMPLES_DIR / "shelf.toml"))
+    assert row == {"method": "reinforce", "cell_size": "25 mm", "max_stress": "20 MPa", "shell_thickness": "1 mm"}
+    path = tmp_path / "r.html"
+    write_report(path, title="shelf", problem_summary={"Optimization": row}, metrics_table={}, pictures=[],
+                 history=None, timings={}, notes=[])
+    text = path.read_text(encoding="utf-8")
+    assert "<li>max_stress: 20 MPa</li>" in text and "e+07" not in text
+    toml = plate_problem(tmp_path, '[optimize]\nmethod = "truss"\nresolution = 12\nmin_radius = 0.02\n'
+                                   'max_stress = 1.5e7\n')
+    toml.write_text(toml.read_text().replace('units = "mm"', 'units = "in"'))
+    row = optimization_summary(load_problem(toml))
+    assert row == {"method": "truss", "resolution": 12, "min_radius": "0.02 in", "max_stress": "15 MPa"}

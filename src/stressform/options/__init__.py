@@ -15,7 +15,7 @@ Problem layer: nothing here imports geometry, fem or the methods.
 from __future__ import annotations
 
 from ..errors import InputError
-from .common import PRINTER_RESOLUTION_M, MethodOptions, allowed, default_text, validate_options
+from .common import PRINTER_RESOLUTION_M, MethodOptions, allowed, default_text, quantity, validate_options
 from .engrave import EngraveOptions
 from .reinforce import ReinforceOptions
 from .thickness import ThicknessOptions
@@ -30,7 +30,8 @@ OPTION_MODELS: dict[str, type[MethodOptions]] = {
 }
 
 __all__ = ["OPTION_MODELS", "PRINTER_RESOLUTION_M", "MethodOptions", "EngraveOptions", "ReinforceOptions",
-           "ThicknessOptions", "TrussOptions", "options_markdown", "parse_optimize", "validate_options"]
+           "ThicknessOptions", "TrussOptions", "option_quantity", "options_markdown", "parse_optimize",
+           "validate_options"]
 
 
 def parse_optimize(raw: dict, file: str) -> MethodOptions:
@@ -43,6 +44,19 @@ def parse_optimize(raw: dict, file: str) -> MethodOptions:
     if not isinstance(method, str) or method not in OPTION_MODELS:
         raise InputError(f"{file}: optimize.method: expected one of {', '.join(OPTION_MODELS)}, got {method!r}")
     return validate_options(OPTION_MODELS[method], raw, file)
+
+
+def option_quantity(method, key: str) -> str | None:
+    """What the number of ``[optimize]`` key ``key`` of ``method`` measures: "length" (in the
+    problem's units), "stress" (Pa), or None (another kind of value, or an unknown method or key).
+
+    >>> option_quantity("reinforce", "cell_size"), option_quantity("truss", "max_stress")
+    ('length', 'stress')
+    >>> option_quantity("truss", "resolution") is None     # truss's rho: a count of cells
+    True
+    """
+    info = OPTION_MODELS[method].model_fields.get(key) if method in OPTION_MODELS else None
+    return None if info is None else quantity(info)
 
 
 def _cell(text: str) -> str:

@@ -11,7 +11,7 @@ import typing
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, StrictBool, StrictInt, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictInt, ValidationError
 from pydantic.fields import FieldInfo
 from pydantic_core import core_schema
 
@@ -77,6 +77,25 @@ class MethodOptions(BaseModel):
     """Base of the option models: unknown keys are errors, instances are immutable."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def length_field(default: Any = None, **kwargs) -> Any:
+    """``pydantic.Field`` of an option that is a length (mesh units, after ``geometry.scale``):
+    :func:`quantity` says so (the report shows it in the problem's units)."""
+    return Field(default, json_schema_extra={"quantity": "length"}, **kwargs)
+
+
+def stress_field(default: Any = None, **kwargs) -> Any:
+    """``pydantic.Field`` of an option that is a stress (Pa): :func:`quantity` says so (the report
+    shows it in MPa)."""
+    return Field(default, json_schema_extra={"quantity": "stress"}, **kwargs)
+
+
+def quantity(info: FieldInfo) -> str | None:
+    """What an option's number measures: "length" (:func:`length_field`), "stress"
+    (:func:`stress_field`), or None (a count, a ratio, an angle ...)."""
+    extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
+    return extra.get("quantity")
 
 
 # ----------------------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ from typing import Literal, Optional, get_args
 
 from pydantic import Field, model_validator
 
-from .common import PRINTER_RESOLUTION_M, AutoNumber, Flag, Integer, MethodOptions, Number, int_choice
+from .common import PRINTER_RESOLUTION_M, AutoNumber, Flag, Integer, MethodOptions, Number, int_choice, length_field
 
 #: The printer resolution used as the default least feature epsilon of eq. 11, in metres.
 DEFAULT_MIN_FEATURE_M = PRINTER_RESOLUTION_M
@@ -80,7 +80,7 @@ class EngraveOptions(MethodOptions):
         "boundary) and is not optimized (not with irregular patterns)")
     ratio: int_choice(*RATIOS) = Field(
         3, description="background sub-cubes per super-element edge: 2, 3, 4 give the paper's 1:8, 1:27, 1:64")
-    resolution: AutoNumber = Field(
+    resolution: AutoNumber = length_field(
         None, gt=0, description="super-element edge length (see \"Validity\" for the accuracy it buys); "
         "`\"auto\"`: half the wall thickness")
     element: Element = Field(
@@ -90,10 +90,10 @@ class EngraveOptions(MethodOptions):
     protect: Flag = Field(
         True, description="keep the wall whole within t plus one mesh edge of every load and support, so "
         "loads act on material in the optimized part, its un-engraved start and both solid checks")
-    eta: AutoNumber = Field(
+    eta: AutoNumber = length_field(
         None, gt=0, description="half-width of the regularized Heaviside (eq. 18); must stay below 0.45 t; "
         "`\"auto\"`: one background cube, at most 0.4 t")
-    min_feature: AutoNumber = Field(
+    min_feature: AutoNumber = length_field(
         None, ge=0, description=f"epsilon of eq. 11: the least gap between a pattern and its cell's boundary; "
         f"`\"auto\"`: {DEFAULT_MIN_FEATURE_M * 1e3:g} mm (printer resolution)")
     max_iterations: Integer = Field(

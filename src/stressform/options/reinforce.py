@@ -11,7 +11,7 @@ from typing import Literal, get_args
 
 from pydantic import Field, model_validator
 
-from .common import PRINTER_RESOLUTION_M, AutoNumber, Flag, Integer, MethodOptions, Number
+from .common import PRINTER_RESOLUTION_M, AutoNumber, Flag, Integer, MethodOptions, Number, length_field, stress_field
 
 #: Default cell size H as a fraction of the bounding-box diagonal: about 20 cells across a part.
 CELL_SIZE_DIAGONAL_FRACTION = 0.05
@@ -29,32 +29,32 @@ class ReinforceOptions(MethodOptions):
     ``methods.reinforce.options.resolved_lengths`` and the pipeline)."""
 
     method: Literal["reinforce"] = "reinforce"
-    max_stress: AutoNumber = Field(
+    max_stress: AutoNumber = stress_field(
         None, gt=0, description="σ0, Pa; the Michell volume is the optimal value over σ0; `\"auto\"`: "
         "`material.yield_strength / safety_factor`")
     safety_factor: Number = Field(
         1.0, gt=0, description="divides the yield strength when `max_stress` is not given")
-    cell_size: AutoNumber = Field(
+    cell_size: AutoNumber = length_field(
         None, gt=0, description=f"H, the target edge length of the cell layout; `\"auto\"`: "
         f"{CELL_SIZE_DIAGONAL_FRACTION:g} × bounding-box diagonal")
     field: FieldKind = Field(
         "optimal", description="the directions the cells follow: the Michell field (`optimal`), the "
         "un-optimized shell's principal stresses (`stress`), principal curvatures (`curvature`), or the "
         "optimal field turned by 45° (`rotated45`) — paper Fig. 17")
-    field_thickness: AutoNumber = Field(
+    field_thickness: AutoNumber = length_field(
         None, gt=0, description="shell thickness t of the field problem: fibres at ±t/2; `\"auto\"`: "
         "`max_height / 2` (paper §6.2 takes half the largest allowed thickness)")
-    max_height: AutoNumber = Field(
+    max_height: AutoNumber = length_field(
         None, gt=0, description=f"largest block height h_max (eq. 2); `\"auto\"`: "
         f"{MAX_HEIGHT_CELL_FRACTION:g} × `cell_size`")
-    min_height: AutoNumber = Field(
+    min_height: AutoNumber = length_field(
         None, ge=0, description="least block height (eq. 2 has none; > 0 forbids thin walls: ribs); "
         "`\"auto\"`: 0")
-    min_width: AutoNumber = Field(
+    min_width: AutoNumber = length_field(
         None, gt=0, description=f"least block width: narrower ribs cannot be printed (the paper has no "
         f"bound; its optimum gives ribs of 0.01 mm on the shelf); `\"auto\"`: the printer resolution, "
         f"{PRINTER_RESOLUTION_M * 1e3:g} mm")
-    shell_thickness: AutoNumber = Field(
+    shell_thickness: AutoNumber = length_field(
         None, ge=0, description="base shell under the ribs (paper Table 1 h^s); `\"auto\"` or 0: ribs and "
         "walls only, open cells are holes")
     volume_model: Literal["exact", "convex"] = Field(

@@ -9,7 +9,8 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
-from .common import PRINTER_RESOLUTION_M, AutoInteger, AutoNumber, Flag, Integer, MethodOptions, Number
+from .common import (PRINTER_RESOLUTION_M, AutoInteger, AutoNumber, Flag, Integer, MethodOptions, Number,
+                     length_field, stress_field)
 
 #: The printer resolution used as the default least wall (paper 003 §4.2: "the minimal thickness
 #: available for 3D printing"), in metres.
@@ -23,15 +24,15 @@ class ThicknessOptions(MethodOptions):
     """Validated options of ``thickness``; ``None`` means "auto" (resolved against the problem)."""
 
     method: Literal["thickness"] = "thickness"
-    max_stress: AutoNumber = Field(
+    max_stress: AutoNumber = stress_field(
         None, gt=0, description="von Mises limit σ_max (paper eq. 5), Pa; `\"auto\"`: "
         "`material.yield_strength / safety_factor`")
     safety_factor: Number = Field(
         1.0, gt=0, description="divides the yield strength when `max_stress` is not given")
-    min_thickness: AutoNumber = Field(
+    min_thickness: AutoNumber = length_field(
         None, gt=0, description=f"least wall t_min; `\"auto\"`: {PRINTER_RESOLUTION_M * 1e3:g} mm "
         "(a printer's resolution)")
-    max_thickness: AutoNumber = Field(
+    max_thickness: AutoNumber = length_field(
         None, gt=0, description=f"cap t^d of §4.2; `\"auto\"`: {MAX_THICKNESS_DIAGONAL_FRACTION:g} × "
         "bounding-box diagonal. The per-vertex maximum is also bounded by self-intersection (below)")
     patches: AutoInteger = Field(
@@ -39,7 +40,7 @@ class ThicknessOptions(MethodOptions):
     mode: Literal["patches", "vertex"] = Field(
         "patches", description="`\"patches\"` (the paper) or `\"vertex\"` (every vertex its own thickness, "
         "no segmentation)")
-    smoothness: AutoNumber = Field(
+    smoothness: AutoNumber = length_field(
         None, gt=0, description="slack ζ of the smoothness constraints (eq. 5); `\"auto\"`: 0.02 × mean t_max")
     alternate: Flag = Field(
         True, description="the alternating scheme of eqs. 12–13; `false` optimizes all variables at once")

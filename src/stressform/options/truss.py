@@ -9,7 +9,8 @@ from typing import Annotated, Literal, Optional
 
 from pydantic import Field, model_validator
 
-from .common import PRINTER_RESOLUTION_M, AutoNumber, Flag, Integer, Keyword, MethodOptions, Number
+from .common import (PRINTER_RESOLUTION_M, AutoNumber, Flag, Integer, Keyword, MethodOptions, Number, length_field,
+                     stress_field)
 
 #: Default resolution ρ (paper 004 §4.4): the largest normalised parameter range, i.e. about this
 #: many truss cells along the part's longest side.
@@ -62,7 +63,7 @@ class TrussOptions(MethodOptions):
         DEFAULT_VOLUME_FRACTION, gt=0, lt=1, description="member volume ∑ π r² l as a fraction of the "
         "solid's volume: the budget of uniform and compliance sizing; with stress sizing the volume at "
         "which the lattice phases are ranked and the axis baseline's uniform design is built")
-    radius: AutoNumber = Field(
+    radius: AutoNumber = length_field(
         None, gt=0, description="one radius for every member instead of `volume_fraction` (sizing "
         "`\"uniform\"` only, and not together with `volume_fraction`); `\"auto\"`: from `volume_fraction`")
     sizing: Sizing = Field(
@@ -72,25 +73,25 @@ class TrussOptions(MethodOptions):
         "minimum frame compliance for the budget (optimality criteria); `\"auto\"`: `\"stress\"` when a "
         "stress limit is known (`max_stress` or `material.yield_strength`) and the file names neither "
         "`volume_fraction` nor `radius`, else `\"uniform\"`")
-    min_radius: AutoNumber = Field(
+    min_radius: AutoNumber = length_field(
         None, gt=0, description=f"least radius of the sized members; `\"auto\"`: "
         f"{DEFAULT_MIN_RADIUS_M * 1e3:g} mm (a nozzle)")
-    max_radius: AutoNumber = Field(
+    max_radius: AutoNumber = length_field(
         None, gt=0, description="largest radius of the sized members; `\"auto\"`: cell / 4 (cell = longest "
         "side / ρ), cell / 2 with stress sizing, at least the least radius")
-    max_stress: AutoNumber = Field(
+    max_stress: AutoNumber = stress_field(
         None, gt=0, description="limit of `sizing = \"stress\"` (largest normal stress |N|/A + M r/I), Pa; "
         "`\"auto\"`: `material.yield_strength / safety_factor`")
     safety_factor: Number = Field(
         DEFAULT_SAFETY_FACTOR, gt=0, description="divides the yield strength when `max_stress` is not given; "
         "the stress sizing also keeps every compressed member's Euler load this many times its force")
-    skin: SkinThickness = Field(
+    skin: SkinThickness = length_field(
         None, gt=0, description="thickness of a solid skin (the part's surface offset inwards) united with "
         "the truss (Fig. 17 right); `\"none\"` or 0: no skin")
     feature_angle: Number = Field(
         DEFAULT_FEATURE_ANGLE, gt=0, le=180, description="degrees: boundary edges with a dihedral angle "
         "above this become members (§4.4.3; the paper: 25.8°)")
-    edge_length: AutoNumber = Field(
+    edge_length: AutoNumber = length_field(
         None, gt=0, description="target tet edge of the analysis mesh; `\"auto\"`: cell / 3, at most 5 % of "
         "the diagonal")
     max_volume: AutoNumber = Field(

@@ -21,7 +21,9 @@ import numpy as np
 
 from .. import __version__
 from ..files import write_text_atomic
-from ..units import PA_PER_STRESS_UNIT, STRESS_UNIT, UNITS_TO_METRES, mass_unit, to_length, volume_unit
+from ..options import option_quantity
+from ..units import (PA_PER_STRESS_UNIT, STRESS_UNIT, UNITS_TO_METRES, fmt_length, fmt_stress, mass_unit, to_length,
+                     volume_unit)
 from .render import colorbar, png_bytes, render_mesh
 from ..verdict import failed_checks
 from .verdict import VERDICT_CSS, verdict_section
@@ -559,9 +561,24 @@ def analysis_summary(problem, analysis, result: dict) -> dict:
     opts.append(f"mesh repair {'on' if problem.repair else 'off'}")
     summary["Method options"] = ", ".join(opts)
     if problem.optimize:
-        summary["Optimization"] = {str(k): (v if isinstance(v, (str, int, float, bool)) else str(v))
-                                   for k, v in problem.optimize.items()}
+        summary["Optimization"] = optimization_summary(problem)
     return summary
+
+
+def optimization_summary(problem) -> dict:
+    """The problem's ``[optimize]`` table as the report shows it: lengths in the problem's units and
+    stresses in MPa (``options.option_quantity``), other values as the file gives them."""
+    method = problem.optimize.get("method")
+    out = {}
+    for k, v in problem.optimize.items():
+        kind = option_quantity(method, str(k)) if _is_number(v) else None
+        if kind == "stress":
+            out[str(k)] = fmt_stress(v, 6)
+        elif kind == "length":
+            out[str(k)] = fmt_length(v * problem.length_to_si, problem.units, 6)
+        else:
+            out[str(k)] = v if isinstance(v, (str, int, float, bool)) else str(v)
+    return out
 
 
 def _metric_columns(result: dict, extra_metrics: dict | None) -> dict[str, dict]:
