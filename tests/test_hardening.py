@@ -39,6 +39,11 @@ def _edit(path, old, new):
     path.write_text(text.replace(old, new))
 
 
+def _replacing(old, new):
+    """The edit of a case table that replaces ``old`` by ``new`` in the problem file."""
+    return lambda folder, path: _edit(path, old, new)
+
+
 def _scale_mesh(path, factor):
     lines = [" ".join(["v"] + [repr(float(x) * factor) for x in ln.split()[1:]]) if ln.startswith("v ") else ln
              for ln in path.read_text().splitlines()]
@@ -47,51 +52,31 @@ def _scale_mesh(path, factor):
 
 #: (case, edit of the plate problem, key words of the message)
 CASES = {
-    "thickness 1e308": (lambda d, p: _edit(p, "thickness = 2.0", "thickness = 1e308"),
+    "thickness 1e308": (_replacing("thickness = 2.0", "thickness = 1e308"),
                         ["geometry.thickness", "1e+308 mm", "plausible range 1e-12..1e4 m"]),
-    "E 1e300": (lambda d, p: _edit(p, 'preset = "ABS"', 'preset = "ABS"\nE = 1e300'),
+    "E 1e300": (_replacing('preset = "ABS"', 'preset = "ABS"\nE = 1e300'),
                 ["material.E", "1e+300 Pa", "plausible range 1e3..1e13 Pa", "check the units (Pa)"]),
-    "scale 1e300": (lambda d, p: _edit(p, "thickness = 2.0", "thickness = 2.0\nscale = 1e300"),
+    "scale 1e300": (_replacing("thickness = 2.0", "thickness = 2.0\nscale = 1e300"),
                     ["geometry.scale", "plausible range 1e-6..1e6"]),
-    "coordinates x1e30 via scale": (lambda d, p: _edit(p, "thickness = 2.0", "thickness = 2.0\nscale = 1e30"),
+    "coordinates x1e30 via scale": (_replacing("thickness = 2.0", "thickness = 2.0\nscale = 1e30"),
                                     ["geometry.scale", "1e+30"]),
     "coordinates x1e30 in the mesh": (lambda d, p: _scale_mesh(d / "plate.obj", 1e30),
                                       ["geometry.mesh", "part's size", "plausible range 1e-6..1e4 m"]),
-    "force 1e308": (lambda d, p: _edit(p, "force = [0, 0, -5.0]", "force = [0, 0, -1e308]"),
+    "force 1e308": (_replacing("force = [0, 0, -5.0]", "force = [0, 0, -1e308]"),
                     ["loads[0].force", "1e+308 N", "plausible range 1e-12..1e12 N"]),
-    "E 1e-300": (lambda d, p: _edit(p, 'preset = "ABS"', 'preset = "ABS"\nE = 1e-300'),
+    "E 1e-300": (_replacing('preset = "ABS"', 'preset = "ABS"\nE = 1e-300'),
                  ["material.E", "1e-300 Pa", "plausible range 1e3..1e13 Pa"]),
-    "density": (lambda d, p: _edit(p, 'preset = "ABS"', 'preset = "ABS"\ndensity = 1e9'),
+    "density": (_replacing('preset = "ABS"', 'preset = "ABS"\ndensity = 1e9'),
                 ["material.density", "plausible range 0..1e5 kg/m^3"]),
-    "yield strength": (lambda d, p: _edit(p, 'preset = "ABS"', 'preset = "ABS"\nyield_strength = 1e20'),
+    "yield strength": (_replacing('preset = "ABS"', 'preset = "ABS"\nyield_strength = 1e20'),
                        ["material.yield_strength", "plausible range 1e3..1e12 Pa"]),
-    "pressure": (lambda d, p: _edit(p, "force = [0, 0, -5.0]", "pressure = 1e-30"),
+    "pressure": (_replacing("force = [0, 0, -5.0]", "pressure = 1e-30"),
                  ["loads[0].pressure", "plausible range 1e-6..1e12 Pa"]),
-    "thickness of the part's size": (lambda d, p: _edit(p, "thickness = 2.0", "thickness = 1e-5"),
+    "thickness of the part's size": (_replacing("thickness = 2.0", "thickness = 1e-5"),
                                      ["geometry.thickness", "x the part's size", "plausible range 1e-6..1"]),
     "probe far away": (lambda d, p: p.write_text(p.read_text() + '[[probes]]\nname = "far"\npoint = [1e5, 0, 0]\n'),
                        ["probes[0].point", "outside the part's bounding box"]),
 }
-
-
-def _assert_exit_2(tmp_path, capsys, edit, words, absent=()):
-    """``analyze`` of the plate problem after ``edit(folder, path)``: exit 2, one line naming
-    plate.toml that holds every one of ``words`` and none of ``absent``."""
-    path = plate_problem(tmp_path)
-    edit(tmp_path, path)
-    code = main(["analyze", str(path), "-o", str(tmp_path / "out"), "--quiet"])
-    err = capsys.readouterr().err.strip()
-    assert code == 2, err
-    assert err.startswith("error: plate.toml: ") and "\n" not in err, err
-    for w in words:
-        assert w in err, (w, err)
-    for w in absent:
-        assert w not in err, (w, err)
-
-
-@pytest.mark.parametrize("case", list(CASES))
-def test_implausible_values_are_exit_2_naming_key_and_range(tmp_path, capsys, case):
-    _assert_exit_2(tmp_path, capsys, *CASES[case])
 
 
 #: The issue's misdiagnosed cases with the plausible ranges lifted: the solver's message names the
@@ -217,22 +202,22 @@ def _add_fin(d, p):
 #: (case, edit of the plate problem, key words of the message, words it must not hold)
 PRECISE = {
     "selector distance in mm": (
-        lambda d, p: _edit(p, '{ extreme = { axis = "x", side = "max", tol = 0.01 } }',
-                           '{ plane = { point = [200, 0, 0], normal = [1, 0, 0] }, tol = 0.01 }'),
+        _replacing('{ extreme = { axis = "x", side = "max", tol = 0.01 } }',
+                   '{ plane = { point = [200, 0, 0], normal = [1, 0, 0] }, tol = 0.01 }'),
         ["loads[0] 'tip'", "the nearest vertex is 99.99 mm away"], ["mesh units", " m "]),
     "selector bounding box in mm": (
-        lambda d, p: _edit(p, '{ extreme = { axis = "x", side = "max", tol = 0.01 } }',
-                           '{ all_of = [{ box = { min = [0, 0, -1], max = [10, 20, 1] } }, '
-                           '{ box = { min = [50, 0, -1], max = [60, 20, 1] } }] }'),
+        _replacing('{ extreme = { axis = "x", side = "max", tol = 0.01 } }',
+                   '{ all_of = [{ box = { min = [0, 0, -1], max = [10, 20, 1] } }, '
+                   '{ box = { min = [50, 0, -1], max = [60, 20, 1] } }] }'),
         ["loads[0] 'tip'", "bounding box [0, 0, 0] .. [100, 20, 0] mm"], ["mesh units"]),
-    "zero total load": (lambda d, p: _edit(p, "force = [0, 0, -5.0]", "force = [0, 0, 0]"),
+    "zero total load": (_replacing("force = [0, 0, -5.0]", "force = [0, 0, 0]"),
                         ["loads[0] 'tip'", "zero total load (force = [0, 0, 0] N)", "[[loads]] table"],
                         ["has no load"]),
-    "E = inf": (lambda d, p: _edit(p, 'preset = "ABS"', 'preset = "ABS"\nE = inf'),
+    "E = inf": (_replacing('preset = "ABS"', 'preset = "ABS"\nE = inf'),
                 ["material.E", "must be finite", "1e3..1e13 Pa"], ["positive"]),
-    "E = nan": (lambda d, p: _edit(p, 'preset = "ABS"', 'preset = "ABS"\nE = nan'),
+    "E = nan": (_replacing('preset = "ABS"', 'preset = "ABS"\nE = nan'),
                 ["material.E", "must be finite"], ["positive"]),
-    "a key with a newline": (lambda d, p: _edit(p, "thickness = 2.0", 'thickness = 2.0\n"a\\nb" = 1'),
+    "a key with a newline": (_replacing("thickness = 2.0", 'thickness = 2.0\n"a\\nb" = 1'),
                              ["geometry.a\\nb: unknown key"], []),
     "unused outlying vertex": (lambda d, p: _add_outlier(d, p),
                                ["geometry.mesh 'plate.obj'", "vertex 105", "[1e+06, 0, 0] mm", "outlying vertex",
@@ -243,11 +228,6 @@ PRECISE = {
     "non-manifold edge in mm": (_add_fin, ["geometry.mesh 'plate.obj'", "1 non-manifold edge (first at (",
                                            ") mm); set [analysis] repair = true"], []),
 }
-
-
-@pytest.mark.parametrize("case", list(PRECISE))
-def test_messages_are_precise(tmp_path, capsys, case):
-    _assert_exit_2(tmp_path, capsys, *PRECISE[case])
 
 
 def test_verify_of_an_open_mesh_advises_what_verify_needs(tmp_path, capsys):
@@ -276,23 +256,42 @@ def test_zero_length_member_in_the_problems_units():
 
 NONSENSE = {
     "load only on supported nodes": (
-        lambda d, p: _edit(p, 'side = "max", tol = 0.01 } }\nforce', 'side = "min", tol = 0.01 } }\nforce'),
+        _replacing('side = "max", tol = 0.01 } }\nforce', 'side = "min", tol = 0.01 } }\nforce'),
         ["loads[0] 'tip'", "supports[0] 'root'", "every displacement and stress would be zero",
          "move the load"]),
-    "order 2 on a shell": (lambda d, p: _edit(p, "[geometry]", "[analysis]\norder = 2\n[geometry]"),
+    "order 2 on a shell": (_replacing("[geometry]", "[analysis]\norder = 2\n[geometry]"),
                            ["analysis.order", "a shell is analysed by the flat shell element", "remove the key"]),
-    "vanishing load": (lambda d, p: _edit(p, "force = [0, 0, -5.0]", "force = [0, 0, -1e-300]"),
+    "vanishing load": (_replacing("force = [0, 0, -5.0]", "force = [0, 0, -1e-300]"),
                        ["loads[0].force", "|force| 1e-300 N", "plausible range 1e-12..1e12 N"]),
-    "thickness 1e32 x the part's size": (lambda d, p: _edit(p, "thickness = 2.0", "thickness = 1.02e34"),
+    "thickness 1e32 x the part's size": (_replacing("thickness = 2.0", "thickness = 1.02e34"),
                                          ["geometry.thickness", "1.02e+34 mm", "plausible range"]),
-    "thickness 1e-12 x the part's size": (lambda d, p: _edit(p, "thickness = 2.0", "thickness = 1.02e-10"),
+    "thickness 1e-12 x the part's size": (_replacing("thickness = 2.0", "thickness = 1.02e-10"),
                                           ["geometry.thickness", "1.02e-10 mm", "plausible range"]),
 }
 
 
-@pytest.mark.parametrize("case", list(NONSENSE))
-def test_nonsense_is_exit_2(tmp_path, capsys, case):
-    _assert_exit_2(tmp_path, capsys, *NONSENSE[case])
+#: The exit-2 cases of classes 1 (CASES: implausible values), 3 (PRECISE: precise messages) and 4
+#: (NONSENSE), by class.
+EXIT_2 = {f"{label}: {name}": (*case, ())[:3] for label, table in (("implausible", CASES), ("precise", PRECISE),
+                                                                    ("nonsense", NONSENSE))
+          for name, case in table.items()}
+
+
+@pytest.mark.parametrize("case", list(EXIT_2))
+def test_bad_input_is_exit_2_with_a_precise_message(tmp_path, capsys, case):
+    """``analyze`` of the plate problem after the case's ``edit(folder, path)``: exit 2, one line
+    naming plate.toml that holds every one of its words and none of those it must not hold."""
+    edit, words, absent = EXIT_2[case]
+    path = plate_problem(tmp_path)
+    edit(tmp_path, path)
+    code = main(["analyze", str(path), "-o", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert err.startswith("error: plate.toml: ") and "\n" not in err, err
+    for w in words:
+        assert w in err, (w, err)
+    for w in absent:
+        assert w not in err, (w, err)
 
 
 def test_examples_does_not_overwrite_edited_files(tmp_path, capsys):
