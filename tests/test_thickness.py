@@ -272,7 +272,7 @@ def test_volume_sensitivities_match_central_differences(phase):
     rng = np.random.default_rng(2)
     alpha = 1e-3 * (1 + rng.random(space.n_patches))
     beta = 1e-3 * (1 + rng.random(space.n_transitional))
-    M, c, z, _, _ = opt._phase_map(phase, alpha, beta)
+    M, c, z, _, _, _ = opt._phase_map(phase, alpha, beta)
     gradient = np.asarray(M.T @ space.vertex_volume).ravel()
     area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
 
