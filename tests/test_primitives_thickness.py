@@ -165,7 +165,7 @@ def test_bunny_example_resolves_and_solves():
     assert (EXAMPLES_DIR / mesh).resolve() == bunny.resolve()
     problem, a = check_solved("bunny-ear", 0.1, 1.0)
     assert problem.material.yield_strength == 42e6
-    assert a.reactions["base"] == pytest.approx([0.0, 0.0, 40.0], abs=1e-6)
+    assert a.reactions["base"] == pytest.approx([0.0, 0.0, 34.0], abs=1e-6)   # the example's 34 N (bunny-ear.toml)
     # the peak is at the loaded ear's root, not at the clamp's edge
     P = a.model.points * 1e3
     c = P[a.model.elements].mean(axis=1)
