@@ -39,6 +39,8 @@ def bar_problem(tmp_path: Path, **optimize_keys):
     with open(EXAMPLES / "truss-bar-bending.toml", "rb") as fh:
         data = tomllib.load(fh)
     data["geometry"]["mesh"] = str(mesh)
+    for key in ("min_radius", "sizing"):              # the example's 1.6 mm struts, stress sizing: the defaults
+        data["optimize"].pop(key, None)
     data["optimize"].update(optimize_keys)
     return parse_problem(data, tmp_path / "truss-bar-bending.toml")
 
@@ -244,8 +246,9 @@ def test_verify_truss_cantilever_matches_beam_theory(tmp_path):
     """verify.verify_truss on one member (L = 100 mm, r = 2.5 mm, ABS): held at one joint, 10 N
     across at the other. Reference: Euler-Bernoulli tip compliance F^2 L^3 / (3 E I) plus
     Timoshenko shear F^2 L / (kappa G A), kappa = 6(1+nu)/(7+6nu) for a round section. Measured
-    0.996 at the default spacing (3,252 P2 tets) and 1.001 at r/3; 1.18 without verify_truss's
-    volume match (the inscribed mesh holds 0.918 of the volume). The root is held over its whole
+    1.051 at the default spacing (r/1.0 since issue 26, two cells across), 0.996 at r/1.5 (3,252 P2
+    tets) and 1.001 at r/3; 1.18 without verify_truss's volume match (the inscribed mesh holds
+    0.918 of the volume). The root is held over its whole
     sphere (up to 1.15 R), a little stiffer than a clamp at the node."""
     from stressform.verification import verify_truss
 
@@ -263,7 +266,9 @@ def test_verify_truss_cantilever_matches_beam_theory(tmp_path):
     kappa = 6 * (1 + nu) / (7 + 6 * nu)
     reference = F**2 * Ls**3 / (3 * E * inertia) + F**2 * Ls / (kappa * E / (2 * (1 + nu)) * area)
     ratio = ver.metrics["compliance"] / reference
-    assert ratio == pytest.approx(1.0, abs=0.03)
+    assert ratio == pytest.approx(1.0, abs=0.06)
+    finer = verify_truss(problem, nodes, np.array([[0, 1]]), np.array([r]), fixed, loads, spacing=r / 1.5)
+    assert finer.metrics["compliance"] / reference == pytest.approx(1.0, abs=0.03)
     assert ver.mesh["volume"] == pytest.approx(ver.mesh["printed_volume"], rel=0.01)
     # the nodal force is applied in full and reacted at the held joint
     np.testing.assert_allclose(ver.analysis.f.reshape(-1, 3).sum(axis=0), [0.0, 0.0, -F], atol=1e-9)

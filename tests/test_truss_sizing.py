@@ -79,6 +79,19 @@ def test_axial_chain_gets_bar_radii():
     assert res.converged and len(res.history) == 2
 
 
+def test_per_member_limits_scale_the_bar_radii():
+    """The correction loop's per-member limits (limit / solid-over-frame factor): the chain's bars get
+    sqrt(N / (pi s_i))."""
+    nodes = np.array([[0.0, 0, 0], [0.3, 0, 0], [0.6, 0, 0]])
+    edges = np.array([[0, 1], [1, 2]])
+    f = np.zeros((3, 6))
+    f[2, 0] = 400.0
+    limits = LIMIT / np.array([1.0, 1.7])
+    res = size_for_stress(nodes, edges, [0], f, E, NU, limits, R_MIN, R_MAX)
+    np.testing.assert_allclose(res.radii, np.sqrt(400.0 / (np.pi * limits)), rtol=DETERMINATE_RTOL)
+    np.testing.assert_allclose(res.stresses, limits, rtol=DETERMINATE_RTOL)
+
+
 def test_l_frame_gets_combined_stress_radii():
     """Clamped L-frame, in-plane tip load P along -x: the arm (length b) carries M = P b at the
     corner; the post (length a) N = -P and M = P b along it. Radii: roots of the stress cubic."""

@@ -637,9 +637,13 @@ def baseline_entry(kind: str, thickness_si: float | None, base: Verification, pa
 # ----------------------------------------------------------------------------------------------
 
 #: Background grid cells per smallest member radius of the truss check mesh
-#: (geometry.capsule_tets): P2 tets about r / 1.5 across represent a round member's axial and
-#: bending stiffness (see docs/methods/truss.md for the measured mesh convergence).
-TRUSS_CELLS_PER_RADIUS = 1.5
+#: (geometry.capsule_tets): two cells across the thinnest member, whose inscribed ball (radius
+#: r = h) then still holds grid nodes (a cube's circumradius is 0.87 h). Issue 26 item 2, measured
+#: on truss-bar-bending at resolution 12 with uniform sizing (r = 0.611 mm, 2 cores): 157,069
+#: tets, 202 s, compliance 0.2472 J; at 1.25 cells per radius 334,564 tets, 546 s, 0.2576 J (the
+#: coarser mesh 4.0 % stiffer); at 1.5 (the default before) about 530,000. The regular stress
+#: at the joints does not converge as well: 168 MPa at 1.0, 226 MPa at 1.25.
+TRUSS_CELLS_PER_RADIUS = 1.0
 
 #: Boundary vertices within this factor of a node's sphere radius carry that node's support or
 #: load (the frame model's supports and loads act at its nodes; on the printed truss they act on
@@ -675,7 +679,8 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
         radius, the largest radius of its members).
     loads : (k, 6) nodal forces (N), or (c, k, 6) for c load cases named ``cases``; each node's
         force is spread by area over its joint's boundary faces (moments: none in a truss problem).
-    spacing : background grid spacing (mesh units); default the smallest radius / 1.5.
+    spacing : background grid spacing (mesh units); default the smallest radius /
+        ``TRUSS_CELLS_PER_RADIUS``.
 
     The truss solid is meshed from its signed distance field (geometry.capsule_tets: the same union
     of member cylinders and node spheres as ``truss_solid`` writes to truss.stl, without facets),
@@ -757,11 +762,12 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
 
 
 def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: float = TRUSS_CELLS_PER_RADIUS,
-                        notes: list | None = None, timings: dict | None = None
+                        notes: list | None = None, timings: dict | None = None, baseline: bool = True
                         ) -> tuple[Verification | None, Verification | None]:
     """P2 solid checks of a truss run (``methods.truss.pipeline.TrussResult``): the truss and its
-    axis-lattice baseline, each when its mesh stays within ``MAX_CHECK_TETRAHEDRA`` (a note in
-    ``notes`` says why one is skipped; no baseline check without the truss's). Both are meshed
+    axis-lattice baseline (its stress-sized design when the truss is stress-sized, else its uniform
+    one), each when its mesh stays within ``MAX_CHECK_TETRAHEDRA`` (a note in ``notes`` says why one
+    is skipped; no baseline check without the truss's). Both are meshed
     at one spacing (the smaller of their smallest radii / ``cells_per_radius``), so that their
     ratio compares the layouts, not the meshes. Times go to ``timings``. ``notes`` and ``timings``
     default to ``res.notes`` and ``res.timings``."""
@@ -770,12 +776,15 @@ def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: 
     timings = res.timings if timings is None else timings
     to_si = problem.length_to_si
     layouts = [("truss", res.truss, res.truss.sized.radii)]
-    if res.axis is not None:
-        layouts.append(("axis lattice", res.axis, res.axis.uniform.radii))
+    if res.axis is not None:              # (``baseline`` false: its mesh still sets the spacing, it is not solved)
+        # stress sizing: the lattice sized the same way (the same limit; its own least volume), so
+        # that both meshes share the printable least radius; else its uniform design of equal volume
+        stress_sized = res.method.get("sizing") == "stress" and res.axis.sized is not res.axis.uniform
+        layouts.append(("axis lattice", res.axis, (res.axis.sized if stress_sized else res.axis.uniform).radii))
     h = min(float(r.min()) for _, _, r in layouts) / to_si / cells_per_radius
     out: list[Verification | None] = []
     for what, lay, radii in layouts:
-        if out and out[0] is None:                  # no baseline ratio without the truss's own check
+        if out and (out[0] is None or not baseline):     # no baseline ratio without the truss's own check
             out.append(None)
             continue
         est = truss_check_tetrahedra(lay.graph.nodes, lay.edges, radii / to_si, h)

@@ -105,6 +105,10 @@ class TrussOptions(MethodOptions):
     verify: Flag = Field(
         True, description="the P2 solid check of the truss and of the baseline, when their meshes are small "
         "enough (see *Verification*); `--no-verify` skips it too")
+    correction_rounds: Integer = Field(
+        4, ge=0, description="rounds of the correction loop (stress sizing): where the verified regular stress "
+        "exceeds the limit by more than 2%, the frame stress of the members near it is scaled by the measured "
+        "solid / frame ratio and the members sized again, then checked again; 0: one pass")
 
     @model_validator(mode="after")
     def _exclusive_keys(self):

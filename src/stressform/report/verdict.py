@@ -9,7 +9,7 @@ from ..units import fmt_length, fmt_point, fmt_stress, number
 from ..verdict import failed_checks
 
 #: How each check's comparison reads when it passes / fails.
-_RELATION = {"min_feature": (">=", "<")}
+_RELATION = {"min_feature": (">=", "<"), "buckling": (">=", "<")}
 
 
 def _value(name: str, v, units: str) -> str:

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..methods.truss.pipeline import TrussLayout, TrussResult, frame_metrics, optimize
+from ..methods.truss.pipeline import (TrussLayout, TrussResult, frame_metrics, optimize, resize_for_factors,
+                                      resolved_sizing)
 from ..methods.truss.sizing import BUCKLING_LENGTH_FACTOR
 from ..report.html import (DEFAULT_VIEW, LEGEND_SIZE, PICTURE_SIZE, _number, problem_markers, setup_summary,
                            write_report)
@@ -169,10 +170,68 @@ class TrussWorkflow(Workflow):
 
     def verify(self, problem, res, progress):
         """The truss and its axis lattice as P2 solids (both or neither measured at one spacing);
-        ``part`` is None where the truss's check mesh is too large (a note says so)."""
+        ``part`` is None where the truss's check mesh is too large (a note says so). A corrected
+        design keeps its baseline's check (the lattice did not change)."""
         notes, timings = [], {}
-        ver, base_ver = verify_truss_result(problem, res, progress=progress, notes=notes, timings=timings)
+        ver, base_ver = verify_truss_result(problem, res, progress=progress, notes=notes, timings=timings,
+                                            baseline=res.axis_check is None)
+        if res.axis_check is not None:
+            base_ver = res.axis_check if ver is not None else None
+        res.axis_check = base_ver
         return Check(ver, extra={"axis_lattice": base_ver, "timings": timings}, notes=notes)
+
+    def correction_rounds(self, problem) -> int:
+        opts = problem.options
+        return opts.correction_rounds if resolved_sizing(problem, opts) == "stress" else 0
+
+    def correct(self, problem, res, check, round_, progress):
+        """Where the solid's regular nodal stress exceeds the limit, make the frame predict what the
+        solid measured and size the members again from their radii. Each such node is put on the
+        member that carries the load there: of the members whose axis passes within the
+        singular-zone radius (one member diameter) of the node, and the one whose axis is closest,
+        the most stressed in the frame. That member's stress factor becomes (solid stress at the
+        node) / (its frame stress), never less than before (a lightly loaded member beside a joint
+        would otherwise get an unbounded ratio). Issue 22's loop, as the thickness method's.
+        ``(None, {...})`` when the corrected limits cannot be met (a member at max_radius)."""
+        from scipy.spatial import cKDTree
+
+        from ..errors import UnsolvableError
+        from ..verdict import stress_limit as verdict_limit
+        from .base import over_limit_nodes
+
+        limit, _ = verdict_limit(problem)
+        hot, vm_over = over_limit_nodes(check, limit)
+        if not len(hot):
+            return None
+        lay = res.truss
+        nodes = lay.graph.nodes * problem.length_to_si
+        a, b = nodes[lay.edges[:, 0]], nodes[lay.edges[:, 1]]
+        radii = lay.sized.radii
+        # points along every member axis, at most half its radius apart
+        counts = np.maximum(2, np.ceil(np.linalg.norm(b - a, axis=1) / (0.5 * radii)).astype(np.int64) + 1)
+        owner = np.repeat(np.arange(len(radii)), counts)
+        t = np.concatenate([np.linspace(0.0, 1.0, c) for c in counts])
+        tree = cKDTree(a[owner] + t[:, None] * (b - a)[owner])
+        _, nearest = tree.query(hot)
+        near = tree.query_ball_point(hot, check.part.analysis.stress_zone["radius"])
+        frame = np.maximum(lay.sized.stresses, 1e-12 * limit)
+        solid = np.zeros(len(radii))
+        for vm, closest, ids in zip(vm_over, owner[nearest], near):
+            members = np.union1d(owner[np.asarray(ids, dtype=np.int64)], [closest])
+            carrier = members[np.argmax(frame[members])]
+            solid[carrier] = max(solid[carrier], vm)
+        hit = solid > 0
+        factor = (res.stress_factor if res.stress_factor is not None else np.ones(len(radii))).copy()
+        factor[hit] = np.maximum(factor[hit], solid[hit] / frame[hit])
+        what = {"corrected_members": int(hit.sum()), "stress_factor_max": float(factor[hit].max())}
+        progress(f"correction round {round_}: {int(hit.sum())} members, solid / frame stress up to "
+                 f"{factor[hit].max():.3f}")
+        try:
+            new = resize_for_factors(problem, res, factor, progress)
+        except UnsolvableError as e:
+            return None, {**what, "infeasible": str(e)}
+        new.axis_check = res.axis_check
+        return new, {**what, "volume_over_solid": new.method["volume_over_solid"]}
 
     def facts(self, problem, res, check):
         from ..verdict import budget_check

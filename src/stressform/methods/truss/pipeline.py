@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -143,6 +143,10 @@ class TrussResult:
     method: dict
     timings: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
+    #: (e,) the correction loop's factors on the members' frame stress (None: not corrected).
+    stress_factor: np.ndarray | None = None
+    #: the axis baseline's P2 check, kept over correction rounds (its layout does not change).
+    axis_check: object = None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -619,22 +623,10 @@ def optimize(problem, progress=None) -> TrussResult:
     volumes = tet_fem.tet_volumes(model.points, tets)
 
     # --- geometry -----------------------------------------------------------------------------
-    step("geometry: union of member tubes and node spheres")
     t0 = time.perf_counter()
     to_si = problem.length_to_si
-    radii_mesh = truss.sized.radii / to_si
-    Vs, Fs = truss_solid(truss.graph.nodes, truss.edges, radii_mesh, segments=opts.segments)
-    if opts.skin is not None:
-        step(f"geometry: skin of {opts.skin:g} {problem.units}")
-        Vk, Fk = skin_solid(model.domain.V, model.surface, opts.skin)
-        Vs, Fs = shell_union(Vs, Fs, Vk, Fk)
-        notes.append("the skin is not in the frame model: the frame figures are the truss's alone; "
-                     "printed_volume includes the skin")
-    Vs, Fs, merged = float32_safe(Vs, Fs)
-    if merged:
-        notes.append(f"{merged} vertex pairs of the tube union closer than float32 resolution were merged for the STL")
+    Vs, Fs, printed_volume = printed_truss(problem, opts, model, truss, notes, step)
     timings["geometry"] = time.perf_counter() - t0
-    printed_volume = signed_volume(Vs, Fs) * to_si**3 if len(Fs) else 0.0
 
     # --- axis-aligned baseline at equal volume ---------------------------------------------------
     axis = None
@@ -706,6 +698,65 @@ def optimize(problem, progress=None) -> TrussResult:
             method["axis_baseline"]["sized_compliance_ratio"] = axis.sized.compliance / s.compliance
     return TrussResult(model, analysis, stress, opts, truss, axis, Vs, Fs, method, timings,
                        notes + list(analysis.notes))
+
+
+def printed_truss(problem, opts: TrussOptions, model: Model, truss: TrussLayout, notes: list, step
+                  ) -> tuple[np.ndarray, np.ndarray, float]:
+    """The printable truss of the sized ``truss``: the union of its tubes and node spheres (with
+    the skin), float32-safe; ``V`` (mesh units), ``F`` and its volume (m^3)."""
+    step("geometry: union of member tubes and node spheres")
+    to_si = problem.length_to_si
+    Vs, Fs = truss_solid(truss.graph.nodes, truss.edges, truss.sized.radii / to_si, segments=opts.segments)
+    if opts.skin is not None:
+        step(f"geometry: skin of {opts.skin:g} {problem.units}")
+        Vk, Fk = skin_solid(model.domain.V, model.surface, opts.skin)
+        Vs, Fs = shell_union(Vs, Fs, Vk, Fk)
+        notes.append("the skin is not in the frame model: the frame figures are the truss's alone; "
+                     "printed_volume includes the skin")
+    Vs, Fs, merged = float32_safe(Vs, Fs)
+    if merged:
+        notes.append(f"{merged} vertex pairs of the tube union closer than float32 resolution were merged for the STL")
+    return Vs, Fs, (signed_volume(Vs, Fs) * to_si**3 if len(Fs) else 0.0)
+
+
+def resize_for_factors(problem, res: TrussResult, stress_factor: np.ndarray, progress=None) -> TrussResult:
+    """The stress-sized truss of ``res`` sized again with member ``i``'s frame stress multiplied by
+    ``stress_factor[i]`` (>= 1: the solid check measured that much more near it, issue 22's
+    correction loop), from its current radii; the layout, its supports and loads and the axis
+    baseline stay. Returns a new :class:`TrussResult` (geometry rebuilt); UnsolvableError (exit
+    3) when a member at ``max_radius`` cannot meet its corrected limit."""
+    step = progress or (lambda msg: None)
+    opts, truss = res.options, res.truss
+    to_si = problem.length_to_si
+    limit = stress_limit(problem, opts.max_stress, opts.safety_factor)
+    factor = np.maximum(np.asarray(stress_factor, dtype=np.float64), 1.0)
+    t0 = time.perf_counter()
+    step(f"sizing again: {int((factor > 1).sum())} members with their frame stress scaled by up to {factor.max():.3f}")
+    E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
+    sized = size_for_stress(truss.graph.nodes * to_si, truss.edges, truss.fixed, truss.case_loads, E, nu,
+                            limit / factor, truss.stats["min_radius"], truss.stats["max_radius"],
+                            iterations=SIZING_ITERATIONS, initial_radii=truss.sized.radii, solver=problem.solver,
+                            units=problem.units, buckling_safety=opts.safety_factor)
+    seconds = time.perf_counter() - t0
+    new_truss = replace(truss, sized=sized, timings={**truss.timings, "sizing": seconds})
+    notes = list(res.notes)
+    t0 = time.perf_counter()
+    Vs, Fs, printed_volume = printed_truss(problem, opts, res.model, new_truss, notes, step)
+    method = dict(res.method)
+    method.update({"radius": _radius_stats(sized.radii), "volume": sized.volume, "printed_volume": printed_volume,
+                   "volume_over_solid": sized.volume / method["solid_volume"],
+                   "frame_compliance": sized.compliance, "frame_max_stress": sized.max_stress,
+                   "frame_sized": _response(sized),
+                   "frame_stress_over_limit": float(np.max(sized.stresses * factor) / limit),
+                   "stress_factor_max": float(factor.max()), "stress_factor_members": int((factor > 1).sum())})
+    method["buckling"] = dict(method["buckling"], min_factor=sized.min_buckling_factor,
+                              governed_members=int(np.count_nonzero(
+                                  sized.buckling_factor <= opts.safety_factor * (1 + 1e-6))))
+    timings = dict(res.timings, sizing=seconds, geometry=time.perf_counter() - t0)
+    new = replace(res, truss=new_truss, solid_vertices=Vs, solid_faces=Fs, method=method, timings=timings,
+                  notes=notes)
+    new.stress_factor = factor
+    return new
 
 
 def frame_metrics(problem, layout: TrussLayout, printed_volume: float) -> dict:

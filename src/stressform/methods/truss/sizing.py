@@ -49,11 +49,12 @@ from stressform.fem.frame import bending_moments, stress_from_forces
 
 logger = logging.getLogger(__name__)
 
-#: Fully stressed design stops when no radius changes by more than this fraction of the largest
-#: radius between two iterations. Statically determinate frames reach ~1e-14 after the first
-#: resize; indeterminate ones converge linearly (a 4x4x6 lattice: ~0.75 per iteration near the
-#: end, 48 iterations to 1e-7, where the members above min_radius are within 3e-4 of the limit).
-STRESS_SIZING_TOL = 1e-7
+#: Fully stressed design stops when no radius changes by more than this fraction of its own value
+#: between two iterations. Statically determinate frames reach ~1e-14 after the first resize;
+#: indeterminate ones converge linearly (~0.75 per iteration near the end), so the stresses then
+#: lie within ~1e-4 of the limit. (Relative to the largest radius, as before issue 26, the thin
+#: members lagged: 1.0005 x the limit on the bending bar.)
+STRESS_SIZING_TOL = 1e-5
 
 #: A member at ``max_radius`` whose stress exceeds the limit by more than this fraction makes the
 #: limit infeasible (the solve itself is accurate to ~1e-10).
@@ -110,7 +111,7 @@ class SizingResult:
     history : list of dict
         One entry per iteration: ``iteration``, ``compliance``, ``max_stress``, ``volume`` (of the
         radii that were analysed) and ``change`` (largest radius change of the update, relative to
-        the largest radius).
+        that radius for the stress sizing, to the largest radius for the compliance sizing).
     converged : bool
         The change fell below the method's tolerance within ``iterations``.
     """
@@ -159,22 +160,23 @@ def uniform_radius_for_volume(lengths: np.ndarray, volume: float) -> float:
     return float(np.sqrt(volume / (np.pi * total)))
 
 
-def fully_stressed_radius(axial: np.ndarray, moment: np.ndarray, stress_limit: float) -> np.ndarray:
-    """Radius (e,) (m) at which ``|N| / (pi r^2) + 4 M / (pi r^3)`` equals ``stress_limit``.
+def fully_stressed_radius(axial: np.ndarray, moment: np.ndarray, stress_limit) -> np.ndarray:
+    """Radius (e,) (m) at which ``|N| / (pi r^2) + 4 M / (pi r^3)`` equals ``stress_limit`` (one
+    value or one per member).
 
     The positive root of ``pi s r^3 - |N| r - 4 M = 0`` (one sign change: exactly one), by Newton's
     method from ``sqrt(|N|/(pi s)) + cbrt(4 M/(pi s))``, which bounds it from above; the cubic is
     convex and increasing right of the root, so the iteration decreases monotonically onto it.
     Zero for a member without force.
     """
-    a = np.pi * stress_limit
     b = np.abs(np.asarray(axial, dtype=np.float64))
     c = 4.0 * np.abs(np.asarray(moment, dtype=np.float64))
+    a = np.broadcast_to(np.pi * np.asarray(stress_limit, dtype=np.float64), b.shape)
     r = np.sqrt(b / a) + np.cbrt(c / a)
     loaded = r > 0
-    rl, bl, cl = r[loaded], b[loaded], c[loaded]
+    rl, bl, cl, al = r[loaded], b[loaded], c[loaded], a[loaded]
     for _ in range(100):
-        step = (a * rl**3 - bl * rl - cl) / (3.0 * a * rl**2 - bl)
+        step = (al * rl**3 - bl * rl - cl) / (3.0 * al * rl**2 - bl)
         rl = rl - step
         if np.all(np.abs(step) <= 1e-15 * rl):
             break
@@ -283,14 +285,15 @@ def size_for_stress(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarr
         Nodal forces and moments (N, N m) of one or c load cases.
     youngs_modulus, poisson_ratio : float
         E (Pa), nu.
-    stress_limit : float
-        Allowable normal stress (Pa), e.g. yield strength / safety factor.
+    stress_limit : float or (e,) float64
+        Allowable normal stress (Pa), e.g. yield strength / safety factor; per member for the
+        correction loop (the limit over the solid / frame stress ratio measured near it).
     min_radius, max_radius : float
         Radius bounds (m); ``min_radius`` is the printable minimum.
     iterations : int
         Most frame solves of the resize loop.
     tol : float
-        Stop when no radius changes by more than ``tol`` times the largest radius.
+        Stop when no radius changes by more than ``tol`` times itself.
     initial_radii : (e,) float64, optional
         Start; default ``max_radius`` everywhere (only indeterminate frames depend on it).
     solver : str
@@ -312,8 +315,9 @@ def size_for_stress(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarr
         If a member at ``max_radius`` is still above the limit, or buckles.
     """
     _check_bounds(min_radius, max_radius)
-    if not (np.isfinite(stress_limit) and stress_limit > 0):
+    if not (np.all(np.isfinite(stress_limit)) and np.all(np.asarray(stress_limit) > 0)):
         raise InputError(f"the stress limit must be positive, got {stress_limit!r}")
+    stress_limit = np.broadcast_to(np.asarray(stress_limit, dtype=np.float64), (len(edges),))
     if buckling_safety is not None and not (np.isfinite(buckling_safety) and buckling_safety > 0):
         raise InputError(f"the buckling safety factor must be positive, got {buckling_safety!r}")
     model = FrameAnalysis(nodes, edges, youngs_modulus, poisson_ratio)
@@ -334,7 +338,7 @@ def size_for_stress(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarr
     for iteration in range(max(int(iterations), 1)):
         response = _record(model, radii, fixed, loads, solver)
         resized = np.clip(required(response), min_radius, max_radius)
-        change = float(np.max(np.abs(resized - radii), initial=0.0) / radii.max(initial=1.0))
+        change = float(np.max(np.abs(resized - radii) / radii, initial=0.0))
         history.append({"iteration": iteration, "compliance": response.compliance,
                         "max_stress": float(response.stresses.max(initial=0.0)),
                         "volume": member_volume(model.lengths, radii), "change": change})
@@ -353,7 +357,7 @@ def size_for_stress(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarr
     over = np.flatnonzero((stresses > stress_limit * (1 + STRESS_FEASIBILITY_TOL)) & at_max)
     if over.size:
         worst = over[np.argmax(stresses[over])]
-        raise UnsolvableError(f"stress limit {fmt_stress(stress_limit)} infeasible: member {worst} reaches "
+        raise UnsolvableError(f"stress limit {fmt_stress(stress_limit[worst])} infeasible: member {worst} reaches "
                               f"{fmt_stress(stresses[worst])} at max_radius {fmt_length(max_radius, units)}; "
                               "raise max_radius")
     if buckling_safety is not None:
