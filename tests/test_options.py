@@ -40,7 +40,8 @@ OLD_DEFAULTS = {
                   skin=None, min_radius=None, max_radius=None, feature_angle=30.0, edge_length=None, max_volume=None,
                   max_stress=None, frame_rounds=30, segments=12, baseline=True, phase_search=8,
                   verify=True,
-                  sizing=None, safety_factor=1.5),   # issue 26: "auto" (stress where a limit is known), SF 1.5
+                  sizing=None, safety_factor=1.5,    # issue 26: "auto" (stress where a limit is known), SF 1.5
+                  correction_rounds=4),              # issue 22 for trusses: new, the correction loop's rounds
 }
 
 #: A small problem of each method on a shipped mesh (only its existence is checked at load).
@@ -129,7 +130,8 @@ BAD = [
     ("engrave", "cell_count = 3", "optimize.cell_count: unknown option of method 'engrave' (known: cells, dual, "
      "element, eta, initial_size, max_iterations, min_feature, orientation, outline, pattern, protect, ratio, "
      "resolution, seed, superellipsoid, tolerance, verify, volume_fraction)"),
-    ("truss", "resolutoin = 8", "optimize.resolutoin: unknown option of method 'truss' (known: baseline, edge_length, "
+    ("truss", "resolutoin = 8", "optimize.resolutoin: unknown option of method 'truss' (known: baseline, correction_rounds, "
+     "edge_length, "
      "feature_angle, field, frame_rounds, max_radius, max_stress, max_volume, min_radius, phase_search, radius, "
      "regularity, resolution, safety_factor, segments, sizing, skin, verify, volume_fraction)"),
     ("engrave", "superellipsoid = { n = 2, q = 3 }", "optimize.superellipsoid.q: unknown key (known: n, p)"),
