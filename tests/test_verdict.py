@@ -14,7 +14,7 @@ import pytest
 from conftest import plate_problem
 from stressform.analysis import build_model
 from stressform.problem import check_failures, load_problem
-from stressform.regular_stress import regular_maximum
+from stressform.regular_stress import capsule_creases, regular_maximum
 from stressform.verdict import budget_check, build_verdict, connected_pieces, stress_limit
 from stressform.verification import verify_uniform_shell
 
@@ -48,6 +48,49 @@ def test_regular_maximum_per_node_and_per_element():
     assert (z["peak"], z["regular"], z["excluded"]) == (9.0, 3.0, 2)
     z = regular_maximum(P, T, np.array([5.0, 2.0]), np.array([[1.5, 0, 0.0]]), 10.0, per_node=False)
     assert z["all_excluded"] and z["regular"] == 5.0
+
+
+def _union_surface_points(capsules, n_axial=101, n_around=73, seed=0):
+    """Points on the surface of a union of capsules (c, 7): each capsule's cylinder and end spheres
+    sampled, those inside another capsule dropped."""
+    rng = np.random.default_rng(seed)
+    pts = []
+    for ax, ay, az, bx, by, bz, r in capsules:
+        a, b = np.array([ax, ay, az]), np.array([bx, by, bz])
+        u = rng.normal(size=(2000, 3))
+        pts += [a + r * u / np.linalg.norm(u, axis=1)[:, None], b + r * u / np.linalg.norm(u, axis=1)[:, None]]
+        d = b - a
+        if np.linalg.norm(d) > 0:
+            e1 = np.cross(d, [0.0, 0.0, 1.0] if abs(d[2]) < 0.9 * np.linalg.norm(d) else [1.0, 0.0, 0.0])
+            e1 /= np.linalg.norm(e1)
+            e2 = np.cross(d / np.linalg.norm(d), e1)
+            s, t = np.meshgrid(np.linspace(0, 1, n_axial), np.linspace(0, 2 * np.pi, n_around))
+            pts.append(a + s.ravel()[:, None] * d + r * (np.cos(t.ravel())[:, None] * e1 + np.sin(t.ravel())[:, None] * e2))
+    P = np.vstack(pts)
+    A, B, R = capsules[:, :3], capsules[:, 3:6], capsules[:, 6]
+    D = B - A
+    ll = np.maximum(np.einsum("ci,ci->c", D, D), 1e-300)
+    t = np.clip(np.einsum("pci,ci->pc", P[:, None, :] - A, D) / ll, 0, 1)
+    phi = (np.linalg.norm(P[:, None, :] - A - t[..., None] * D, axis=2) - R).min(axis=1)
+    return P[np.abs(phi) < 1e-9]
+
+
+def test_capsule_creases_are_where_members_meet():
+    """A truss joint's creases (regular_stress.capsule_creases), on analytic unions: two unit members
+    at a right angle with their unit node sphere crease only near the bisector plane x = y (to the
+    samples' 0.1 spacing), within
+    the radius (the sphere is tangent to both); a 0.5 member entering a 1.5 node sphere creases on
+    the circle where the cylinder leaves the sphere, x = sqrt(1.5^2 - 0.5^2) = 1.414; a straight
+    member through its tangent sphere has none."""
+    L = np.array([[0, 0, 0, 10, 0, 0, 1.0], [0, 0, 0, 0, 10, 0, 1.0], [0, 0, 0, 0, 0, 0, 1.0]])
+    cr = capsule_creases(_union_surface_points(L), L, 0.05)
+    assert len(cr) > 10
+    assert np.all(np.abs(cr[:, 0] - cr[:, 1]) < 0.2) and np.all(np.abs(cr[:, :2]) <= 1.0 + 1e-9)
+    ball = np.array([[0, 0, 0, 10, 0, 0, 0.5], [0, 0, 0, 0, 0, 0, 1.5]])
+    cr = capsule_creases(_union_surface_points(ball), ball, 0.1)
+    assert len(cr) > 10 and np.all(np.abs(cr[:, 0] - np.sqrt(2.0)) < 0.15)
+    straight = np.array([[-10, 0, 0, 0, 0, 0, 1.0], [0, 0, 0, 10, 0, 0, 1.0], [0, 0, 0, 0, 0, 0, 1.0]])
+    assert len(capsule_creases(_union_surface_points(straight), straight, 0.05)) == 0
 
 
 def test_connected_pieces_and_budget():

@@ -159,12 +159,69 @@ def sharp_steps(bottom: np.ndarray, top: np.ndarray, F: np.ndarray) -> tuple[np.
 
 def with_steps(zone: dict, points: np.ndarray, von_mises: np.ndarray, steps: np.ndarray, radius: float) -> dict:
     """``zone`` (a per-node :func:`regular_maximum` dict) with the nodes within ``radius`` of the
-    ``steps`` points (:func:`sharp_steps`) also left out: the regular maximum outside both zones,
-    ``step_radius`` and ``step_points`` added."""
-    out = dict(zone, step_radius=float(radius), step_points=int(len(steps)))
+    ``steps`` points (:func:`sharp_steps`, :func:`capsule_creases`) also left out: the regular
+    maximum outside both zones; ``step_radius``, ``step_points`` and ``regular_without_steps`` (the
+    value outside the support and load zones only) added."""
+    out = dict(zone, step_radius=float(radius), step_points=int(len(steps)), regular_without_steps=zone["regular"])
     if not len(steps) or radius <= 0:
         return out
     d, _ = cKDTree(steps).query(points, distance_upper_bound=radius)
     out.update(_regular_outside(np.asarray(von_mises, dtype=float), zone["in_zone"] | (d < radius),
                                 lambda i: points[i]))
     return out
+
+
+#: Joint creases of a capsule union: two capsule surfaces pass within this many grid spacings of a
+#: surface node ...
+CREASE_TOL_SPACINGS = 0.25
+#: ... with normals more than this far apart (degrees): a member entering a larger node sphere, or
+#: two members meeting at an angle; a member's cap inside its own node sphere is tangent (0 degrees).
+CREASE_ANGLE_DEG = 20.0
+#: Candidate capsules per surface node (the nearest axis samples, deduplicated).
+CREASE_CANDIDATES = 24
+
+
+def capsule_creases(points: np.ndarray, capsules: np.ndarray, tol: float,
+                    min_angle_deg: float = CREASE_ANGLE_DEG) -> np.ndarray:
+    """The surface points of a capsule union that lie on a crease: where two capsules' surfaces meet
+    at an angle, an idealized re-entrant edge (a truss joint's, where a member enters its node's
+    sphere or meets another member), whose elastic stress is singular like a sharp step's.
+
+    points (p, 3): nodes on the union's surface; capsules (c, 7): ``ax, ay, az, bx, by, bz, r``
+    (a sphere has a = b); ``tol``: how close to both surfaces a crease point lies (same unit).
+    Returns the crease points (k, 3). A point counts when its nearest two capsules' surfaces both
+    pass within ``tol`` of it and their outward normals there differ by more than ``min_angle_deg``.
+    """
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    C = np.asarray(capsules, dtype=np.float64).reshape(-1, 7)
+    if len(P) == 0 or len(C) < 2:
+        return np.zeros((0, 3))
+    a, b, r = C[:, :3], C[:, 3:6], C[:, 6]
+    length = np.linalg.norm(b - a, axis=1)
+    step = 0.5 * float(r.min())
+    counts = np.maximum(1, np.ceil(length / step).astype(np.int64) + 1)
+    owner = np.repeat(np.arange(len(C)), counts)
+    s = np.concatenate([np.linspace(0.0, 1.0, c) if c > 1 else np.zeros(1) for c in counts])
+    samples = a[owner] + s[:, None] * (b - a)[owner]
+    k = min(CREASE_CANDIDATES, len(samples))
+    _, idx = cKDTree(samples).query(P, k=k)
+    cand = owner[np.atleast_2d(idx).reshape(len(P), k)]
+    cand = np.sort(cand, axis=1)
+    dup = np.zeros_like(cand, dtype=bool)
+    dup[:, 1:] = cand[:, 1:] == cand[:, :-1]
+    # distance and outward normal of every (point, candidate capsule)
+    A, D, R = a[cand], (b - a)[cand], r[cand]
+    ll = np.einsum("pki,pki->pk", D, D)
+    t = np.where(ll > 0, np.einsum("pki,pki->pk", P[:, None, :] - A, D) / np.where(ll > 0, ll, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    E = P[:, None, :] - A - t[..., None] * D
+    norm = np.linalg.norm(E, axis=2)
+    dist = np.where(dup, np.inf, np.abs(norm - R))
+    normal = E / np.maximum(norm, 1e-300)[..., None]
+    order = np.argsort(dist, axis=1)[:, :2]
+    rows = np.arange(len(P))
+    d1, d2 = dist[rows, order[:, 0]], dist[rows, order[:, 1]]
+    n1, n2 = normal[rows, order[:, 0]], normal[rows, order[:, 1]]
+    cos = np.einsum("pi,pi->p", n1, n2)
+    on = (d1 <= tol) & (d2 <= tol) & (cos < np.cos(np.radians(min_angle_deg)))
+    return P[on]

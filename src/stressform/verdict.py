@@ -128,7 +128,8 @@ def build_verdict(problem, result: dict, facts: dict | None = None, checked: boo
                             facts.get("stress_at"), measure=measure,
                             peak=facts.get("peak", m.get("max_von_mises")), peak_at=facts.get("peak_at"),
                             zone_radius=m.get("regular_zone_radius"), limit_from=basis,
-                            **({"step_zone_radius": m["step_zone_radius"]} if m.get("step_zone_radius") else {}),
+                            **({"step_zone_radius": m["step_zone_radius"],
+                                "step_zone_kind": m.get("step_zone_kind", "sharp steps")} if m.get("step_zone_radius") else {}),
                             tolerance=STRESS_TOLERANCE, source="verified" if checked else "model"))
     d = m.get("max_displacement")
     if d is not None:

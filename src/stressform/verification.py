@@ -29,7 +29,7 @@ from .errors import InputError
 from .geometry.shell_tets import layered_prism_tets, valid_prism_columns
 from .geometry.topology import edges, face_areas, face_normals, vertex_normals
 from .problem import Problem
-from .regular_stress import sharp_steps, with_steps
+from .regular_stress import CREASE_TOL_SPACINGS, capsule_creases, sharp_steps, with_steps
 
 log = logging.getLogger(__name__)
 
@@ -658,6 +658,10 @@ def baseline_entry(kind: str, thickness_si: float | None, base: Verification, pa
 #: coarser mesh 4.0 % stiffer); at 1.5 (the default before) about 530,000. The regular stress
 #: at the joints does not converge as well: 168 MPa at 1.0, 226 MPa at 1.25.
 TRUSS_CELLS_PER_RADIUS = 1.0
+#: The zone around a truss joint's creases (``regular_stress.capsule_creases``), in thinnest member
+#: radii: two check-element sizes at the default spacing (DESIGN.md's zone for singular points), and
+#: a length of the part, not of the mesh, so that it stays put under refinement.
+TRUSS_CREASE_ZONE_RADII = 2.0
 
 #: Boundary vertices within this factor of a node's sphere radius carry that node's support or
 #: load (the frame model's supports and loads act at its nodes; on the printed truss they act on
@@ -723,6 +727,7 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
     # printed volume (truss_solid's union, whose facets keep the circle's area) removes that bias
     target = float(signed_volume(*truss_solid(nodes_mesh, edges_, radii_mesh, node_radius, segments=32)))
     inscribed_volume = cm.volume
+    grow = 1.0
     if target > 0 and cm.volume > 0:
         grow = float(np.sqrt(target / cm.volume))
         cm = capsule_union_tets(nodes_mesh, edges_, radii_mesh * grow, node_radius * grow, spacing=h)
@@ -763,12 +768,24 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
     # the singular zone: one member diameter (the joints' load and support patches are point-like)
     a = analyze_model(derived, solid, progress, wall=2.0 * float(radii_mesh.max()) * problem.length_to_si)
     to_si = problem.length_to_si
+    # a joint's creases (a member entering a larger sphere, two members meeting) are sharp re-entrant
+    # edges, singular like a rib's foot: left out like supports (docs/verdict.md)
+    spheres = np.flatnonzero(node_radius > 0)
+    capsules = np.r_[np.column_stack([nodes_mesh[edges_[:, 0]], nodes_mesh[edges_[:, 1]], radii_mesh * grow]),
+                     np.column_stack([nodes_mesh[spheres], nodes_mesh[spheres], node_radius[spheres] * grow])]
+    creases = capsule_creases(cm.points[boundary], capsules, CREASE_TOL_SPACINGS * h)
+    crease_radius = TRUSS_CREASE_ZONE_RADII * float(radii_mesh.min())
+    a.stress_zone = with_steps(a.stress_zone, a.model.points, a.vertex_von_mises, creases * to_si, crease_radius * to_si)
+    a.metrics["max_von_mises_regular"] = a.stress_zone["regular"]
+    a.metrics["step_zone_radius"] = crease_radius * to_si
+    a.metrics["step_zone_kind"] = "joint creases"
     mesh = {"mesher": "capsule-sdf", "tetrahedra": len(cm.tets), "nodes": len(a.model.points),
             "dofs": int(a.model.ndof), "order": 2, "spacing": h * to_si,
             "volume": cm.volume * to_si**3, "printed_volume": target * to_si**3,
             "inscribed_volume": inscribed_volume * to_si**3,
             "member_volume": _member_volume(nodes_mesh, edges_, radii_mesh) * to_si**3,
-            "supported_joints": int(held.size), "loaded_joints": len(truss_loads)}
+            "supported_joints": int(held.size), "loaded_joints": len(truss_loads),
+            "crease_points": int(len(creases))}
     ver = Verification(a, mesh)
     ver.notes.append("the truss check holds and loads the joints' spheres where the frame model holds and "
                      "loads its nodes (the frame's boundary conditions, not the problem's selectors)")

@@ -41,7 +41,7 @@ def check_text(check: dict, units: str) -> str:
     if name == "stress":
         text += f" ({check.get('measure', 'peak')}, {check.get('source', 'verified')}"
         if check.get("measure") == "regular" and check.get("zone_radius"):
-            steps = (f" and {fmt_length(check['step_zone_radius'], units, 3)} of sharp steps"
+            steps = (f" and {fmt_length(check['step_zone_radius'], units, 3)} of {check.get('step_zone_kind', 'sharp steps')}"
                      if check.get("step_zone_radius") else "")
             text += (f", outside {fmt_length(check['zone_radius'], units, 3)} of supports and point loads{steps}; peak "
                      f"{_value(name, check.get('peak'), units)}")

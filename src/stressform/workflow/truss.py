@@ -70,7 +70,8 @@ def truss_result(problem, result: TrussResult, outputs: dict, verification=None,
                     "compliance_ratio": base["compliance_ratio"], "max_stress_ratio": base["max_stress_ratio"]}
     if verification is not None:
         vm = verification.metrics
-        ver_entry = {"metrics": {k: vm[k] for k in VERIFIED_KEYS if k in vm}, "mesh": verification.mesh, "order": 2,
+        keys = VERIFIED_KEYS + ("step_zone_radius", "step_zone_kind")    # the joints' crease zone
+        ver_entry = {"metrics": {k: vm[k] for k in keys if k in vm}, "mesh": verification.mesh, "order": 2,
                      "frame_prediction_compliance": final["compliance"],
                      "solid_over_frame_compliance": vm["compliance"] / final["compliance"],
                      "notes": list(verification.notes)}
