@@ -32,7 +32,7 @@ SLOW = {"engrave-catenoid", "engrave-dome", "engrave-iwp", "engrave-chair"}
 NOT_REPEATABLE = {"arora-bridge", "arora-engine-bracket", "arora-top-pylon", "shared-cow",
                   "shared-fandisk", "shared-rocker-arm"}
 #: Demo cases whose verified figures are recorded too.
-VERIFIED = ("bracelet", "shelf-small", "engrave-plate", "truss-bar-bending")
+VERIFIED = ("bracelet", "shelf-small", "engrave-plate", "truss-bar-coarse")
 CNR_ENV = {"MKL_CBWR": "AUTO", "MKL_DYNAMIC": "FALSE"}
 #: result.json blocks whose numbers are recorded.
 BLOCKS = ("metrics", "initial", "final")

@@ -25,9 +25,9 @@ SLOW_EXAMPLES = {"engrave-catenoid", "engrave-dome", "engrave-iwp", "engrave-cha
 #: verified, 2 cores) are asserted by test_demo_runs, which runs them verified anyway; every example's
 #: by bench/bench_verdicts.py.
 FAST_VERIFIED = ("compare-plate", "plate-flat-bed")
-#: Demo cases whose [check] table does not assert a verdict yet: they fail it today (the truss's
-#: frame model: bench/results/verdicts.md), issue 22 item 5 for that method is open.
-VERDICT_PENDING = {"truss-bar-bending"}
+#: Demo cases whose [check] table does not assert a verdict yet (none since the demo's truss became
+#: truss-bar-coarse, whose check runs and passes; truss-bar-bending's does not pass yet: issue 26).
+VERDICT_PENDING: set[str] = set()
 
 #: Each small example's result.json figures as the command line computed them before the workflow
 #: layer existed (commit c1a197e, MKL CNR mode: scripts/record_example_metrics.py). The suite runs

@@ -18,8 +18,8 @@ DEMO_CASES = (
                              "plate of the same weight"),
     ("plate", "engrave-plate", "method engrave (paper 000): 8 holes in a cantilever plate at 80 % of its volume, "
                                "verified against the un-engraved plate"),
-    ("truss", "truss-bar-bending", "method truss (paper 004): a stress-aligned truss in a clamped bar, against the "
-                                   "axis-aligned lattice of the same volume"),
+    ("truss", "truss-bar-coarse", "method truss (paper 004): a stress-aligned truss in a pinned bar, sized for "
+                                  "yield / 1.5 and checked as a P2 solid against the axis-aligned lattice"),
 )
 
 
