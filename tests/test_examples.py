@@ -51,7 +51,7 @@ def stored_figure_differences(result: dict, stored: dict) -> list[str]:
     for block, figures in stored.items():
         for key, ref in figures.items():
             got = (blocks.get(block) or {}).get(key)
-            if ref is None or got is None:
+            if ref is None or got is None or isinstance(ref, str):
                 if ref != got:
                     bad.append(f"{block}.{key}: {got!r} != stored {ref!r}")
             elif not math.isclose(got, ref, rel_tol=SAME_RTOL, abs_tol=0.0):
