@@ -9,7 +9,7 @@ from ..units import UNITS_TO_METRES, fmt_length, fmt_point, fmt_stress, number
 from ..verdict import failed_checks
 
 #: How each check's comparison reads when it passes / fails.
-_RELATION = {"min_feature": (">=", "<")}
+_RELATION = {"min_feature": (">=", "<"), "buckling": (">=", "<")}
 
 
 def _value(name: str, v, units: str) -> str:
@@ -41,7 +41,7 @@ def check_text(check: dict, units: str) -> str:
     if name == "stress":
         text += f" ({check.get('measure', 'peak')}, {check.get('source', 'verified')}"
         if check.get("measure") == "regular" and check.get("zone_radius"):
-            steps = (f" and {fmt_length(check['step_zone_radius'], units, 3)} of sharp steps"
+            steps = (f" and {fmt_length(check['step_zone_radius'], units, 3)} of {check.get('step_zone_kind', 'sharp steps')}"
                      if check.get("step_zone_radius") else "")
             text += (f", outside {fmt_length(check['zone_radius'], units, 3)} of supports and point loads{steps}; peak "
                      f"{_value(name, check.get('peak'), units)}")
