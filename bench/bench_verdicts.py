@@ -29,7 +29,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 CASE_TIMEOUT_S = 7200
 CNR_ENV = {"MKL_CBWR": "AUTO", "MKL_DYNAMIC": "FALSE"}
-QUICK = ["bracelet", "shelf-small", "engrave-plate", "truss-bar-bending", "table", "compare-plate"]
+QUICK = ["bracelet", "shelf-small", "engrave-plate", "truss-bar-coarse", "table", "compare-plate"]
 
 
 def _child(name: str) -> dict:
