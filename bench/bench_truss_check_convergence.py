@@ -39,15 +39,6 @@ def check_at(problem, res, cells: float) -> dict:
     needs to be recomputed with other crease zones (surface crease points, the support zone)."""
     import stressform.verification as ver_mod
 
-    seen = {}
-    original = ver_mod.capsule_creases
-
-    def recording(points, capsules, tol, *args, **kwargs):
-        out = original(points, capsules, tol, *args, **kwargs)
-        seen["creases"] = out
-        return out
-
-    ver_mod.capsule_creases = recording
     limit_tets = ver_mod.MAX_CHECK_TETRAHEDRA
     ver_mod.MAX_CHECK_TETRAHEDRA = 10 * limit_tets          # the finer spacing exceeds the shipped limit
     try:
@@ -56,12 +47,10 @@ def check_at(problem, res, cells: float) -> dict:
                                              cells_per_radius=cells)
         seconds = time.perf_counter() - t0
     finally:
-        ver_mod.capsule_creases = original
         ver_mod.MAX_CHECK_TETRAHEDRA = limit_tets
     a = ver.analysis
     z = a.stress_zone
-    to_si = problem.length_to_si
-    creases = seen["creases"] * to_si
+    creases = z["steps"]                                     # the joints' crease points (m)
     # (the zone ``in_zone`` holds the support / load zones and the shipped crease zones; larger crease
     # zones contain the shipped ones, so regular_with adds them to it)
     return {"cells": cells, "tets": ver.mesh["tetrahedra"], "seconds": seconds, "compliance": a.metrics["compliance"],

@@ -23,11 +23,11 @@ def ring_crease(slope=0.6, n=40):
 def test_a_sharp_crease_is_rounded_until_it_allows_the_wall():
     V, F, r = ring_crease()
     t = 0.2
-    before = wall_allowance(V, F, t)
+    before, _ = wall_allowance(V, F, t)
     assert before.min() < 0.6 * t                      # the crease folds the offset sheet (0.116 measured)
     Vf, rep = fair_thin_spots(V, F, t)
     assert rep.thin_before > 0 and rep.thin_after == 0 and rep.worst_at is None
-    assert wall_allowance(Vf, F, t).min() >= t * (1 - 1e-6)
+    assert wall_allowance(Vf, F, t)[0].min() >= t * (1 - 1e-6)
     assert rep.max_move < 0.5 * 0.05                   # under half an edge (0.0155 measured)
     moved = np.linalg.norm(Vf - V, axis=1) > 0
     edge = (np.abs(V[:, 0]) > 1 - 1e-9) | (np.abs(V[:, 1]) > 1 - 1e-9)

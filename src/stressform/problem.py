@@ -284,6 +284,13 @@ def plausible(value: float, kind: str | Plausible, where: str, shown: str | None
 # Sections
 # ----------------------------------------------------------------------------------------------
 
+def _positive_finite(v, unit_hint: str = ""):
+    """A validator's check: ``v`` itself when None or a positive finite number, else ValueError."""
+    if v is not None and not (v > 0 and math.isfinite(v)):
+        raise ValueError(f"must be a positive finite number{unit_hint}")
+    return v
+
+
 class GeometrySpec(_Strict):
     mesh: str
     kind: Literal["shell", "solid"]
@@ -298,16 +305,12 @@ class GeometrySpec(_Strict):
     @field_validator("thickness")
     @classmethod
     def _positive_thickness(cls, v):
-        if v is not None and not (v > 0 and math.isfinite(v)):
-            raise ValueError("must be a positive finite number (in the mesh's units)")
-        return v
+        return _positive_finite(v, " (in the mesh's units)")
 
     @field_validator("scale")
     @classmethod
     def _positive_scale(cls, v):
-        if not (v > 0 and math.isfinite(v)):
-            raise ValueError("must be a positive finite number")
-        return v
+        return _positive_finite(v)
 
 
 class MaterialSpec(_Strict):
@@ -366,9 +369,7 @@ class VerdictSpec(_Strict):
     @field_validator("max_stress", "safety_factor", "max_displacement", "zone_radius", "min_feature")
     @classmethod
     def _positive(cls, v):
-        if v is not None and not (v > 0 and math.isfinite(v)):
-            raise ValueError("must be a positive finite number")
-        return v
+        return _positive_finite(v)
 
 
 class PrintSpec(_Strict):
@@ -381,9 +382,7 @@ class PrintSpec(_Strict):
     @field_validator("nozzle")
     @classmethod
     def _nozzle_positive(cls, v):
-        if v is not None and not (v > 0 and math.isfinite(v)):
-            raise ValueError("must be a positive finite number")
-        return v
+        return _positive_finite(v)
 
     @field_validator("build_direction")
     @classmethod

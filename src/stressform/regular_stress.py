@@ -160,9 +160,10 @@ def sharp_steps(bottom: np.ndarray, top: np.ndarray, F: np.ndarray) -> tuple[np.
 def with_steps(zone: dict, points: np.ndarray, von_mises: np.ndarray, steps: np.ndarray, radius: float) -> dict:
     """``zone`` (a per-node :func:`regular_maximum` dict) with the nodes within ``radius`` of the
     ``steps`` points (:func:`sharp_steps`, :func:`capsule_creases`) also left out: the regular
-    maximum outside both zones; ``step_radius``, ``step_points`` and ``regular_without_steps`` (the
-    value outside the support and load zones only) added."""
-    out = dict(zone, step_radius=float(radius), step_points=int(len(steps)), regular_without_steps=zone["regular"])
+    maximum outside both zones; ``step_radius``, ``step_points`` (their count), ``steps`` (the
+    points) and ``regular_without_steps`` (the value outside the support and load zones only) added."""
+    out = dict(zone, step_radius=float(radius), step_points=int(len(steps)), steps=np.asarray(steps),
+               regular_without_steps=zone["regular"])
     if not len(steps) or radius <= 0:
         return out
     d, _ = cKDTree(steps).query(points, distance_upper_bound=radius)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from stressform.geometry.extrude import extrude_shell, max_thickness
+from stressform.geometry.extrude import ExtrusionInfo, extrude_shell, max_thickness
 from stressform.geometry.topology import _boundary_half_edges, _used_vertices, edges, half_edges
 
 #: Taubin's pass-band pair: lambda > 0 smooths, mu < -lambda undoes the shrinkage (k_PB ~ 0.1).
@@ -41,13 +41,15 @@ class FairingReport:
     worst_at: np.ndarray | None = None   # (3,) the thinnest vertex left, if any
 
 
-def wall_allowance(V: np.ndarray, F: np.ndarray, thickness: float, side="mid") -> np.ndarray:
-    """(n,) the wall each vertex allows up to ``thickness`` (mesh units): the ray-cast bound of
-    :func:`max_thickness` and the thinning an extrusion at ``thickness`` needs to stay free of
-    self-intersections (the same two bounds as the thickness method's t_max)."""
+def wall_allowance(V: np.ndarray, F: np.ndarray, thickness: float, side="mid",
+                   units: str | None = None) -> tuple[np.ndarray, ExtrusionInfo]:
+    """The wall each vertex allows up to ``thickness`` (mesh units), (n,), and the clamped
+    extrusion's info: the ray-cast bound of :func:`max_thickness` and the thinning an extrusion at
+    that bound needs to stay free of self-intersections (relaxing folds) -- the thickness method's
+    t_max (paper 003 §4.2). Raises ExtrusionError where even that cannot be extruded."""
     t = np.minimum(max_thickness(V, F, cap=thickness), thickness)
-    _, _, info = extrude_shell(V, F, t, clamp=True, relax_folds=True, side=side)
-    return np.minimum(t, info.thickness)
+    _, _, info = extrude_shell(V, F, t, clamp=True, relax_folds=True, side=side, units=units)
+    return np.minimum(t, info.thickness), info
 
 
 def fair_thin_spots(V: np.ndarray, F: np.ndarray, thickness: float, side="mid", rounds: int = 12,
@@ -90,7 +92,7 @@ def fair_thin_spots(V: np.ndarray, F: np.ndarray, thickness: float, side="mid", 
         frozen |= np.asarray(fixed, dtype=bool)
 
     Vf = V0.copy()
-    allow = wall_allowance(Vf, F, thickness, side)
+    allow, _ = wall_allowance(Vf, F, thickness, side)
     thin = used & (allow < thickness * (1 - 1e-6))
     thin_before, k = int(thin.sum()), 0
     while thin.any() and k < rounds:
@@ -104,7 +106,7 @@ def fair_thin_spots(V: np.ndarray, F: np.ndarray, thickness: float, side="mid", 
             for w in (TAUBIN_LAMBDA, TAUBIN_MU):
                 lap = (A[idx] @ Vf) / deg[idx, None] - Vf[idx]
                 Vf[idx] += w * lap
-        allow = wall_allowance(Vf, F, thickness, side)
+        allow, _ = wall_allowance(Vf, F, thickness, side)
         thin = used & (allow < thickness * (1 - 1e-6))
     move = np.linalg.norm(Vf - V0, axis=1)
     worst = Vf[int(np.argmin(np.where(used, allow, np.inf)))] if thin.any() else None

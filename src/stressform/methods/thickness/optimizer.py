@@ -112,13 +112,14 @@ class DesignSpace:
 
     def alpha_min(self) -> np.ndarray:
         """Least patch thickness (n_s,): t_min, or the floor where one is set (never above alpha_max)."""
-        lo = np.full(self.n_patches, self.t_min) if self.alpha_floor is None else np.maximum(self.alpha_floor, self.t_min)
-        return np.minimum(lo, self.alpha_max())
+        return self._least(self.alpha_floor, self.alpha_max())
 
     def beta_min(self) -> np.ndarray:
         """Least transitional thickness (n_t,), as :meth:`alpha_min`."""
-        lo = np.full(self.n_transitional, self.t_min) if self.beta_floor is None else np.maximum(self.beta_floor, self.t_min)
-        return np.minimum(lo, self.beta_max())
+        return self._least(self.beta_floor, self.beta_max())
+
+    def _least(self, floor: np.ndarray | None, upper: np.ndarray) -> np.ndarray:
+        return np.minimum(self.t_min if floor is None else np.maximum(floor, self.t_min), upper)
 
     def vertex_thickness(self, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
         return self.P_S @ alpha + self.P_T @ beta

@@ -15,8 +15,8 @@ import numpy as np
 
 from ...analysis import Analysis, analyze_model, build_model, shell_model, supports_and_loads
 from ...errors import InputError, UnsolvableError
-from ...geometry.extrude import ExtrusionError, extrude_shell, max_thickness
-from ...geometry.fairing import fair_thin_spots
+from ...geometry.extrude import ExtrusionError, extrude_shell
+from ...geometry.fairing import fair_thin_spots, wall_allowance
 from ...geometry.topology import cotangent_weights
 from ...linalg import check_supported
 from .. import checkpoint as ckpt
@@ -93,6 +93,11 @@ def _region_text(points_mesh: np.ndarray, F: np.ndarray, mask: np.ndarray, units
     return f"{int(mask.sum())} triangles within {fmt(lo)}-{fmt(hi)} {units}"
 
 
+def min_thickness_si(problem, opts: ThicknessOptions) -> float:
+    """``optimize.min_thickness`` in metres (default: a printer's resolution, §4.2)."""
+    return opts.min_thickness * problem.length_to_si if opts.min_thickness is not None else DEFAULT_MIN_THICKNESS_M
+
+
 def thickness_bounds(problem, model, opts: ThicknessOptions, notes: list[str]) -> tuple[float, np.ndarray]:
     """t_min (m) and t_max (n,) (m) per vertex (paper 003 §4.2): min(0.05 diagonal, the
     self-intersection-free thickness), the latter from the ray-cast bound and an extrusion check
@@ -100,18 +105,15 @@ def thickness_bounds(problem, model, opts: ThicknessOptions, notes: list[str]) -
     V, F = model.domain.V, model.elements
     to_si = problem.length_to_si
     cap = opts.max_thickness if opts.max_thickness is not None else MAX_THICKNESS_DIAGONAL_FRACTION * model.domain.diagonal
-    t_max = np.minimum(max_thickness(V, F, cap=cap), cap)
     try:   # relax_folds: a scan that folds back on itself (flipped slivers) gets relaxed walls there
-        _, _, info = extrude_shell(V, F, t_max, clamp=True, relax_folds=True, side=problem.offset,
-                                   units=problem.units)
+        t_max, info = wall_allowance(V, F, cap, side=problem.offset, units=problem.units)
     except ExtrusionError as e:
         raise InputError(f"{problem.path.name}: geometry.mesh: the mid-surface cannot be thickened without "
                          f"self-intersection even at its smallest allowed thickness ({e})") from None
     if info.n_relaxed:
         notes.append(f"the mid-surface folds back on itself at {info.n_relaxed} vertices; the walls there "
                      "are placed by harmonic interpolation (extrude_shell relax_folds)")
-    t_max = np.minimum(t_max, info.thickness)
-    t_min = opts.min_thickness * to_si if opts.min_thickness is not None else DEFAULT_MIN_THICKNESS_M
+    t_min = min_thickness_si(problem, opts)
     t_max = t_max * to_si
     thin = t_max < t_min
     if np.any(thin):
@@ -127,8 +129,8 @@ def faired_model(problem, model, opts: ThicknessOptions, notes: list[str]):
     (``fair_creases``, :func:`fair_thin_spots`); ``model`` itself when nothing needs it. The move
     is reported in ``notes`` in the problem's units."""
     to_si = problem.length_to_si
-    t_min = opts.min_thickness if opts.min_thickness is not None else DEFAULT_MIN_THICKNESS_M / to_si
-    V_f, rep = fair_thin_spots(model.domain.V, model.elements, t_min, side=problem.offset)
+    V_f, rep = fair_thin_spots(model.domain.V, model.elements, min_thickness_si(problem, opts) / to_si,
+                               side=problem.offset)
     if rep.thin_before == 0:
         return model
     notes.append(f"fair_creases: {rep.thin_before} vertices at sharp creases allowed walls thinner than "
@@ -136,7 +138,7 @@ def faired_model(problem, model, opts: ThicknessOptions, notes: list[str]):
                  f"move {fmt_length(rep.max_move * to_si, problem.units, 3)})"
                  + (f"; {rep.thin_after} still allow less (walls that come close, first near "
                     f"({', '.join(f'{x:.4g}' for x in rep.worst_at)}) {problem.units})" if rep.thin_after else ""))
-    return _with_surface(model, V_f, np.asarray(problem.thickness, dtype=np.float64) * to_si, to_si)
+    return _with_surface(model, V_f, problem.thickness_si, to_si)
 
 
 def _with_surface(model, V_mesh: np.ndarray, thickness_si, to_si: float):
