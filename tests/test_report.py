@@ -550,3 +550,14 @@ def test_optimization_row_gives_stresses_in_mpa_and_lengths_in_the_problems_unit
     toml.write_text(toml.read_text().replace('units = "mm"', 'units = "in"'))
     row = optimization_summary(load_problem(toml))
     assert row == {"method": "truss", "resolution": 12, "min_radius": "0.02 in", "max_stress": "15 MPa"}
+
+
+def test_zone_radii_rows_are_lengths_in_the_problems_units():
+    """The metrics table gives the singular and step zones' radii (result.json: metres) in the
+    problem's units: 1 mm, not "1.000e-03" without a unit (shelf-small's report before)."""
+    from stressform.report.html import metrics_rows
+
+    _, rows = metrics_rows({"verified part": {"regular_zone_radius": 1.964e-3, "step_zone_radius": 1e-3}}, "mm")
+    assert [(label, unit, cells) for label, unit, cells in rows] == [
+        ("Singular zone radius", "mm", ["1.964"]),
+        ("Zone left out around sharp steps / joint creases", "mm", ["1"])]

@@ -49,6 +49,8 @@ METRIC_ROWS: dict[str, tuple[str, tuple[tuple[float, str], ...]]] = {
     "max_von_mises_regular": ("Max von Mises, regular (outside the singular zones)",
                               ((1.0, "Pa"), (1e3, "kPa"), (1e6, "MPa"), (1e9, "GPa"))),
     "regular_zone_radius": ("Singular zone radius", ((1e-6, "\u00b5m"), (1e-3, "mm"), (1.0, "m"))),
+    "step_zone_radius": ("Zone left out around sharp steps / joint creases",
+                         ((1e-6, "\u00b5m"), (1e-3, "mm"), (1.0, "m"))),
     "volume": ("Volume", ((1e-9, "mm\u00b3"), (1e-6, "cm\u00b3"), (1.0, "m\u00b3"))),
     "mass": ("Mass", ((1e-3, "g"), (1.0, "kg"), (1e3, "t"))),
     "safety_factor": ("Safety factor (yield / max stress)", ((1.0, ""),)),
@@ -66,7 +68,7 @@ HISTORY_LABELS = {
 HISTORY_KINDS = {"volume": "volume", "mass": "mass", "max_von_mises": "stress", "max_stress": "stress"}
 #: The quantity of each metric row whose unit follows the problem's units.
 METRIC_KINDS = {"max_displacement": "length", "max_von_mises": "stress", "max_von_mises_regular": "stress",
-                "regular_zone_radius": "length", "volume": "volume", "mass": "mass"}
+                "regular_zone_radius": "length", "step_zone_radius": "length", "volume": "volume", "mass": "mass"}
 _SI_UNITS = {"length": "m", "stress": "Pa", "volume": "m\u00b3", "mass": "kg"}
 
 
