@@ -162,7 +162,8 @@ def test_result_json_contract(tmp_path, capsys):
     assert result["command"] == "run" and result["problem"] == "scordelis-lo.toml"
     assert set(result["model"]) == {"kind", "vertices", "elements", "dofs", "order"}
     assert set(result["metrics"]) == {"compliance", "max_displacement", "max_von_mises", "volume",
-                                      "mass", "safety_factor", "max_von_mises_regular", "regular_zone_radius"}
+                                      "mass", "safety_factor", "max_von_mises_regular", "safety_factor_regular",
+                                      "regular_zone_radius"}
     # the benchmark's material has no yield strength: the example states a validation limit
     # ([verdict] max_stress, issue 22 item 5), which its stress meets
     stress = result["verdict"]["checks"][0]

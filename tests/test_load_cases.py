@@ -185,7 +185,8 @@ def test_result_json_and_vtu_carry_the_cases(tmp_path, capsys):
     for case in result["cases"].values():
         assert set(case) == {"metrics", "reactions", "probes", "loads_total"}
         # each case's own figures; the regular maximum is the envelope's (result["metrics"])
-        assert set(case["metrics"]) == set(result["metrics"]) - {"max_von_mises_regular", "regular_zone_radius"}
+        assert set(case["metrics"]) == set(result["metrics"]) - {"max_von_mises_regular", "safety_factor_regular",
+                                                                   "regular_zone_radius"}
         assert set(case["probes"]["tip-mid"]) == {"point", "node", "displacement"}
         # each case is in equilibrium with its own supports
         assert np.allclose(np.add(case["reactions"]["clamp"], case["loads_total"]), 0,

@@ -172,7 +172,15 @@ def test_failing_part_prints_fail_and_exits_4_under_strict(failing_verify):
     assert v["status"] == "fail" and stress["name"] == "stress" and stress["pass"] is False
     assert stress["value"] == pytest.approx(3.53e6, rel=0.02) and stress["limit"] == 2e6
     assert stress["measure"] == "regular" and len(stress["where"]) == 3
-    assert "Red rings: where the verdict" in (out / "report.html").read_text()   # marked on the pictures
+    html = (out / "report.html").read_text()
+    assert "Red rings: where the verdict" in html   # marked on the pictures
+    # one peak: the verdict's is the metrics' max_von_mises (the largest found); the two safety
+    # factors are the material's yield over the peak and over the regular maximum the verdict judged
+    result = json.loads((out / "result.json").read_text())
+    m = result["verification"]["metrics"] if "verification" in result else result["metrics"]
+    assert stress["peak"] == m["max_von_mises"] >= stress["value"] == m["max_von_mises_regular"]
+    assert m["safety_factor"] * m["max_von_mises"] == pytest.approx(m["safety_factor_regular"] * stress["value"])
+    assert "Safety factor, regular" in html
 
 
 def test_failing_part_shows_the_red_banner_in_chromium(failing_verify, tmp_path):

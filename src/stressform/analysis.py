@@ -570,10 +570,9 @@ def analyze_model(problem: Problem, model: Model, progress=None, load_options: d
     vertex_vm = np.max([c["vertex_von_mises"] for c in cases.values()], axis=0)
     metrics = _metrics(problem, compliance=sum(c["metrics"]["compliance"] for c in cases.values()),
                        max_displacement=max(c["metrics"]["max_displacement"] for c in cases.values()),
-                       max_von_mises=float(elem_vm.max()), volume=first["metrics"]["volume"])
+                       max_von_mises=largest_von_mises(elem_vm, vertex_vm), volume=first["metrics"]["volume"])
     zone = stress_zone(problem, model, constrained, per_load, elem_vm, vertex_vm, zone_radius, wall)
-    metrics["max_von_mises_regular"] = zone["regular"]
-    metrics["regular_zone_radius"] = zone["radius"]
+    set_regular(metrics, zone, problem.material.yield_strength)
     if several:
         fields = {"point": dict(fields["point"]), "cell": dict(fields["cell"])}
         for kind in ("point", "cell"):
@@ -606,8 +605,31 @@ def stress_zone(problem: Problem, model: Model, constrained: np.ndarray, per_loa
     loaded = [np.linalg.norm(f.reshape(n, dpn)[:, :3], axis=1) > 0 for f in per_load.values()]
     sources = singular_sources(model.points, supported, loaded, radius)
     solid = model.kind != "shell"
-    return regular_maximum(model.points, model.elements, vertex_von_mises if solid else element_von_mises,
+    zone = regular_maximum(model.points, model.elements, vertex_von_mises if solid else element_von_mises,
                            sources, radius, per_node=solid)
+    if solid and len(element_von_mises) and element_von_mises.max() > zone["peak"]:
+        # the peak is the largest stress found (metrics' max_von_mises), a quadrature point's here
+        ie = int(np.argmax(element_von_mises))
+        zone = {**zone, "peak": float(element_von_mises[ie]),
+                "peak_at": model.points[model.elements[ie, :4]].mean(axis=0)}
+    return zone
+
+
+def largest_von_mises(element_von_mises: np.ndarray, vertex_von_mises: np.ndarray) -> float:
+    """result.json's ``max_von_mises`` (Pa): the largest von Mises stress found, at the quadrature
+    points (per element, (m,)) or at the nodes ((n,): a solid's averaged nodal stresses, which can
+    exceed the quadrature points' at a surface) -- the verdict's peak."""
+    return float(max(np.max(element_von_mises, initial=0.0), np.max(vertex_von_mises, initial=0.0)))
+
+
+def set_regular(metrics: dict, zone: dict, yield_strength: float | None) -> None:
+    """Record the regular maximum of ``zone`` (``stress_zone``) in ``metrics``: ``max_von_mises_regular``
+    (Pa), ``regular_zone_radius`` (m) and ``safety_factor_regular`` (yield / the regular maximum,
+    None without a yield strength): the figures the verdict judges, beside the peak's."""
+    metrics["max_von_mises_regular"] = zone["regular"]
+    metrics["regular_zone_radius"] = zone["radius"]
+    metrics["safety_factor_regular"] = (float(yield_strength / zone["regular"])
+                                        if yield_strength is not None and zone["regular"] > 0 else None)
 
 
 def _metrics(problem: Problem, compliance: float, max_displacement: float, max_von_mises: float,
@@ -674,7 +696,7 @@ def _case_state(problem: Problem, model: Model, K: sp.csr_matrix, u: np.ndarray,
     fields["point"]["von_mises"] = vertex_vm
     metrics = _metrics(problem, compliance=float(f @ u),
                        max_displacement=float(np.linalg.norm(disp, axis=1).max()),
-                       max_von_mises=float(elem_vm.max()), volume=volume)
+                       max_von_mises=largest_von_mises(elem_vm, vertex_vm), volume=volume)
     probes = {}
     cand = np.flatnonzero(model.domain.candidates)
     for p in problem.probes:  # nearest selectable node to the probe point (mesh units)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .analysis import Analysis, analyze_model, build_model, load_vectors, solid_model
+from .analysis import Analysis, analyze_model, build_model, load_vectors, set_regular, solid_model
 from .errors import InputError
 from .geometry.shell_tets import layered_prism_tets, valid_prism_columns
 from .geometry.topology import edges, face_areas, face_normals, vertex_normals
@@ -420,12 +420,14 @@ HEIGHT_FIELD_UNIFORM_SHARE = 32
 HEIGHT_FIELD_MIN_WALL = 0.1
 
 
-def _leave_out_steps(a: Analysis, steps_si: np.ndarray, radius_si: float, kind: str | None = None) -> None:
+def _leave_out_steps(a: Analysis, steps_si: np.ndarray, radius_si: float, yield_strength: float | None,
+                     kind: str | None = None) -> None:
     """Leave the nodes within ``radius_si`` of the sharp re-entrant features ``steps_si (k, 3)`` (m)
     out of ``a``'s regular maximum (``regular_stress.with_steps``) and record the zone in its
-    metrics (``step_zone_radius``; ``step_zone_kind`` when given, the verdict's words for it)."""
+    metrics (``step_zone_radius``; ``step_zone_kind`` when given, the verdict's words for it; the
+    regular figures again, ``analysis.set_regular``, with the material's ``yield_strength`` (Pa))."""
     a.stress_zone = with_steps(a.stress_zone, a.model.points, a.vertex_von_mises, steps_si, radius_si)
-    a.metrics["max_von_mises_regular"] = a.stress_zone["regular"]
+    set_regular(a.metrics, a.stress_zone, yield_strength)
     a.metrics["step_zone_radius"] = radius_si
     if kind is not None:
         a.metrics["step_zone_kind"] = kind
@@ -552,7 +554,8 @@ def verify_height_field(problem: Problem, V_solid: np.ndarray, F_solid: np.ndarr
                       wall=problem.thickness_si)
     if ribbed:   # a rib's foot is a re-entrant corner: singular, left out like supports
         steps, step_radius = sharp_steps(bottom[used], top[used], Fk)
-        _leave_out_steps(a, steps * problem.length_to_si, step_radius * problem.length_to_si)
+        _leave_out_steps(a, steps * problem.length_to_si, step_radius * problem.length_to_si,
+                         problem.material.yield_strength)
     checked = float(signed_volume(np.vstack([top[used], bottom[used]]), _column_boundary(Fk, len(used))))
     solid_volume = float(signed_volume(V_solid, F_solid))
     wall = np.linalg.norm(top[used] - bottom[used], axis=1)
@@ -784,7 +787,8 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
                      np.column_stack([nodes_mesh[spheres], nodes_mesh[spheres], node_radius[spheres] * grow])]
     creases = capsule_creases(cm.points[boundary], capsules, CREASE_TOL_SPACINGS * h)
     crease_radius = TRUSS_CREASE_ZONE_RADII * float(radii_mesh.min())
-    _leave_out_steps(a, creases * to_si, crease_radius * to_si, kind="joint creases")
+    _leave_out_steps(a, creases * to_si, crease_radius * to_si, problem.material.yield_strength,
+                     kind="joint creases")
     mesh = {"mesher": "capsule-sdf", "tetrahedra": len(cm.tets), "nodes": len(a.model.points),
             "dofs": int(a.model.ndof), "order": 2, "spacing": h * to_si,
             "volume": cm.volume * to_si**3, "printed_volume": target * to_si**3,

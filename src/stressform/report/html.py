@@ -54,6 +54,7 @@ METRIC_ROWS: dict[str, tuple[str, tuple[tuple[float, str], ...]]] = {
     "volume": ("Volume", ((1e-9, "mm\u00b3"), (1e-6, "cm\u00b3"), (1.0, "m\u00b3"))),
     "mass": ("Mass", ((1e-3, "g"), (1.0, "kg"), (1e3, "t"))),
     "safety_factor": ("Safety factor (yield / max stress)", ((1.0, ""),)),
+    "safety_factor_regular": ("Safety factor, regular (yield / regular max stress: the verdict's)", ((1.0, ""),)),
 }
 STRESS_UNITS = METRIC_ROWS["max_von_mises"][1]
 LENGTH_UNITS = METRIC_ROWS["max_displacement"][1]

@@ -14,7 +14,7 @@ from ..files import write_text_atomic
 METRIC_KEYS = ("compliance", "max_displacement", "max_von_mises", "volume", "mass", "safety_factor")
 #: A solid check's metrics: METRIC_KEYS and the regular maximum of von Mises stress with its zone
 #: radius (``stressform.regular_stress``).
-VERIFIED_KEYS = METRIC_KEYS + ("max_von_mises_regular", "regular_zone_radius")
+VERIFIED_KEYS = METRIC_KEYS + ("max_von_mises_regular", "safety_factor_regular", "regular_zone_radius")
 
 
 def json_safe(x):

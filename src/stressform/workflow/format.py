@@ -25,8 +25,8 @@ def verified_lines(result: dict) -> list[str]:
 
 def _solid_stress(result: dict) -> str:
     """The checked solid's stress as the verdict judged it: the regular maximum with the peak beside
-    it (the verdict's nodal peak; the quadrature-point maximum of ``metrics`` lies inside the wall),
-    or the maximum where the check has no singular zones."""
+    it (the verdict's peak, ``metrics``' ``max_von_mises``), or the maximum where the check has no
+    singular zones."""
     v = result["verification"]["metrics"]
     stress = next((c for c in (result.get("verdict") or {}).get("checks", []) if c["name"] == "stress"), None)
     if v.get("max_von_mises_regular") is None or stress is None:
