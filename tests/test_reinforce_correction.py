@@ -102,3 +102,12 @@ def test_shelf_small_passes_after_correcting_its_skin(tmp_path):
     assert last["kept"] and last["stress_ratio"] <= 1.02 and last["volume"] > first["volume"]
     assert {h["round"] for h in result["history"]} == set(range(1, len(rounds) + 1))
     assert r.verdict["status"] == "pass"
+    # the corrected round is the previous design repaired: its status and console line say so (it
+    # read "0 iterations + 0 repair (max_iterations, infeasible cells)" on this passing part)
+    from stressform.workflow import workflow_for
+
+    problem = load_problem(EXAMPLES / "shelf-small.toml")
+    assert result["method"]["status"].startswith("corrected")
+    line = workflow_for(problem).summary(result, problem, tmp_path)[0]
+    assert "corrected design" in line and "max_iterations" not in line, line
+

@@ -399,8 +399,14 @@ class ReinforceWorkflow(Workflow):
 
     def summary(self, result, problem, out):
         me, u = result["method"], problem.units
-        lines = [f"  cells      {me['layout']['cells']} cells, {me['sub_cells']} sub-cells, {me['iterations']} "
-                 f"iterations + {me['repair_iterations']} repair ({me['status']})",
+        status = me["status"]
+        if status.startswith("corrected"):         # a correction round: the given design, repaired
+            steps = (f"corrected design, {me['repair_iterations']} repair rounds"
+                     + (f" (beam model with the solid's stress factors: {status.split(', ', 1)[1]})"
+                        if ", " in status else ""))
+        else:
+            steps = f"{me['iterations']} iterations + {me['repair_iterations']} repair ({status})"
+        lines = [f"  cells      {me['layout']['cells']} cells, {me['sub_cells']} sub-cells, {steps}",
                  f"  volume     blocks {fmt_volume(me['volume_blocks'], u)} (convex model "
                  f"{fmt_volume(me['volume_convex'], u)}), printed part {fmt_volume(me['volume_printed'], u)}; "
                  f"Michell bound {fmt_volume(me['michell_volume'], u)}",

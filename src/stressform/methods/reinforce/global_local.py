@@ -146,8 +146,10 @@ class CellResult:
     repair_iterations : int -- repair rounds done
     volume_before_repair : float -- chosen-model volume of the last local step's design
     converged : bool -- relative volume change fell below ``tolerance``
-    status : str -- ``"converged"``, ``"max_iterations"``; suffixed ``", repair failed"`` or
-        ``", infeasible cells"`` when the final design still violates the bound
+    status : str -- ``"converged"``, ``"max_iterations"``, or ``"corrected"`` (``max_iterations = 0``
+        from an ``initial`` design: a round of issue 22's correction loop, repair only); suffixed
+        ``", repair failed"`` or ``", infeasible cells"`` when the final design still violates the
+        (corrected) bound of the beam model
     """
 
     widths: np.ndarray
@@ -716,7 +718,8 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
                         "local_step": None if ls is None else ls._asdict(), "history": history})
     iterations = it
     volume_before = rec["volume"]
-    status = "converged" if converged else "max_iterations"
+    status = "converged" if converged else "corrected" if max_iterations == 0 and initial is not None \
+        else "max_iterations"
     post = {}
     if cell_of is not None or continuation is not None:
         if continuation is not None and ls is not None:
