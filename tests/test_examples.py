@@ -36,7 +36,11 @@ VERDICT_PENDING: set[str] = set()
 #: engrave-chair, engrave-iwp) were re-recorded from that commit's code (2026-12-24). The reinforce
 #: examples' printed volume and mass (and shelf-small's verified run, which checks that part) were
 #: re-recorded with issue 23's seam step of the tubes (inflate.SEAM_RTOL: +0.002% to +0.03%); their
-#: other figures are unchanged.
+#: other figures are unchanged. 2026-12-25: the verified max_von_mises is the largest found at the
+#: quadrature points or the nodes (the verdict's peak; bracelet, shelf-small, engrave-plate
+#: re-recorded: +7% to +32%), safety_factor_regular is recorded beside safety_factor, and the truss
+#: examples were re-recorded after the contraction of members shorter than a strut's diameter and
+#: the sizing's finishing phase (scripts/record_example_metrics.py, this code).
 STORED = json.loads((Path(__file__).parent / "data" / "example_metrics.json").read_text())
 #: Relative tolerance of "behaviour unchanged" (issue 21).
 SAME_RTOL = 1e-9

@@ -223,6 +223,26 @@ def test_simplification_keeps_components_and_lattice(cube):
     _check_graph_hygiene(straight, np.sqrt(3))
 
 
+def test_short_members_after_straightening_are_contracted(cube):
+    """An iso-plane a hair inside a face (phi_0 = 1 at x = 0.01): its lattice nodes sit 0.01 from
+    the face's curve ends and its members run 0.01 beside the face's (two tubes that would print as
+    one). With min_member_length 0.05 the plane's nodes merge onto the face (the higher-rank end):
+    exactly the closed-form lattice without that plane, no member under 0.05; without it, the
+    closed-form lattice with it and 0.01-long members."""
+    points, tets = cube
+    rho = np.array([3.3, 2.7, 4.1])
+    c = np.array([1.0 - 0.033, 0.21, 0.55])
+    K = np.floor(rho + c) - np.floor(c)
+    kept = extract_truss(points, tets, points * rho + c, straighten=True)
+    merged = extract_truss(points, tets, points * rho + c, straighten=True, min_member_length=0.05)
+    length = lambda g: np.linalg.norm(g.nodes[g.edges[:, 0]] - g.nodes[g.edges[:, 1]], axis=1)  # noqa: E731
+    assert (len(kept.nodes), len(kept.edges)) == _lattice_counts(K)
+    assert length(kept).min() == pytest.approx(0.01, abs=1e-9) and kept.stats["contracted_short"] == 0
+    assert (len(merged.nodes), len(merged.edges)) == _lattice_counts(K - np.array([1, 0, 0]))
+    assert length(merged).min() > 0.05 and merged.stats["contracted_short"] > 0
+    _check_graph_hygiene(merged, np.sqrt(3))
+
+
 def test_scale_invariance_and_features(cube):
     """Scaling the mesh by 1e3 changes nothing but positions; feature_angle_deg = 180 keeps no
     feature members (the cube's edges are 90 degrees)."""

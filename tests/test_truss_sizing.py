@@ -217,6 +217,23 @@ def test_fully_stressed_indeterminate_lattice():
     assert np.all(res.stresses[~sized] < 5e6)
 
 
+def test_unconverged_resize_finishes_feasible():
+    """The same frame with the resize loop cut at 3 solves (it converges in more): not converged,
+    and the finishing phase (radii only grow) hands on a feasible design -- every member within the
+    limit to the tolerance -- at a volume no less than the converged fixed point's."""
+    nodes, edges = _lattice(3, 0.01)
+    fixed = nodes[:, 2] == 0
+    f = np.zeros((len(nodes), 6))
+    f[nodes[:, 2] == nodes[:, 2].max(), 0] = 1.0
+    full = size_for_stress(nodes, edges, fixed, f, E, NU, 5e6, 2e-4, R_MAX)
+    cut = size_for_stress(nodes, edges, fixed, f, E, NU, 5e6, 2e-4, R_MAX, iterations=3,
+                          initial_radii=np.full(len(edges), 2e-4))
+    assert not cut.converged and full.converged
+    assert cut.stresses.max() <= 5e6 * (1 + 1e-4)
+    assert any(h.get("phase") == "sizing-finish" for h in cut.history)
+    assert cut.volume >= full.volume * (1 - 1e-6)
+
+
 def _lattice_problem():
     nodes, edges = _lattice(3, 0.1)
     fixed = nodes[:, 2] == 0

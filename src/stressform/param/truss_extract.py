@@ -525,6 +525,28 @@ def _dedupe(edges: np.ndarray, family: np.ndarray, n: int) -> tuple[np.ndarray, 
     return e[sel], fam[sel]
 
 
+def _contract_short(pos: np.ndarray, rank: np.ndarray, edges: np.ndarray, family: np.ndarray, n: int,
+                    min_length: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Members (e, 2) shorter than ``min_length`` contracted, shortest first, in up to
+    ``_CONTRACT_PASSES`` passes (:func:`_contract_kernel`; duplicates and self loops dropped after
+    each). Returns (edges, family, members contracted)."""
+    contracted = 0
+    if min_length <= 0:
+        return edges, family, contracted
+    for _ in range(_CONTRACT_PASSES):
+        lengths = np.linalg.norm(pos[edges[:, 0]] - pos[edges[:, 1]], axis=1)
+        short = np.flatnonzero(lengths < min_length)
+        if len(short) == 0:
+            break
+        short = short[np.argsort(lengths[short], kind="stable")]
+        rep, merged = _contract_kernel(pos, rank, edges, short, min_length)
+        contracted += int(merged)
+        edges, family = _dedupe(rep[edges], family, n)
+        if merged == 0:
+            break
+    return edges, family, contracted
+
+
 def _representatives(n: int, a: np.ndarray, b: np.ndarray, rank: np.ndarray) -> np.ndarray:
     """Union of the pairs ``(a, b)``; every node mapped to the highest-rank (then lowest-id) node
     of its group."""
@@ -574,7 +596,7 @@ def _check_inputs(points, tets, phi, feature_angle_deg, min_length, perturbation
 def extract_truss(points: np.ndarray, tets: np.ndarray, phi: np.ndarray, *,
                   boundary_faces: np.ndarray | None = None, feature_angle_deg: float = 30.0,
                   min_length: float | None = None, perturbation: float = 1e-6,
-                  straighten: bool = False,
+                  straighten: bool = False, min_member_length: float = 0.0,
                   progress: Callable[[str], None] | None = None) -> TrussGraph:
     """Truss graph of the integer iso-curves of ``phi`` (paper 004 §4.4, eqs. 12-14; module notes).
 
@@ -602,6 +624,13 @@ def extract_truss(points: np.ndarray, tets: np.ndarray, phi: np.ndarray, *,
     straighten : bool
         Splice out the degree-2 pass-through points, leaving straight members between lattice,
         boundary and feature nodes.
+    min_member_length : float
+        After straightening, members shorter than this (mesh units) are contracted as in the
+        simplification (shortest first, at the higher-rank end); 0: none. A truss passes its
+        thinnest member's diameter: a shorter member lies inside its end joints' spheres, and the
+        two straight members from its ends to a common third node overlap along their length (an
+        iso-curve running a hair inside the skin beside its surface curve), a single solid tube
+        that the frame model counted as two.
     progress : callable(str), optional
         Called with a short message at the start of each stage.
 
@@ -840,19 +869,7 @@ def extract_truss(points: np.ndarray, tets: np.ndarray, phi: np.ndarray, *,
 
     # --- simplification -----------------------------------------------------------------------
     edges_g, fam_g = _dedupe(raw_edges, raw_family, N)
-    contracted = 0
-    if min_length > 0:
-        for _ in range(_CONTRACT_PASSES):
-            lengths = np.linalg.norm(pos[edges_g[:, 0]] - pos[edges_g[:, 1]], axis=1)
-            short = np.flatnonzero(lengths < min_length)
-            if len(short) == 0:
-                break
-            short = short[np.argsort(lengths[short], kind="stable")]
-            rep, merged = _contract_kernel(pos, rank, edges_g, short, float(min_length))
-            contracted += int(merged)
-            edges_g, fam_g = _dedupe(rep[edges_g], fam_g, N)
-            if merged == 0:
-                break
+    edges_g, fam_g, contracted = _contract_short(pos, rank, edges_g, fam_g, N, float(min_length))
     # weld coincident nodes that no member joins (e.g. a lattice node within round-off of a face)
     used = np.unique(edges_g)
     diag = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
@@ -865,9 +882,10 @@ def extract_truss(points: np.ndarray, tets: np.ndarray, phi: np.ndarray, *,
     if straighten and len(edges_g):
         edges_g, fam_g = _splice_kernel(N, edges_g, fam_g, removable)
         edges_g, fam_g = _dedupe(edges_g, fam_g, N)
+    edges_g, fam_g, short_merged = _contract_short(pos, rank, edges_g, fam_g, N, float(min_member_length))
     used, edges_c = np.unique(edges_g, return_inverse=True)
     edges_c = edges_c.reshape(-1, 2).astype(np.int64)
-    stats.update(contracted=contracted, welded=int(welded))
+    stats.update(contracted=contracted, welded=int(welded), contracted_short=short_merged)
     lap("simplify")
 
     graph = TrussGraph(nodes=pos[used], node_param=param[used], edges=edges_c,

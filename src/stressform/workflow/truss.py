@@ -193,7 +193,11 @@ class TrussWorkflow(Workflow):
         singular-zone radius (one member diameter) of the node, and the one whose axis is closest,
         the most stressed in the frame. That member's stress factor becomes (solid stress at the
         node) / (its frame stress), never less than before (a lightly loaded member beside a joint
-        would otherwise get an unbounded ratio). Issue 22's loop, as the thickness method's.
+        would otherwise get an unbounded ratio). Every other member near the node has its factor
+        multiplied by the node's excess (solid stress / limit), as if it were fully stressed: at a
+        joint the frame's most stressed member need not be the one the solid is hot in, and a
+        member below the limit by more than the excess is not changed by it. Issue 22's loop, as
+        the thickness method's.
         ``(None, {...})`` when the corrected limits cannot be met (a member at max_radius)."""
         from scipy.spatial import cKDTree
 
@@ -218,13 +222,17 @@ class TrussWorkflow(Workflow):
         near = tree.query_ball_point(hot, check.part.analysis.stress_zone["radius"])
         frame = np.maximum(lay.sized.stresses, 1e-12 * limit)
         solid = np.zeros(len(radii))
+        excess = np.ones(len(radii))
         for vm, closest, ids in zip(vm_over, owner[nearest], near):
             members = np.union1d(owner[np.asarray(ids, dtype=np.int64)], [closest])
             carrier = members[np.argmax(frame[members])]
             solid[carrier] = max(solid[carrier], vm)
+            excess[members] = np.maximum(excess[members], vm / limit)
+        old = res.stress_factor if res.stress_factor is not None else np.ones(len(radii))
+        factor = old * excess                   # every member at a hot joint: as if it were fully stressed
         hit = solid > 0
-        factor = (res.stress_factor if res.stress_factor is not None else np.ones(len(radii))).copy()
         factor[hit] = np.maximum(factor[hit], solid[hit] / frame[hit])
+        hit |= excess > 1
         what = {"corrected_members": int(hit.sum()), "stress_factor_max": float(factor[hit].max())}
         progress(f"correction round {round_}: {int(hit.sum())} members, solid / frame stress up to "
                  f"{factor[hit].max():.3f}")

@@ -419,15 +419,18 @@ class _Phase:
 
 
 def _phase(problem, model: Model, points_mesh, tets, phi, shift, opts: TrussOptions, budget: float,
-           fixed_radius: float | None) -> _Phase:
-    """Extract the truss of ``phi + shift`` and solve its frame at one radius.
+           fixed_radius: float | None, min_radius: float) -> _Phase:
+    """Extract the truss of ``phi + shift`` and solve its frame at one radius. Members shorter than
+    the thinnest member's diameter (``2 min_radius``, m) are contracted after straightening
+    (``extract_truss(min_member_length=...)``): such a member lies inside its joints.
 
     The phases are ranked by their compliance at the volume ``budget`` (m^3): with a
     ``fixed_radius`` (m) the truss is solved at that radius, and its compliance is scaled to the
     budget as a stretch-dominated frame's is (C ∝ 1/V), which is only used to rank.
     """
     E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
-    graph = extract_truss(points_mesh, tets, phi + shift, feature_angle_deg=opts.feature_angle, straighten=True)
+    graph = extract_truss(points_mesh, tets, phi + shift, feature_angle_deg=opts.feature_angle, straighten=True,
+                          min_member_length=2.0 * min_radius / problem.length_to_si)
     notes: list[str] = []
     edges, family, fixed, loads, cases = frame_conditions(problem, model, graph, notes)
     fm = FrameAnalysis(graph.nodes * problem.length_to_si, edges, E, nu, problem.units)
@@ -494,7 +497,8 @@ def build_layout(problem, model: Model, points_mesh: np.ndarray, tets: np.ndarra
     failure: UnsolvableError | None = None
     for shift in lattice_shifts(opts.phase_search):
         try:
-            phases.append(_phase(problem, model, points_mesh, tets, param.phi, shift, opts, budget, fixed_radius))
+            phases.append(_phase(problem, model, points_mesh, tets, param.phi, shift, opts, budget, fixed_radius,
+                                 min_r))
         except UnsolvableError as e:
             phases.append(None)
             failure = failure or e

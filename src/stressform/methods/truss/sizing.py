@@ -60,6 +60,11 @@ STRESS_SIZING_TOL = 1e-5
 #: limit infeasible (the solve itself is accurate to ~1e-10).
 STRESS_FEASIBILITY_TOL = 1e-6
 
+#: Most frame solves of the finishing phase of a fully stressed design that did not converge: the
+#: radii only grow (``max(r, required)``) until every member is within the limit and safe from
+#: buckling, so the design handed on is feasible, a little heavier than the fixed point.
+FINISH_ITERATIONS = 100
+
 #: Effective length factor K of the Euler load of a compressed member (module docstring: its ends
 #: held against relative sideways motion, their rotation not counted as restrained).
 BUCKLING_LENGTH_FACTOR = 1.0
@@ -349,7 +354,21 @@ def size_for_stress(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarr
             converged = True
             break
     else:
-        logger.warning("fully stressed design did not converge in %d iterations (change %.3g)", iterations, change)
+        logger.info("fully stressed design did not converge in %d iterations (change %.3g); finishing with "
+                    "growing radii only", iterations, change)
+        # forces follow the stiffnesses, so the fixed-point iteration can creep for hundreds of
+        # solves; growing only, each solve is a feasible step or a thickening of the members over
+        for finish in range(FINISH_ITERATIONS):
+            response = _record(model, radii, fixed, loads, solver)
+            need = required(response)
+            if np.all((need <= radii * (1 + tol)) | (radii >= max_radius)):
+                break
+            grown = np.clip(np.maximum(radii, need), min_radius, max_radius)
+            history.append({"iteration": len(history), "compliance": response.compliance,
+                            "max_stress": float(response.stresses.max(initial=0.0)),
+                            "volume": member_volume(model.lengths, radii),
+                            "change": float(np.max((grown - radii) / radii, initial=0.0)), "phase": "sizing-finish"})
+            radii = grown
     response = _record(model, radii, fixed, loads, solver)
     result = _result(model, radii, response, history, converged)
     stresses = response.stresses
