@@ -7,7 +7,8 @@ Cases, each in its own subprocess (so peak memory is that case's):
 * ``bracelet``: the shipped bracelet (6,360 triangles; paper: 1 patch, 3 iterations, 1.9 s);
 * ``bunny-69k``: the shipped bunny-ear problem (69k triangles, 10 patches);
 * ``bunny-278k``: the same bunny split once (midpoint subdivision, 278k triangles; paper's bunny:
-  255k triangles, 10 patches, 5,406 s), patches mode and vertex mode (the paper could not run it).
+  255k triangles, 10 patches, 5,406 s) under the paper's 40 N (the example carries 34 N), patches
+  mode and vertex mode (the paper could not run it).
 
 Each prints and records iterations, time per iteration, optimization and total time (setup,
 segmentation, SLP, final analysis and extrusion; the solid verification is timed separately for
@@ -35,8 +36,18 @@ EXAMPLES = HERE.parent / "src" / "stressform" / "examples"
 CASES = ["table-13k", "table-13k-joint", "bracelet", "bunny-69k", "bunny-278k", "bunny-278k-vertex"]
 
 
-def _problem_copy(name: str, folder: Path, mesh: Path | None = None, extra: str = "") -> Path:
+#: The paper's bunny load (paper 003 Fig. 7: 40 N on the ear tip); the shipped example carries 34 N
+#: (its [check] table and verdict), the paper-sized cases the paper's.
+PAPER_BUNNY_FORCE = "force = [0.0, 0.0, -40.0]"
+
+
+def _problem_copy(name: str, folder: Path, mesh: Path | None = None, extra: str = "",
+                  replace: tuple[str, str] | None = None) -> Path:
     text = (EXAMPLES / f"{name}.toml").read_text()
+    if replace is not None:
+        if replace[0] not in text:
+            raise SystemExit(f"{name}.toml no longer has {replace[0]!r}: update bench_thickness.py")
+        text = text.replace(replace[0], replace[1])
     src_mesh = text.split('mesh = "', 1)[1].split('"', 1)[0]
     target = mesh if mesh is not None else (EXAMPLES / src_mesh).resolve()
     text = text.replace(f'mesh = "{src_mesh}"', f'mesh = "{target.as_posix()}"')
@@ -79,7 +90,8 @@ def prepare(case: str, folder: Path) -> tuple[Path, bool]:
         _write_obj(folder / "bunny278k.obj", np.asarray(V2), F2)
         # vertex mode: at most 30 iterations (each: a factorization at 835k DOFs + 32 adjoint solves)
         extra = 'mode = "vertex"\nmax_iterations = 30' if case.endswith("vertex") else ""
-        return _problem_copy("bunny-ear", folder, folder / "bunny278k.obj", extra), False
+        return _problem_copy("bunny-ear", folder, folder / "bunny278k.obj", extra,
+                             replace=("force = [0.0, 0.0, -34.0]", PAPER_BUNNY_FORCE)), False
     raise SystemExit(f"unknown case {case!r}; cases: {', '.join(CASES)}")
 
 
