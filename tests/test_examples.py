@@ -26,7 +26,7 @@ SLOW_EXAMPLES = {"engrave-catenoid", "engrave-dome", "engrave-iwp", "engrave-cha
 #: by bench/bench_verdicts.py.
 FAST_VERIFIED = ("compare-plate", "plate-flat-bed")
 #: Demo cases whose [check] table does not assert a verdict yet (none since the demo's truss became
-#: truss-bar-coarse, whose check runs and passes; truss-bar-bending's does not pass yet: issue 26).
+#: truss-bar-coarse, whose check runs and passes; truss-bar-bending passes too since 2026-12-25).
 VERDICT_PENDING: set[str] = set()
 
 #: Each small example's result.json figures as the command line computed them before the workflow

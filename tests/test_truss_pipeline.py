@@ -142,6 +142,29 @@ def test_stress_sizing_lowers_max_stress_at_equal_volume(tmp_path):
     assert result.truss.sized.radii.min() >= 0.4e-3 * (1 - 1e-12)              # printable minimum
 
 
+def test_repair_thickens_only_the_members_it_names(tmp_path):
+    """thicken_members (issue 22's repair round for trusses): the named members' radii grow by the
+    factor (others unchanged, no re-sizing), the frame is solved at the new radii -- their stresses
+    fall, the member volume rises by exactly sum pi (r'^2 - r^2) l -- and the printed solid is
+    rebuilt and grows."""
+    problem = bar_problem(tmp_path, sizing="stress", max_stress=60e6, baseline=False, max_radius=3.0)
+    result = optimize(problem)
+    sized = result.truss.sized
+    hot = np.argsort(sized.stresses)[-5:]                 # the five most stressed members
+    growth = np.ones(len(sized.radii))
+    growth[hot] = 1.2
+    new = pipeline.thicken_members(problem, result, growth, growth**2)
+    r0, r1 = sized.radii, new.truss.sized.radii
+    np.testing.assert_allclose(r1[hot], 1.2 * r0[hot], rtol=1e-12)
+    np.testing.assert_array_equal(np.delete(r1, hot), np.delete(r0, hot))
+    lengths = np.linalg.norm(np.diff(result.truss.graph.nodes[result.truss.edges], axis=1)[:, 0], axis=1)
+    added = np.pi * ((r1**2 - r0**2) * lengths * problem.length_to_si).sum()
+    assert new.method["volume"] - result.method["volume"] == pytest.approx(added, rel=1e-9)
+    assert new.truss.sized.stresses[hot].max() < sized.stresses[hot].max()
+    assert new.method["printed_volume"] > result.method["printed_volume"]
+    assert new.stress_factor[hot] == pytest.approx(1.44) and new.method["stress_factor_max"] == pytest.approx(1.44)
+
+
 def test_compliance_sizing_lowers_compliance_at_equal_volume(tmp_path):
     problem = bar_problem(tmp_path, sizing="compliance", baseline=False)
     result = optimize(problem)

@@ -199,9 +199,34 @@ class TrussWorkflow(Workflow):
         member below the limit by more than the excess is not changed by it. Issue 22's loop, as
         the thickness method's.
         ``(None, {...})`` when the corrected limits cannot be met (a member at max_radius)."""
+        from ..errors import UnsolvableError
+
+        found = self._hot_members(problem, res, check)
+        if found is None:
+            return None
+        frame, solid, excess, old = found
+        factor = old * excess                   # every member at a hot joint: as if it were fully stressed
+        hit = solid > 0
+        factor[hit] = np.maximum(factor[hit], solid[hit] / frame[hit])
+        hit |= excess > 1
+        what = {"corrected_members": int(hit.sum()), "stress_factor_max": float(factor[hit].max())}
+        progress(f"correction round {round_}: {int(hit.sum())} members, solid / frame stress up to "
+                 f"{factor[hit].max():.3f}")
+        try:
+            new = resize_for_factors(problem, res, factor, progress)
+        except UnsolvableError as e:
+            return None, {**what, "infeasible": str(e)}
+        new.axis_check = res.axis_check
+        return new, {**what, "volume_over_solid": new.method["volume_over_solid"]}
+
+    @staticmethod
+    def _hot_members(problem, res, check):
+        """Where the check exceeded the limit, per member (e,): its unscaled frame stress (Pa),
+        the largest solid stress it carries (Pa, 0 where none: one carrier per over-limit node, see
+        :meth:`correct`), the largest excess (solid / limit, 1 where none) of the over-limit nodes
+        near it, and the design's stress factors; None when no node is over the limit."""
         from scipy.spatial import cKDTree
 
-        from ..errors import UnsolvableError
         from ..verdict import stress_limit as verdict_limit
         from .base import over_limit_nodes
 
@@ -229,19 +254,28 @@ class TrussWorkflow(Workflow):
             solid[carrier] = max(solid[carrier], vm)
             excess[members] = np.maximum(excess[members], vm / limit)
         old = res.stress_factor if res.stress_factor is not None else np.ones(len(radii))
-        factor = old * excess                   # every member at a hot joint: as if it were fully stressed
-        hit = solid > 0
-        factor[hit] = np.maximum(factor[hit], solid[hit] / frame[hit])
-        hit |= excess > 1
-        what = {"corrected_members": int(hit.sum()), "stress_factor_max": float(factor[hit].max())}
-        progress(f"correction round {round_}: {int(hit.sum())} members, solid / frame stress up to "
-                 f"{factor[hit].max():.3f}")
-        try:
-            new = resize_for_factors(problem, res, factor, progress)
-        except UnsolvableError as e:
-            return None, {**what, "infeasible": str(e)}
+        return frame, solid, excess, old
+
+    repairs = True
+
+    def repair(self, problem, res, check, round_, progress):
+        """After a stalled correction (the sizing moved the load, not the excess): thicken the
+        members near the over-limit nodes of ``res``'s check without sizing again -- each radius
+        times sqrt(excess), which lowers an axial stress by the excess and a bending one by more --
+        and raise their stress factors by the excess, so that a later correction keeps them."""
+        from ..methods.truss.pipeline import thicken_members
+
+        found = self._hot_members(problem, res, check)
+        if found is None:
+            return None
+        _, _, excess, old = found
+        hit = excess > 1
+        progress(f"correction round {round_}: repair, {int(hit.sum())} members thickened by up to "
+                 f"{np.sqrt(excess.max()):.3f} in radius")
+        new = thicken_members(problem, res, np.sqrt(excess), old * excess, progress)
         new.axis_check = res.axis_check
-        return new, {**what, "volume_over_solid": new.method["volume_over_solid"]}
+        return new, {"repaired_members": int(hit.sum()), "radius_growth_max": float(np.sqrt(excess.max())),
+                     "volume_over_solid": new.method["volume_over_solid"]}
 
     def facts(self, problem, res, check):
         from ..verdict import budget_check

@@ -738,7 +738,34 @@ def resize_for_factors(problem, res: TrussResult, stress_factor: np.ndarray, pro
                             limit / factor, truss.stats["min_radius"], truss.stats["max_radius"],
                             iterations=SIZING_ITERATIONS, initial_radii=truss.sized.radii, solver=problem.solver,
                             units=problem.units, buckling_safety=opts.safety_factor)
-    seconds = time.perf_counter() - t0
+    return _with_sizing(problem, res, sized, factor, time.perf_counter() - t0, step)
+
+
+def thicken_members(problem, res: TrussResult, growth: np.ndarray, stress_factor: np.ndarray,
+                    progress=None) -> TrussResult:
+    """The truss of ``res`` with member ``i``'s radius multiplied by ``growth[i]`` (>= 1, within
+    ``max_radius``), not sized again: issue 22's repair round, material added only where the solid
+    check measured too much (the frame is solved at the new radii for its figures);
+    ``stress_factor`` (e,) is recorded as the design's factors for later rounds."""
+    step = progress or (lambda msg: None)
+    truss = res.truss
+    t0 = time.perf_counter()
+    grow = np.maximum(np.asarray(growth, dtype=np.float64), 1.0)
+    step(f"repair: {int((grow > 1).sum())} members thickened by up to {grow.max():.3f} in radius")
+    radii = np.minimum(truss.sized.radii * grow, truss.stats["max_radius"])
+    E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
+    fm = FrameAnalysis(truss.graph.nodes * problem.length_to_si, truss.edges, E, nu, problem.units)
+    sized = frame_response(fm, radii, truss.fixed, truss.case_loads, problem.solver)
+    sized = replace(sized, history=list(truss.sized.history))
+    return _with_sizing(problem, res, sized, np.maximum(np.asarray(stress_factor, dtype=np.float64), 1.0),
+                        time.perf_counter() - t0, step)
+
+
+def _with_sizing(problem, res: TrussResult, sized, factor: np.ndarray, seconds: float, step) -> TrussResult:
+    """``res`` with the members of ``sized`` (a SizingResult) under the stress factors ``factor``:
+    geometry rebuilt, the method's radius, volume, frame and buckling figures updated."""
+    opts, truss = res.options, res.truss
+    limit = stress_limit(problem, opts.max_stress, opts.safety_factor)
     new_truss = replace(truss, sized=sized, timings={**truss.timings, "sizing": seconds})
     notes = list(res.notes)
     t0 = time.perf_counter()
