@@ -40,7 +40,8 @@ VERDICT_PENDING: set[str] = set()
 #: quadrature points or the nodes (the verdict's peak; bracelet, shelf-small, engrave-plate
 #: re-recorded: +7% to +32%), safety_factor_regular is recorded beside safety_factor, and the truss
 #: examples were re-recorded after the contraction of members shorter than a strut's diameter and
-#: the sizing's finishing phase (scripts/record_example_metrics.py, this code).
+#: the sizing's finishing phase (scripts/record_example_metrics.py, this code; of the arora cases only
+#: arora-quadcopter's figures changed).
 STORED = json.loads((Path(__file__).parent / "data" / "example_metrics.json").read_text())
 #: Relative tolerance of "behaviour unchanged" (issue 21).
 SAME_RTOL = 1e-9

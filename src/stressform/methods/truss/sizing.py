@@ -252,7 +252,9 @@ def _record(model, radii, fixed, loads, solver) -> _Response:
 def _result(model, radii, response: _Response, history, converged) -> SizingResult:
     most_compressive = response.axial.min(axis=0)
     pcr = euler_load(model.lengths, radii, model.youngs_modulus)
-    buckling = np.where(most_compressive < 0, pcr / np.maximum(-most_compressive, 1e-300), np.inf)
+    compressed = most_compressive < 0
+    buckling = np.full(len(radii), np.inf)
+    buckling[compressed] = pcr[compressed] / -most_compressive[compressed]
     return SizingResult(radii=radii, compliance=response.compliance,
                         max_stress=float(response.stresses.max(initial=0.0)), stresses=response.stresses,
                         axial_forces=response.envelope_axial, volume=member_volume(model.lengths, radii),
