@@ -16,7 +16,7 @@ import pytest
 import trimesh
 
 from stressform.errors import InputError
-from stressform.geometry import repair, topology
+from stressform.geometry import intersect, repair, topology
 from stressform.geometry.mesh_io import Mesh, read_mesh, write_mesh
 from stressform.geometry.primitives import rectangle_mesh
 
@@ -422,6 +422,123 @@ def test_beetle_non_manifold_split():
                                       split_non_manifold=True)
     assert report.split_edges == 47 and len(topology.non_manifold_edges(F)) == 0
     assert directed_edges_unique(F)
+
+
+def test_drop_loose_pieces_drops_a_tiny_piece_keeps_equal_ones():
+    """A 4 x 4 square (16 area) plus a separate triangle of area 0.005 (0.03 % of the total, under
+    LOOSE_PIECE_AREA_FRACTION): repair with drop_loose drops the triangle and counts it, the square's
+    faces keep their origin and vertex indices; without drop_loose nothing is dropped. Two equal
+    squares side by side (50 % each) are both kept."""
+    Vs, Fs = rectangle_mesh(4.0, 4.0, 4, 4)
+    tri_V = np.array([[10.0, 0, 0], [10.1, 0, 0], [10.0, 0.1, 0]])
+    V = np.vstack([Vs, tri_V])
+    F = np.vstack([Fs, len(Vs) + np.array([[0, 1, 2]])])
+    V2, F2, report = repair.repair_mesh(V, F, kind="shell", drop_loose=True)
+    assert report.loose_pieces == 1 and len(F2) == len(Fs) and len(V2) == len(Vs)
+    assert report.loose_area_fraction == pytest.approx(0.005 / (16 + 0.005))
+    assert np.array_equal(report.face_origin, np.arange(len(Fs)))
+    assert np.array_equal(report.old_to_new[len(Vs):], [-1, -1, -1])
+    assert np.allclose(V2[F2], V[F][report.face_origin])
+    assert report.unreferenced_vertices == 0
+    assert "dropped 1 loose pieces (0.031% of the area)" in report.summary()
+    _, F3, report3 = repair.repair_mesh(V, F, kind="shell")
+    assert report3.loose_pieces == 0 and len(F3) == len(F)
+
+    two_V = np.vstack([Vs, Vs + [10.0, 0, 0]])
+    two_F = np.vstack([Fs, Fs + len(Vs)])
+    _, F4, report4 = repair.repair_mesh(two_V, two_F, kind="shell", drop_loose=True)
+    assert report4.loose_pieces == 0 and len(F4) == len(two_F)
+
+
+def test_drop_loose_pieces_of_a_solid_keeps_its_cavity():
+    """A unit cube with a small inner cube (a cavity, 0.01^2 x 6 area: 0.01 % of the total) and a
+    small cube beside it (floating debris of the same size): the solid keeps the cavity and drops
+    the debris; as a shell both small pieces are debris."""
+    V, F = unit_cube()
+    small = 0.01 * V
+    Vall = np.vstack([V, small + 0.5, small + 3.0])
+    Fall = np.vstack([F, F[:, [0, 2, 1]] + 8, F + 16])
+    F2, kept, n, frac = repair.drop_loose_pieces(Vall, Fall, "solid")
+    assert n == 1 and np.array_equal(kept, np.r_[np.ones(24, bool), np.zeros(12, bool)])
+    assert frac == pytest.approx(6e-4 / (6 + 12e-4))
+    _, kept, n, _ = repair.drop_loose_pieces(Vall, Fall, "shell")
+    assert n == 2 and np.count_nonzero(kept) == 12
+
+
+def _plate_with_third_face(apex):
+    """A 4 x 4 plate (32 triangles, z = 0) and a 33rd triangle on the interior edge of faces 0 and
+    1 (a non-manifold edge of three faces), its third vertex at ``apex``."""
+    V, F = rectangle_mesh(4.0, 4.0, 4, 4)
+    shared = np.intersect1d(F[0], F[1])
+    assert len(shared) == 2
+    V = np.vstack([V, apex])
+    return V, np.vstack([F, [shared[0], shared[1], len(V) - 1]])
+
+
+@pytest.mark.parametrize("lift_deg", [0.0, 20.0])
+def test_drop_overlapping_faces_removes_a_fold(lift_deg):
+    """A flap on an interior edge of the plate, folded back over face 0 (flat on it, or lifted
+    20 degrees off it: under FOLD_ANGLE_DEG), is a doubled layer: repair drops it before splitting,
+    so the plate comes out whole, with no edge split: its 32 faces in order, one piece, the
+    plate's own 16-edge rim as the only boundary. Without drop_overlaps the split cuts a slit."""
+    V, F = rectangle_mesh(4.0, 4.0, 4, 4)
+    p, q = V[np.intersect1d(F[0], F[1])]
+    c0 = V[F[0]].mean(axis=0)
+    foot = p + np.dot(c0 - p, q - p) / np.dot(q - p, q - p) * (q - p)
+    r = np.linalg.norm(c0 - foot)
+    t = np.radians(lift_deg)
+    apex = foot + r * (np.cos(t) * (c0 - foot) / r + np.sin(t) * np.array([0.0, 0.0, 1.0]))
+    V, F = _plate_with_third_face(apex)
+    assert len(topology.non_manifold_edges(F)) == 1
+    V2, F2, report = repair.repair_mesh(V, F, kind="shell", split_non_manifold=True,
+                                        drop_overlaps=True, drop_loose=True)
+    assert report.overlapping_faces == 1 and report.split_edges == 0
+    assert np.array_equal(report.face_origin, np.arange(32)) and len(V2) == 25
+    assert topology.connected_components_faces(F2).max() == 0
+    assert len(topology.boundary_edges(F2)) == 16
+    assert "dropped 1 overlapping faces" in report.summary()
+    _, F3, report3 = repair.repair_mesh(V, F, kind="shell", split_non_manifold=True)
+    assert report3.overlapping_faces == 0 and report3.split_edges == 1 and len(F3) == 33
+    assert len(topology.boundary_edges(F3)) > 16                   # the slit and the flap's rim
+
+
+def test_drop_overlapping_faces_keeps_a_rib():
+    """A rib standing on the plate (apex 1 above the edge's midpoint: 90 degrees to both faces)
+    meets the plate only along their common edge: nothing is dropped, the edge is split."""
+    V, F = rectangle_mesh(4.0, 4.0, 4, 4)
+    mid = V[np.intersect1d(F[0], F[1])].mean(axis=0)
+    V, F = _plate_with_third_face(mid + [0.0, 0.0, 1.0])
+    _, F2, report = repair.repair_mesh(V, F, kind="shell", split_non_manifold=True,
+                                       drop_overlaps=True, drop_loose=True)
+    assert report.overlapping_faces == 0 and len(F2) == 33
+    assert report.split_edges == 1 and len(topology.non_manifold_edges(F2)) == 0
+
+
+def test_beetle_repair_is_one_piece():
+    """The beetle car body's file has 22 loose debris pieces (stray triangles at the headlights and
+    windows, a patch under the floor) beside the body; repair with drop_loose leaves one
+    edge-connected piece holding over 98 % of the area. Its window frames are doubled layers that
+    intersect the roof rails: drop_overlaps removes them and rejoins the slits the split cut, so
+    the body is one piece with no self-intersection and no coincident vertices."""
+    mesh = shared_mesh("beetle.obj")
+    _, F0, _ = repair.repair_mesh(mesh.vertices, mesh.faces, kind="shell", split_non_manifold=True)
+    assert topology.connected_components_faces(F0).max() + 1 == 23
+    V, F, report = repair.repair_mesh(mesh.vertices, mesh.faces, kind="shell",
+                                      split_non_manifold=True, drop_loose=True)
+    assert report.loose_pieces == 22 and 0 < report.loose_area_fraction < 0.02
+    assert topology.connected_components_faces(F).max() + 1 == 1
+    assert len(topology.non_manifold_edges(F)) == 0 and directed_edges_unique(F)
+    assert np.allclose(V[F].mean(axis=1), mesh.vertices[mesh.faces][report.face_origin].mean(axis=1))
+    assert len(intersect.self_intersections(V, F)) > 0       # its doubled layers (window frames)
+    V, F, report = repair.repair_mesh(mesh.vertices, mesh.faces, kind="shell", split_non_manifold=True,
+                                      drop_loose=True, drop_overlaps=True)
+    assert 0 < report.overlap_area_fraction < 0.02 and report.split_edges < 47
+    assert topology.connected_components_faces(F).max() + 1 == 1
+    assert len(topology.non_manifold_edges(F)) == 0 and directed_edges_unique(F)
+    # glued back at the split's coincident copies, no two faces overlap any more
+    Vu, key = np.unique(V, axis=0, return_inverse=True)
+    assert len(Vu) < len(V) and len(intersect.self_intersections(Vu, key.ravel()[F])) == 0
+    assert np.allclose(V[F].mean(axis=1), mesh.vertices[mesh.faces][report.face_origin].mean(axis=1))
 
 
 def test_fill_holes_closes_bunny_as_solid():

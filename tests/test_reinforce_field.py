@@ -36,8 +36,9 @@ def _field(tmp_path, toml: str, *extra: str) -> dict:
 
 
 def test_beetle_michell_layout(tmp_path):
-    """The shipped beetle (shared mesh, 23 pieces, repaired on load): the layout follows the
-    completed Michell field within the acceptance thresholds, and its [check] table holds."""
+    """The shipped beetle (shared mesh, repaired on load: its 22 loose debris pieces and doubled
+    layers dropped): the layout follows the completed Michell field within the acceptance
+    thresholds, and its [check] table holds."""
     shared_mesh("beetle.obj")
     toml = EXAMPLES_DIR / "beetle.toml"
     result = _field(tmp_path, str(toml))
@@ -49,8 +50,8 @@ def test_beetle_michell_layout(tmp_path):
     layout_checks = {k: v for k, v in checks.items() if k.startswith("method.layout.")}
     assert layout_checks and check_failures(result, layout_checks) == []
     assert me["michell_volume"] > 0 and me["michell_solver"]["status"] in ("Solved", "AlmostSolved")
-    # pieces without load (wheels) are reported, not rejected
-    assert any("carry no load" in n for n in result["notes"])
+    # the repaired body is one piece: no piece is left without load
+    assert not any("carry no load" in n for n in result["notes"])
 
 
 def test_shelf_files_and_fields(tmp_path):

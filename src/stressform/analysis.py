@@ -151,12 +151,13 @@ def build_model(problem: Problem) -> Model:
             raise InputError(f"{file}: geometry.mesh: '{mesh.source.name}' has no surface triangles")
         try:
             V2, F2, report = repair_mesh(V, mesh.faces, kind="shell", split_non_manifold=problem.repair,
-                                         fill=False, units=problem.units)
+                                         fill=False, units=problem.units, drop_loose=problem.repair,
+                                         drop_overlaps=problem.repair)
         except InputError as e:
             raise InputError(f"{file}: geometry.mesh '{mesh.source.name}': {e}") from None
         groups = None
-        if mesh.face_groups is not None and len(F2) == len(mesh.faces):
-            groups = mesh.face_groups
+        if mesh.face_groups is not None:                 # a shell's faces all come from the file
+            groups = np.asarray(mesh.face_groups)[report.face_origin]
         model = shell_model(V2, F2, problem.thickness, problem.length_to_si, groups, mesh.group_names)
         model.repair_summary = report.summary()
     else:
@@ -232,7 +233,7 @@ def _tetrahedralize_surface(problem: Problem, mesh, V: np.ndarray) -> tuple[np.n
     file = problem.path.name
     try:
         Vr, Fr, _ = repair_mesh(V, mesh.faces, kind="solid", split_non_manifold=problem.repair,
-                                fill=problem.repair, units=problem.units)
+                                fill=problem.repair, units=problem.units, drop_loose=problem.repair)
         diag = float(np.linalg.norm(Vr.max(axis=0) - Vr.min(axis=0)))
         edge = min(measured_wall_thickness(Vr, Fr), SURFACE_TET_EDGE_FRACTION * diag)
         return tetrahedralize(Vr, Fr, edge)

@@ -19,6 +19,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from stressform.errors import InputError
+from stressform.geometry.intersect import self_intersections
 from stressform.geometry.topology import (
     _bbox_diagonal,
     _corner_fans,
@@ -31,7 +32,9 @@ from stressform.geometry.topology import (
     _vertex_fans,
     _zero_area_mask,
     boundary_loops,
+    connected_components_faces,
     edges,
+    face_areas,
     non_manifold_edges,
     triangle_min_angles,
 )
@@ -53,6 +56,14 @@ WINDING_INSIDE = 0.5
 #: Number of vertices of a closed component used to test whether it lies inside another.
 NESTING_SAMPLES = 32
 
+#: A connected piece other than the largest is loose debris, dropped by :func:`drop_loose_pieces`,
+#: when its area is below this fraction of the whole mesh's. Debris of exported models (stray
+#: triangles left at a headlight, a leftover patch under a floor) is 0.01-0.5 % of the area each,
+#: while a part meant to be separate (the second body of a two-body shell, a car's wheel) is
+#: several percent or more; 1 % lies between. Such a piece carries no load and no support of its
+#: own: it makes the stiffness singular (the supports leave it free) or is printed as a stray body.
+LOOSE_PIECE_AREA_FRACTION = 0.01
+
 __all__ = [
     "MERGE_RTOL",
     "NonManifoldError",
@@ -68,6 +79,9 @@ __all__ = [
     "fill_holes",
     "remove_unreferenced_vertices",
     "outlying_vertices",
+    "LOOSE_PIECE_AREA_FRACTION",
+    "drop_loose_pieces",
+    "drop_overlapping_faces",
     "repair_mesh",
 ]
 
@@ -334,6 +348,130 @@ def remove_unreferenced_vertices(V: np.ndarray, F: np.ndarray
     old_to_new = np.full(len(V), -1, dtype=np.int64)
     old_to_new[used] = np.arange(np.count_nonzero(used))
     return V[used], old_to_new[F], old_to_new
+
+
+def drop_loose_pieces(V: np.ndarray, F: np.ndarray, kind: str = "shell",
+                      fraction: float = LOOSE_PIECE_AREA_FRACTION
+                      ) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """Drop loose debris: edge-connected pieces, other than the largest, whose area is below
+    ``fraction`` of the whole mesh's.
+
+    Large separate pieces stay (a shell of two bodies keeps both). For a solid (``kind="solid"``)
+    a small closed piece nested inside another one (an odd number of times) is a cavity, part of
+    the solid's boundary, and stays; any other small piece of a solid's surface is floating
+    material (a sliver shell beside the part, an island inside a void) that no support holds, so it
+    is debris there too.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Vertex positions.
+    F : (m, 3) int64
+        Triangles (pieces are joined across any shared edge, as the analyses count them).
+    kind : {"shell", "solid"}
+        Whether small nested closed pieces are cavities to keep.
+    fraction : float
+        Area fraction below which a piece is debris (:data:`LOOSE_PIECE_AREA_FRACTION`).
+
+    Returns
+    -------
+    F2 : (k, 3) int64
+        The kept faces, in input order (vertices are not renumbered).
+    kept_mask : (m,) bool
+        ``True`` for the faces kept.
+    pieces : int
+        Number of pieces dropped.
+    area_fraction : float
+        Their area over the total.
+    """
+    V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
+    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+    kept = np.ones(len(F), dtype=bool)
+    if len(F) == 0:
+        return F.copy(), kept, 0, 0.0
+    comp = connected_components_faces(F, "edge")
+    n_comp = int(comp.max()) + 1
+    if n_comp == 1:
+        return F.copy(), kept, 0, 0.0
+    area = face_areas(V, F)
+    total = float(area.sum())
+    piece_area = np.bincount(comp, weights=area, minlength=n_comp)
+    loose = piece_area < fraction * total
+    loose[np.argmax(piece_area)] = False
+    if kind == "solid" and np.any(loose):
+        _, face_edge, counts = _edges_with_counts(F)
+        open_face = np.any(counts[face_edge] != 2, axis=1)
+        closed = np.bincount(comp, weights=open_face, minlength=n_comp) == 0
+        loose &= ~_cavity_mask(V, F, comp, closed)
+    kept = ~loose[comp]
+    dropped = float(area[~kept].sum()) / total if total > 0 else 0.0
+    return F[kept], kept, int(np.count_nonzero(loose)), dropped
+
+
+#: Two faces of a non-manifold edge's fan that meet at less than this angle about the edge are a
+#: fold: one sheet doubled back onto the other (a window frame strip lying on the roof rail), not a
+#: joint. Structural T- and Y-joints of a shell (ribs, flanges, walls) meet at 45-90 degrees or more,
+#: and within 30 degrees the two printed walls overlap over more than 1.7 wall thicknesses from the
+#: edge (1 / tan 30 deg): the print fuses them into one thick wall the analysis would not see.
+FOLD_ANGLE_DEG = 30.0
+
+#: Rounds of :func:`drop_overlapping_faces` (each drops one face of every overlapping pair, then
+#: looks again); one round resolves the exported models seen so far (the beetle), the rest is margin.
+OVERLAP_ROUNDS = 8
+
+
+def _fold_pairs(V: np.ndarray, F: np.ndarray, angle_deg: float) -> np.ndarray:
+    """(p, 2) faces adjacent in a non-manifold edge's fan (sorted about the edge, cyclic) whose
+    angle about the edge is below ``angle_deg``."""
+    fans = _edge_fans(V, F)
+    if fans is None:
+        return np.zeros((0, 2), dtype=np.int64)
+    face, angle, start, size = fans["face"], fans["angle"], fans["start"], fans["size"]
+    i = np.arange(len(face))
+    last = i == start + size - 1
+    nxt = np.where(last, start, i + 1)
+    gap = np.where(last, angle[start] + 2.0 * np.pi - angle, angle[nxt] - angle)
+    close = gap < np.radians(angle_deg)
+    return np.column_stack([face[close], face[nxt[close]]])
+
+
+def drop_overlapping_faces(V: np.ndarray, F: np.ndarray, fold_angle_deg: float = FOLD_ANGLE_DEG,
+                           rounds: int = OVERLAP_ROUNDS) -> tuple[np.ndarray, np.ndarray]:
+    """Drop one face of every pair of a shell's faces that overlap: faces that intersect
+    (``geometry.intersect.self_intersections``) and folds (:data:`FOLD_ANGLE_DEG`) at non-manifold
+    edges.
+
+    Low-poly exports carry a second layer of faces over the body: a window frame strip lying on
+    the roof rail, a headlight rim folded back over the wing. Such a layer meets the body at a
+    non-manifold edge, which :func:`split_non_manifold_edges` would cut open: the shell would then
+    have a slit the finite elements see as a crack, while the printed part (a union of prisms,
+    ``geometry.extrude``) fuses the layers there. Of each overlapping pair the face with more free
+    edges is dropped (a flap on a rim: dropping it shortens the rim instead of opening a hole in a
+    sheet), of equals the smaller; repeated until none overlap or ``rounds`` are done. Run it before
+    splitting: on split edges the copies touch at coincident vertices, which count as
+    intersections.
+
+    Shells only: a solid's self-intersecting surface is resolved by fTetWild's envelope, and a face
+    dropped from a closed surface would open it.
+
+    Returns ``(F2, kept_mask (m,) bool)``: the kept faces, in input order (vertices unchanged).
+    """
+    V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
+    F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+    kept = np.ones(len(F), dtype=bool)
+    area = face_areas(V, F)
+    for _ in range(rounds):                             # a round or two; each is vectorized
+        idx = np.flatnonzero(kept)
+        pairs = np.vstack([self_intersections(V, F[idx]), _fold_pairs(V, F[idx], fold_angle_deg)])
+        if not len(pairs):
+            break
+        _, face_edge, counts = _edges_with_counts(F[idx])
+        free = np.zeros(len(F), dtype=np.int64)
+        free[idx] = (counts[face_edge] == 1).sum(axis=1)
+        a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]
+        first = (free[a] > free[b]) | ((free[a] == free[b]) & (area[a] <= area[b]))
+        kept[np.where(first, a, b)] = False
+    return F[kept], kept
 
 
 # ----------------------------------------------------------------------------------------------
@@ -851,6 +989,14 @@ class RepairReport:
         Kept input faces whose orientation was reversed.
     filled_holes : int
         Boundary loops closed (solids only).
+    loose_pieces : int
+        Loose pieces dropped (:func:`drop_loose_pieces`).
+    loose_area_fraction : float
+        Their area over the mesh's.
+    overlapping_faces : int
+        Faces of folds and doubled layers dropped (:func:`drop_overlapping_faces`, shells only).
+    overlap_area_fraction : float
+        Their area over the mesh's.
     unreferenced_vertices : int
         Vertices dropped because no face used them (after merging).
     old_to_new : (n_in,) int64
@@ -866,16 +1012,23 @@ class RepairReport:
     split_edges: int = 0
     flipped_faces: int = 0
     filled_holes: int = 0
+    loose_pieces: int = 0
+    loose_area_fraction: float = 0.0
+    overlapping_faces: int = 0
+    overlap_area_fraction: float = 0.0
     unreferenced_vertices: int = 0
     old_to_new: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
     face_origin: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
 
     def summary(self) -> str:
         """One line, e.g. ``"repair: merged 12 vertices, flipped 40 faces"``."""
+        pct_overlap, pct_loose = 100.0 * self.overlap_area_fraction, 100.0 * self.loose_area_fraction
         parts = [(self.merged_vertices, "merged {} vertices"),
                  (self.degenerate_faces, "dropped {} degenerate faces"),
                  (self.duplicate_faces, "dropped {} duplicate faces"),
+                 (self.overlapping_faces, f"dropped {{}} overlapping faces ({pct_overlap:.2g}% of the area)"),
                  (self.split_edges, "split {} non-manifold edges"),
+                 (self.loose_pieces, f"dropped {{}} loose pieces ({pct_loose:.2g}% of the area)"),
                  (self.flipped_faces, "flipped {} faces"),
                  (self.filled_holes, "filled {} holes"),
                  (self.unreferenced_vertices, "dropped {} unused vertices")]
@@ -884,15 +1037,17 @@ class RepairReport:
 
 
 def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: bool = False,
-                fill: bool = False, merge_tol: float = MERGE_RTOL, units: str | None = None
+                fill: bool = False, merge_tol: float = MERGE_RTOL, units: str | None = None,
+                drop_loose: bool = False, drop_overlaps: bool = False
                 ) -> tuple[np.ndarray, np.ndarray, RepairReport]:
     """Clean a surface mesh for analysis, in this order: merge duplicate vertices, drop degenerate
-    faces, drop duplicate faces, split non-manifold edges (if asked), orient consistently (closed
-    pieces outward), fill holes (solids, if asked; then orient again), drop unused vertices.
+    faces, drop duplicate faces, drop a shell's overlapping faces (if asked), split non-manifold
+    edges (if asked), drop loose pieces (if asked), orient consistently (closed pieces outward),
+    fill holes (solids, if asked; then orient again), drop unused vertices.
 
     Merging, cleaning and orienting always run: they only undo artefacts of file formats (STL
-    soups, mixed windings). Splitting and filling change the shape's topology and run only when
-    asked (``[analysis] repair = true``).
+    soups, mixed windings). Splitting, dropping overlaps and loose pieces, and filling change the
+    shape's topology and run only when asked (``[analysis] repair = true``).
 
     Parameters
     ----------
@@ -914,6 +1069,14 @@ def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: boo
     units : str, optional
         The unit of ``V`` (the problem's ``geometry.units``), named after the positions the error
         messages give.
+    drop_loose : bool
+        Drop loose debris pieces (:func:`drop_loose_pieces`: below
+        :data:`LOOSE_PIECE_AREA_FRACTION` of the area, never the largest, never a solid's cavity),
+        before holes are filled so that no debris is closed into a floating body.
+    drop_overlaps : bool
+        For shells, drop one face of each overlapping pair (:func:`drop_overlapping_faces`:
+        intersecting faces, folds at non-manifold edges), so that a doubled layer is not split
+        into a slit. Ignored for solids.
 
     Returns
     -------
@@ -954,14 +1117,28 @@ def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: boo
         raise InputError("mesh has no faces left after removing degenerate and duplicate ones; "
                          "check the file's scale and content")
 
+    used_before = _used_vertices(F1, len(V1))
+    area_in = float(face_areas(V1, F1).sum())
+    if drop_overlaps and kind == "shell":               # before the split: it would cut folds open
+        area = face_areas(V1, F1)
+        F1, kept = drop_overlapping_faces(V1, F1)
+        origin = origin[kept]
+        report.overlapping_faces = int(np.count_nonzero(~kept))
+        report.overlap_area_fraction = float(area[~kept].sum()) / area_in
+
     nm = non_manifold_edges(F1)
     if len(nm):
         if not split_non_manifold:
             raise NonManifoldError(len(nm), V1[nm[0]].mean(axis=0), units)
         F1, new_to_old, report.split_edges = _split_non_manifold_edges(
             V1, F1, pairing="wedge" if kind == "solid" else "flat")
+        used_before = np.r_[used_before, np.ones(len(new_to_old) - len(V1), dtype=bool)]
         V1 = V1[new_to_old]                             # copies appended: old indices still valid
-
+    if drop_loose:
+        area_now = float(face_areas(V1, F1).sum())
+        F1, kept, report.loose_pieces, share = drop_loose_pieces(V1, F1, kind)
+        origin = origin[kept]
+        report.loose_area_fraction = share * area_now / area_in      # of the input's area
     F1, flipped = orient_consistently(F1, V1, units)
     if kind == "solid":
         loops = boundary_loops(F1)
@@ -983,7 +1160,7 @@ def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: boo
     report.flipped_faces = int(np.count_nonzero(flipped[origin >= 0]))
 
     V2, F2, compact = remove_unreferenced_vertices(V1, F1)
-    report.unreferenced_vertices = int(np.count_nonzero(compact < 0))
+    report.unreferenced_vertices = int(np.count_nonzero(~used_before & (compact < 0)))
     report.old_to_new = np.where(old_to_new >= 0, compact[old_to_new], -1)
     report.face_origin = origin
     log.info("%s", report.summary())

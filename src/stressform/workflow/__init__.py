@@ -12,6 +12,8 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import InputError, UnsolvableError
 from ..verdict import STRESS_TOLERANCE, judged_stress, stress_limit
 from .base import Baseline, Check, RunResult, Workflow, quiet
@@ -154,8 +156,11 @@ def _correction_loop(wf, problem, design, check, rounds: list, timings: dict, pr
     best, repaired = None, False
     for k in range(1, most + 2):
         value, ratio = _stress_ratio(problem, check)
+        checked = check is not None and check.part is not None
+        zone = check.part.analysis.stress_zone if checked else None
         entry = {"round": k, "max_von_mises_regular": value, "stress_ratio": ratio,
-                 "volume": check.part.metrics.get("volume") if check is not None and check.part is not None else None}
+                 "stress_at": np.asarray(zone["regular_at"]).tolist() if zone else None,
+                 "volume": check.part.metrics.get("volume") if checked else None}
         rounds.append(entry)
         if ratio is not None and (best is None or ratio < best[2]["stress_ratio"]):
             best = (design, check, entry)

@@ -175,7 +175,7 @@ def truss_tet_mesh(problem, opts: TrussOptions) -> tuple[np.ndarray, np.ndarray,
         return V, np.asarray(mesh.tets, dtype=np.int64)[:, :4], ""
     try:
         Vr, Fr, report = repair_mesh(V, mesh.faces, kind="solid", split_non_manifold=problem.repair,
-                                     fill=problem.repair, units=problem.units)
+                                     fill=problem.repair, units=problem.units, drop_loose=problem.repair)
     except InputError as e:
         raise InputError(f"{file}: geometry.mesh '{mesh.source.name}': {e}") from None
     if opts.edge_length is not None:
