@@ -532,7 +532,7 @@ def test_beetle_repair_is_one_piece():
     assert len(intersect.self_intersections(V, F)) > 0       # its doubled layers (window frames)
     V, F, report = repair.repair_mesh(mesh.vertices, mesh.faces, kind="shell", split_non_manifold=True,
                                       drop_loose=True, drop_overlaps=True)
-    assert 0 < report.overlap_area_fraction < 0.02 and report.split_edges < 47
+    assert 0 < report.overlap_area_fraction < 0.02 and report.split_edges < 47 and report.loose_pieces >= 22
     assert topology.connected_components_faces(F).max() + 1 == 1
     assert len(topology.non_manifold_edges(F)) == 0 and directed_edges_unique(F)
     # glued back at the split's coincident copies, no two faces overlap any more

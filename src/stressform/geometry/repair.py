@@ -1041,8 +1041,9 @@ def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: boo
                 drop_loose: bool = False, drop_overlaps: bool = False
                 ) -> tuple[np.ndarray, np.ndarray, RepairReport]:
     """Clean a surface mesh for analysis, in this order: merge duplicate vertices, drop degenerate
-    faces, drop duplicate faces, drop a shell's overlapping faces (if asked), split non-manifold
-    edges (if asked), drop loose pieces (if asked), orient consistently (closed pieces outward),
+    faces, drop duplicate faces, drop loose pieces as a split would leave them (if asked), drop a
+    shell's overlapping faces (if asked), split non-manifold edges (if asked), drop the pieces
+    left loose (if asked), orient consistently (closed pieces outward),
     fill holes (solids, if asked; then orient again), drop unused vertices.
 
     Merging, cleaning and orienting always run: they only undo artefacts of file formats (STL
@@ -1072,7 +1073,9 @@ def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: boo
     drop_loose : bool
         Drop loose debris pieces (:func:`drop_loose_pieces`: below
         :data:`LOOSE_PIECE_AREA_FRACTION` of the area, never the largest, never a solid's cavity),
-        before holes are filled so that no debris is closed into a floating body.
+        before holes are filled so that no debris is closed into a floating body. Pieces that hang
+        on the rest by non-manifold edges only are found as the split would cut them off, and
+        dropped before the overlapping faces; the pieces left loose after the split go too.
     drop_overlaps : bool
         For shells, drop one face of each overlapping pair (:func:`drop_overlapping_faces`:
         intersecting faces, folds at non-manifold edges), so that a doubled layer is not split
@@ -1119,6 +1122,12 @@ def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: boo
 
     used_before = _used_vertices(F1, len(V1))
     area_in = float(face_areas(V1, F1).sum())
+    if drop_loose and split_non_manifold and len(non_manifold_edges(F1)):
+        # debris hanging on non-manifold edges, found as the split would cut it off (the split keeps
+        # the faces and their order), before dropping overlaps changes which edges are split
+        Fs, new_to_old, _ = _split_non_manifold_edges(V1, F1, pairing="wedge" if kind == "solid" else "flat")
+        _, kept, report.loose_pieces, share = drop_loose_pieces(V1[new_to_old], Fs, kind)
+        F1, origin, report.loose_area_fraction = F1[kept], origin[kept], share
     if drop_overlaps and kind == "shell":               # before the split: it would cut folds open
         area = face_areas(V1, F1)
         F1, kept = drop_overlapping_faces(V1, F1)
@@ -1136,9 +1145,10 @@ def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: boo
         V1 = V1[new_to_old]                             # copies appended: old indices still valid
     if drop_loose:
         area_now = float(face_areas(V1, F1).sum())
-        F1, kept, report.loose_pieces, share = drop_loose_pieces(V1, F1, kind)
+        F1, kept, n, share = drop_loose_pieces(V1, F1, kind)
         origin = origin[kept]
-        report.loose_area_fraction = share * area_now / area_in      # of the input's area
+        report.loose_pieces += n
+        report.loose_area_fraction += share * area_now / area_in     # of the input's area
     F1, flipped = orient_consistently(F1, V1, units)
     if kind == "solid":
         loops = boundary_loops(F1)
