@@ -36,7 +36,8 @@ VERDICT_PENDING: set[str] = set()
 #: engrave-chair, engrave-iwp) were re-recorded from that commit's code (2026-12-24). The reinforce
 #: examples' printed volume and mass (and shelf-small's verified run, which checks that part) were
 #: re-recorded with issue 23's seam step of the tubes (inflate.SEAM_RTOL: +0.002% to +0.03%); their
-#: other figures are unchanged.
+#: other figures are unchanged. The beetle was re-recorded (2026-12-25) after its repair learned to drop
+#: loose pieces and overlapping faces and its skin became 0.4 mm: its initial analysis now runs (one piece).
 STORED = json.loads((Path(__file__).parent / "data" / "example_metrics.json").read_text())
 #: Relative tolerance of "behaviour unchanged" (issue 21).
 SAME_RTOL = 1e-9
