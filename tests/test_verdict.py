@@ -236,7 +236,9 @@ class _ScriptedWorkflow:
         from stressform.workflow.base import Check
 
         ratio = self.ratios[design[-1]].pop(0)
-        return Check(SimpleNamespace(metrics={"max_von_mises_regular": ratio * self.limit, "volume": 1.0}))
+        analysis = SimpleNamespace(stress_zone={"regular_at": np.array([0.0, 0.0, ratio])})
+        return Check(SimpleNamespace(metrics={"max_von_mises_regular": ratio * self.limit, "volume": 1.0},
+                                     analysis=analysis))
 
 
 @pytest.mark.parametrize("repairs", [True, False])
@@ -261,3 +263,5 @@ def test_a_stalled_correction_gets_one_repair_from_the_best_round(tmp_path, repa
     else:
         assert ratios == pytest.approx([1.10, 1.12]) and rounds[1]["stalled"] and rounds[0]["kept"]
         assert wf.repaired_from == [] and design == start
+    # each round records where its regular maximum was (the check's stress_zone)
+    assert [r["stress_at"][2] for r in rounds] == pytest.approx(ratios)
