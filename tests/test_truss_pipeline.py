@@ -153,7 +153,9 @@ def test_repair_thickens_only_the_members_it_names(tmp_path):
     hot = np.argsort(sized.stresses)[-5:]                 # the five most stressed members
     growth = np.ones(len(sized.radii))
     growth[hot] = 1.2
+    result.axis_check = "the baseline's check"          # kept over rounds: its layout does not change
     new = pipeline.thicken_members(problem, result, growth, growth**2)
+    assert new.axis_check == "the baseline's check"
     r0, r1 = sized.radii, new.truss.sized.radii
     np.testing.assert_allclose(r1[hot], 1.2 * r0[hot], rtol=1e-12)
     np.testing.assert_array_equal(np.delete(r1, hot), np.delete(r0, hot))

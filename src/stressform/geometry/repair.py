@@ -1122,10 +1122,11 @@ def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: boo
 
     used_before = _used_vertices(F1, len(V1))
     area_in = float(face_areas(V1, F1).sum())
+    pairing = "wedge" if kind == "solid" else "flat"
     if drop_loose and split_non_manifold and len(non_manifold_edges(F1)):
         # debris hanging on non-manifold edges, found as the split would cut it off (the split keeps
         # the faces and their order), before dropping overlaps changes which edges are split
-        Fs, new_to_old, _ = _split_non_manifold_edges(V1, F1, pairing="wedge" if kind == "solid" else "flat")
+        Fs, new_to_old, _ = _split_non_manifold_edges(V1, F1, pairing=pairing)
         _, kept, report.loose_pieces, share = drop_loose_pieces(V1[new_to_old], Fs, kind)
         F1, origin, report.loose_area_fraction = F1[kept], origin[kept], share
     if drop_overlaps and kind == "shell":               # before the split: it would cut folds open
@@ -1139,8 +1140,7 @@ def repair_mesh(V: np.ndarray, F: np.ndarray, kind: str, split_non_manifold: boo
     if len(nm):
         if not split_non_manifold:
             raise NonManifoldError(len(nm), V1[nm[0]].mean(axis=0), units)
-        F1, new_to_old, report.split_edges = _split_non_manifold_edges(
-            V1, F1, pairing="wedge" if kind == "solid" else "flat")
+        F1, new_to_old, report.split_edges = _split_non_manifold_edges(V1, F1, pairing=pairing)
         used_before = np.r_[used_before, np.ones(len(new_to_old) - len(V1), dtype=bool)]
         V1 = V1[new_to_old]                             # copies appended: old indices still valid
     if drop_loose:

@@ -216,7 +216,6 @@ class TrussWorkflow(Workflow):
             new = resize_for_factors(problem, res, factor, progress)
         except UnsolvableError as e:
             return None, {**what, "infeasible": str(e)}
-        new.axis_check = res.axis_check
         return new, {**what, "volume_over_solid": new.method["volume_over_solid"]}
 
     @staticmethod
@@ -270,10 +269,7 @@ class TrussWorkflow(Workflow):
             return None
         _, _, excess, old = found
         hit = excess > 1
-        progress(f"correction round {round_}: repair, {int(hit.sum())} members thickened by up to "
-                 f"{np.sqrt(excess.max()):.3f} in radius")
         new = thicken_members(problem, res, np.sqrt(excess), old * excess, progress)
-        new.axis_check = res.axis_check
         return new, {"repaired_members": int(hit.sum()), "radius_growth_max": float(np.sqrt(excess.max())),
                      "volume_over_solid": new.method["volume_over_solid"]}
 

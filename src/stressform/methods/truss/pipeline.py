@@ -781,10 +781,8 @@ def _with_sizing(problem, res: TrussResult, sized, factor: np.ndarray, seconds: 
                               governed_members=int(np.count_nonzero(
                                   sized.buckling_factor <= opts.safety_factor * (1 + 1e-6))))
     timings = dict(res.timings, sizing=seconds, geometry=time.perf_counter() - t0)
-    new = replace(res, truss=new_truss, solid_vertices=Vs, solid_faces=Fs, method=method, timings=timings,
-                  notes=notes)
-    new.stress_factor = factor
-    return new
+    return replace(res, truss=new_truss, solid_vertices=Vs, solid_faces=Fs, method=method, timings=timings,
+                   notes=notes, stress_factor=factor)
 
 
 def frame_metrics(problem, layout: TrussLayout, printed_volume: float) -> dict:

@@ -360,7 +360,7 @@ def size_for_stress(nodes: np.ndarray, edges: np.ndarray, fixed, loads: np.ndarr
                     "growing radii only", iterations, change)
         # forces follow the stiffnesses, so the fixed-point iteration can creep for hundreds of
         # solves; growing only, each solve is a feasible step or a thickening of the members over
-        for finish in range(FINISH_ITERATIONS):
+        for _ in range(FINISH_ITERATIONS):
             response = _record(model, radii, fixed, loads, solver)
             need = required(response)
             if np.all((need <= radii * (1 + tol)) | (radii >= max_radius)):
