@@ -7,9 +7,10 @@ RSS is that case's; a timeout per case), then reads result.json and checks the p
 Columns: tets; the paper's Table 2 steps Sim (tetrahedralization + FE; "mesh" is fTetWild's share),
 Frames, Tex, Extract; then Sizing, Geometry, the axis baseline and the total (s); nodes / members;
 the frame compliance of the printed (uniform) truss (J); C_axis / C_truss of the uniform designs at
-equal volume; with ``--stress`` a second run with ``sizing = "stress"`` gives V_stress / V_uniform
-(the fully stressed design's volume over the budget) and C_uniform / C_stress at the stress design's
-volume; peak RSS; and the paper's Table 2 totals (2017 MacBook Pro, MATLAB) with the speed-up, also
+equal volume; V_stress / V_uniform (the fully stressed design's volume over the budget) and
+C_uniform / C_stress at the stress design's volume, from the run itself where the problem file
+sizes for stress (the arora cases and the shared solids) and with ``--stress`` from a second run
+with ``sizing = "stress"`` for the others; peak RSS; and the paper's Table 2 totals (2017 MacBook Pro, MATLAB) with the speed-up, also
 without the tetrahedralization (the paper's Sim of 0.2-4 s cannot include one).
 
 MEDIT ``.mesh`` problems: geometry/mesh_io.py reads them but problem.py (not this bench's file)
@@ -26,6 +27,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -112,6 +114,7 @@ def problem_copy(stem: str, folder: Path, sizing: str | None = None, mesh_overri
         mesh = target
     text = text.replace(f'mesh = "{rel}"', f'mesh = "{mesh.as_posix()}"')
     if sizing is not None:
+        text = re.sub(r'(?m)^sizing = .*$\n', "", text)
         text = text.replace('method = "truss"', f'method = "truss"\nsizing = "{sizing}"')
     out = folder / f"{stem}{'' if mesh_override is None else '-' + mesh_override.stem}"
     out = out.with_name(out.name + ("" if sizing is None else "-" + sizing) + ".toml")
@@ -178,7 +181,11 @@ def bench(case: str, folder: Path, timeout: float, stress: bool) -> dict:
     res = json.loads((folder / case / "result.json").read_text())
     row["result"] = res
     row["check_failures"] = check_table(res, checks)
-    if stress:
+    if "frame_sized" in res["method"]:             # shipped stress-sized: the run has both designs
+        rs = res["method"]
+        row["stress_volume_ratio"] = rs["frame_sized"]["volume"] / rs["frame_uniform"]["volume"]
+        row["stress_compliance_ratio"] = rs["uniform_at_sized_volume"]["compliance"] / rs["frame_sized"]["compliance"]
+    elif stress:
         problem_s, _ = problem_copy(stem, folder, sizing="stress", mesh_override=override)
         rc_s, _, rss_s, err_s = run_case(problem_s, folder / f"{case}-stress", timeout)
         row.update(rc_stress=rc_s, err_stress=err_s, rss=max(rss, rss_s))
@@ -226,7 +233,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("cases", nargs="*", default=list(CASES))
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per case run")
-    ap.add_argument("--stress", action="store_true", help="also run each case with sizing = \"stress\"")
+    ap.add_argument("--stress", action="store_true", help="also run each uniform-sized case with sizing = \"stress\"")
     ap.add_argument("--no-append", action="store_true")
     args = ap.parse_args(argv)
     unknown = [c for c in args.cases if c not in CASES]

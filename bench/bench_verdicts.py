@@ -6,8 +6,11 @@ verdict status, the failed checks, the verified regular stress over the limit pe
 largest stress factor the loop applied, the run's seconds, the loop's seconds and their ratio to the
 single pass (target: the whole run at most 2x the single pass), the largest displacement over its
 limit, the volume the method saved, and the example's ``verdict.*`` [check] entries (issue 22 item 5:
-"ok", the failing entries, or "-" where its table asserts no verdict). The table is printed and
-appended to bench/results/verdicts.md; the exit status is 1 when an example's verdict.* entry fails.
+"ok", the failing entries, or "-" where its table asserts no verdict), and the printed STL / 3MF
+files of the verified design (issue 23: watertight, the bodies result.json states, 0644, the 3MF's
+units, the input's size; tests/conftest.py printed_output_problems, read with trimesh). The table is
+printed and appended to bench/results/verdicts.md; the exit status is 1 when an example's verdict.*
+entry or its printed files fail.
 
 Usage: .venv/bin/python bench/bench_verdicts.py [example ...]   (default: every shipped example;
 ``--quick``: the demo cases, table and compare-plate)
@@ -40,6 +43,11 @@ def _child(name: str) -> dict:
 
     with open(EXAMPLES_DIR / f"{name}.toml", "rb") as fh:
         _, verdict_checks = split_checks(tomllib.load(fh).get("check", {}))
+    sys.path.insert(0, str(ROOT / "tests"))
+    from conftest import printed_output_problems
+
+    from stressform.problem import load_problem
+
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         try:
@@ -48,6 +56,8 @@ def _child(name: str) -> dict:
             return {"name": name, "error": f"{type(e).__name__}: {e}", "seconds": time.perf_counter() - t0}
         r = res.result
         seconds = time.perf_counter() - t0
+        printed = (printed_output_problems(Path(tmp), r, load_problem(EXAMPLES_DIR / f"{name}.toml"))
+                   if "mesh" in r.get("outputs", {}) else None)
     v = r.get("verdict") or {}
     rounds = (r.get("correction") or {}).get("rounds", [])
     return {"name": name, "seconds": seconds, "status": v.get("status"),
@@ -58,12 +68,12 @@ def _child(name: str) -> dict:
             "check": check_failures(r, verdict_checks) if verdict_checks else None,
             "rounds": [{"round": x["round"], "ratio": x.get("stress_ratio"), "factor": x.get("stress_factor_max"),
                         "stalled": x.get("stalled", False)} for x in rounds],
-            "correction_s": r.get("timings", {}).get("correction", 0.0)}
+            "correction_s": r.get("timings", {}).get("correction", 0.0), "printed": printed}
 
 
 def _row(d: dict) -> str:
     if "error" in d:
-        return f"| {d['name']} | error | {d['error'][:90]} | | | {d['seconds']:.0f} | | | | | |"
+        return f"| {d['name']} | error | {d['error'][:90]} | | | {d['seconds']:.0f} | | | | | | |"
     ratios = " → ".join(f"{x['ratio']:.3f}" + (" (stalled)" if x["stalled"] else "")
                         for x in d["rounds"] if x["ratio"] is not None)
     if not ratios and d["stress"] and d["stress"]["limit"]:
@@ -74,9 +84,10 @@ def _row(d: dict) -> str:
     disp = f"{disp['value'] / disp['limit']:.3f}" if disp and disp["limit"] else "-"
     saved = f"{d['saved']:.3f}" if d.get("saved") is not None else "-"
     check = "-" if d.get("check") is None else "ok" if not d["check"] else "FAILED: " + "; ".join(d["check"])
+    printed = "-" if d.get("printed") is None else "ok" if not d["printed"] else "; ".join(d["printed"])
     return (f"| {d['name']} | {d['status']} | {', '.join(d['failed']) or '-'} | {ratios or '-'} | {factor:.3f} | "
             f"{d['seconds']:.0f} | {d['correction_s']:.0f} | {d['seconds'] / max(single, 1e-9):.2f} | {disp} | "
-            f"{saved} | {check} |")
+            f"{saved} | {check} | {printed} |")
 
 
 def main(argv: list[str]) -> int:
@@ -88,8 +99,8 @@ def main(argv: list[str]) -> int:
 
     names = QUICK if argv == ["--quick"] else (argv or list_examples())
     head = ("| example | verdict | failed checks | regular stress / limit per round | largest stress factor | "
-            "run s | loop s | run / single pass | displacement / limit | volume saved | [check] verdict.* |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|")
+            "run s | loop s | run / single pass | displacement / limit | volume saved | [check] verdict.* | printed files |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|")
     out = HERE / "results" / "verdicts.md"
     if not out.exists():
         out.write_text("# Verdicts of the shipped examples (bench/bench_verdicts.py)\n")
@@ -114,10 +125,11 @@ def main(argv: list[str]) -> int:
         print(row, flush=True)
         with open(out, "a") as fh:
             fh.write(row + "\n")
-        if "error" in d or d.get("check"):
+        if "error" in d or d.get("check") or d.get("printed"):
             failed.append(name)
     if failed:
-        print(f"verdict.* [check] entries not met (or the run failed): {', '.join(failed)}", file=sys.stderr)
+        print(f"verdict.* [check] entries or printed files not met (or the run failed): {', '.join(failed)}",
+              file=sys.stderr)
     return 1 if failed else 0
 
 

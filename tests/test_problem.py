@@ -87,6 +87,14 @@ def test_presets_of_paper_003_table_1():
         assert m.youngs_modulus > 0 and -1 < m.poisson_ratio < 0.5 and m.density > 0
 
 
+def test_titanium_preset_is_annealed_grade_5():
+    """Ti-6Al-4V as the ASM Aerospace Specification Metals data sheet gives it (E 113.8 GPa, nu 0.342,
+    4430 kg/m^3, yield 880 MPa), under its aliases."""
+    for name in ("Ti-6Al-4V", "titanium", "ti64", "Ti6Al4V"):
+        m = preset(name)
+        assert (m.youngs_modulus, m.poisson_ratio, m.density, m.yield_strength) == (113.8e9, 0.342, 4430.0, 880e6)
+
+
 BAD_INPUTS = [
     # (edit of PLATE, expected fragment of the message)
     (lambda s: s.replace("[[probes]]", "[[probes]]\ncolour = 1"), "p.toml: probes[0].colour: unknown key"),

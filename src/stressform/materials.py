@@ -42,12 +42,18 @@ PRESETS: dict[str, Material] = {
     # Structural steel (EN 10025 S235 / ASTM A36): E 200 GPa, nu 0.30, 7850 kg/m^3, yield 250 MPa
     # (ASTM A36 minimum yield 250 MPa; EN 1993-1-1 3.2.6 for E, nu and density).
     "steel": Material("steel", 200e9, 0.30, 7850.0, 250e6),
+    # Titanium Ti-6Al-4V (grade 5, annealed; printed by laser powder-bed fusion for aerospace
+    # brackets): E 113.8 GPa, nu 0.342, 4430 kg/m^3, tensile yield 880 MPa (ASM Aerospace
+    # Specification Metals, Titanium Ti-6Al-4V (Grade 5), Annealed data sheet; ASTM F2924 asks at
+    # least 825 MPa of powder-bed parts).
+    "Ti-6Al-4V": Material("Ti-6Al-4V", 113.8e9, 0.342, 4430.0, 880e6),
 }
 
 # Accepted spellings, compared after lower-casing and dropping spaces, dashes and underscores.
 _ALIASES = {"nylon": "Nylon PA12", "pa12": "Nylon PA12", "sla": "SLA resin", "resin": "SLA resin",
             "aluminium": "aluminium 6061", "aluminum": "aluminium 6061", "al6061": "aluminium 6061",
-            "aluminum6061": "aluminium 6061", "6061": "aluminium 6061"}
+            "aluminum6061": "aluminium 6061", "6061": "aluminium 6061", "titanium": "Ti-6Al-4V",
+            "ti64": "Ti-6Al-4V", "grade5": "Ti-6Al-4V"}
 
 
 def _key(name: str) -> str:

@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError, conlist, field_vali
 from .errors import InputError
 from .materials import PRESETS, Material, preset
 from .options import OPTION_MODELS, MethodOptions, parse_optimize
-from .options.common import dotted, key_path
+from .options.common import PRINTER_RESOLUTION_M, dotted, key_path
 from .units import UNITS_TO_METRES
 
 if sys.version_info >= (3, 11):
@@ -475,6 +475,11 @@ class Problem:
     def length_to_si(self) -> float:
         """Factor from the mesh's coordinates (after ``scale``) to metres."""
         return UNITS_TO_METRES[self.units]
+
+    @property
+    def nozzle(self) -> float:
+        """The least printable feature in mesh units: ``[print] nozzle``, else 0.4 mm."""
+        return self.printing.nozzle if self.printing.nozzle is not None else PRINTER_RESOLUTION_M / self.length_to_si
 
     @property
     def thickness_si(self) -> Optional[float]:

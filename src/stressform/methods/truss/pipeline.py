@@ -39,6 +39,7 @@ from ...fields.frames3d import FrameField, fit_frame_field, frame_alignment_deg
 from ...geometry.booleans import from_manifold, to_manifold
 from ...geometry.distance import surface_distance
 from ...geometry.mesh_io import check_unit, read_mesh
+from ...geometry.printability import float32_printable
 from ...units import fmt_length, fmt_stress, fmt_volume
 from ...geometry.repair import repair_mesh
 from ...geometry.selectors import select_in
@@ -249,32 +250,6 @@ def skin_solid(V: np.ndarray, F: np.ndarray, thickness: float) -> tuple[np.ndarr
     for piece in inner:
         hollow = hollow - piece
     return from_manifold(hollow)
-
-
-def float32_safe(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """The mesh with its vertices rounded to float32 (what an STL stores), edges whose ends then
-    coincide collapsed (their two triangles dropped), checked to be a closed 2-manifold again by
-    manifold3d. Returns ``V, F`` and the number of collapsed edges; the input unchanged when the
-    rounding merges nothing or the collapse would not leave a manifold.
-
-    Unions of many tubes leave a few vertices of near-tangent pieces ~1e-8 of the size apart; in
-    float32 they merge and the STL would have degenerate triangles.
-    """
-    V32 = V.astype(np.float32).astype(np.float64)
-    unique, inverse = np.unique(V32, axis=0, return_inverse=True)
-    if len(unique) == len(V):
-        return V32, F, 0
-    G = inverse.ravel()[F]
-    keep = (G[:, 0] != G[:, 1]) & (G[:, 1] != G[:, 2]) & (G[:, 0] != G[:, 2])
-    G = G[keep]
-    used = np.unique(G)
-    remap = np.full(len(unique), -1)
-    remap[used] = np.arange(len(used))
-    try:
-        to_manifold(unique[used], remap[G], "rounded truss")
-    except InputError:
-        return V, F, 0
-    return unique[used], remap[G], int(len(V) - len(unique))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -704,7 +679,7 @@ def optimize(problem, progress=None) -> TrussResult:
 def printed_truss(problem, opts: TrussOptions, model: Model, truss: TrussLayout, notes: list, step
                   ) -> tuple[np.ndarray, np.ndarray, float]:
     """The printable truss of the sized ``truss``: the union of its tubes and node spheres (with
-    the skin), float32-safe; ``V`` (mesh units), ``F`` and its volume (m^3)."""
+    the skin), as an STL stores it (``geometry.printability.float32_printable``); ``V`` (mesh units), ``F`` and its volume (m^3)."""
     step("geometry: union of member tubes and node spheres")
     to_si = problem.length_to_si
     Vs, Fs = truss_solid(truss.graph.nodes, truss.edges, truss.sized.radii / to_si, segments=opts.segments)
@@ -714,9 +689,11 @@ def printed_truss(problem, opts: TrussOptions, model: Model, truss: TrussLayout,
         Vs, Fs = shell_union(Vs, Fs, Vk, Fk)
         notes.append("the skin is not in the frame model: the frame figures are the truss's alone; "
                      "printed_volume includes the skin")
-    Vs, Fs, merged = float32_safe(Vs, Fs)
-    if merged:
-        notes.append(f"{merged} vertex pairs of the tube union closer than float32 resolution were merged for the STL")
+    Vs, Fs, weld = float32_printable(Vs, Fs, 0.5 * problem.nozzle)
+    if weld["pinches_filled"]:
+        n = weld['pinches_filled']
+        notes.append(f"{n} place{'s' if n > 1 else ''} where tubes touch within float32 resolution were filled "
+                     f"with a capsule of half the nozzle width for the STL")
     return Vs, Fs, (signed_volume(Vs, Fs) * to_si**3 if len(Fs) else 0.0)
 
 
