@@ -62,6 +62,15 @@ def test_stray_zero_volume_bodies_are_dropped_and_real_ones_kept():
     Vc = np.vstack([V, 0.2 * V])
     Fc = np.vstack([F, F[:, ::-1] + len(V)])
     assert body_counts(Vc, Fc) == (1, 1) and body_counts(V2, F2) == (2, 0)
+    # a 10-face sliver of 1e-14 volume touching the part at one vertex, as arora-holey-pillar's
+    # union left (trimesh, which joins faces through edges, counted it as a second body): dropped
+    sliver = 0.5 + np.array([[0.0, 0, 0], [1e-4, 0, 0], [0, 1e-4, 0], [0, 0, 1e-6]])
+    corner = int(np.flatnonzero(np.all(V == 0.5, axis=1))[0])
+    Vt = np.vstack([V, sliver[1:]])
+    ids = np.array([corner, len(V), len(V) + 1, len(V) + 2])
+    Ft = np.vstack([F, ids[np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]])]])
+    kept, dropped = drop_stray_bodies(Vt, Ft)
+    assert dropped == 1 and np.array_equal(kept, F)
 
 
 def test_float32_pinch_where_two_blocks_touch_along_an_edge_is_filled_with_a_ball():

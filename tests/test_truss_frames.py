@@ -263,3 +263,73 @@ def test_bending_bar_fit_does_not_depend_on_the_bar_orientation():
     rotated_stress = Q @ voigt_to_tensor(stress) @ Q.T
     field = fit_frame_field(points @ Q.T, tets, rotated_stress)
     assert frame_alignment_deg(field.frames, rotated_stress, vol) < 10.0
+
+
+# --- issue 26 item 6: member alignment with the principal stress of its family, frame integrability
+
+def test_twisted_line_field_has_integrability_k_times_spacing():
+    """n = (cos kz, sin kz, 0) has curl n = -k n, so |n . curl n| = k (analytic); likewise its
+    partner (-sin kz, cos kz, 0); e_z is a gradient (0). On a P1 box mesh, 8% tolerance
+    (discretization of the twist over 24 layers), 1e-9 for e_z."""
+    from stressform.fields.frames3d import frame_integrability
+
+    points, tets = box_tet_mesh((1.0, 1.0, 2.0), (6, 6, 24))
+    k = 1.5
+    z = points[tets].mean(axis=1)[:, 2]
+    c, s = np.cos(k * z), np.sin(k * z)
+    frames = np.zeros((len(tets), 3, 3))
+    frames[:, :, 0] = np.column_stack([c, s, 0 * z])
+    frames[:, :, 1] = np.column_stack([-s, c, 0 * z])
+    frames[:, 2, 2] = 1.0
+    vol = tet_volumes(points, tets)
+    twist = frame_integrability(points, tets, frames, vol, spacing=0.5)
+    assert twist[0] == pytest.approx(k * 0.5, rel=0.08)
+    assert twist[1] == pytest.approx(k * 0.5, rel=0.08)
+    assert twist[2] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_member_alignment_is_the_angle_to_its_familys_principal_direction():
+    """Pure shear tau_xy: principal directions (1, 1, 0)/sqrt2 (+tau), (1, -1, 0)/sqrt2 (-tau) and z (0),
+    equal in magnitude but apart in sign. With the frame r1 = (1, 1, 0)/sqrt2, r2 = (1, -1, 0)/sqrt2,
+    r3 = z: a family-1 member along (1, 1, 0) is at 0 degrees, a family-1 member turned 30 degrees
+    about z at 30 (its force twice as large: weighted mean 20); a family-2 member along (1, -1, 0) at 0.
+    The z direction (eigenvalue 0, tau from both others) is defined; boundary members are left out."""
+    from stressform.fields.frames3d import member_stress_alignment
+
+    points, tets = box_tet_mesh((2.0, 2.0, 2.0), (4, 4, 4), origin=(-1.0, -1.0, -1.0))
+    stress = np.zeros((len(tets), 6))
+    stress[:, 5] = 1e6
+    frames = np.zeros((len(tets), 3, 3))
+    frames[:, :, 0] = np.array([1.0, 1.0, 0.0]) / np.sqrt(2)
+    frames[:, :, 1] = np.array([1.0, -1.0, 0.0]) / np.sqrt(2)
+    frames[:, 2, 2] = 1.0
+    t = np.radians(45.0 + 30.0)
+    nodes = np.array([[-0.5, -0.5, 0.1], [0.5, 0.5, 0.1], [0.0, 0.0, -0.3], [0.5 * np.cos(t), 0.5 * np.sin(t), -0.3],
+                      [-0.4, 0.4, 0.2], [0.4, -0.4, 0.2], [0.0, 0.0, -0.5], [0.0, 0.0, 0.5]])
+    edges = np.array([[0, 1], [2, 3], [4, 5], [6, 7], [0, 5]])
+    length = np.linalg.norm(nodes[edges[:, 1]] - nodes[edges[:, 0]], axis=1)
+    forces = np.array([1.0 / length[0], 2.0 / length[1], 3.0, 1.0, 9.0])   # weights |N| l: 1 and 2
+    family = np.array([0, 0, 1, 2, 3])                                     # the last: a boundary member
+    out = member_stress_alignment(nodes, edges, family, forces, points, tets, stress, frames)
+    assert out["families"]["1"]["mean_deg"] == pytest.approx((0.0 * 1 + 30.0 * 2) / 3, abs=1e-6)
+    assert out["families"]["1"]["members"] == 2 and out["families"]["1"]["coverage"] == pytest.approx(1.0)
+    assert out["families"]["2"]["mean_deg"] == pytest.approx(0.0, abs=1e-6)
+    assert out["families"]["3"]["mean_deg"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_member_alignment_leaves_out_undefined_directions():
+    """Uniaxial sigma_xx: only x is a principal direction (y and z share the eigenvalue 0). A family-1
+    member along x is at 0 degrees; family-2 members (along y) have no defined direction: coverage 0,
+    mean None, and the overall mean is family 1's."""
+    from stressform.fields.frames3d import member_stress_alignment
+
+    points, tets = box_tet_mesh((2.0, 1.0, 1.0), (4, 2, 2))
+    stress = np.zeros((len(tets), 6))
+    stress[:, 0] = 5e6
+    frames = np.broadcast_to(np.eye(3), (len(tets), 3, 3)).copy()
+    nodes = np.array([[0.2, 0.5, 0.5], [1.8, 0.5, 0.5], [1.0, 0.1, 0.5], [1.0, 0.9, 0.5]])
+    out = member_stress_alignment(nodes, np.array([[0, 1], [2, 3]]), np.array([0, 1]), np.array([10.0, 1.0]),
+                                  points, tets, stress, frames)
+    assert out["families"]["1"]["mean_deg"] == pytest.approx(0.0, abs=1e-9)
+    assert out["families"]["2"] == {"mean_deg": None, "members": 1, "coverage": 0.0}
+    assert out["mean_deg"] == pytest.approx(0.0, abs=1e-9)

@@ -818,3 +818,166 @@ def frame_dirichlet_energy(points: np.ndarray, tets: np.ndarray, frames: np.ndar
     cent = points[tets].mean(axis=1)
     dist = np.linalg.norm(cent[pairs[:, 0]] - cent[pairs[:, 1]], axis=1)
     return float(np.sum(area / dist * np.maximum(6.0 - 2.0 * best, 0.0)))
+
+
+#: Issue 26 item 6: a principal direction is defined where its signed eigenvalue is at least this
+#: fraction of the largest |σ| away from the other two (uniaxial stress defines one direction,
+#: torsion's +τ, 0, -τ all three).
+MEMBER_SEPARATION_RTOL = 0.2
+
+#: Points per member where the stress direction is compared (at 1/4, 1/2, 3/4 of its length).
+MEMBER_SAMPLES = 3
+
+#: The six permutations of three frame columns (rows: family i -> principal direction perm[i]).
+_PERMUTATIONS = np.array([[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]])
+
+
+def locate_in_tets(points: np.ndarray, tets: np.ndarray, X: np.ndarray, candidates: int = 12) -> np.ndarray:
+    """(p,) int64 index of the tet containing each point of ``X`` (p, 3): among the ``candidates``
+    tets of nearest centroid, the one whose smallest barycentric coordinate is largest (the
+    containing tet; the nearest one for a point just outside the mesh)."""
+    from scipy.spatial import cKDTree
+
+    points, tets = _mesh(points, tets)
+    X = np.asarray(X, dtype=np.float64).reshape(-1, 3)
+    if len(X) == 0:
+        return np.zeros(0, np.int64)
+    k = int(min(candidates, len(tets)))
+    _, near = cKDTree(points[tets].mean(axis=1)).query(X, k=k)
+    near = np.asarray(near).reshape(len(X), k)
+    P = points[tets[near]]                                   # (p, k, 4, 3)
+    A = np.transpose(P[:, :, 1:] - P[:, :, :1], (0, 1, 3, 2))  # (p, k, 3, 3): columns v1-v0, v2-v0, v3-v0
+    rhs = X[:, None, :] - P[:, :, 0]
+    ok = np.abs(np.linalg.det(A)) > 0
+    lam = np.zeros((len(X), k, 3))
+    lam[ok] = np.linalg.solve(A[ok], rhs[ok][..., None])[..., 0]
+    bary = np.concatenate([1.0 - lam.sum(axis=2, keepdims=True), lam], axis=2).min(axis=2)
+    bary[~ok] = -np.inf
+    return near[np.arange(len(X)), np.argmax(bary, axis=1)]
+
+
+def matched_principal_directions(stress: np.ndarray, frames: np.ndarray, separation: float = MEMBER_SEPARATION_RTOL
+                                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The principal stress directions of each tet matched to its frame columns (issue 26 item 6).
+
+    The eigenvectors of the stress, each with its signed eigenvalue (torsion's tension and
+    compression directions, equal in magnitude, stay apart), are assigned to r1, r2, r3 by the
+    permutation of largest sum of cos^2 (the assignment the frame field of paper 004 §4.2 made) and
+    signed like them. Returns ``Q`` (m, 3, 3), column i the direction matched to r_i, and
+    ``defined`` (m, 3) bool: its eigenvalue is at least ``separation`` x the tet's largest |σ| away
+    from the other two (uniaxial stress defines one direction, torsion's +τ, 0, -τ all three).
+    """
+    T = stress_tensors(stress)
+    R = np.asarray(frames, dtype=np.float64)
+    w, Q = np.linalg.eigh(T)                                         # signed order
+    cos2 = np.einsum("mai,mak->mik", R, Q) ** 2                      # (m, frame i, direction k)
+    perm = _PERMUTATIONS[np.argmax(cos2[:, np.arange(3)[:, None], _PERMUTATIONS.T].sum(axis=1), axis=1)]
+    Qm = np.take_along_axis(Q, perm[:, None, :], axis=2)
+    Qm = Qm * np.sign(np.einsum("mai,mai->mi", Qm, R) + 1e-300)[:, None, :]
+    lam = np.take_along_axis(w, perm, axis=1)                        # (m, 3): eigenvalue matched to r_i
+    gap = np.min(np.where(np.eye(3, dtype=bool)[None], np.inf, np.abs(lam[:, :, None] - lam[:, None, :])), axis=2)
+    defined = gap >= separation * np.maximum(np.abs(w).max(axis=1), np.finfo(float).tiny)[:, None]
+    return Qm, defined
+
+
+def member_stress_alignment(nodes: np.ndarray, edges: np.ndarray, family: np.ndarray, forces: np.ndarray,
+                            points: np.ndarray, tets: np.ndarray, stress: np.ndarray, frames: np.ndarray,
+                            separation: float = MEMBER_SEPARATION_RTOL) -> dict:
+    """Angle between each truss member and the principal stress direction of its family (issue 26
+    item 6), weighted by the member's axial force.
+
+    At :data:`MEMBER_SAMPLES` points along each member the tet containing it gives the solid's
+    stress; its principal directions, each with its signed eigenvalue (so that torsion's tension and
+    compression directions, equal in magnitude, stay apart), are matched to the tet's frame columns
+    r1, r2, r3 by the permutation of largest sum of cos^2 (the assignment the frame field of paper 004
+    §4.2 made), and a member of family i is compared with the direction matched to r_i. A sample
+    counts only where that direction is defined: its eigenvalue at least ``separation`` x the
+    largest |σ| from the other two. Angles are between lines (0-90 degrees).
+
+    Parameters
+    ----------
+    nodes : (k, 3) float64, mesh units;  edges : (e, 2) int64;  family : (e,) int64
+        Members and the coordinate that varies along each (0, 1, 2; others -- boundary and feature
+        members -- are left out).
+    forces : (e,) float64
+        Axial force of each member (N); the weight is |force| x length.
+    points : (n, 3), tets : (m, 4)
+        The analysed solid (mesh units), with ``stress`` (m, 6), (m, q, 6) or (m, 3, 3) and the
+        ``frames`` (m, 3, 3) the truss was built from (columns r1, r2, r3).
+
+    Returns
+    -------
+    dict
+        ``mean_deg`` (over the three families), ``families``: per family ``{"mean_deg",
+        "members", "coverage"}`` (coverage: the share of its weight at samples where the direction is
+        defined), ``separation``.
+    """
+    nodes = np.asarray(nodes, dtype=np.float64)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    family = np.asarray(family, dtype=np.int64)
+    T = stress_tensors(stress, np.asarray(tets).shape[0])
+    frames = np.asarray(frames, dtype=np.float64)
+    inner = np.flatnonzero((family >= 0) & (family <= 2))
+    a, b = nodes[edges[inner, 0]], nodes[edges[inner, 1]]
+    d = b - a
+    length = np.linalg.norm(d, axis=1)
+    d = d / np.maximum(length, np.finfo(float).tiny)[:, None]
+    t = (np.arange(MEMBER_SAMPLES) + 0.5) / MEMBER_SAMPLES
+    X = (a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
+    tet = locate_in_tets(points, tets, X).reshape(len(inner), MEMBER_SAMPLES)
+    Qm, defined_all = matched_principal_directions(T, frames, separation)
+    fam = family[inner]
+    q = Qm[tet, :, fam[:, None]]                                     # (e', s, 3)
+    defined = defined_all[tet, fam[:, None]]                         # (e', s)
+    cos = np.abs(np.einsum("ei,esi->es", d, q))
+    sin = np.linalg.norm(np.cross(d[:, None, :], q), axis=2)
+    angle = np.degrees(np.arctan2(sin, cos))
+    weight = (np.abs(np.asarray(forces, dtype=np.float64)[inner]) * length)[:, None] * np.ones(MEMBER_SAMPLES)
+    out = {"families": {}, "separation": float(separation)}
+    means = []
+    for i in range(3):
+        sel = fam == i
+        w_all = weight[sel].sum()
+        w_def = (weight[sel] * defined[sel]).sum()
+        mean = float((weight[sel] * defined[sel] * angle[sel]).sum() / w_def) if w_def > 0 else None
+        out["families"][str(i + 1)] = {"mean_deg": mean, "members": int(sel.sum()),
+                                       "coverage": float(w_def / w_all) if w_all > 0 else 0.0}
+        if mean is not None:
+            means.append((mean, w_def))
+    out["mean_deg"] = (float(sum(m * w for m, w in means) / sum(w for _, w in means)) if means else None)
+    return out
+
+
+def frame_integrability(points: np.ndarray, tets: np.ndarray, frames: np.ndarray, volumes: np.ndarray,
+                        spacing: float, mask: np.ndarray | None = None) -> list[float | None]:
+    """Per frame column i, the volume-weighted mean of |r_i . curl r_i| x ``spacing`` (issue 26 item 6).
+
+    A unit line field n is locally the normal of a family of surfaces -- the gradient direction of
+    some φ, as eq. 6 asks of ∇φ_i -- only where n . curl n = 0 (Frobenius); the product with the
+    member spacing is the angle (radians) by which the field twists over one cell, the least misfit
+    a gradient of one coordinate can leave. The field is made a line field at the vertices (the
+    leading eigenvector of the volume-weighted sum of r r^T of the tets around each), signed per
+    tet like the tet's own column, and differentiated as P1; shapes: frames (m, 3, 3), volumes (m,).
+    ``mask`` (m, 3) bool, optional: average column i only over the tets where it is set (e.g. where
+    a principal direction is defined, :func:`matched_principal_directions`); None where none is.
+    """
+    points, tets = _mesh(points, tets)
+    frames = np.asarray(frames, dtype=np.float64)
+    volumes = np.asarray(volumes, dtype=np.float64)
+    grads, _ = barycentric_gradients(points, tets)                 # (m, 4, 3)
+    n = len(points)
+    out = []
+    for i in range(3):
+        r = frames[:, :, i]
+        outer = volumes[:, None, None] * r[:, :, None] * r[:, None, :]
+        M = np.zeros((n, 3, 3))
+        np.add.at(M, tets.ravel(), np.repeat(outer, 4, axis=0))
+        _, vec = np.linalg.eigh(M)
+        v = vec[:, :, 2][tets]                                       # (m, 4, 3)
+        v = v * np.sign(np.einsum("mcj,mj->mc", v, r) + 1e-300)[:, :, None]
+        J = np.einsum("mcj,mck->mjk", v, grads)                      # J[m, j, k] = d v_j / d x_k
+        curl = np.stack([J[:, 2, 1] - J[:, 1, 2], J[:, 0, 2] - J[:, 2, 0], J[:, 1, 0] - J[:, 0, 1]], axis=1)
+        twist = np.abs(np.einsum("mj,mj->m", r, curl)) * spacing
+        w = volumes if mask is None else volumes * np.asarray(mask)[:, i]
+        out.append(float(np.sum(twist * w) / w.sum()) if w.sum() > 0 else None)
+    return out

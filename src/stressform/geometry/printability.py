@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import InputError
 from .booleans import from_manifold, to_manifold
-from .topology import _edges_with_counts, _repeated_half_edges, connected_components_faces, face_areas, face_normals, signed_volume
+from .topology import _edges_with_counts, _repeated_half_edges, connected_components_faces, face_areas, face_normals
 
 #: A connected body whose enclosed volume is below this fraction of the whole mesh's is a stray
 #: sliver of the boolean or the remeshing, not a part of the design: it is dropped from the printed
@@ -38,11 +38,18 @@ def bodies(F: np.ndarray) -> np.ndarray:
     return connected_components_faces(F, connectivity="vertex")
 
 
-def _body_volumes(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(m,) body label of every face and (bodies,) each body's signed enclosed volume."""
-    label = bodies(F)
-    vol = np.array([signed_volume(V, F[label == k]) for k in range(int(label.max(initial=-1)) + 1)])  # few bodies
-    return label, vol
+def _body_volumes(V: np.ndarray, F: np.ndarray, connectivity: str = "vertex") -> tuple[np.ndarray, np.ndarray]:
+    """(m,) body label of every face (faces joined by ``connectivity``, "vertex" or "edge") and
+    (bodies,) each body's signed enclosed volume (the divergence theorem per face about the mesh's
+    bounding-box centre, summed per body)."""
+    label = connected_components_faces(F, connectivity=connectivity)
+    if len(F) == 0:
+        return label, np.zeros(0)
+    V = np.asarray(V, dtype=np.float64)
+    o = 0.5 * (V.min(axis=0) + V.max(axis=0))
+    a, b, c = V[F[:, 0]] - o, V[F[:, 1]] - o, V[F[:, 2]] - o
+    per_face = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    return label, np.bincount(label, weights=per_face)
 
 
 def body_counts(V: np.ndarray, F: np.ndarray) -> tuple[int, int]:
@@ -55,12 +62,13 @@ def body_counts(V: np.ndarray, F: np.ndarray) -> tuple[int, int]:
 
 def drop_stray_bodies(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, int]:
     """``F`` without its stray bodies (|enclosed volume| <= STRAY_VOLUME_RTOL x the mesh's) and how
-    many were dropped. V (n, 3), F (m, 3); vertices are kept (unreferenced ones are harmless to
+    many were dropped. Bodies here are faces joined through edges, so a sliver that touches the
+    part at one vertex (arora-holey-pillar's union left a 10-face one of 1e-14 m3) is still a stray. V (n, 3), F (m, 3); vertices are kept (unreferenced ones are harmless to
     STL and 3MF writers, which write faces)."""
     F = np.asarray(F, dtype=np.int64)
     if len(F) == 0:
         return F, 0
-    label, vol = _body_volumes(V, F)
+    label, vol = _body_volumes(V, F, connectivity="edge")
     if len(vol) == 1:
         return F, 0
     stray = np.abs(vol) <= STRAY_VOLUME_RTOL * max(abs(float(vol.sum())), float(np.abs(vol).max()))

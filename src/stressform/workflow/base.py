@@ -40,6 +40,8 @@ def write_part(out: Path, name: str, V, F, problem, prefix: str = "") -> tuple[d
 
     F, dropped = drop_stray_bodies(V, F)
     V, F, weld = float32_printable(V, F, 0.5 * problem.nozzle)
+    F, dropped_after = drop_stray_bodies(V, F)          # slivers the rounding closed
+    dropped += dropped_after
     name_3mf = str(Path(name).with_suffix(".3mf"))
     write_mesh(out / name, V, F)
     write_mesh(out / name_3mf, V, F, unit=problem.units)

@@ -35,7 +35,8 @@ from ...analysis import Analysis, Model, analyze_model, check_plausible_mesh, lo
 from ...errors import InputError, UnsolvableError
 from ...fem import tet as tet_fem
 from ...analysis import FrameAnalysis
-from ...fields.frames3d import FrameField, fit_frame_field, frame_alignment_deg
+from ...fields.frames3d import (FrameField, fit_frame_field, frame_alignment_deg, frame_integrability,
+                                matched_principal_directions, member_stress_alignment)
 from ...geometry.booleans import from_manifold, to_manifold
 from ...geometry.distance import surface_distance
 from ...geometry.mesh_io import check_unit, read_mesh
@@ -633,6 +634,10 @@ def optimize(problem, progress=None) -> TrussResult:
         "parametrization_alignment_deg": gradient_alignment_deg(points_mesh, tets, truss.param.phi, truss.frames,
                                                                 volumes),
         "parametrization_residual": truss.param.residual,
+        "member_alignment": member_stress_alignment(truss.graph.nodes, truss.edges, truss.edge_family,
+                                                    s.axial_forces, points_mesh, tets, stress, truss.frames),
+        **_integrability(points_mesh, tets, stress, truss.frames, volumes, truss.stats["cell_size"] / to_si,
+                         opts.field),
         "fixed_nodes": truss.stats["fixed_nodes"], "loaded_nodes": truss.stats["loaded_nodes"],
         "cell_size": truss.stats["cell_size"], "min_radius": truss.stats["min_radius"],
         "max_radius": truss.stats["max_radius"],
@@ -669,11 +674,25 @@ def optimize(problem, progress=None) -> TrussResult:
             "frame_compliance": au.compliance, "frame_max_stress": au.max_stress, "volume": au.volume,
             "compliance_ratio": au.compliance / tu.compliance,
             "max_stress_ratio": au.max_stress / tu.max_stress if tu.max_stress > 0 else None,
+            "member_alignment": member_stress_alignment(axis.graph.nodes, axis.edges, axis.edge_family,
+                                                        axis.sized.axial_forces, points_mesh, tets, stress,
+                                                        axis.frames),
         }
         if opts.sizing == "compliance":
             method["axis_baseline"]["sized_compliance_ratio"] = axis.sized.compliance / s.compliance
     return TrussResult(model, analysis, stress, opts, truss, axis, Vs, Fs, method, timings,
                        notes + list(analysis.notes))
+
+
+def _integrability(points, tets, stress, frames, volumes, cell, field) -> dict:
+    """result.json's ``frame_integrability`` and ``stress_integrability`` (issue 26 item 6): per
+    family, |r . curl r| x the cell size (mesh units, as ``points``) of the fitted frames and of the principal stress directions
+    matched to them (where defined); None for the axis field."""
+    if field != "stress":
+        return {"frame_integrability": None, "stress_integrability": None}
+    Q, defined = matched_principal_directions(stress, frames)
+    return {"frame_integrability": frame_integrability(points, tets, frames, volumes, cell),
+            "stress_integrability": frame_integrability(points, tets, Q, volumes, cell, mask=defined)}
 
 
 def printed_truss(problem, opts: TrussOptions, model: Model, truss: TrussLayout, notes: list, step
