@@ -43,7 +43,8 @@ OLD_DEFAULTS = {
                   max_stress=None, frame_rounds=30, segments=12, baseline=True, phase_search=8,
                   verify=True,
                   sizing=None, safety_factor=1.5,    # issue 26: "auto" (stress where a limit is known), SF 1.5
-                  correction_rounds=4),              # issue 22 for trusses: new, the correction loop's rounds
+                  correction_rounds=4,               # issue 22 for trusses: new, the correction loop's rounds
+                  keep_inside=False),                # issue 26 item 5: new, off until measured
 }
 
 #: A small problem of each method on a shipped mesh (only its existence is checked at load).
@@ -134,7 +135,7 @@ BAD = [
      "resolution, seed, superellipsoid, tolerance, verify, volume_fraction)"),
     ("truss", "resolutoin = 8", "optimize.resolutoin: unknown option of method 'truss' (known: baseline, correction_rounds, "
      "edge_length, "
-     "feature_angle, field, frame_rounds, max_radius, max_stress, max_volume, min_radius, phase_search, radius, "
+     "feature_angle, field, frame_rounds, keep_inside, max_radius, max_stress, max_volume, min_radius, phase_search, radius, "
      "regularity, resolution, safety_factor, segments, sizing, skin, verify, volume_fraction)"),
     ("engrave", "superellipsoid = { n = 2, q = 3 }", "optimize.superellipsoid.q: unknown key (known: n, p)"),
     # wrong types

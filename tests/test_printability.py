@@ -13,8 +13,7 @@ from conftest import thickness_plate_problem
 from stressform.cli import main
 from stressform.geometry.booleans import from_manifold
 from stressform.geometry.intersect import is_watertight
-from stressform.geometry.printability import (_weld_float32, bodies, body_counts, drop_stray_bodies, float32_printable,
-                                              overhang)
+from stressform.geometry.printability import bodies, body_counts, drop_stray_bodies, float32_printable, overhang
 
 
 def _cube():
@@ -73,36 +72,43 @@ def test_stray_zero_volume_bodies_are_dropped_and_real_ones_kept():
     assert dropped == 1 and np.array_equal(kept, F)
 
 
-def test_float32_pinch_where_two_blocks_touch_along_an_edge_is_filled_with_a_ball():
-    """Two unit cubes sharing only the edge x = y = 1 (a pinch, as near-tangent truss tubes make):
-    manifold3d's union keeps two coincident copies of that edge, an STL welds them into one edge of
-    four faces. float32_printable fills it with a capsule of radius 0.05 along it: one closed body
-    whose volume grows by less than the capsule's (pi 0.05^2 + 4/3 pi 0.05^3 = 8.4e-3; reference:
-    the two cubes' volume, 2)."""
+def test_float32_keeps_two_blocks_that_touch_along_an_edge_apart():
+    """Two unit cubes sharing only the edge x = y = 1, the second moved by 1e-9 (sheets passing
+    within float32 resolution, as near-tangent truss tubes and the verified bowl's ribs on its skin
+    leave them): manifold3d's union keeps both copies of the edge, float32 rounds them onto one
+    point and a position weld (trimesh's) makes an edge of four faces. float32_printable moves the
+    second copy by one float32 step, towards where it lies: trimesh reads a watertight mesh of two
+    bodies, faces and volume unchanged (reference: the float64 mesh, 1e-6)."""
     import manifold3d
 
     a = manifold3d.Manifold.cube((1.0, 1.0, 1.0))
-    b = manifold3d.Manifold.cube((1.0, 1.0, 1.0)).translate((1.0, 1.0, 0.0))
+    b = manifold3d.Manifold.cube((1.0, 1.0, 1.0)).translate((1.0 + 1e-9, 1.0 + 1e-9, 0.0))
     V, F = from_manifold(manifold3d.Manifold.batch_boolean([a, b], manifold3d.OpType.Add))
-    assert is_watertight(F)                                   # float64 topology: fine
-    Vw, Fw, _ = _weld_float32(V, F)
-    assert not is_watertight(Fw)                              # welded as an STL: the 4-face edge
-    V2, F2, info = float32_printable(V, F, 0.05)
-    assert info["watertight"] and info["pinches_filled"] >= 1
-    assert is_watertight(F2) and body_counts(V2, F2) == (1, 0)
+    assert is_watertight(F)
+    naive = trimesh.Trimesh(V.astype(np.float32).astype(np.float64), F, process=True)
+    assert not naive.is_watertight                            # what the STL gave before
+    V2, F2, info = float32_printable(V, F)
+    assert info["separated"] >= 2 and info["watertight"]
     assert np.array_equal(V2, V2.astype(np.float32).astype(np.float64))
+    assert len(np.unique(V2, axis=0)) == len(V2)
+    read = trimesh.Trimesh(V2, F2, process=True)
+    assert read.is_watertight and len(read.split(only_watertight=False)) == 2
     from stressform.geometry.topology import signed_volume
-    assert 2.0 < signed_volume(V2, F2) < 2.0 + np.pi * 0.05**2 + 4.0 / 3.0 * np.pi * 0.05**3
+    assert signed_volume(V2, F2) == pytest.approx(2.0, rel=1e-6)
+    assert np.array_equal(F2, F)
+    # the second cube's copy of the edge moved towards +x, +y (where it was): no overlap
+    edge = np.flatnonzero(np.all(np.abs(V2[:, :2] - 1.0) < 1e-6, axis=1))
+    assert len(np.unique(V2[edge], axis=0)) == len(edge)
 
 
 def test_float32_printable_leaves_a_clean_mesh_as_it_is():
-    """A closed box with float32-exact corners: nothing merged, nothing filled, the same faces."""
+    """A closed box with float32-exact corners: nothing moved, the same vertices and faces."""
     import manifold3d
 
     V, F = from_manifold(manifold3d.Manifold.cube((2.0, 1.0, 0.5)))
-    V2, F2, info = float32_printable(V, F, 0.01)
-    assert info == {"merged": 0, "pinches_filled": 0, "watertight": True}
-    assert len(F2) == len(F) and np.allclose(np.sort(V2, axis=0), np.sort(V, axis=0))
+    V2, F2, info = float32_printable(V, F)
+    assert info == {"separated": 0, "watertight": True}
+    assert np.array_equal(V2, V) and np.array_equal(F2, F)
 
 
 def test_print_table_sets_nozzle_and_reports_overhang(tmp_path, capsys):

@@ -315,3 +315,45 @@ def test_unstructured_mesh_gives_the_same_lattice(cube):
     h = extract_truss(jittered, tets, phi, straighten=True, boundary_faces=bf[::-1])
     np.testing.assert_array_equal(h.edges, g.edges)
     np.testing.assert_array_equal(h.nodes, g.nodes)
+
+
+def _arch(n_theta: int = 4):
+    """Half ring r in [1, 1.5], theta in [0, pi], z in [0, 0.5] (tets of a box in (r, theta, z)
+    mapped to Cartesian, orientation kept: the Jacobian is r > 0) and the polar parametrization
+    with ``n_theta`` cells along the arch and 2 across and through: its family-0 iso-curves are
+    arcs, whose chords on the inner face (r = 1) lie in the hole by 1 - cos(pi / (2 n_theta))."""
+    P, T = box_tet_mesh((0.5, np.pi, 0.5), (4, 32, 4), origin=(1.0, 0.0, 0.0))
+    r, th, z = P[:, 0], P[:, 1], P[:, 2]
+    X = np.column_stack([r * np.cos(th), r * np.sin(th), z])
+    phi = np.column_stack([th / (np.pi / n_theta), (r - 1.0) / 0.25, z / 0.25])
+    return X, T, phi
+
+
+def _outside_of_members(X, T, graph, samples=33):
+    from stressform.fem.tet import boundary_faces
+    from stressform.geometry.distance import outside_distance
+
+    a, b = graph.nodes[graph.edges[:, 0]], graph.nodes[graph.edges[:, 1]]
+    t = np.linspace(0.0, 1.0, samples)
+    pts = (a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
+    return outside_distance(X, T, boundary_faces(T)[0], pts, band=1.0).max()
+
+
+def test_members_follow_their_curve_where_a_chord_would_leave_a_concave_outline():
+    """Issue 26 item 5 on an arch: straight members between the lattice and surface nodes of the
+    inner face cut through the hole, by the sagitta 1 - cos(pi/8) = 0.0761 of a chord over a
+    quarter of the half ring (reference: that closed form, 2% for the faceted mesh). With
+    max_outside = 0.01 every member sample (33 per member) lies within 0.01 of the solid, the
+    split members follow the arcs, and the convex outer face keeps its straight chords."""
+    X, T, phi = _arch()
+    straight = extract_truss(X, T, phi, straighten=True)
+    assert _outside_of_members(X, T, straight) == pytest.approx(1.0 - np.cos(np.pi / 8), rel=0.02)
+    inside = extract_truss(X, T, phi, straighten=True, max_outside=0.01)
+    assert _outside_of_members(X, T, inside) <= 0.01
+    assert inside.stats["split_inside"] > 0
+    assert len(inside.edges) == len(straight.edges) + inside.stats["split_inside"]
+    # a convex solid (the cube): its lattice is untouched
+    P, Tc = box_tet_mesh((1.0, 1.0, 1.0), (4, 4, 4))
+    g0 = extract_truss(P, Tc, 2.0 * P, straighten=True)
+    g1 = extract_truss(P, Tc, 2.0 * P, straighten=True, max_outside=1e-6)
+    assert g1.stats["split_inside"] == 0 and np.array_equal(g0.edges, g1.edges)

@@ -48,6 +48,7 @@ from numba import njit
 from scipy.optimize import minimize
 
 from stressform.errors import InputError
+from stressform.geometry.distance import locate_in_tets
 from stressform.fem.stress import voigt_to_tensor
 
 logger = logging.getLogger(__name__)
@@ -832,30 +833,6 @@ MEMBER_SAMPLES = 3
 _PERMUTATIONS = np.array([[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]])
 
 
-def locate_in_tets(points: np.ndarray, tets: np.ndarray, X: np.ndarray, candidates: int = 12) -> np.ndarray:
-    """(p,) int64 index of the tet containing each point of ``X`` (p, 3): among the ``candidates``
-    tets of nearest centroid, the one whose smallest barycentric coordinate is largest (the
-    containing tet; the nearest one for a point just outside the mesh)."""
-    from scipy.spatial import cKDTree
-
-    points, tets = _mesh(points, tets)
-    X = np.asarray(X, dtype=np.float64).reshape(-1, 3)
-    if len(X) == 0:
-        return np.zeros(0, np.int64)
-    k = int(min(candidates, len(tets)))
-    _, near = cKDTree(points[tets].mean(axis=1)).query(X, k=k)
-    near = np.asarray(near).reshape(len(X), k)
-    P = points[tets[near]]                                   # (p, k, 4, 3)
-    A = np.transpose(P[:, :, 1:] - P[:, :, :1], (0, 1, 3, 2))  # (p, k, 3, 3): columns v1-v0, v2-v0, v3-v0
-    rhs = X[:, None, :] - P[:, :, 0]
-    ok = np.abs(np.linalg.det(A)) > 0
-    lam = np.zeros((len(X), k, 3))
-    lam[ok] = np.linalg.solve(A[ok], rhs[ok][..., None])[..., 0]
-    bary = np.concatenate([1.0 - lam.sum(axis=2, keepdims=True), lam], axis=2).min(axis=2)
-    bary[~ok] = -np.inf
-    return near[np.arange(len(X)), np.argmax(bary, axis=1)]
-
-
 def matched_principal_directions(stress: np.ndarray, frames: np.ndarray, separation: float = MEMBER_SEPARATION_RTOL
                                  ) -> tuple[np.ndarray, np.ndarray]:
     """The principal stress directions of each tet matched to its frame columns (issue 26 item 6).
@@ -924,7 +901,7 @@ def member_stress_alignment(nodes: np.ndarray, edges: np.ndarray, family: np.nda
     d = d / np.maximum(length, np.finfo(float).tiny)[:, None]
     t = (np.arange(MEMBER_SAMPLES) + 0.5) / MEMBER_SAMPLES
     X = (a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
-    tet = locate_in_tets(points, tets, X).reshape(len(inner), MEMBER_SAMPLES)
+    tet = locate_in_tets(points, tets, X)[0].reshape(len(inner), MEMBER_SAMPLES)
     Qm, defined_all = matched_principal_directions(T, frames, separation)
     fam = family[inner]
     q = Qm[tet, :, fam[:, None]]                                     # (e', s, 3)

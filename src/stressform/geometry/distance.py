@@ -23,7 +23,7 @@ from numba import njit, prange
 
 from stressform.errors import InputError
 
-__all__ = ["TriangleGrid", "shell_implicit", "surface_distance"]
+__all__ = ["TriangleGrid", "locate_in_tets", "outside_distance", "shell_implicit", "surface_distance"]
 
 #: Target grid cell edge, in units of max(band, mean triangle edge): a cell then holds a few
 #: triangles' worth of surface and each triangle lands in about 2^3 to 3^3 cells.
@@ -308,3 +308,50 @@ def _flat_edged(V, F, boundary, thickness, P, foot, face, dist) -> np.ndarray:
     tol = 1e-9 * thickness
     beyond = (g <= tol) & (overshoot > tol)
     return np.where(beyond, np.minimum(0.5 * thickness - a, -overshoot), np.minimum(0.5 * thickness - dist, g))
+
+
+def locate_in_tets(points: np.ndarray, tets: np.ndarray, X: np.ndarray, candidates: int = 12
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The tet containing each point of ``X`` (p, 3): among the ``candidates`` tets of nearest
+    centroid, the one whose smallest barycentric coordinate is largest. Returns its index (p,)
+    int64 and that coordinate (p,): >= 0 inside it, negative for a point outside all candidates
+    (the nearest tet is then returned)."""
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, dtype=np.float64)
+    tets = np.asarray(tets, dtype=np.int64)
+    X = np.asarray(X, dtype=np.float64).reshape(-1, 3)
+    if len(X) == 0:
+        return np.zeros(0, np.int64), np.zeros(0)
+    k = int(min(candidates, len(tets)))
+    _, near = cKDTree(points[tets].mean(axis=1)).query(X, k=k)
+    near = np.asarray(near).reshape(len(X), k)
+    P = points[tets[near]]                                   # (p, k, 4, 3)
+    A = np.transpose(P[:, :, 1:] - P[:, :, :1], (0, 1, 3, 2))  # (p, k, 3, 3): columns v1-v0, v2-v0, v3-v0
+    rhs = X[:, None, :] - P[:, :, 0]
+    ok = np.abs(np.linalg.det(A)) > 0
+    lam = np.zeros((len(X), k, 3))
+    lam[ok] = np.linalg.solve(A[ok], rhs[ok][..., None])[..., 0]
+    bary = np.concatenate([1.0 - lam.sum(axis=2, keepdims=True), lam], axis=2).min(axis=2)
+    bary[~ok] = -np.inf
+    best = np.argmax(bary, axis=1)
+    return near[np.arange(len(X)), best], bary[np.arange(len(X)), best]
+
+
+def outside_distance(points: np.ndarray, tets: np.ndarray, surface: np.ndarray, X: np.ndarray, band: float,
+                     inside_tol: float = 1e-9) -> np.ndarray:
+    """(p,) distance of each point of ``X`` (p, 3) outside the tetrahedral solid ``(points, tets)``:
+    0 inside a tet (smallest barycentric coordinate >= -``inside_tol``), else the distance to its
+    boundary triangles ``surface`` (k, 3), exact up to ``band`` (mesh units) and ``band`` beyond."""
+    X = np.asarray(X, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros(len(X))
+    if len(X) == 0:
+        return out
+    _, bary = locate_in_tets(points, tets, X)
+    outside = np.flatnonzero(bary < -inside_tol)
+    if len(outside):                    # a large tet among small ones: look wider before calling it out
+        _, wide = locate_in_tets(points, tets, X[outside], candidates=64)
+        outside = outside[wide < -inside_tol]
+    if len(outside):
+        out[outside] = surface_distance(points, surface, X[outside], band)[0]
+    return out

@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
-from .booleans import from_manifold, to_manifold
-from .topology import _edges_with_counts, _repeated_half_edges, connected_components_faces, face_areas, face_normals
+from .topology import connected_components_faces, face_areas, face_normals
 
 #: A connected body whose enclosed volume is below this fraction of the whole mesh's is a stray
 #: sliver of the boolean or the remeshing, not a part of the design: it is dropped from the printed
@@ -20,12 +18,9 @@ from .topology import _edges_with_counts, _repeated_half_edges, connected_compon
 #: one nozzle line could print.
 STRAY_VOLUME_RTOL = 1e-6
 
-#: Rounds of :func:`float32_printable`: a capsule filling one pinch rarely makes another; past this the mesh is returned as it is and its
-#: ``watertight`` flag says so.
-PINCH_ROUNDS = 3
-
-#: Facets of a pinch capsule's balls along a great circle (manifold3d rounds up to a multiple of 4).
-PINCH_BALL_SEGMENTS = 12
+#: Most ulps by which :func:`float32_printable` moves a vertex to keep it apart from another one
+#: that float32 would round onto the same point (one more per round; one has been enough).
+FLOAT32_SEPARATION_ROUNDS = 8
 
 #: Faces whose lowest point is within this fraction of the part's height along the build direction
 #: of its lowest point lie on the bed: they face down but need no support.
@@ -101,80 +96,47 @@ def overhang(V: np.ndarray, F: np.ndarray, build_direction, angle_deg: float = 4
             "fraction": float(area[hang].sum() / total) if total > 0 else 0.0, "lowest_at": low}
 
 
-def _weld_float32(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """``V`` rounded to float32 (what an STL stores) with the vertices that then coincide welded,
-    triangles left with two equal corners dropped, and pairs of triangles on the same three
-    vertices in opposite orders (a wall of no thickness) dropped; unreferenced vertices removed.
-    Returns ``(V (n', 3) float64, F (m', 3) int64, merged vertex count)``."""
-    V32 = np.asarray(V, dtype=np.float32).astype(np.float64)
-    unique, inverse = np.unique(V32, axis=0, return_inverse=True)
-    merged = len(V32) - len(unique)
-    G = inverse.ravel()[np.asarray(F, dtype=np.int64)]
-    G = G[(G[:, 0] != G[:, 1]) & (G[:, 1] != G[:, 2]) & (G[:, 0] != G[:, 2])]
-    if merged and len(G):
-        key = np.sort(G, axis=1)
-        _, group, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-        G = G[counts[group.ravel()] == 1]
-    used, G = np.unique(G, return_inverse=True)
-    return unique[used], G.reshape(-1, 3), int(merged)
-
-
-def _pinch_edges(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """(p, 2, 3) end points of the edges a slicer cannot read: more or fewer than two faces, or
-    two faces running the same way (``F`` welded)."""
-    E, _, counts = _edges_with_counts(F)
-    bad = E[counts != 2]
-    rep = np.sort(_repeated_half_edges(F), axis=1)
-    bad = np.unique(np.vstack([bad, rep]), axis=0) if len(rep) else bad
-    return V[bad]
-
-
-def float32_printable(V: np.ndarray, F: np.ndarray, ball_radius: float) -> tuple[np.ndarray, np.ndarray, dict]:
-    """A closed mesh as an STL stores it: float32 coordinates, coincident vertices welded, and
-    still a closed 2-manifold where the float64 mesh was one.
+def float32_printable(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+    """A closed mesh as an STL stores it -- float32 coordinates -- with every vertex still at a
+    point of its own, so that a reader welding vertices by position gets back this mesh's topology.
 
     Booleans of many pieces (a truss's tubes, ribs on a wall) leave places where two sheets of the
-    surface touch: near-tangent tubes whose vertices lie ~1e-8 of the size apart, so that in
-    float32 two distinct edges become one edge of four faces (a slicer's "non-manifold edge").
-    Such a place is a contact of two parts of the solid along a line: each such edge is filled
-    with a capsule of radius ``ball_radius`` (the mesh's units; half a nozzle width is what a
-    printer fuses anyway) around it, united by manifold3d, and the result rounded again (up to
-    :data:`PINCH_ROUNDS` rounds).
+    surface pass within ~1e-6 of the part's size of each other (near-tangent tubes, a rib's face
+    on the skin's). Rounded to float32 their vertices fall onto the same points, and a slicer (or
+    trimesh) welds two distinct edges into one edge of four faces, "non-manifold", or collapses
+    triangles. Here each vertex that rounding would put onto another's point is moved instead by
+    one float32 step (then two, ...) per coordinate, towards where it lies in float64: the sheets
+    stay apart on the sides they were on, by a few 1e-6 of the size.
 
     Parameters
     ----------
     V : (n, 3) float64
     F : (m, 3) int64
-        Closed, outward-oriented surface.
-    ball_radius : float
-        Radius of the capsules that fill pinches, in the units of ``V``.
+        Surface (its faces unchanged).
 
     Returns
     -------
-    V : (n', 3) float64, exactly representable in float32
-    F : (m', 3) int64
+    V : (n, 3) float64, exactly representable in float32, rows distinct
+    F : (m, 3) int64, the input faces
     info : dict
-        ``merged`` (vertices welded by the rounding, last round), ``pinches_filled`` (edges filled),
-        ``watertight`` (every edge of two faces running oppositely after the last round).
+        ``separated`` (vertices moved off a shared float32 point), ``watertight`` (every edge of
+        two faces running oppositely, which position-welding now keeps).
     """
-    import manifold3d
+    from .intersect import is_watertight
 
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
-    filled = 0
-    for round_ in range(PINCH_ROUNDS + 1):
-        Vw, Fw, merged = _weld_float32(V, F)
-        pinches = _pinch_edges(Vw, Fw) if len(Fw) else np.zeros((0, 2, 3))
-        if len(pinches) == 0 or round_ == PINCH_ROUNDS:
+    V32 = V.astype(np.float32)
+    toward = np.where(V >= V32.astype(np.float64), np.float32(np.inf), np.float32(-np.inf))
+    moved = np.zeros(len(V), dtype=bool)
+    for _ in range(FLOAT32_SEPARATION_ROUNDS):
+        _, first, inverse, counts = np.unique(V32, axis=0, return_index=True, return_inverse=True,
+                                              return_counts=True)
+        inverse = inverse.ravel()
+        clash = counts[inverse] > 1
+        clash[first] = False                       # one vertex of each group keeps the point
+        if not clash.any():
             break
-        try:
-            solid = to_manifold(V, F, "printed mesh")
-        except InputError:                # not a closed manifold before rounding: nothing to unite with
-            break
-        ball = manifold3d.Manifold.sphere(float(ball_radius), PINCH_BALL_SEGMENTS)
-        capsules = [manifold3d.Manifold.batch_hull([ball.translate(tuple(map(float, p))),
-                                                    ball.translate(tuple(map(float, q)))]) for p, q in pinches]
-        V, F = from_manifold(manifold3d.Manifold.batch_boolean([solid] + capsules, manifold3d.OpType.Add))
-        filled += len(pinches)
-    watertight = bool(len(Fw)) and len(pinches) == 0
-    return Vw, Fw, {"merged": merged, "pinches_filled": filled, "watertight": watertight}
+        V32[clash] = np.nextafter(V32[clash], toward[clash])
+        moved |= clash
+    return V32.astype(np.float64), F, {"separated": int(moved.sum()), "watertight": bool(is_watertight(F))}

@@ -99,6 +99,11 @@ class TrussOptions(MethodOptions):
         "tet of that volume), not together with `edge_length`; `\"auto\"`: `edge_length` decides")
     frame_rounds: Integer = Field(30, ge=1, description="rounds of Algorithm 1 (α ← 2α/3 after each)")
     segments: Integer = Field(DEFAULT_SEGMENTS, ge=3, description="facets around a tube")
+    keep_inside: Flag = Field(
+        False, description="split a straight member whose axis would leave the solid by more than half the "
+        "least radius at the point of its iso-curve farthest from the chord, so that it follows the curve "
+        "(issue 26 item 5; off by default until its effect on the concave shipped cases is measured: "
+        "`method.members_outside` reports the largest excursion either way)")
     baseline: Flag = Field(True, description="also build the axis-aligned lattice at equal volume")
     phase_search: Integer = Field(
         DEFAULT_PHASE_SEARCH, ge=1, description="lattice translations tried (step 4); the stiffest is kept, "

@@ -26,29 +26,27 @@ def write_part(out: Path, name: str, V, F, problem, prefix: str = "") -> tuple[d
     """The printed part as ``name`` (STL, the main mesh) and beside it as ``<stem>.3mf``, which
     declares the problem's units; ``V`` in those units. Stray bodies of no volume (slivers of the
     boolean, ``geometry.printability.drop_stray_bodies``) are left out of both files; the mesh is
-    written as float32 rounds it, pinches where two sheets then touch filled with a ball of half
-    the nozzle width (``geometry.printability.float32_printable``).
+    written as float32 rounds it, with vertices that would round onto one point kept one float32
+    step apart (``geometry.printability.float32_printable``), so a reader's weld keeps its topology.
 
     Returns (result.json's ``outputs`` entries ``mesh`` and ``mesh_3mf``, with ``prefix`` -- e.g. a
     sub-folder -- before each name; the ``print`` block: ``bodies`` (of positive volume), ``cavities``
     (closed voids inside them), ``stray_bodies_dropped``,
-    ``watertight`` (of the file as written), ``pinches_filled``, ``nozzle`` (m), and with ``[print] build_direction`` the ``overhang`` area (m^2)
+    ``watertight`` (of the file as written), ``float32_separated`` (vertices kept apart), ``nozzle`` (m), and with ``[print] build_direction`` the ``overhang`` area (m^2)
     and fraction beyond ``overhang_angle``).
     """
     from ..geometry.mesh_io import write_mesh
     from ..geometry.printability import body_counts, drop_stray_bodies, float32_printable, overhang
 
     F, dropped = drop_stray_bodies(V, F)
-    V, F, weld = float32_printable(V, F, 0.5 * problem.nozzle)
-    F, dropped_after = drop_stray_bodies(V, F)          # slivers the rounding closed
-    dropped += dropped_after
+    V, F, rounded = float32_printable(V, F)
     name_3mf = str(Path(name).with_suffix(".3mf"))
     write_mesh(out / name, V, F)
     write_mesh(out / name_3mf, V, F, unit=problem.units)
     spec, to_si = problem.printing, problem.length_to_si
     n_bodies, n_cavities = body_counts(V, F)
     printed = {"bodies": n_bodies, "cavities": n_cavities, "stray_bodies_dropped": dropped,
-               "watertight": weld["watertight"], "pinches_filled": weld["pinches_filled"],
+               "watertight": rounded["watertight"], "float32_separated": rounded["separated"],
                "nozzle": problem.nozzle * to_si,
                "nozzle_from": "print.nozzle" if spec.nozzle is not None else "default (0.4 mm)"}
     if spec.build_direction is not None:

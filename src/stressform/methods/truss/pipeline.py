@@ -38,7 +38,7 @@ from ...analysis import FrameAnalysis
 from ...fields.frames3d import (FrameField, fit_frame_field, frame_alignment_deg, frame_integrability,
                                 matched_principal_directions, member_stress_alignment)
 from ...geometry.booleans import from_manifold, to_manifold
-from ...geometry.distance import surface_distance
+from ...geometry.distance import outside_distance, surface_distance
 from ...geometry.mesh_io import check_unit, read_mesh
 from ...geometry.printability import float32_printable
 from ...units import fmt_length, fmt_stress, fmt_volume
@@ -69,6 +69,11 @@ EDGE_PER_CELL = 1.0 / 3.0
 
 #: ... but never coarser than this fraction of the bounding-box diagonal (analysis.py's rule).
 EDGE_DIAGONAL_FRACTION = 0.05
+
+#: Issue 26 item 5: no member's axis may leave the design solid by more than this many of its
+#: radii (with ``optimize.keep_inside`` the extraction splits chords at their iso-curve against
+#: the least radius); ``method.members_outside`` reports the largest excursion.
+MAX_OUTSIDE_OVER_RADIUS = 0.5
 
 #: A support holds the truss nodes within this fraction of the bounding-box diagonal of its
 #: selected faces: boundary nodes lie on the tet mesh's boundary triangles, so ~0 up to round-off.
@@ -398,7 +403,10 @@ def _phase(problem, model: Model, points_mesh, tets, phi, shift, opts: TrussOpti
            fixed_radius: float | None, min_radius: float) -> _Phase:
     """Extract the truss of ``phi + shift`` and solve its frame at one radius. Members shorter than
     the thinnest member's diameter (``2 min_radius``, m) are contracted after straightening
-    (``extract_truss(min_member_length=...)``): such a member lies inside its joints.
+    (``extract_truss(min_member_length=...)``): such a member lies inside its joints. With
+    ``optimize.keep_inside`` a straight member that would leave the solid by more than
+    ``MAX_OUTSIDE_OVER_RADIUS`` x the least radius follows its iso-curve instead
+    (``extract_truss(max_outside=...)``, issue 26 item 5).
 
     The phases are ranked by their compliance at the volume ``budget`` (m^3): with a
     ``fixed_radius`` (m) the truss is solved at that radius, and its compliance is scaled to the
@@ -406,7 +414,9 @@ def _phase(problem, model: Model, points_mesh, tets, phi, shift, opts: TrussOpti
     """
     E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
     graph = extract_truss(points_mesh, tets, phi + shift, feature_angle_deg=opts.feature_angle, straighten=True,
-                          min_member_length=2.0 * min_radius / problem.length_to_si)
+                          min_member_length=2.0 * min_radius / problem.length_to_si,
+                          max_outside=(MAX_OUTSIDE_OVER_RADIUS * min_radius / problem.length_to_si
+                                       if opts.keep_inside else None))
     notes: list[str] = []
     edges, family, fixed, loads, cases = frame_conditions(problem, model, graph, notes)
     fm = FrameAnalysis(graph.nodes * problem.length_to_si, edges, E, nu, problem.units)
@@ -634,6 +644,8 @@ def optimize(problem, progress=None) -> TrussResult:
         "parametrization_alignment_deg": gradient_alignment_deg(points_mesh, tets, truss.param.phi, truss.frames,
                                                                 volumes),
         "parametrization_residual": truss.param.residual,
+        "members_outside": members_outside(points_mesh, tets, model.surface, truss.graph.nodes, truss.edges,
+                                           s.radii / to_si),
         "member_alignment": member_stress_alignment(truss.graph.nodes, truss.edges, truss.edge_family,
                                                     s.axial_forces, points_mesh, tets, stress, truss.frames),
         **_integrability(points_mesh, tets, stress, truss.frames, volumes, truss.stats["cell_size"] / to_si,
@@ -684,6 +696,28 @@ def optimize(problem, progress=None) -> TrussResult:
                        notes + list(analysis.notes))
 
 
+#: Points along each member where ``members_outside`` measures its distance outside the solid.
+OUTSIDE_SAMPLES = 17
+
+
+def members_outside(points, tets, surface, nodes, edges, radii) -> dict:
+    """result.json's ``members_outside`` (issue 26 item 5): the largest distance of a member's axis
+    outside the design solid over its radius, at ``OUTSIDE_SAMPLES`` points per member, where
+    (mesh units, as ``nodes``) and how many members exceed ``MAX_OUTSIDE_OVER_RADIUS``."""
+    a, b = nodes[edges[:, 0]], nodes[edges[:, 1]]
+    t = np.linspace(0.0, 1.0, OUTSIDE_SAMPLES)
+    X = (a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
+    band = 4.0 * MAX_OUTSIDE_OVER_RADIUS * float(np.max(radii, initial=0.0)) or 1.0
+    d = outside_distance(points, tets, surface, X, band).reshape(len(edges), -1)
+    ratio = d.max(axis=1) / np.maximum(radii, 1e-300)
+    worst = int(np.argmax(ratio)) if len(ratio) else 0
+    return {"max_over_radius": float(ratio.max(initial=0.0)),
+            "at": (X.reshape(len(edges), -1, 3)[worst, int(np.argmax(d[worst]))].tolist()
+                   if len(ratio) and ratio[worst] > 0 else None),
+            "members_over": int(np.count_nonzero(ratio > MAX_OUTSIDE_OVER_RADIUS)),
+            "limit_over_radius": MAX_OUTSIDE_OVER_RADIUS}
+
+
 def _integrability(points, tets, stress, frames, volumes, cell, field) -> dict:
     """result.json's ``frame_integrability`` and ``stress_integrability`` (issue 26 item 6): per
     family, |r . curl r| x the cell size (mesh units, as ``points``) of the fitted frames and of the principal stress directions
@@ -708,11 +742,7 @@ def printed_truss(problem, opts: TrussOptions, model: Model, truss: TrussLayout,
         Vs, Fs = shell_union(Vs, Fs, Vk, Fk)
         notes.append("the skin is not in the frame model: the frame figures are the truss's alone; "
                      "printed_volume includes the skin")
-    Vs, Fs, weld = float32_printable(Vs, Fs, 0.5 * problem.nozzle)
-    if weld["pinches_filled"]:
-        n = weld['pinches_filled']
-        notes.append(f"{n} place{'s' if n > 1 else ''} where tubes touch within float32 resolution were filled "
-                     f"with a capsule of half the nozzle width for the STL")
+    Vs, Fs, _ = float32_printable(Vs, Fs)
     return Vs, Fs, (signed_volume(Vs, Fs) * to_si**3 if len(Fs) else 0.0)
 
 
