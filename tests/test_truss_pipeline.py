@@ -320,3 +320,36 @@ def test_truss_and_lattice_are_checked_in_p2(tmp_path):
     assert written["baseline"]["verified"]["compliance_ratio"] > 1.0
     assert written["verification"]["solid_over_frame_compliance"] == pytest.approx(solid_over_frame, rel=1e-12)
     assert result.timings["verify"] > 0 and result.timings["verify_baseline"] > 0
+
+
+def test_a_support_on_one_foot_of_two_holds_the_truss(tmp_path):
+    """Issue 26 item 5: a Π-shaped solid (60 x 20 x 40 mm, two 20 mm feet) held only by a 5 x 5 mm
+    patch under its left foot (9 mesh vertices, 8 faces) -- smaller than the 10 mm member spacing --
+    and pushed sideways on its top. The patch reaches the truss (its nearest node, clamped: a held face fixes the node's
+    rotations too), the frame solves, and every held node lies on that foot."""
+    points, tets = box_tet_mesh((60.0, 20.0, 40.0), (24, 8, 16))
+    c = points[tets].mean(axis=1)
+    keep = ~((c[:, 0] > 20.0) & (c[:, 0] < 40.0) & (c[:, 2] < 20.0))
+    tets = tets[keep]
+    used, tets = np.unique(tets, return_inverse=True)
+    points, tets = points[used], tets.reshape(-1, 4)
+    mesh = tmp_path / "pi.vtu"
+    meshio.write(mesh, meshio.Mesh(points, [("tetra", tets)]))
+    data = {
+        "geometry": {"mesh": str(mesh), "kind": "solid", "units": "mm"},
+        "material": {"preset": "PLA"},
+        "supports": [{"name": "left-foot-patch", "fix": "pin",
+                      "select": {"box": {"min": [7.0, 7.0, -0.01], "max": [13.0, 13.0, 0.01]}}}],   # x, y = 7.5, 10, 12.5
+        "loads": [{"name": "push", "select": {"extreme": {"axis": "z", "side": "max", "tol": 0.01}},
+                   "force": [5.0, 0.0, -5.0]}],
+        "optimize": {"method": "truss", "resolution": 6, "sizing": "uniform", "baseline": False,
+                     "phase_search": 1},
+    }
+    problem = parse_problem(data, tmp_path / "pi.toml")
+    result = optimize(problem)
+    held = np.flatnonzero(result.truss.fixed.any(axis=1))
+    assert len(held) >= 1
+    assert np.all(result.truss.fixed[held, 3:])                 # clamped
+    nodes = result.truss.graph.nodes[held]
+    assert np.all(nodes[:, 0] <= 20.0 + 1e-9) and np.all(nodes[:, 2] <= 1e-6)
+    assert np.isfinite(result.method["frame_compliance"]) and result.method["frame_compliance"] > 0
