@@ -343,8 +343,8 @@ def test_members_follow_their_curve_where_a_chord_would_leave_a_concave_outline(
     """Issue 26 item 5 on an arch: straight members between the lattice and surface nodes of the
     inner face cut through the hole, by the sagitta 1 - cos(pi/8) = 0.0761 of a chord over a
     quarter of the half ring (reference: that closed form, 2% for the faceted mesh). With
-    max_outside = 0.01 every member sample (33 per member) lies within 0.01 of the solid, the
-    split members follow the arcs, and the convex outer face keeps its straight chords."""
+    max_outside = 0.01 every member sample (33 per member) lies within 0.01 of the solid: the
+    members that crossed the hole are split at the inner face and bend round it on its surface."""
     X, T, phi = _arch()
     straight = extract_truss(X, T, phi, straighten=True)
     assert _outside_of_members(X, T, straight) == pytest.approx(1.0 - np.cos(np.pi / 8), rel=0.02)

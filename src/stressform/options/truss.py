@@ -100,10 +100,10 @@ class TrussOptions(MethodOptions):
     frame_rounds: Integer = Field(30, ge=1, description="rounds of Algorithm 1 (α ← 2α/3 after each)")
     segments: Integer = Field(DEFAULT_SEGMENTS, ge=3, description="facets around a tube")
     keep_inside: Flag = Field(
-        False, description="split a straight member whose axis would leave the solid by more than half the "
-        "least radius at the point of its iso-curve farthest from the chord, so that it follows the curve "
-        "(issue 26 item 5; off by default until its effect on the concave shipped cases is measured: "
-        "`method.members_outside` reports the largest excursion either way)")
+        False, description="split a member whose axis leaves the solid by more than half the least radius at "
+        "the surface point closest to its farthest excursion, until it stays inside (issue 26 item 5); off by "
+        "default: it fixes the top pylon (26.8 -> 0.54 radii, +10% members) but not yet the thin or holed "
+        "arora solids (see docs); `method.members_outside` reports the largest excursion either way")
     baseline: Flag = Field(True, description="also build the axis-aligned lattice at equal volume")
     phase_search: Integer = Field(
         DEFAULT_PHASE_SEARCH, ge=1, description="lattice translations tried (step 4); the stiffest is kept, "

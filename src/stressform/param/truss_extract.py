@@ -61,7 +61,7 @@ from scipy.spatial import cKDTree
 from stressform.errors import InputError
 from stressform.fem.tet import TET_FACES
 from stressform.fem.tet import boundary_faces as tet_boundary_faces
-from stressform.geometry.distance import outside_distance
+from stressform.geometry.distance import TriangleGrid, locate_in_tets, outside_distance
 from stressform.geometry.topology import face_normals
 
 logger = logging.getLogger(__name__)
@@ -447,9 +447,7 @@ def _splice_kernel(n, edges, family, removable):
     """Replace chains through removable degree-2 nodes by single members (``straighten``).
 
     Chains that would close on their own anchor, and cycles of removable nodes only, are kept
-    as they are. Returns the new ``edges (e', 2)``, ``family (e',)`` and each new member's chain
-    of nodes, end to end, as CSR ``chain_nodes``, ``chain_off (e' + 1,)`` (two nodes for a member
-    kept as it was).
+    as they are. Returns the new ``edges (e', 2)`` and ``family (e',)``.
     """
     ne = edges.shape[0]
     deg = np.zeros(n, np.int64)
@@ -473,11 +471,7 @@ def _splice_kernel(n, edges, family, removable):
     out = np.empty((ne, 2), np.int64)
     out_f = np.empty(ne, np.int64)
     chain = np.empty(ne, np.int64)
-    chain_v = np.empty(ne + 1, np.int64)
-    nodes_out = np.empty(3 * ne, np.int64)
-    node_off = np.zeros(ne + 1, np.int64)
     cnt = 0
-    nn = 0
     for u in range(n):
         if passthrough[u]:
             continue
@@ -487,13 +481,11 @@ def _splice_kernel(n, edges, family, removable):
                 continue
             nc = 0
             cur = u
-            chain_v[0] = u
             while True:
                 used[e] = True
                 chain[nc] = e
                 nc += 1
                 v = edges[e, 0] if edges[e, 1] == cur else edges[e, 1]
-                chain_v[nc] = v
                 if not passthrough[v]:
                     break
                 e2 = adj_e[off[v]] if adj_e[off[v]] != e else adj_e[off[v] + 1]
@@ -506,84 +498,77 @@ def _splice_kernel(n, edges, family, removable):
                     out[cnt, 0] = edges[chain[w], 0]
                     out[cnt, 1] = edges[chain[w], 1]
                     out_f[cnt] = family[chain[w]]
-                    nodes_out[nn] = edges[chain[w], 0]
-                    nodes_out[nn + 1] = edges[chain[w], 1]
-                    nn += 2
                     cnt += 1
-                    node_off[cnt] = nn
             else:
                 out[cnt, 0] = u
                 out[cnt, 1] = v
                 out_f[cnt] = family[chain[0]]
-                for w in range(nc + 1):
-                    nodes_out[nn] = chain_v[w]
-                    nn += 1
                 cnt += 1
-                node_off[cnt] = nn
     for e in range(ne):                          # cycles made of pass-through nodes only
         if not used[e]:
             out[cnt, 0] = edges[e, 0]
             out[cnt, 1] = edges[e, 1]
             out_f[cnt] = family[e]
-            nodes_out[nn] = edges[e, 0]
-            nodes_out[nn + 1] = edges[e, 1]
-            nn += 2
             cnt += 1
-            node_off[cnt] = nn
-    return out[:cnt], out_f[:cnt], nodes_out[:nn], node_off[:cnt + 1]
+    return out[:cnt], out_f[:cnt]
 
 
-def _segment_distance(P: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """(p,) distance of points P (p, 3) from the segments A-B (p, 3)."""
-    d = B - A
-    t = np.clip(np.einsum("ij,ij->i", P - A, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0.0, 1.0)
-    return np.linalg.norm(P - (A + t[:, None] * d), axis=1)
+def _phi_at(points: np.ndarray, tets: np.ndarray, phi: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """(q, 3) the linear-per-tet ``phi`` at points X (q, 3) of the mesh (the tet containing each, or
+    the nearest for a point on the boundary up to round-off)."""
+    t, _ = locate_in_tets(points, tets, X)
+    P = points[tets[t]]
+    lam = np.linalg.solve(np.transpose(P[:, 1:] - P[:, :1], (0, 2, 1)), (X - P[:, 0])[..., None])[..., 0]
+    bary = np.column_stack([1.0 - lam.sum(axis=1), lam])
+    return np.einsum("qc,qcd->qd", bary, phi[tets[t]])
 
 
-def _keep_inside(pos: np.ndarray, edges: np.ndarray, family: np.ndarray, chain_nodes: np.ndarray,
-                 chain_off: np.ndarray, outside: Callable[[np.ndarray], np.ndarray], max_outside: float
-                 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """Straight members (e, 2) whose chord leaves the solid by more than ``max_outside`` split
-    again at the node of their iso-curve (``chain_nodes`` / ``chain_off`` of :func:`_splice_kernel`)
-    farthest from the chord, as the Douglas-Peucker simplification does, until every chord is
-    within ``max_outside`` of the solid or its curve has no node left between its ends; ``outside``
-    maps points (q, 3) to their distance outside the solid (0 inside). A member then follows its
-    curve as a polyline of tubes where a straight one would leave a concave outline (issue 26 item
-    5). Returns (edges, family, members split)."""
-    # members as (chain, first, last) positions in chain_nodes
-    chain = np.arange(len(edges))
-    lo, hi = chain_off[:-1].copy(), chain_off[1:] - 1
+def _split_at_boundary(nodes: np.ndarray, edges: np.ndarray, outside: Callable[[np.ndarray], np.ndarray],
+                       closest: Callable[[np.ndarray], np.ndarray], max_outside: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Members (e, 2) whose axis leaves the solid by more than ``max_outside`` split at the boundary.
+
+    Each member's chord is sampled at ``_INSIDE_SAMPLES`` points; where the farthest sample lies
+    more than ``max_outside`` outside (``outside`` maps points (q, 3) to that distance, 0 inside),
+    a node is added at its closest point on the solid's surface (``closest``) and the member is
+    replaced by the two members through it, as the Douglas-Peucker simplification splits a
+    polyline; repeated (``_INSIDE_ROUNDS``) until every chord is within ``max_outside`` or stops
+    improving. A member across a concave outline then bends round it on its surface (issue 26
+    item 5). Returns (nodes (k', 3), edges (e', 2), the edge each new edge came from (e',), the
+    number of splits); new nodes are appended after ``nodes``.
+    """
+    origin = np.arange(len(edges))
     samples = (np.arange(_INSIDE_SAMPLES) + 1.0) / (_INSIDE_SAMPLES + 1.0)
+    check = np.arange(len(edges))
     split = 0
-    check = np.flatnonzero(hi - lo > 1)                 # only spliced members can leave and be split
     for _ in range(_INSIDE_ROUNDS):
         if len(check) == 0:
             break
-        a, b = pos[chain_nodes[lo[check]]], pos[chain_nodes[hi[check]]]
+        a, b = nodes[edges[check, 0]], nodes[edges[check, 1]]
         X = a[:, None, :] + samples[None, :, None] * (b - a)[:, None, :]
-        out = outside(X.reshape(-1, 3)).reshape(len(check), -1).max(axis=1)
-        bad = check[out > max_outside]
-        if len(bad) == 0:
+        d = outside(X.reshape(-1, 3)).reshape(len(check), -1)
+        worst = np.argmax(d, axis=1)
+        bad = d[np.arange(len(check)), worst] > max_outside
+        if not bad.any():
             break
-        # the interior chain node farthest from each bad chord
-        count = hi[bad] - lo[bad] - 1
-        owner = np.repeat(np.arange(len(bad)), count)
-        at = lo[bad][owner] + 1 + (np.arange(owner.size) - np.repeat(np.cumsum(count) - count, count))
-        dist = _segment_distance(pos[chain_nodes[at]], pos[chain_nodes[lo[bad]]][owner], pos[chain_nodes[hi[bad]]][owner])
-        order = np.lexsort((-dist, owner))
-        first = np.ones(len(order), dtype=bool)
-        first[1:] = owner[order][1:] != owner[order][:-1]
-        cut = at[order][first]                              # one per bad member, in order of bad
-        chain = np.concatenate([chain, chain[bad]])
-        lo = np.concatenate([lo, cut])
-        hi_new = hi[bad].copy()
-        hi[bad] = cut
-        hi = np.concatenate([hi, hi_new])
-        split += len(bad)
-        check = np.concatenate([bad, np.arange(len(hi) - len(bad), len(hi))])
-        check = check[hi[check] - lo[check] > 1]
-    new_edges = np.column_stack([chain_nodes[lo], chain_nodes[hi]]).astype(np.int64)
-    return new_edges, family[chain], split
+        at = closest(X[np.flatnonzero(bad), worst[bad]])
+        # a split must move the node: skip members whose worst point projects onto an end
+        far = (np.isfinite(at).all(axis=1) & (np.linalg.norm(at - a[bad], axis=1) > 1e-9)
+               & (np.linalg.norm(at - b[bad], axis=1) > 1e-9))
+        idx, at = check[bad][far], at[far]
+        if len(idx) == 0:
+            break
+        new = len(nodes) + np.arange(len(idx))
+        nodes = np.vstack([nodes, at])
+        tail = np.column_stack([new, edges[idx, 1]])
+        edges = edges.copy()
+        edges[idx, 1] = new
+        first_new = len(edges)
+        edges = np.vstack([edges, tail])
+        origin = np.concatenate([origin, origin[idx]])
+        split += len(idx)
+        check = np.concatenate([idx, first_new + np.arange(len(idx))])
+    return nodes, edges, origin, split
 
 
 # ----------------------------------------------------------------------------------------------
@@ -711,9 +696,10 @@ def extract_truss(points: np.ndarray, tets: np.ndarray, phi: np.ndarray, *,
         iso-curve running a hair inside the skin beside its surface curve), a single solid tube
         that the frame model counted as two.
     max_outside : float, optional
-        With ``straighten``: a straight member whose chord leaves the solid by more than this
-        (mesh units) is split again at the curve point farthest from the chord, until it stays
-        within it (:func:`_keep_inside`); None: members are straight whatever the outline.
+        A member whose axis leaves the solid by more than this (mesh units; a straight chord across
+        a concave outline) is split at the boundary, at the surface point closest to its farthest
+        excursion, until every member stays within it (:func:`_split_at_boundary`, after the
+        contractions, so nothing moves its nodes again); None: members as extracted.
     progress : callable(str), optional
         Called with a short message at the start of each stage.
 
@@ -962,25 +948,33 @@ def extract_truss(points: np.ndarray, tets: np.ndarray, phi: np.ndarray, *,
     if welded:
         rep = _representatives(N, used[pairs[:, 0]], used[pairs[:, 1]], rank)
         edges_g, fam_g = _dedupe(rep[edges_g], fam_g, N)
-    split_inside = 0
     if straighten and len(edges_g):
-        edges_g, fam_g, chain_nodes, chain_off = _splice_kernel(N, edges_g, fam_g, removable)
-        if max_outside is not None:
-            surface = bfaces_oriented if len(bfaces_oriented) else tet_boundary_faces(tets)[0]
-            band = max(4.0 * max_outside, 1e-12 * diag)
-            edges_g, fam_g, split_inside = _keep_inside(
-                pos, edges_g, fam_g, chain_nodes, chain_off,
-                lambda X: outside_distance(points, tets, surface, X, band), max_outside)
+        edges_g, fam_g = _splice_kernel(N, edges_g, fam_g, removable)
         edges_g, fam_g = _dedupe(edges_g, fam_g, N)
     edges_g, fam_g, short_merged = _contract_short(pos, rank, edges_g, fam_g, N, float(min_member_length))
     used, edges_c = np.unique(edges_g, return_inverse=True)
     edges_c = edges_c.reshape(-1, 2).astype(np.int64)
+    nodes_c, param_c, kind_c, lattice_c = pos[used], param[used], kind[used], lattice[used]
+    split_inside = 0
+    if max_outside is not None and len(edges_c):
+        surface = bfaces_oriented if len(bfaces_oriented) else tet_boundary_faces(tets)[0]
+        band = max(4.0 * max_outside, 1e-12 * diag)
+        grid = TriangleGrid(points, surface, max(band, 0.02 * diag))     # closest points of far samples too
+        nodes_c, edges_c, origin, split_inside = _split_at_boundary(
+            nodes_c, edges_c, lambda X: outside_distance(points, tets, surface, X, band),
+            lambda X: grid.query(X)[1], max_outside)
+        fam_g = fam_g[origin]
+        extra = len(nodes_c) - len(param_c)
+        if extra:                           # the new nodes: on the boundary, phi interpolated there
+            param_c = np.vstack([param_c, _phi_at(points, tets, phi, nodes_c[len(param_c):])])
+            kind_c = np.concatenate([kind_c, np.full(extra, NODE_BOUNDARY, dtype=kind_c.dtype)])
+            lattice_c = np.concatenate([lattice_c, np.zeros(extra, dtype=bool)])
     stats.update(contracted=contracted, welded=int(welded), contracted_short=short_merged, split_inside=split_inside)
     lap("simplify")
 
-    graph = TrussGraph(nodes=pos[used], node_param=param[used], edges=edges_c,
-                       edge_family=fam_g.astype(np.int64), node_kind=kind[used],
-                       node_is_lattice=lattice[used], stats=stats)
+    graph = TrussGraph(nodes=nodes_c, node_param=param_c, edges=edges_c,
+                       edge_family=fam_g.astype(np.int64), node_kind=kind_c,
+                       node_is_lattice=lattice_c, stats=stats)
     stats.update(nodes=len(used), members=len(edges_c), lattice_nodes=int(graph.node_is_lattice.sum()),
                  boundary_nodes=int(np.sum(graph.node_kind == NODE_BOUNDARY)),
                  feature_nodes=int(np.sum(graph.node_kind == NODE_FEATURE)))
