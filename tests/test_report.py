@@ -346,6 +346,13 @@ def _images(text: str) -> list[str]:
 def test_report_is_self_contained(which, min_images, request):
     path, _, _ = request.getfixturevalue(which)
     text = path.read_text(encoding="utf-8")
+    # the 3D view's script is the vendored three.js (its XML namespace strings and unused loaders
+    # name URLs; the CSP and tests/test_report_viewer.py's browser check that nothing is fetched)
+    # and its scene data: the page around them references nothing
+    scripts = re.findall(r'<script type="(?:module|application/json)"[^>]*>.*?</script>', text, flags=re.S)
+    assert len(scripts) == 2
+    for s in scripts:
+        text = text.replace(s, "")
     low = text.lower()
     for bad in ("http://", "https://", "//cdn", 'src="http', "src='http", "url(", "@import", "<link rel=\"stylesheet",
                 "<script src", "<iframe", "ftp://"):
@@ -468,11 +475,13 @@ def test_report_in_headless_chromium(which, request, tmp_path):
     n = int(re.search(r'data-images-count="(\d+)"', dom.stdout).group(1))
     assert n == len(_images(path.read_text(encoding="utf-8")))
     shot = tmp_path / "shot.png"
-    run = subprocess.run(base + [f"--screenshot={shot}", "--window-size=1200,2000", "--hide-scrollbars", url],
+    # tall enough to reach the pictures below the verdict and the 3D view (whose WebGL canvas
+    # tests/test_report_viewer.py checks)
+    run = subprocess.run(base + [f"--screenshot={shot}", "--window-size=1200,4000", "--hide-scrollbars", url],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 0 and shot.is_file(), run.stderr[-2000:]
     img = decode_png(shot.read_bytes())
-    assert img.shape[:2] == (2000, 1200)
+    assert img.shape[:2] == (4000, 1200)
     assert len(distinct_colours(img)) > 500 and (img.sum(axis=2) < 600).mean() > 0.05
     for log in (dom.stderr, run.stderr):
         bad = [ln for ln in log.splitlines() if "Failed to load resource" in ln or "net::ERR" in ln

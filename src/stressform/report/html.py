@@ -117,6 +117,22 @@ figcaption { color: var(--muted); font-size: 14px; margin-top: 6px; }
 img.plot { max-width: 100%; height: auto; border: 1px solid var(--line); border-radius: 6px; }
 footer { margin-top: 36px; color: var(--muted); font-size: 13px; }
 @media print { figure { break-inside: avoid; } nav { display: none; } }
+.sf-viewer { border: 1px solid var(--line); border-radius: 6px; padding: 10px 14px; }
+.sf-tabs { display: flex; flex-wrap: wrap; gap: 4px; margin-bottom: 8px; }
+.sf-tabs button { border: 1px solid var(--line); background: var(--band); border-radius: 4px 4px 0 0;
+                  padding: 4px 12px; cursor: pointer; font: inherit; }
+.sf-tabs button[aria-selected="true"] { background: var(--accent); color: #fff; border-color: var(--accent); }
+.sf-stage { position: relative; }
+canvas.sf-canvas { display: block; width: 100%; height: 560px; border: 1px solid var(--line); border-radius: 4px;
+                   touch-action: none; cursor: grab; }
+.sf-legend { position: absolute; right: 10px; top: 10px; background: rgba(255,255,255,0.85); padding: 6px 8px;
+             border-radius: 4px; font-size: 12px; }
+.sf-legend-item + .sf-legend-item { margin-top: 6px; }
+.sf-legend-bar { display: block; width: 256px; height: 14px; }
+.sf-legend-ticks { display: flex; justify-content: space-between; width: 256px; }
+.sf-controls { display: flex; flex-wrap: wrap; gap: 6px 24px; align-items: center; margin: 8px 0; font-size: 14px; }
+.sf-layer { display: flex; gap: 6px; align-items: center; }
+.sf-status { color: var(--muted); font-size: 14px; margin: 6px 0 0; }
 """
 
 # Marks the page once every picture has decoded (used by the headless-browser test). It reads the
@@ -276,6 +292,17 @@ def _pictures_section(pictures: list[dict]) -> str:
     return f'<section id="pictures"><h2>Pictures</h2><div class="pictures">{"".join(figs)}</div></section>'
 
 
+def plain_axes(ax) -> None:
+    """Ticks a reader can take as they are: whole iterations on x, and y values without matplotlib's
+    offset ("1e-9+1.296e-5"); a common power of ten, if any, is written as a plain multiplier."""
+    from matplotlib.ticker import MaxNLocator, ScalarFormatter
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    fmt = ScalarFormatter(useOffset=False, useMathText=True)
+    fmt.set_powerlimits((-3, 4))
+    ax.yaxis.set_major_formatter(fmt)
+
+
 def history_png(history: list[dict], size: tuple[int, int] = (1080, 330), units: str | None = None) -> bytes | None:
     """Convergence plots of an optimization history (one dict per iteration, SI), PNG bytes.
 
@@ -314,6 +341,7 @@ def history_png(history: list[dict], size: tuple[int, int] = (1080, 330), units:
         ax.set_xlabel(xkey or "iteration", fontsize=9)
         ax.tick_params(labelsize=8)
         ax.grid(True, linewidth=0.4, alpha=0.6)
+        plain_axes(ax)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})  # no URL, even in PNG text
@@ -349,6 +377,34 @@ def _timings_section(timings: dict | None) -> str:
             f"</tr>{body}</table></section>")
 
 
+def _viewer_section(scene) -> str:
+    """The interactive 3D view (``report.scene``): controls, the WebGL canvas, the scene's JSON and
+    the viewer script (three.js inlined). Without WebGL the page says so and the pictures remain."""
+    from .scene import viewer_script
+
+    notes = [f"{layer['name']}: shown decimated for the view, {layer['decimated']['from']} \u2192 "
+             f"{layer['decimated']['to']} {'triangles' if layer['kind'] == 'surface' else 'members'} "
+             "(colour ranges from the full mesh)" for layer in scene.layers if layer.get("decimated")]
+    notes += scene.notes
+    extra = "".join(f"<li>{_esc(n)}</li>" for n in notes)
+    return (
+        '<section id="view3d"><h2>3D view</h2>'
+        '<div class="sf-viewer" id="sf-viewer" data-state="no-script">'
+        '<div class="sf-tabs" role="tablist" aria-label="load case"></div>'
+        '<div class="sf-controls"><div class="sf-layers"></div>'
+        '<label>deformation <input class="sf-deform" type="range" min="0" max="30" step="1" value="0"></label>'
+        '<span class="sf-deform-value"></span>'
+        '<button type="button" class="sf-reset">reset view</button></div>'
+        '<div class="sf-stage"><canvas class="sf-canvas" width="1100" height="560"></canvas>'
+        '<div class="sf-legend"></div></div>'
+        '<p class="sf-status">Drag to rotate, shift-drag or right-drag to pan, wheel to zoom. Lengths and '
+        f'displacements in {_esc(scene.units)}, stresses in {STRESS_UNIT}; \u25a0 supports, red arrows: the '
+        'loads of the case shown. <noscript>Scripts are off: the pictures below show the part.</noscript></p>'
+        + (f'<ul class="sub">{extra}</ul>' if extra else "") +
+        f'</div><script type="application/json" id="stressform-scene">{scene.to_json()}</script>'
+        f'<script type="module">{viewer_script()}</script></section>')
+
+
 def _notes_section(notes: list[str] | None) -> str:
     if not notes:
         return ""
@@ -362,11 +418,17 @@ def _notes_section(notes: list[str] | None) -> str:
 
 def report_html(*, title: str, problem_summary: dict, metrics_table: dict[str, dict], pictures: list[dict],
                 history: list[dict] | None = None, timings: dict | None = None,
-                notes: list[str] | None = None, units: str | None = None, verdict: dict | None = None) -> str:
+                notes: list[str] | None = None, units: str | None = None, verdict: dict | None = None,
+                scene=None) -> str:
     """The report page as a string (see ``write_report``)."""
     banner = verdict_section(verdict, units or "m")
-    sections = ([banner] if banner else []) + [_summary_section(problem_summary), _metrics_section(metrics_table, units)]
-    nav = ([("verdict", "Verdict")] if banner else []) + [("summary", "Problem"), ("metrics", "Metrics")]
+    sections = [banner] if banner else []
+    nav = [("verdict", "Verdict")] if banner else []
+    if scene is not None and scene.layers:
+        sections.append(_viewer_section(scene))
+        nav.append(("view3d", "3D view"))
+    sections += [_summary_section(problem_summary), _metrics_section(metrics_table, units)]
+    nav += [("summary", "Problem"), ("metrics", "Metrics")]
     if pictures:
         sections.append(_pictures_section(pictures))
         nav.append(("pictures", "Pictures"))
@@ -395,7 +457,8 @@ def report_html(*, title: str, problem_summary: dict, metrics_table: dict[str, d
 
 def write_report(path: str | Path, *, title: str, problem_summary: dict, metrics_table: dict[str, dict],
                  pictures: list[dict], history: list[dict] | None = None, timings: dict | None = None,
-                 notes: list[str] | None = None, units: str | None = None, verdict: dict | None = None) -> None:
+                 notes: list[str] | None = None, units: str | None = None, verdict: dict | None = None,
+                 scene=None) -> None:
     """Write a self-contained HTML report atomically.
 
     Parameters
@@ -424,6 +487,9 @@ def write_report(path: str | Path, *, title: str, problem_summary: dict, metrics
     verdict : dict, optional
         result.json's ``verdict``: a green / red / amber banner opens the page, failing checks marked
         with where they fail (in ``units``).
+    scene : stressform.report.scene.Scene, optional
+        The interactive 3D view (WebGL, three.js inlined): its layers coloured by their fields per
+        load case, deformed shape, supports and loads; the pictures stay as the fallback.
 
     Notes
     -----
@@ -434,7 +500,7 @@ def write_report(path: str | Path, *, title: str, problem_summary: dict, metrics
     """
     text = report_html(title=title, problem_summary=problem_summary, metrics_table=metrics_table,
                        pictures=pictures, history=history, timings=timings, notes=notes, units=units,
-                       verdict=verdict)
+                       verdict=verdict, scene=scene)
     write_text_atomic(path, text)
 
 
@@ -606,8 +672,9 @@ def _legend_label(name: str, unit: str) -> str:
 
 def analysis_report(path: str | Path, problem, analysis, result: dict, extra_metrics: dict | None = None,
                     history: list[dict] | None = None, *, size: tuple[int, int] = PICTURE_SIZE,
-                    views: tuple[tuple[str, tuple[float, float]], ...] | None = None) -> dict:
-    """Write the HTML report of an analysis: pictures, metrics, set-up, timings.
+                    views: tuple[tuple[str, tuple[float, float]], ...] | None = None,
+                    layer: tuple[str, str] = ("part", "analysis"), more_layers=()) -> dict:
+    """Write the HTML report of an analysis: the 3D view, pictures, metrics, set-up, timings.
 
     Pictures: the part (``model.surface``: a shell's mid-surface, a solid's boundary) coloured by
     von Mises stress (vertex values, interpolated per pixel) and, for shells, by wall thickness
@@ -632,6 +699,11 @@ def analysis_report(path: str | Path, problem, analysis, result: dict, extra_met
     views : tuple of (name, (azimuth, elevation)), optional
         The views of each field; default a three-quarter view (``DEFAULT_VIEW``) and the view from
         above (``TOP_VIEW``). A uniform thickness is shown in the first view only.
+    layer : (name, source)
+        The 3D view's layer of ``analysis``: its name and the word for its stress ("analysis",
+        "model", "verified").
+    more_layers : iterable of (name, Analysis, source)
+        Further analyses in the 3D view, hidden until ticked (the initial design, the verified solid).
 
     Returns
     -------
@@ -639,6 +711,8 @@ def analysis_report(path: str | Path, problem, analysis, result: dict, extra_met
         ``path``, ``pictures`` (title, vmin, vmax and display unit of each picture) and
         ``render_seconds``.
     """
+    from .scene import analysis_layer, problem_scene
+
     t0 = time.perf_counter()
     model = analysis.model
     V, F = np.asarray(model.points), np.asarray(model.surface)
@@ -690,8 +764,12 @@ def analysis_report(path: str | Path, problem, analysis, result: dict, extra_met
         notes.append(f"mesh repair: {model.repair_summary}")
     notes.append("Pictures: orthographic views of the part; hidden supports and loads are not drawn, and "
                  "crowded load arrows are thinned out.")
+    scene = problem_scene(problem, model, result.get("verdict"))
+    analysis_layer(scene, layer[0], analysis, problem, source=layer[1])
+    for name, other, source in more_layers:
+        analysis_layer(scene, name, other, problem, source=source, visible=False)
     write_report(path, title=f"stressform {result.get('command', 'analysis')}: {problem.name}",
                  problem_summary=analysis_summary(problem, analysis, result),
                  metrics_table=_metric_columns(result, extra_metrics), pictures=pictures, history=history,
-                 timings=timings, notes=notes, units=problem.units, verdict=result.get("verdict"))
+                 timings=timings, notes=notes, units=problem.units, verdict=result.get("verdict"), scene=scene)
     return {"path": Path(path), "pictures": info, "render_seconds": render_seconds}

@@ -81,6 +81,35 @@ def _pictures(problem, result) -> list[dict]:
     return pics
 
 
+def engrave_scene(problem, res, check=None, verdict: dict | None = None):
+    """The report's 3D view of an engrave run: the engraved part (coloured by the verified stress
+    when checked) and the un-engraved shell (the initial design; its check where made), hidden."""
+    from ..report.scene import analysis_layer, problem_scene
+
+    scene = problem_scene(problem, res.model, verdict)
+    if check is not None and check.part is not None:
+        analysis_layer(scene, "engraved part, verified (P2 solid)", check.part.analysis, problem, source="verified")
+    elif len(res.solid_faces):
+        # the super-element model's displacement (first load case) at the grid node nearest each vertex
+        from scipy.spatial import cKDTree
+
+        to_si = problem.length_to_si
+        _, node = cKDTree(res.grid.points).query(res.solid_vertices * to_si)
+        u = res.displacement[node] / to_si
+        scene.add_surface("engraved part (engraved.stl)", res.solid_vertices, res.solid_faces, [
+            {"name": f"displacement (model, case {problem.load_cases[0]})", "unit": problem.units, "cmap": "magma",
+             "values": {"all": np.linalg.norm(u, axis=1)}}])
+    full = check.extra.get("full") if check is not None else None
+    if full is not None:
+        analysis_layer(scene, "un-engraved shell, verified (initial design)", full.analysis, problem,
+                       source="verified", visible=False)
+    else:
+        m = res.model
+        scene.add_surface("un-engraved shell (initial design)", m.points / problem.length_to_si, m.surface,
+                          visible=False)
+    return scene
+
+
 class EngraveWorkflow(Workflow):
     name = "engrave"
     options = EngraveOptions
@@ -180,7 +209,8 @@ class EngraveWorkflow(Workflow):
             write_report(out / REPORT_NAME, title=f"stressform engrave: {problem.name}",
                          problem_summary=_summary(problem, res, doc["method"]), metrics_table=table,
                          pictures=_pictures(problem, res), history=hist, timings=doc["timings"],
-                         notes=doc.get("notes"), units=problem.units, verdict=doc.get("verdict"))
+                         notes=doc.get("notes"), units=problem.units, verdict=doc.get("verdict"),
+                         scene=engrave_scene(problem, res, check, doc.get("verdict")))
         doc["timings"]["outputs"] = time.perf_counter() - t0
         write_result(out / RESULT_NAME, doc)
         return doc

@@ -193,8 +193,43 @@ def histogram_png(history: list[dict], size=(1080, 330)) -> bytes:
     return buf.getvalue()
 
 
-def write_run_report(path: Path, problem, res, result: dict) -> None:
-    """report.html of a reinforce run: the part, block heights and stresses, the layout, history."""
+def reinforce_scene(problem, res, check=None, verdict: dict | None = None):
+    """The report's 3D view of a reinforce run: the sub-cells coloured by their tallest block's
+    height and stress ratio (beam model), deformed per load case; the printed part (coloured by the
+    verified stress when checked); the shell as given (the initial design), hidden at first."""
+    from ..report.scene import analysis_layer, problem_scene
+
+    to_si = problem.length_to_si
+    cm, c = res.cell_mesh, res.cells
+    T = cm.triangles[res.active]
+    scene = problem_scene(problem, res.layout.model, verdict)
+    if check is not None and check.part is not None:
+        analysis_layer(scene, "reinforced part, verified (P2 solid)", check.part.analysis, problem, source="verified")
+    else:
+        scene.add_surface("reinforced part (reinforced.stl)", res.inflation.vertices, res.inflation.faces,
+                          visible=False)           # the sub-cells show first
+    hmax_block = np.where(c.widths > 0, c.heights, 0.0).max(axis=1) / to_si
+    ratio = np.nan_to_num(np.nanmax(np.where(c.widths > 0, c.stress_ratio, np.nan), axis=1, initial=0.0))
+    u = np.asarray(c.u, np.float64)
+    cases = problem.load_cases
+    u = u[:, :, :3] if u.ndim == 3 else np.broadcast_to(u[:, :3], (len(cases), len(u), 3))
+    disp = {name: d / to_si for name, d in zip(cases, u)} if len(u) == len(cases) else {}
+    fields = [{"name": "tallest block height", "unit": problem.units, "per": "face", "values": {"all": hmax_block}},
+              {"name": "block stress ratio \u03c3/\u03c3\u2080 (model)", "unit": "", "per": "face",
+               "values": {"all": ratio}, "cmap": "magma"}]
+    if disp:
+        fields.append({"name": "displacement (beam model)", "unit": problem.units, "cmap": "magma",
+                       "values": {name: np.linalg.norm(d, axis=1) for name, d in disp.items()}})
+    scene.add_surface("sub-cells (beam model)", cm.vertices, T, fields, displacement=disp or None,
+                      visible=check is None)
+    m = res.layout.model
+    scene.add_surface("shell as given (initial design)", m.points / to_si, m.surface, visible=False)
+    return scene
+
+
+def write_run_report(path: Path, problem, res, result: dict, check=None) -> None:
+    """report.html of a reinforce run: the 3D view, the part, block heights and stresses, the
+    layout, history."""
     to_si = problem.length_to_si
     cm, c = res.cell_mesh, res.cells
     T = cm.triangles[res.active]
@@ -236,7 +271,8 @@ def write_run_report(path: Path, problem, res, result: dict) -> None:
             for i, r in enumerate(c.history)]
     write_report(path, title=f"stressform reinforce: {problem.name}", problem_summary=summary,
                  metrics_table=table, pictures=pictures, history=hist, timings=result["timings"],
-                 notes=result.get("notes"), units=problem.units, verdict=result.get("verdict"))
+                 notes=result.get("notes"), units=problem.units, verdict=result.get("verdict"),
+                 scene=reinforce_scene(problem, res, check, result.get("verdict")))
 
 
 def shell_as_given(problem, model) -> tuple[dict, str | None]:
@@ -393,7 +429,7 @@ class ReinforceWorkflow(Workflow):
                             outputs=outputs, timings=timings, initial={k: initial[k] for k in METRIC_KEYS},
                             final=beam, history=c.history, verification=verification,
                             baseline=baseline.entry if baseline else None, notes=notes, facts=facts)
-        write_run_report(out / "report.html", problem, res, result)
+        write_run_report(out / "report.html", problem, res, result, check)
         write_result(out / "result.json", result)
         return result
 

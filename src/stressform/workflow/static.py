@@ -127,7 +127,7 @@ def verify(problem, mesh_path: str | Path, out: Path, refine: int = 0, convergen
         result["baseline"] = json_safe(baseline_entry("uniform-shell", t_b, base, ver))
     result["verdict"] = json_safe(build_verdict(problem, result, analysis_facts(ver.analysis)))
     progress("rendering the report")
-    analysis_report(out / "report.html", problem, ver.analysis, result)
+    analysis_report(out / "report.html", problem, ver.analysis, result, layer=("checked solid (P2)", "verified"))
     write_result(out / "result.json", result)
     return RunResult(result, out)
 

@@ -129,7 +129,11 @@ class ThicknessWorkflow(Workflow):
                             final={k: final.metrics[k] for k in METRIC_KEYS}, history=res.history,
                             verification=verification, baseline=baseline.entry if baseline else None,
                             notes=base.get("notes", []) + list(res.notes), extra=extra, facts=facts)
-        analysis_report(out / "report.html", problem, final, result, history=res.history)
+        more = [("initial design (the problem's thickness)", res.initial, "model")]
+        if check is not None:
+            more.append(("verified solid (P2)", check.part.analysis, "verified"))
+        analysis_report(out / "report.html", problem, final, result, history=res.history,
+                        layer=("optimized shell (model)", "model"), more_layers=more)
         write_result(out / "result.json", result)
         return result
 

@@ -116,6 +116,36 @@ def _pictures(problem, result: TrussResult) -> list[dict]:
     return pics
 
 
+def truss_scene(problem, result: TrussResult, verification=None, verdict: dict | None = None):
+    """The report's 3D view of a truss: its members coloured by axial force (N, tension positive),
+    stress (MPa) and radius, deformed per load case by the frame model; the printed truss; the full
+    solid (the initial design, with its analysis) and the verified truss (P2), hidden at first."""
+    from ..report.scene import analysis_layer, problem_scene
+    from ..units import PA_PER_STRESS_UNIT, STRESS_UNIT
+
+    scene = problem_scene(problem, result.model, verdict)
+    lay, to_si = result.truss, problem.length_to_si
+    s = lay.sized
+    cases = problem.load_cases
+    disp = (s.case_displacements[:, :, :3] if s.case_displacements is not None and len(s.case_displacements) == len(cases)
+            else np.broadcast_to(s.displacements[:, :3], (len(cases), *s.displacements[:, :3].shape)))
+    word = "largest magnitude over the cases" if len(cases) > 1 else "axial"
+    scene.add_lines("truss members (frame model)", lay.graph.nodes, lay.edges, [
+        {"name": f"member force ({word}, + tension)", "unit": "N", "values": {"all": s.axial_forces},
+         "cmap": "coolwarm", "symmetric": True},
+        {"name": "member stress (model)", "unit": STRESS_UNIT, "values": {"all": s.stresses / PA_PER_STRESS_UNIT}},
+        {"name": "member radius", "unit": problem.units, "values": {"all": s.radii / to_si}, "cmap": "cividis"}],
+        displacement={c: d / to_si for c, d in zip(cases, disp)})
+    if len(result.solid_faces):
+        scene.add_surface("printed truss (truss.stl)", result.solid_vertices, result.solid_faces, visible=False,
+                          opacity=0.6)
+    analysis_layer(scene, "solid (initial design)", result.analysis, problem, visible=False)
+    if verification is not None:
+        analysis_layer(scene, "verified truss (P2 solid)", verification.analysis, problem, source="verified",
+                       visible=False)
+    return scene
+
+
 def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None, baseline_verification=None,
                         timings: dict | None = None, notes=(), facts: dict | None = None) -> dict:
     """Write truss.stl, truss.vtu, result.json and report.html into ``out_dir``; return result.json's
@@ -142,7 +172,8 @@ def write_truss_outputs(out_dir, problem, result: TrussResult, verification=None
         table["axis lattice (verified)"] = res["baseline"]["verified"]["metrics"]
     write_report(out / "report.html", title=f"stressform truss: {problem.name}", problem_summary=summary,
                  metrics_table=table, pictures=_pictures(problem, result), history=res.get("history") or None,
-                 timings=res["timings"], notes=res.get("notes"), units=problem.units, verdict=res.get("verdict"))
+                 timings=res["timings"], notes=res.get("notes"), units=problem.units, verdict=res.get("verdict"),
+                 scene=truss_scene(problem, result, verification, res.get("verdict")))
     write_result(out / "result.json", res)
     return res
 
