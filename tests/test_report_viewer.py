@@ -239,3 +239,22 @@ def test_without_webgl_the_page_keeps_its_pictures(method_reports, playwright):
         assert [u for u in seen["requests"] if not u.startswith("file:")] == []
     finally:
         b.close()
+
+
+def test_convergence_axes_have_no_offset_and_whole_iterations():
+    """The issue's complaint: a volume history of 1.296e-5 +- 1e-9 was labelled "1e-9+1.296e-5" and
+    the iterations ticked at 1.2; with ``plain_axes`` the ticks read as they are."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from stressform.report.html import plain_axes
+
+    fig = Figure()
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot([1, 2, 3], [1.296e-5, 1.296e-5 + 1e-9, 1.296e-5 + 2e-9])
+    plain_axes(ax)
+    fig.canvas.draw()
+    assert "+" not in ax.yaxis.get_offset_text().get_text()
+    ticks = [t for t in ax.get_xticks() if 1 <= t <= 3]
+    assert ticks and all(float(t).is_integer() for t in ticks)

@@ -1,4 +1,4 @@
-"""Command line: ``stressform run|analyze|verify|compare|field|demo|examples``. Thin: parse the
+"""Command line: ``stressform run|analyze|verify|compare|field|serve|demo|examples``. Thin: parse the
 arguments, call the API (``stressform.api``), print progress and the method's summary, map errors
 to exit codes.
 
@@ -173,6 +173,24 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_serve(args) -> int:
+    """The local web app (``stressform.web``) until Ctrl-C."""
+    from .errors import InputError
+
+    try:
+        from .web.app import serve
+    except ImportError as e:            # a soft dependency: fails late and clearly
+        raise InputError(f"serve needs the web extras ({e.name} is missing): pip install 'stressform[web]'") from None
+    if not 0 <= args.port <= 65535:
+        raise InputError(f"--port {args.port}: expected 0 (any free port) to 65535")
+    if args.host not in ("127.0.0.1", "localhost", "::1") and not args.allow_remote:
+        raise InputError(f"--host {args.host}: serving beyond this machine exposes its files to the network; "
+                         "add --allow-remote if that is what you want")
+    serve(Path(args.workspace), port=args.port, host=args.host, max_upload=int(args.max_upload_mb * 2**20),
+          print_url=lambda line: print(line, flush=True))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-o", "--out", help="output folder (default: out/<problem-name>/)")
@@ -212,6 +230,14 @@ def build_parser() -> argparse.ArgumentParser:
                        help="weight-optimal strain field and field-aligned cell layout of a shell (reinforce, step 1)")
     a.add_argument("problem", help="problem file (TOML); [optimize] with method = \"reinforce\" sets cell_size, field")
     a.set_defaults(func=cmd_field)
+    a = sub.add_parser("serve", help="local web app: set up supports and loads on the 3D model, run, view the report")
+    a.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: any free port)")
+    a.add_argument("--workspace", default=".", metavar="DIR",
+                   help="the only folder the app reads and writes (default: here)")
+    a.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
+    a.add_argument("--allow-remote", action="store_true", help="allow a --host other than this machine")
+    a.add_argument("--max-upload-mb", type=float, default=64.0, help="largest mesh upload in MB (default 64)")
+    a.set_defaults(func=cmd_serve)
     a = sub.add_parser("demo", parents=[common], help="run an embedded example")
     a.set_defaults(func=cmd_demo)
     a = sub.add_parser("examples", help="list the shipped problems, or copy one")
