@@ -258,3 +258,32 @@ def test_convergence_axes_have_no_offset_and_whole_iterations():
     assert "+" not in ax.yaxis.get_offset_text().get_text()
     ticks = [t for t in ax.get_xticks() if 1 <= t <= 3]
     assert ticks and all(float(t).is_integer() for t in ticks)
+
+
+def test_a_report_of_large_meshes_stays_under_20_mb(tmp_path):
+    """Three 327,680-triangle layers, each with stress and displacement fields for two cases (and the
+    envelope) and both cases' displacements: decimated to fit ``MAX_LAYER_BYTES`` each, the whole
+    report.html (three.js, pictures none) under the issue's ~20 MB, and the page says so."""
+    from stressform.report.html import write_report
+    from stressform.report.scene import MAX_LAYER_BYTES
+
+    s = trimesh.creation.icosphere(subdivisions=7)
+    V, F = np.asarray(s.vertices) * 50, np.asarray(s.faces)
+    scene = Scene("mm", ["a", "b"])
+    for k in range(3):
+        vm = {"a": np.abs(V[:, 0]) + k, "b": np.abs(V[:, 1])}
+        u = {"a": 1e-3 * V, "b": -1e-3 * V}
+        layer = scene.add_surface(f"layer {k}", V, F, [
+            {"name": "von Mises stress", "unit": "MPa", "values": vm, "clip": True},
+            {"name": "displacement", "unit": "mm", "values": {c: np.linalg.norm(d, axis=1) for c, d in u.items()}}],
+            displacement=u)
+        assert layer["decimated"]["from"] == len(F) and layer["faces"] < 120_000
+        size = sum(len(x) for x in (layer["V"], layer["F"])) + sum(
+            len(v) for f in layer["fields"] for v in f["values"].values()) + sum(map(len, layer["displacement"].values()))
+        assert size < 1.1 * MAX_LAYER_BYTES
+    path = tmp_path / "report.html"
+    write_report(path, title="large", problem_summary={}, metrics_table={}, pictures=[], scene=scene)
+    text = path.read_text()
+    print(f"report of three large layers: {path.stat().st_size / 1e6:.1f} MB")
+    assert path.stat().st_size < 20e6, path.stat().st_size
+    assert text.count("shown decimated for the view") == 3

@@ -209,6 +209,12 @@ def test_the_written_problem_runs_the_same_from_the_command_line(client):
     for key in ("compliance", "max_displacement", "max_von_mises", "volume"):
         assert cli_result["metrics"][key] == pytest.approx(app_result["metrics"][key], rel=1e-9), key
     assert cli_result["verdict"]["status"] == app_result["verdict"]["status"]
+    # a new server on the same workspace (the first one stopped or killed) still has the finished run
+    with TestClient(create_app(client.workspace, "another-token", PORT), base_url=BASE) as again:
+        again.cookies.set("stressform_token", "another-token")
+        last = again.post("/api/open", json={"problem": "projects/compare-plate/problem.toml"}).json()["last_run"]
+    assert last["verdict"]["status"] == app_result["verdict"]["status"]
+    assert last["outputs"]["report"] == "projects/compare-plate/out/report.html"
 
 
 def test_validation_errors_name_their_key(client):
@@ -260,3 +266,12 @@ def test_runs_go_one_at_a_time_and_cancel(tmp_path):
         assert time.time() < deadline
         time.sleep(0.05)
     assert a.state == "cancelled" and a.lines == ["step"]
+
+
+def test_serve_refuses_a_remote_host_and_a_bad_port(capsys):
+    from stressform.cli import main
+
+    assert main(["serve", "--host", "0.0.0.0"]) == 2
+    assert "--allow-remote" in capsys.readouterr().err
+    assert main(["serve", "--port", "70000"]) == 2
+    assert "--port 70000" in capsys.readouterr().err

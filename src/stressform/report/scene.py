@@ -27,6 +27,10 @@ import numpy as np
 #: few fields and cases a layer at this size is about 4 MB of the page, so a report of three layers
 #: stays under the issue's ~20 MB.
 MAX_VIEW_TRIANGLES = 120_000
+#: Bytes of the page one surface layer may take (base64 of its arrays): a layer with many fields
+#: and cases is decimated further than ``MAX_VIEW_TRIANGLES`` (``view_triangles``), so three layers,
+#: three.js and the pictures stay under the issue's ~20 MB.
+MAX_LAYER_BYTES = 5_500_000
 #: Members a line layer keeps (the most loaded first); more are left out of the view.
 MAX_VIEW_MEMBERS = 60_000
 #: Markers drawn per support or load (evenly thinned beyond).
@@ -85,6 +89,23 @@ def cluster_decimate(V: np.ndarray, F: np.ndarray, max_faces: int) -> tuple[np.n
     counts = np.bincount(cluster)
     Vd = np.column_stack([np.bincount(cluster, weights=V[:, k]) for k in range(3)]) / counts[:, None]
     return Vd, cluster[F[kept]], cluster, kept
+
+
+def view_triangles(fields, n_displacements: int, max_faces: int = MAX_VIEW_TRIANGLES,
+                   max_bytes: int = MAX_LAYER_BYTES) -> int:
+    """Triangles a surface layer keeps: at most ``max_faces``, and no more than fit ``max_bytes`` of
+    base64 with its ``fields`` (``add_surface``'s) and ``n_displacements`` displacement arrays, at
+    about half a vertex per triangle (a closed or large open mesh)."""
+    per_vertex = 12 + 12 * n_displacements          # position, displacements (float32 x 3)
+    per_face = 12.0                                 # three uint32 indices
+    for f in fields:
+        arrays = len(f["values"]) + (1 if "all" not in f["values"] and len(f["values"]) > 1 else 0)  # + envelope
+        if f.get("per", "vertex") == "vertex":
+            per_vertex += 4 * arrays
+        else:
+            per_face += 4 * arrays
+    bytes_per_face = 4 / 3 * (per_face + 0.5 * per_vertex)
+    return int(min(max_faces, max_bytes / bytes_per_face))
 
 
 def _cluster_values(values: np.ndarray, cluster: np.ndarray, n: int) -> np.ndarray:
@@ -183,7 +204,8 @@ class Scene:
         remap = np.full(len(V), -1, np.int64)
         remap[used] = np.arange(len(used))
         Vu, Fu = V[used], remap[F]
-        Vd, Fd, cluster, kept = cluster_decimate(Vu, Fu, max_faces)
+        fields = list(fields)
+        Vd, Fd, cluster, kept = cluster_decimate(Vu, Fu, view_triangles(fields, len(displacement or {}), max_faces))
         decimated = len(Fd) < len(Fu)
         layer = {"name": name, "kind": "surface", "visible": visible, "opacity": opacity,
                  "V": b64(Vd, "<f4"), "F": b64(Fd, "<u4"), "vertices": len(Vd), "faces": len(Fd),

@@ -183,7 +183,8 @@ def create_app(workspace: str | Path, token: str, port: int, host: str = "127.0.
         V, F, groups, names = payload.pop("_arrays")
         return JSONResponse({"ok": True, "project": safe_name(project), "doc": doc, "mesh": payload,
                              "problem": ws.relative(folder / PROBLEM_NAME),
-                             "selections": selection_faces(doc, V, F, groups, names)})
+                             "selections": selection_faces(doc, V, F, groups, names),
+                             "last_run": finished_run(folder / "out")})
 
     async def open_(request):
         """Open an example (copied into projects/<name>/ once), a workspace mesh (copied likewise,
@@ -269,18 +270,21 @@ def create_app(workspace: str | Path, token: str, port: int, host: str = "127.0.
             raise WorkspaceError("no such job", 404)
         return job
 
+    def finished_run(out: Path) -> dict | None:
+        """The outputs (workspace paths) and verdict of the run in ``out``, None before one ended
+        there (read from its result.json: a run survives the server that started it)."""
+        result = out / "result.json"
+        if not result.is_file():
+            return None
+        res = json.loads(result.read_text(encoding="utf-8"))
+        outputs = {k: ws.relative(out / v) for k, v in res.get("outputs", {}).items()
+                   if isinstance(v, str) and (out / v).is_file()}
+        return {"outputs": {**outputs, "result": ws.relative(result)}, "verdict": res.get("verdict")}
+
     async def job_status(request):
         job = _job(request)
-        outputs = {}
-        result = job.out / "result.json"
-        if job.state == "done" and result.is_file():
-            res = json.loads(result.read_text(encoding="utf-8"))
-            outputs = {k: ws.relative(job.out / v) for k, v in res.get("outputs", {}).items()
-                       if isinstance(v, str) and (job.out / v).is_file()}
-            outputs["result"] = ws.relative(result)
-            return JSONResponse({**job.summary(), "outputs": outputs, "verdict": res.get("verdict"),
-                                 "log": job.lines[-40:]})
-        return JSONResponse({**job.summary(), "outputs": outputs, "log": job.lines[-40:]})
+        done = finished_run(job.out) if job.state == "done" else None
+        return JSONResponse({**job.summary(), "outputs": {}, **(done or {}), "log": job.lines[-40:]})
 
     async def job_events(request):
         job = _job(request)

@@ -346,7 +346,9 @@
     loadMesh(r.mesh);
     renderForm(); renderItems();
     $("result").hidden = true; $("report-view").hidden = true;
-    status("project " + r.project + ": " + r.mesh.faces + " faces (" + r.problem + ")");
+    status("project " + r.project + ": " + r.mesh.faces + " faces (" + r.problem + ")"
+           + (r.last_run ? "; its last run's results are below" : ""));
+    if (r.last_run) showResult(r.last_run);
     document.body.dataset.project = r.project;
   }
   async function refreshLists() {
@@ -396,7 +398,9 @@
     const job = await api("/api/jobs/" + S.job);
     document.body.dataset.job = state;
     status("run " + state + (job.returncode !== null ? " (exit " + job.returncode + ")" : ""), state !== "done");
-    if (state !== "done") return;
+    if (state === "done") showResult(job);
+  }
+  function showResult(job) {
     const v = job.verdict || {};
     $("verdict").textContent = "verdict: " + (v.status || "none").toUpperCase();
     $("verdict").className = v.status || "";
