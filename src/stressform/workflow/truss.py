@@ -117,10 +117,11 @@ def _pictures(problem, result: TrussResult) -> list[dict]:
 
 
 def truss_scene(problem, result: TrussResult, verification=None, verdict: dict | None = None):
-    """The report's 3D view of a truss: its members coloured by axial force (N, tension positive),
-    stress (MPa) and radius, deformed per load case by the frame model; the printed truss; the full
+    """The report's 3D view of a truss: its members coloured by axial force (N, tension positive)
+    and stress (MPa) of each load case, and radius, deformed per load case by the frame model; the printed truss; the full
     solid (the initial design, with its analysis) and the verified truss (P2), hidden at first."""
-    from ..report.scene import analysis_layer, problem_scene
+    from ..fem.frame import member_stresses
+    from ..report.scene import ENVELOPE, analysis_layer, problem_scene
     from ..units import PA_PER_STRESS_UNIT, STRESS_UNIT
 
     scene = problem_scene(problem, result.model, verdict)
@@ -129,11 +130,20 @@ def truss_scene(problem, result: TrussResult, verification=None, verdict: dict |
     cases = problem.load_cases
     disp = (s.case_displacements[:, :, :3] if s.case_displacements is not None and len(s.case_displacements) == len(cases)
             else np.broadcast_to(s.displacements[:, :3], (len(cases), *s.displacements[:, :3].shape)))
-    word = "largest magnitude over the cases" if len(cases) > 1 else "axial"
+    force, stress = {"all": s.axial_forces}, {"all": s.stresses}
+    if s.case_displacements is not None and len(s.case_displacements) == len(cases) > 1:
+        # each case's own members forces and stresses from its displacements; the envelope's force
+        # is the sizing's (the largest magnitude, with its sign)
+        mat = problem.material
+        per_case = [member_stresses(lay.graph.nodes * to_si, lay.edges, s.radii, u, mat.youngs_modulus,
+                                    mat.poisson_ratio) for u in s.case_displacements]
+        force = {c: n for c, (_, n) in zip(cases, per_case)} | {ENVELOPE: s.axial_forces}
+        stress = {c: sig for c, (sig, _) in zip(cases, per_case)}
     scene.add_lines("truss members (frame model)", lay.graph.nodes, lay.edges, [
-        {"name": f"member force ({word}, + tension)", "unit": "N", "values": {"all": s.axial_forces},
-         "cmap": "coolwarm", "symmetric": True},
-        {"name": "member stress (model)", "unit": STRESS_UNIT, "values": {"all": s.stresses / PA_PER_STRESS_UNIT}},
+        {"name": "member force (axial, + tension)", "unit": "N", "values": force, "cmap": "coolwarm",
+         "symmetric": True},
+        {"name": "member stress (model)", "unit": STRESS_UNIT,
+         "values": {c: v / PA_PER_STRESS_UNIT for c, v in stress.items()}},
         {"name": "member radius", "unit": problem.units, "values": {"all": s.radii / to_si}, "cmap": "cividis"}],
         displacement={c: d / to_si for c, d in zip(cases, disp)})
     if len(result.solid_faces):
