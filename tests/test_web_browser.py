@@ -88,6 +88,8 @@ def test_set_up_run_and_download_in_the_browser(server, tmp_path):
             page.click("#add-load")
             doc = page.evaluate("window.stressformApp.doc()")
             assert list(doc["supports"][0]["select"]) == ["sphere"] and doc["supports"][0]["fix"] == "all"
+            sphere = doc["supports"][0]["select"]["sphere"]
+            assert sphere["radius"] == 6 and np.allclose(sphere["center"], [0.5, 8, 0], atol=0.05)   # the clicked point
             assert list(doc["loads"][0]["select"]) == ["faces"] and len(doc["loads"][0]["select"]["faces"]) == painted
             if shots:
                 page.screenshot(path=str(Path(shots) / "serve-setup.png"))

@@ -1,9 +1,10 @@
 """The HTML report: one self-contained file that opens offline in any browser.
 
 Everything the page shows is inside the file: pictures are PNG ``data:`` URIs, the style sheet and
-the one small script are inline, and a Content-Security-Policy forbids the page from loading
-anything else (no CDN, web font, tracker or link to fetch). Every string that comes from the
-caller (names, selectors, notes) is HTML-escaped.
+the scripts are inline -- the 3D view's too: the vendored three.js, the viewer and its scene's
+JSON (``report.scene``) -- and a Content-Security-Policy forbids the page from loading anything
+else (no CDN, web font, tracker or link to fetch). Every string that comes from the caller
+(names, selectors, notes) is HTML-escaped; the scene's JSON cannot close its script element.
 
 ``write_report`` lays out given pieces; ``analysis_report`` builds them from an Analysis.
 """

@@ -41,8 +41,6 @@ ENVELOPE = "envelope"
 #: and point loads, see ``regular_stress``) is more than ``CLIP_RATIO`` times it.
 CLIP_PERCENTILE = 99.0
 CLIP_RATIO = 1.5
-#: Colour maps the viewer gets (name -> 64 RGB entries).
-COLOUR_MAPS = ("viridis", "cividis", "magma", "coolwarm")
 _LUT_ENTRIES = 64
 
 
@@ -193,7 +191,8 @@ class Scene:
         F : (m, 3) int64
         fields : iterable of dict
             Each ``name``, ``unit``, ``per`` ("vertex" or "face"), ``values`` (case -> (n,) / (m,)
-            array, or ``{"all": array}``), optional ``cmap`` (default viridis) and ``symmetric``
+            array, or ``{"all": array}``), optional ``cmap`` (a matplotlib colour map, default
+            viridis; the page gets 64 entries of each one used) and ``symmetric``
             (a signed field, coloured symmetric about 0) and ``clip`` (a stress: the colour range
             ends below a far peak, ``CLIP_PERCENTILE``).
         displacement : dict, optional
@@ -269,9 +268,10 @@ class Scene:
         """The scene as JSON (``</`` escaped, so it can sit inside a ``<script>`` element)."""
         from .render import colormap_lut
 
+        used = {f["cmap"] for layer in self.layers for f in layer["fields"]}
         doc = {"units": self.units, "cases": self.cases, "layers": self.layers, "markers": self.markers,
                "notes": self.notes,
-               "cmaps": {c: colormap_lut(c, _LUT_ENTRIES).ravel().tolist() for c in COLOUR_MAPS}}
+               "cmaps": {c: colormap_lut(c, _LUT_ENTRIES).ravel().tolist() for c in sorted(used | {"viridis"})}}
         return json.dumps(doc, separators=(",", ":")).replace("</", "<\\/")
 
 

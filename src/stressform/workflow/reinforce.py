@@ -164,9 +164,20 @@ def _field_report(path: Path, problem, fl: FieldLayout, result: dict) -> None:
                                   f"stress limit {fmt_stress(fl.stress_limit)}")
     metrics = {"field and layout": {"michell_volume": result["method"]["michell_volume"],
                                     **{k: v for k, v in st.items()}}}
+    from ..report.scene import problem_scene
+
+    scene = problem_scene(problem, fl.model)
+    scene.add_surface("shell: Michell field", Vm, F, [
+        {"name": "Michell beam density \u03c1\u2081 + \u03c1\u2082", "unit": problem.units, "values": {"all": dens},
+         "cmap": "magma_r"},
+        {"name": "field zone (1-4, paper 001 Fig. 13)", "unit": "", "per": "face",
+         "values": {"all": np.asarray(mf.zones, dtype=float)}, "cmap": "cividis"}])
+    scene.add_surface("cell layout", np.asarray(lay.vertices), cm.triangles,
+                      [{"name": "cell (hue)", "unit": "", "per": "face", "values": {"all": hue}, "cmap": "tab20"}],
+                      visible=False)
     write_report(path, title=f"stressform field: {problem.name}", problem_summary=summary,
                  metrics_table=metrics, pictures=pictures, timings=result["timings"], notes=result.get("notes"),
-                 units=problem.units)
+                 units=problem.units, scene=scene)
 
 
 def histogram_png(history: list[dict], size=(1080, 330)) -> bytes:
