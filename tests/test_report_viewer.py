@@ -11,6 +11,7 @@ import copy
 import hashlib
 import io
 import json
+import os
 import re
 import tomllib
 from pathlib import Path
@@ -181,6 +182,10 @@ def test_report_3d_view_in_headless_chromium(method, method_reports, browser):
     page, seen = open_report(browser, method_reports[method])
     try:
         assert page.eval_on_selector("#sf-viewer", "e => e.dataset.state") == "ready", seen["errors"]
+        shots = os.environ.get("STRESSFORM_WEB_SHOTS")      # docs/images: pictures of the view for the docs
+        if shots and method in ("thickness", "truss"):
+            canvas_shot(page)
+            page.locator("#sf-viewer").screenshot(path=str(Path(shots) / f"report-3d-{method}.png"))
         # colour by a field of each case where a layer has one (a displacement)
         for sel in page.locator(".sf-layers select").all():
             options = sel.locator("option").all_inner_texts()
@@ -200,9 +205,10 @@ def test_report_3d_view_in_headless_chromium(method, method_reports, browser):
         assert len(colours) > 50, f"{method}: {len(colours)} colours"
         # another case colours the part differently (the same camera, the same layers)
         assert np.abs(shots["down"] - shots["side"]).sum(axis=2).astype(bool).mean() > 0.002
-        # the deformed shape and a rotation change the picture
-        if page.is_enabled("input.sf-deform"):
-            page.click(".sf-tabs button[data-case='down']")
+        # the deformed shape (each model with a displacement field) and a rotation change the picture
+        page.click(".sf-tabs button[data-case='down']")
+        assert page.is_enabled("input.sf-deform") == (method != "engrave")   # unverified engrave: none
+        if method != "engrave":
             before = canvas_shot(page)
             page.evaluate("window.stressformView.setDeform(3)")
             assert np.abs(canvas_shot(page) - before).sum(axis=2).astype(bool).mean() > 0.002

@@ -304,16 +304,10 @@ def analysis_layer(scene: Scene, name: str, analysis, problem, source: str = "mo
     if "displacement" in fields:
         out.append({"name": "displacement", "unit": problem.units, "cmap": "magma",
                     "values": {c: np.linalg.norm(u, axis=1) for c, u in disp.items()}})
-    if "thickness" in fields and m.kind == "shell" and m.thickness is not None:
-        t = np.asarray(m.thickness, np.float64) / to_units
+    if "thickness" in fields and m.kind == "shell" and m.thickness is not None:   # per element = surface face
         out.append({"name": "wall thickness", "unit": problem.units, "per": "face", "cmap": "cividis",
-                    "values": {"all": t} if len(m.surface) == len(t) else {"all": point["thickness"] / to_units},
-                    **({} if len(m.surface) == len(t) else {"per": "vertex"})})
-    n = int(np.asarray(m.surface).max()) + 1
-    V = np.asarray(m.points[:n], np.float64) / to_units
-    trimmed = [{**f, "values": {c: (np.asarray(v)[:n] if f.get("per", "vertex") == "vertex" else v)
-                                for c, v in f["values"].items()}} for f in out]
-    return scene.add_surface(name, V, m.surface, trimmed, {c: u[:n] for c, u in disp.items()}, visible=visible)
+                    "values": {"all": np.asarray(m.thickness, np.float64) / to_units}})
+    return scene.add_surface(name, np.asarray(m.points, np.float64) / to_units, m.surface, out, disp, visible=visible)
 
 
 def problem_scene(problem, model, verdict: dict | None = None) -> Scene:
