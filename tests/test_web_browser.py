@@ -1,7 +1,8 @@
 """``stressform serve`` in a real browser (issue 27 item 3): Playwright drives Debian's chromium
 against a server started on a free port. Open the app, load a shipped shell example, replace its
-set-up by a support and a load picked by clicking on the canvas, run, wait for the verdict, rotate
-the view (the canvas pixels change), download the STL and check that it is watertight."""
+set-up by a support and a load picked by clicking on the canvas, see an option's error beside it,
+run, wait for the verdict, rotate the view (the canvas pixels change), download the STL and check
+that it is watertight; upload meshes, grow a selection by feature angle and write it as a box."""
 
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import trimesh
 pytest.importorskip("starlette", reason="the web extra is not installed: pip install -e '.[web]'")
 uvicorn = pytest.importorskip("uvicorn", reason="the web extra is not installed: pip install -e '.[web]'")
 
+from stressform.examples import EXAMPLES_DIR  # noqa: E402
 from stressform.web.app import create_app, new_token  # noqa: E402
 from test_report_viewer import CHROMIUM, CHROMIUM_ARGS, _pixels  # noqa: E402
 
@@ -93,6 +95,15 @@ def test_set_up_run_and_download_in_the_browser(server, tmp_path):
             assert list(doc["loads"][0]["select"]) == ["faces"] and len(doc["loads"][0]["select"]["faces"]) == painted
             if shots:
                 page.screenshot(path=str(Path(shots) / "serve-setup.png"))
+            # an option out of range: the CLI's own message beside the field; then back
+            field = page.locator('.field[data-key="optimize.max_stress"]')
+            field.locator("input").fill("-5")
+            field.locator("input").dispatch_event("change")
+            page.click("#validate")
+            field.locator(".error").wait_for()
+            assert "max_stress" in field.locator(".error").inner_text()
+            field.locator("input").fill("12500000")
+            field.locator("input").dispatch_event("change")
             page.click("#run")
             page.wait_for_selector("body[data-job=done], body[data-job=failed], body[data-job=cancelled]",
                                    timeout=240_000)
@@ -128,6 +139,25 @@ def test_set_up_run_and_download_in_the_browser(server, tmp_path):
             frame.locator("#sf-viewer[data-state=ready]").wait_for(timeout=60_000)
             if shots:
                 page.screenshot(path=str(Path(shots) / "serve-result.png"), full_page=True)
+            # an uploaded mesh opens as a new project (a 2 mm PLA shell, no supports yet)
+            page.set_input_files("#upload", str(EXAMPLES_DIR / "engrave-plate.obj"))
+            page.wait_for_selector("body[data-project=engrave-plate]")
+            assert (ws / "uploads" / "engrave-plate.obj").is_file()
+            assert page.locator("#supports li").count() == 0
+            # growing by feature angle on a box: one click selects its top side (two triangles), the
+            # bounding-box option writes it as a box selector
+            box_stl = tmp_path / "box.stl"
+            trimesh.creation.box(extents=(10, 10, 10)).export(box_stl)
+            page.set_input_files("#upload", str(box_stl))
+            page.wait_for_selector("body[data-project=box]")
+            page.check("input[name=mode][value=grow]")
+            at = page.evaluate("window.stressformApp.screenOf(1, 1, 5)")
+            page.mouse.click(at["x"], at["y"])
+            assert page.inner_text("#selection-info") == "2 faces selected"
+            page.check("#as-box")
+            page.click("#add-support")
+            sel = page.evaluate("window.stressformApp.doc()")["supports"][0]["select"]["box"]
+            assert np.allclose(sel["min"], [-5, -5, 5], atol=0.01) and np.allclose(sel["max"], [5, 5, 5], atol=0.01)
             assert not errors, errors
         finally:
             browser.close()

@@ -53,7 +53,17 @@
     if (object) scene.remove(object);
     object = new THREE.Mesh(g, new THREE.MeshLambertMaterial({ vertexColors: true, side: THREE.DoubleSide }));
     scene.add(object);
-    // per-face normals, centroids and the edge adjacency (for growing)
+    // per-face normals, centroids and the edge adjacency (for growing), on vertices welded by
+    // position (an STL repeats each corner per triangle)
+    const lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
+    for (let k = 0; k < P.length; k++) { lo[k % 3] = Math.min(lo[k % 3], P[k]); hi[k % 3] = Math.max(hi[k % 3], P[k]); }
+    const extent = Math.max(1e-30, hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]);
+    const weld = new Map(), canon = new Uint32Array(P.length / 3);
+    for (let v = 0; v < P.length / 3; v++) {
+      const key = [0, 1, 2].map((a) => Math.round(P[3 * v + a] / (1e-7 * extent))).join(",");
+      if (!weld.has(key)) weld.set(key, v);
+      canon[v] = weld.get(key);
+    }
     const normal = new Float32Array(3 * nf), centroid = new Float32Array(3 * nf);
     const edges = new Map();
     const neighbours = Array.from({ length: nf }, () => []);
@@ -64,7 +74,7 @@
       normal.set([n.x, n.y, n.z], 3 * f);
       centroid.set([(a.x + b.x + c.x) / 3, (a.y + b.y + c.y) / 3, (a.z + b.z + c.z) / 3], 3 * f);
       for (let i = 0; i < 3; i++) {
-        const u = F[3 * f + i], v = F[3 * f + (i + 1) % 3];
+        const u = canon[F[3 * f + i]], v = canon[F[3 * f + (i + 1) % 3]];
         const key = u < v ? u + "," + v : v + "," + u;
         const other = edges.get(key);
         if (other === undefined) edges.set(key, f);
