@@ -75,22 +75,28 @@ def _static_text(name: str) -> str:
     return (resources.files("stressform.web") / "static" / name).read_text(encoding="utf-8")
 
 
-def mesh_payload(path: Path, scale: float = 1.0) -> dict:
-    """A mesh for the app's viewer: ``V`` (mesh units times ``scale``) and ``F`` as base64
-    float32 / uint32 (the file's own face order: ``faces`` selectors index it), its groups."""
+def mesh_payload(path: Path, geometry: dict, repair: bool = False) -> dict:
+    """A problem's mesh for the app's viewer: ``V`` (mesh units times ``geometry.scale``) and ``F``
+    as base64 float32 / uint32, its groups. A shell's mesh is cleaned as the analysis cleans it
+    (``build_model``: merged, degenerate and duplicate faces dropped, ``repair`` as the problem's
+    ``[analysis]``), so that ``faces`` selectors index the faces the run sees."""
     from ..geometry.mesh_io import read_mesh
+    from ..geometry.repair import repair_mesh
     from ..report.scene import b64
 
     mesh = read_mesh(path)
     if mesh.faces is None or not len(mesh.faces):
         raise InputError(f"{path.name}: no surface triangles (the app opens surface meshes: "
                          f"{' '.join(s[1:].upper() for s in MESH_SUFFIXES)})")
-    V = np.asarray(mesh.vertices, np.float64) * scale
-    groups = mesh.face_groups
-    return {"V": b64(V, "<f4"), "F": b64(mesh.faces, "<u4"), "vertices": len(V), "faces": len(mesh.faces),
-            "groups": list(mesh.group_names),
-            "face_groups": b64(groups, "<u4") if groups is not None else None,
-            "_arrays": (V, np.asarray(mesh.faces), groups, list(mesh.group_names))}
+    V = np.asarray(mesh.vertices, np.float64) * float(geometry.get("scale", 1.0))
+    F, groups = np.asarray(mesh.faces), mesh.face_groups
+    if geometry.get("kind", "shell") == "shell":
+        V, F, report = repair_mesh(V, F, kind="shell", split_non_manifold=repair, fill=False,
+                                   units=geometry.get("units"), drop_loose=repair, drop_overlaps=repair)
+        groups = None if groups is None else np.asarray(groups)[report.face_origin]
+    return {"V": b64(V, "<f4"), "F": b64(F, "<u4"), "vertices": len(V), "faces": len(F),
+            "groups": list(mesh.group_names), "face_groups": b64(groups, "<u4") if groups is not None else None,
+            "_arrays": (V, F, groups, list(mesh.group_names))}
 
 
 def _default_doc(mesh_name: str) -> dict:
@@ -179,7 +185,7 @@ def create_app(workspace: str | Path, token: str, port: int, host: str = "127.0.
         folder = project_dir(project)
         mesh = folder / doc["geometry"]["mesh"]
         ws.path(ws.relative(mesh), must_exist=True)   # the mesh stays inside the workspace
-        payload = mesh_payload(mesh, float(doc["geometry"].get("scale", 1.0)))
+        payload = mesh_payload(mesh, doc["geometry"], bool((doc.get("analysis") or {}).get("repair", False)))
         V, F, groups, names = payload.pop("_arrays")
         return JSONResponse({"ok": True, "project": safe_name(project), "doc": doc, "mesh": payload,
                              "problem": ws.relative(folder / PROBLEM_NAME),

@@ -182,7 +182,8 @@
     if (S.sphere) return { sphere: { center: S.sphere.center.map(round), radius: round(S.sphere.radius) } };
     if (!S.selected.size) return null;
     const ids = Array.from(S.selected).sort((a, b) => a - b);
-    if ($("as-box").checked) {
+    // a solid's faces are those of its tetrahedral mesh, unknown here: its picks go as a box
+    if ($("as-box").checked || S.doc.geometry.kind === "solid") {
       const lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
       const P = S.mesh.P, F = S.mesh.F, pad = 1e-4 * S.mesh.diag;
       ids.forEach((f) => { for (let i = 0; i < 3; i++) { const v = F[3 * f + i];
