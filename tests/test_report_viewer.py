@@ -13,7 +13,6 @@ import io
 import json
 import os
 import re
-import tomllib
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -22,6 +21,7 @@ import pytest
 import trimesh
 
 import stressform
+from stressform.problem import tomllib
 from stressform.examples import EXAMPLES_DIR
 from stressform.report.scene import (ENVELOPE, Scene, cluster_decimate, three_source)
 
@@ -81,7 +81,8 @@ def test_a_decimated_layer_says_so_and_keeps_the_full_colour_range():
     env = np.frombuffer(base64.b64decode(f["values"][ENVELOPE]), "<f4")
     assert len(env) == layer["vertices"] and env.max() <= 2.0 + 1e-6
     assert scene.cases == ["a", "b", ENVELOPE]
-    assert "</" not in scene.to_json()
+    scene.layers[0]["name"] = "</script><!--<script>"
+    assert "<" not in scene.to_json() and json.loads(scene.to_json())["layers"][0]["name"] == "</script><!--<script>"
 
 
 # ----------------------------------------------------------------------------------------------

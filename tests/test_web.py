@@ -10,10 +10,11 @@ import json
 import subprocess
 import sys
 import time
-import tomllib
 
 import numpy as np
 import pytest
+
+from stressform.problem import tomllib
 
 pytest.importorskip("starlette", reason="the web extra is not installed: pip install -e '.[web]'")
 pytest.importorskip("httpx", reason="starlette's test client needs httpx (dev extra)")

@@ -10,11 +10,12 @@ import io
 import socket
 import threading
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from stressform.problem import tomllib
 import trimesh
 
 pytest.importorskip("starlette", reason="the web extra is not installed: pip install -e '.[web]'")

@@ -265,14 +265,15 @@ class Scene:
             self.markers.append(entry)
 
     def to_json(self) -> str:
-        """The scene as JSON (``</`` escaped, so it can sit inside a ``<script>`` element)."""
+        """The scene as JSON with every ``<`` escaped (``\\u003c``), so that no name in it can end or
+        comment out the ``<script>`` element it sits in."""
         from .render import colormap_lut
 
         used = {f["cmap"] for layer in self.layers for f in layer["fields"]}
         doc = {"units": self.units, "cases": self.cases, "layers": self.layers, "markers": self.markers,
                "notes": self.notes,
                "cmaps": {c: colormap_lut(c, _LUT_ENTRIES).ravel().tolist() for c in sorted(used | {"viridis"})}}
-        return json.dumps(doc, separators=(",", ":")).replace("</", "<\\/")
+        return json.dumps(doc, separators=(",", ":")).replace("<", "\\u003c")
 
 
 def analysis_layer(scene: Scene, name: str, analysis, problem, source: str = "model", visible: bool = True,
@@ -332,7 +333,7 @@ def three_source() -> str:
     vendor = resources.files("stressform.report") / "vendor"
     src = (vendor / "three.module.min.js").read_text(encoding="utf-8")
     m = _EXPORT.search(src)
-    if m is None or re.search(r"(^|[;\n])\s*import[\s{*]", src):
+    if m is None or re.search(r"(^|[;\n])\s*import[\s{*]", src) or "</script" in src.lower():
         raise RuntimeError("vendor/three.module.min.js: not a single-file module build with one final export "
                            "(re-vendor it: scripts/vendor_three.sh)")
     pairs = []
