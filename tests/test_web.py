@@ -276,3 +276,11 @@ def test_serve_refuses_a_remote_host_and_a_bad_port(capsys):
     assert "--allow-remote" in capsys.readouterr().err
     assert main(["serve", "--port", "70000"]) == 2
     assert "--port 70000" in capsys.readouterr().err
+
+
+def test_the_example_list_holds_the_shipped_meshes_only(client):
+    names = [e["name"] for e in client.get("/api/examples").json()["examples"]]
+    assert "compare-plate" in names and "shelf-small" in names
+    assert not any(n.startswith(("shared-", "arora-")) for n in names)      # their meshes live outside
+    r = client.post("/api/open", json={"example": "shared-cow"})
+    assert r.status_code == 404 and "no example" in r.json()["error"]

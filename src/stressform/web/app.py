@@ -166,15 +166,20 @@ def create_app(workspace: str | Path, token: str, port: int, host: str = "127.0.
             return Response(f"no static file {name!r}", status_code=404)
         return Response(_static_text(name), media_type=STATIC[name])
 
-    async def examples(request):
+    def shipped_examples() -> list[dict]:
+        """The shipped examples the app opens: name, kind, method."""
         out = []
         for name in list_examples():
             doc = tomllib.loads((EXAMPLES_DIR / f"{name}.toml").read_text(encoding="utf-8"))
             g = doc.get("geometry", {})
             mesh = EXAMPLES_DIR / g.get("mesh", "")
-            if mesh.suffix.lower() in MESH_SUFFIXES and mesh.is_file():
+            # shipped meshes only (not the ../shared ones the bench examples read in place)
+            if "/" not in g.get("mesh", "/") and mesh.suffix.lower() in MESH_SUFFIXES and mesh.is_file():
                 out.append({"name": name, "kind": g.get("kind"), "method": (doc.get("optimize") or {}).get("method")})
-        return JSONResponse({"examples": out, "materials": list(PRESETS), "methods": method_schemas()})
+        return out
+
+    async def examples(request):
+        return JSONResponse({"examples": shipped_examples(), "materials": list(PRESETS), "methods": method_schemas()})
 
     async def meshes(request):
         return JSONResponse({"meshes": ws.meshes(),
@@ -198,7 +203,7 @@ def create_app(workspace: str | Path, token: str, port: int, host: str = "127.0.
         body = await request.json()
         if body.get("example"):
             name = safe_name(body["example"])
-            if name not in list_examples():
+            if name not in [e["name"] for e in shipped_examples()]:
                 raise WorkspaceError(f"no example named {name!r}", 404)
             folder = project_dir(name)
             if not (folder / PROBLEM_NAME).is_file():
