@@ -284,3 +284,13 @@ def test_the_example_list_holds_the_shipped_meshes_only(client):
     assert not any(n.startswith(("shared-", "arora-")) for n in names)      # their meshes live outside
     r = client.post("/api/open", json={"example": "shared-cow"})
     assert r.status_code == 404 and "no example" in r.json()["error"]
+
+
+def test_a_run_cancelled_from_the_page_ends_cancelled(client):
+    opened = client.post("/api/open", json={"example": "compare-plate"}).json()
+    job = client.post("/api/run", json={"project": "compare-plate", "doc": opened["doc"]}).json()["job"]["id"]
+    assert client.post(f"/api/jobs/{job}/cancel").json()["ok"]
+    events = client.get(f"/api/jobs/{job}/events").text
+    assert events.rstrip().endswith('data: "cancelled"'), events[-500:]
+    assert client.get(f"/api/jobs/{job}").json()["state"] == "cancelled"
+    assert client.get("/api/jobs/999").status_code == 404
