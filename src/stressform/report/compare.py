@@ -1,6 +1,6 @@
 """compare.html: the ranked table of a ``stressform compare`` run and the checked parts side by side,
 coloured by von Mises stress on one scale (0 to the shared stress limit), with the problem's
-supports and loads marked."""
+supports and loads marked, in pictures and in the 3D view (one layer per part)."""
 
 from __future__ import annotations
 
@@ -47,4 +47,22 @@ def write_compare_html(path: Path, problem, result: dict, checks: dict, model=No
     summary = setup_summary(problem, f"{problem.mesh_path.name} ({problem.kind}), units {problem.units}",
                             **{"Stress limit": fmt_stress(limit), "Ranking rule": result["ranking_rule"]})
     write_report(path, title=f"stressform compare: {problem.name}", problem_summary=summary, metrics_table=table,
-                 pictures=pictures, notes=notes, units=problem.units)
+                 pictures=pictures, notes=notes, units=problem.units, scene=compare_scene(problem, result, checks, model))
+
+
+def compare_scene(problem, result: dict, checks: dict, model=None):
+    """The 3D view of compare.html: each checked part a layer (the best ranked shown first), its
+    verified von Mises stress on the shared scale 0 to the stress limit, as the pictures."""
+    from ..units import PA_PER_STRESS_UNIT
+    from .scene import Scene, analysis_layer, problem_scene
+
+    scene = problem_scene(problem, model) if model is not None else Scene(problem.units, problem.load_cases)
+    for e in result["entries"]:
+        ver = checks.get(e["method"])
+        if ver is None:
+            continue
+        layer = analysis_layer(scene, f"{e['method']} ({e['verdict']})", ver.analysis, problem, source="verified",
+                               visible=not scene.layers)
+        stress = layer["fields"][0]
+        stress.update(min=0.0, max=result["stress_limit"] / PA_PER_STRESS_UNIT, peak=None)
+    return scene
