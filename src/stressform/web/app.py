@@ -332,7 +332,7 @@ def create_app(workspace: str | Path, token: str, port: int, host: str = "127.0.
               Route("/api/jobs/{id:int}/cancel", answered(job_cancel), **post),
               Route("/files/{path:path}", answered(files))]
     app = Starlette(routes=routes)
-    hosts = {f"{h}:{port}" for h in {host, "127.0.0.1", "localhost"}}
+    hosts = {f"[{h}]:{port}" if ":" in h else f"{h}:{port}" for h in {host, "127.0.0.1", "localhost"}}
     app.state.workspace, app.state.jobs = ws, queue
     return Guard(app, token, hosts)
 
