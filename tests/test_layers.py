@@ -23,7 +23,8 @@ COMPONENT_LAYER = {"problem": "problem", "errors": "problem", "materials": "prob
                    "linalg": "linalg", "analysis": "analysis", "regular_stress": "analysis", "fields": "fields",
                    "param": "param", "methods": "methods", "verification": "verification", "verdict": "verification",
                    "report": "report",
-                   "workflow": "workflow", "api": "api", "cli": "cli", "__main__": "cli"}
+                   "workflow": "workflow", "api": "api", "cli": "cli", "__main__": "cli",
+                   "web": "cli"}      # DESIGN.md's "cli, web": the two entry points, one layer
 
 
 def module_name(path: Path) -> str:
