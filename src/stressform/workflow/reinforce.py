@@ -214,7 +214,8 @@ def reinforce_scene(problem, res, check=None, verdict: dict | None = None):
     cm, c = res.cell_mesh, res.cells
     T = cm.triangles[res.active]
     scene = problem_scene(problem, res.layout.model, verdict)
-    if check is not None and check.part is not None:
+    verified = check is not None and check.part is not None
+    if verified:
         analysis_layer(scene, "reinforced part, verified (P2 solid)", check.part.analysis, problem, source="verified")
     else:
         scene.add_surface("reinforced part (reinforced.stl)", res.inflation.vertices, res.inflation.faces,
@@ -232,7 +233,7 @@ def reinforce_scene(problem, res, check=None, verdict: dict | None = None):
         fields.append({"name": "displacement (beam model)", "unit": problem.units, "cmap": "magma",
                        "values": {name: np.linalg.norm(d, axis=1) for name, d in disp.items()}})
     scene.add_surface("sub-cells (beam model)", cm.vertices, T, fields, displacement=disp or None,
-                      visible=check is None)
+                      visible=not verified)
     m = res.layout.model
     scene.add_surface("shell as given (initial design)", m.points / to_si, m.surface, visible=False)
     return scene
