@@ -37,7 +37,11 @@ OLD_DEFAULTS = {
                       rib_side="both"),       # issue 23: new, ribs centred as before
     "engrave": dict(pattern="regular", dual=False, cells=40, volume_fraction=0.8, outline=None, n_ellipsoids=1, p=4.0,
                     orientation="free", ratio=3, resolution=None, element="incompatible", eta=None, min_feature=None,
-                    max_iterations=120, tolerance=1e-4, seed=0, verify=True, protect=True, initial_size=None),
+                    max_iterations=120, tolerance=1e-4, seed=0, verify=True, protect=True, initial_size=None,
+                    # issue 25 items 3-4: new, absent (the typed outline, Lloyd's layout, no mirror) and
+                    # the B-spline order xi = 3 the irregular patterns always had
+                    pattern_file=None, bspline_order=3, direction=None, direction_file=None, centers=None,
+                    symmetry=None),
     "truss": dict(resolution=8.0, regularity=1.0, field="stress", radius=None, volume_fraction=0.1,
                   skin=None, min_radius=None, max_radius=None, feature_angle=30.0, edge_length=None, max_volume=None,
                   max_stress=None, frame_rounds=30, segments=12, baseline=True, phase_search=8,
@@ -130,9 +134,10 @@ BAD = [
     ("reinforce", "ribs = 3", "optimize.ribs: unknown option of method 'reinforce' (known: cell_size, correction_rounds, "
      "diagonal, field, field_thickness, max_height, max_iterations, max_stress, min_height, min_width, rib_side, "
      "safety_factor, shell_thickness, tolerance, verify, volume_model)"),
-    ("engrave", "cell_count = 3", "optimize.cell_count: unknown option of method 'engrave' (known: cells, dual, "
-     "element, eta, initial_size, max_iterations, min_feature, orientation, outline, pattern, protect, ratio, "
-     "resolution, seed, superellipsoid, tolerance, verify, volume_fraction)"),
+    ("engrave", "cell_count = 3", "optimize.cell_count: unknown option of method 'engrave' (known: bspline_order, "
+     "cells, centers, direction, direction_file, dual, "
+     "element, eta, initial_size, max_iterations, min_feature, orientation, outline, pattern, pattern_file, protect, "
+     "ratio, resolution, seed, superellipsoid, symmetry, tolerance, verify, volume_fraction)"),
     ("truss", "resolutoin = 8", "optimize.resolutoin: unknown option of method 'truss' (known: baseline, correction_rounds, "
      "edge_length, "
      "feature_angle, field, frame_rounds, keep_inside, max_radius, max_stress, max_volume, min_radius, phase_search, radius, "
@@ -178,7 +183,22 @@ BAD = [
     ("thickness", "min_thickness = 2.0\nmax_thickness = 1.0",
      "optimize.min_thickness (2.0) must be below optimize.max_thickness (1.0)"),
     ("reinforce", "min_height = 3\nmax_height = 2", "optimize.min_height (3.0) must be below optimize.max_height (2.0)"),
-    ("engrave", 'pattern = "custom"', "optimize.outline: a custom pattern needs an outline, a list of [x, y] points"),
+    ("engrave", 'pattern = "custom"', "optimize.outline: a custom pattern needs an outline, a list of [x, y] points, "
+     "or a pattern_file (.svg or .png)"),
+    ("engrave", 'pattern = "custom"\noutline = [[0, 0], [1, 0], [0, 1]]\npattern_file = "a.svg"',
+     "optimize.pattern_file: give either outline or pattern_file, not both"),
+    ("engrave", 'pattern_file = "a.svg"', "optimize.pattern_file: only a custom pattern (pattern = \"custom\") reads a drawing"),
+    ("engrave", "bspline_order = 4", "optimize.bspline_order: only irregular patterns are B-splines"),
+    ("engrave", 'pattern = "irregular"\nbspline_order = 9', "optimize.bspline_order: expected an integer in [2, 8], got 9"),
+    ("engrave", 'orientation = "user"', "optimize.orientation: \"user\" needs exactly one of direction = [x, y, z] or "
+     "direction_file"),
+    ("engrave", "direction = [1, 0, 0]", "optimize.direction: a user direction needs orientation = \"user\""),
+    ("engrave", 'orientation = "user"\ndirection = [0, 0, 0]', "optimize.direction: the direction is zero; give [x, y, z] "
+     "not all 0"),
+    ("engrave", "cells = 3\ncenters = [[0, 0, 0], [1, 0, 0]]", "optimize.cells: 3 cells but 2 centers; remove cells "
+     "(the centers set it)"),
+    ("engrave", "symmetry = { point = [0, 0, 0], normal = [0, 0, 0] }",
+     "optimize.symmetry.normal: the plane's normal is zero; give a direction"),
     ("engrave", "outline = [[0, 0], [1, 0], [0, 1]]",
      "optimize.outline: only a custom pattern (pattern = \"custom\") has an outline"),
     ("engrave", 'pattern = "irregular"\nsuperellipsoid = { n = 2 }',

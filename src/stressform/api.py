@@ -57,11 +57,12 @@ def analyze(problem, out: str | Path | None = None, progress=None) -> RunResult:
 
 
 def run(problem, out: str | Path | None = None, verify: bool = True, resume: bool = False,
-        progress=None) -> RunResult:
-    """``stressform run``: analyse, or with ``[optimize]`` optimize, check and write the part."""
+        progress=None, preview: bool = False) -> RunResult:
+    """``stressform run``: analyse, or with ``[optimize]`` optimize, check and write the part
+    (``preview``: the method's start only, ``max_iterations = 0``, unchecked)."""
     p = load_problem(problem)
     with _out(p, out, progress) as out:
-        return _workflow.run(p, out, verify=verify, resume=resume, progress=progress)
+        return _workflow.run(p, out, verify=verify, resume=resume, progress=progress, preview=preview)
 
 
 def verify(problem, mesh_path: str | Path, out: str | Path | None = None, refine: int = 0,

@@ -96,7 +96,8 @@ def _command(args, call, summary, **options) -> int:
 def cmd_run(args) -> int:
     from . import api
 
-    return _command(args, api.run, _method_summary, verify=not args.no_verify, resume=args.resume)
+    return _command(args, api.run, _method_summary, verify=not args.no_verify, resume=args.resume,
+                    preview=args.preview)
 
 
 def cmd_analyze(args) -> int:
@@ -187,6 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("problem", help="problem file (TOML)")
     a.add_argument("--resume", action="store_true",
                    help="continue an interrupted optimization from the checkpoint in the output folder")
+    a.add_argument("--preview", action="store_true",
+                   help="write the start (layout, patterns, the report's pictures) without optimizing: "
+                        "max_iterations = 0 and no solid check")
     a.add_argument("--no-verify", action="store_true",
                    help="skip the solid check and the baseline after optimizing (faster; result.json has no "
                         "\"verification\" then)")

@@ -26,7 +26,7 @@ DEFAULT_CELLS = 40
 DEFAULT_SUPERELLIPSOID = (1, 4.0)
 
 Pattern = Literal["regular", "irregular", "custom"]
-Orientation = Literal["free", "field"]
+Orientation = Literal["free", "field", "user"]
 #: Super elements: trilinear bricks with Wilson's incompatible bending modes (default: a wall one
 #: super element thick is then within 1% of beam theory; plain trilinear bricks lock, 0.65 of it),
 #: or the paper's plain trilinear bricks.
@@ -45,6 +45,19 @@ class Superellipsoid(MethodOptions):
                        description="number of super-ellipsoids, turned by k pi / n (eq. 2-3)")
     p: Number = Field(DEFAULT_SUPERELLIPSOID[1], gt=1, le=32,
                       description="shape factor p of eq. 1 (the paper's p is even)")
+
+
+#: Default B-spline order xi of the irregular patterns (eq. 7): cubic-like, C1 outlines.
+DEFAULT_BSPLINE_ORDER = 3
+
+Vector3 = tuple[Number, Number, Number]
+
+
+class MirrorPlane(MethodOptions):
+    """A plane of mirror symmetry: through ``point`` with normal ``normal`` (mesh units)."""
+
+    point: Vector3 = Field(json_schema_extra={"allowed": "[x, y, z]"}, description="a point of the plane")
+    normal: Vector3 = Field(json_schema_extra={"allowed": "[x, y, z], not zero"}, description="the plane's normal")
 
 
 class EngraveOptions(MethodOptions):
@@ -69,15 +82,44 @@ class EngraveOptions(MethodOptions):
     outline: Optional[tuple[tuple[Number, Number], ...]] = Field(
         None, min_length=3, json_schema_extra={"allowed": "a list of at least 3 [x, y] points",
                                          "item": "[x, y] (two finite numbers)"},
-        description="`custom` only, and required there: the outline (any scale: it is normalized by its "
+        description="`custom` only (this or `pattern_file`): the outline (any scale: it is normalized by its "
         "minimum enclosing circle); a self-intersecting outline is an error")
+    pattern_file: Optional[str] = Field(
+        None, json_schema_extra={"allowed": "a file name, relative to the problem file"},
+        description="`custom` only (this or `outline`): an `.svg` drawing (paths M L H V C S Q T A Z, "
+        "polygons, polylines, rects, circles, ellipses, transforms) or a black-and-white `.png` (dark "
+        "pixels, contours traced); every contour is fitted, and the pattern is their even-odd interior "
+        "(a contour inside another is a hole)")
+    bspline_order: Integer = Field(
+        DEFAULT_BSPLINE_ORDER, ge=2, le=8,
+        description="`irregular` only: the order xi of the closed B-spline through each cell's shifted "
+        "vertices (eq. 7): 2 follows the cell's polygon, higher orders give rounder, smoother outlines")
     superellipsoid: Superellipsoid = Field(
         Superellipsoid(), description="`regular` only: n super-ellipsoids turned by k pi / n (eq. 2-3), "
         "shape factor p (eq. 1; the paper's p is even)")
     orientation: Orientation = Field(
         "free", description="`\"free\"`: the in-plane angle alpha of each pattern is a design variable "
         "(eq. 10); `\"field\"`: alpha follows the smoothest cross field of the surface (aligned with its "
-        "boundary) and is not optimized (not with irregular patterns)")
+        "boundary) and is not optimized (not with irregular patterns); `\"user\"`: alpha follows "
+        "`direction` or `direction_file` and is not optimized")
+    direction: Optional[Vector3] = Field(
+        None, json_schema_extra={"allowed": "[x, y, z]"},
+        description="`orientation = \"user\"`: one global direction; each pattern's x-axis is its "
+        "projection on the pattern's tangent plane (a cell where it is normal to the surface keeps "
+        "alpha = 0)")
+    direction_file: Optional[str] = Field(
+        None, json_schema_extra={"allowed": "a file name, relative to the problem file"},
+        description="`orientation = \"user\"`: a text file of one direction `x y z` per mesh face "
+        "(whitespace or commas; `#` comments), read at the face under each pattern centre")
+    centers: Optional[tuple[Vector3, ...]] = Field(
+        None, min_length=2, json_schema_extra={"allowed": "a list of at least 2 [x, y, z] points",
+                                                "item": "[x, y, z] (three finite numbers)"},
+        description="the pattern centres (projected onto the mid-surface): the Voronoi sites, kept "
+        "where they are (no Lloyd relaxation); `cells` is then their number")
+    symmetry: Optional[MirrorPlane] = Field(
+        None, description="a plane of mirror symmetry { point = [..], normal = [..] }: the layout is "
+        "mirrored across it and every pattern shares its variables with its mirror image (the "
+        "mid-surface, supports and loads should be symmetric too)")
     ratio: int_choice(*RATIOS) = Field(
         3, description="background sub-cubes per super-element edge: 2, 3, 4 give the paper's 1:8, 1:27, 1:64")
     resolution: AutoNumber = length_field(
@@ -121,13 +163,33 @@ class EngraveOptions(MethodOptions):
 
     @model_validator(mode="after")
     def _pattern_keys(self):
-        if self.pattern == "custom" and self.outline is None:
-            raise ValueError("optimize.outline: a custom pattern needs an outline, a list of [x, y] points")
+        if self.pattern == "custom" and self.outline is None and self.pattern_file is None:
+            raise ValueError("optimize.outline: a custom pattern needs an outline, a list of [x, y] points, "
+                             "or a pattern_file (.svg or .png)")
+        if self.outline is not None and self.pattern_file is not None:
+            raise ValueError("optimize.pattern_file: give either outline or pattern_file, not both")
         if self.pattern != "custom" and self.outline is not None:
             raise ValueError("optimize.outline: only a custom pattern (pattern = \"custom\") has an outline")
+        if self.pattern != "custom" and self.pattern_file is not None:
+            raise ValueError("optimize.pattern_file: only a custom pattern (pattern = \"custom\") reads a drawing")
+        if "bspline_order" in self.model_fields_set and self.pattern != "irregular":
+            raise ValueError("optimize.bspline_order: only irregular patterns are B-splines")
+        user = (self.direction is not None) + (self.direction_file is not None)
+        if self.orientation == "user" and user != 1:
+            raise ValueError("optimize.orientation: \"user\" needs exactly one of direction = [x, y, z] or "
+                             "direction_file")
+        if self.orientation != "user" and user:
+            raise ValueError("optimize.direction: a user direction needs orientation = \"user\"")
+        if self.direction is not None and sum(v * v for v in self.direction) <= 0:
+            raise ValueError("optimize.direction: the direction is zero; give [x, y, z] not all 0")
+        if self.symmetry is not None and sum(v * v for v in self.symmetry.normal) <= 0:
+            raise ValueError("optimize.symmetry.normal: the plane's normal is zero; give a direction")
+        if self.centers is not None and "cells" in self.model_fields_set and self.cells != len(self.centers):
+            raise ValueError(f"optimize.cells: {self.cells} cells but {len(self.centers)} centers; remove cells "
+                             "(the centers set it)")
         if "superellipsoid" in self.model_fields_set and self.pattern != "regular":
             raise ValueError("optimize.superellipsoid: only regular patterns are super-ellipsoids")
-        if self.orientation == "field" and self.pattern == "irregular":
+        if self.orientation in ("field", "user") and self.pattern == "irregular":
             raise ValueError("optimize.orientation: irregular patterns follow their Voronoi cell and have "
                              "no rotation; remove orientation")
         return self

@@ -61,20 +61,43 @@ def verify_requested(problem) -> bool:
     return problem.options is None or problem.options.verify
 
 
+def preview_problem(problem):
+    """``problem`` with ``optimize.max_iterations = 0`` (``stressform run --preview``): the method
+    writes its start (layout, patterns, the report's pictures) without iterating. InputError when
+    the problem has no [optimize] or its method has no iterations to skip."""
+    import dataclasses
+
+    file = problem.path.name
+    if problem.options is None:
+        raise InputError(f"{file}: --preview: the problem has no [optimize] table, so there is no start to "
+                         "preview; run it without --preview")
+    if "max_iterations" not in type(problem.options).model_fields:
+        raise InputError(f"{file}: --preview: method '{problem.options.method}' has no max_iterations to set to 0; "
+                         "run it without --preview")
+    options = problem.options.model_copy(update={"max_iterations": 0})
+    return dataclasses.replace(problem, options=options, optimize={**problem.optimize, "max_iterations": 0})
+
+
 def run(problem, out: str | Path | None = None, verify: bool = True, resume: bool = False,
-        progress=None) -> RunResult:
+        progress=None, preview: bool = False) -> RunResult:
     """Analyse ``problem`` or, with ``[optimize]``, optimize it, check the printed part (unless
     ``verify`` is false or the problem sets ``optimize.verify = false``), build its baseline and
     write every output into ``out`` (default ``out/<problem-name>/``).
 
     ``resume`` continues an interrupted optimization from its checkpoint in ``out``; a method that
-    cannot resume raises InputError (exit 2). A design that cannot meet its limit (UnsolvableError
-    carrying a ``result``) is still written, without a check, before the error propagates (exit 3).
+    cannot resume raises InputError (exit 2). ``preview`` writes the method's start only
+    (``max_iterations = 0``, :func:`preview_problem`) and skips the solid check and the baseline.
+    A design that cannot meet its limit (UnsolvableError carrying a ``result``) is still written,
+    without a check, before the error propagates (exit 3).
     """
     from .static import analyze
 
     progress = progress or quiet
     out = Path(out) if out is not None else default_out(problem)
+    if preview:
+        if resume:
+            raise InputError(f"{problem.path.name}: --preview and --resume: a preview starts over; give one of them")
+        problem, verify = preview_problem(problem), False
     if problem.optimize is None:
         if resume:
             raise InputError(f"{problem.path.name}: --resume: the problem has no [optimize] table, so there is no "

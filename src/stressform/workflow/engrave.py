@@ -68,8 +68,34 @@ def _summary(problem, result, me: dict) -> dict:
     return summary
 
 
+def _layout_picture(problem, result) -> dict | None:
+    """The mid-surface coloured by Voronoi cell (each face by the cell of its centroid's nearest
+    centre), the pattern centres marked: the layout of paper 000 §4.2.1 (Fig. 6(b))."""
+    from scipy.spatial import cKDTree
+
+    if result.model is None:
+        return None
+    V, F = result.model.domain.V, result.model.domain.F
+    label = cKDTree(result.layout.centers).query(V[F].mean(axis=1))[1]
+    # neighbouring cells get distant colours: a cell's colour is its index scrambled
+    colour = (label * 7919) % max(len(result.layout.centers), 1)
+    to_si = problem.length_to_si
+    try:
+        img, _ = render_mesh(V * to_si, F, colour.astype(np.float64), view=REPORT_VIEWS[0][1], size=(800, 600),
+                             cmap="tab20", per_face=True,
+                             markers=[{"kind": "hotspot", "points": result.layout.centers * to_si}])
+    except ValueError:
+        return None
+    return {"title": "layout: Voronoi cells and pattern centres", "image": img,
+            "caption": f"{len(result.layout.centers)} cells on the mid-surface (restricted Voronoi, paper 000 "
+                       "§4.2.1); dots: the pattern centres"}
+
+
 def _pictures(problem, result) -> list[dict]:
     pics = []
+    layout = _layout_picture(problem, result)
+    if layout is not None:
+        pics.append(layout)
     V = result.solid_vertices * problem.length_to_si
     for title, view in REPORT_VIEWS:
         try:

@@ -31,6 +31,9 @@ from stressform.geometry.topology import boundary_edges, face_areas, face_normal
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "mirror",
+    "mirror_partners",
+    "symmetric_sites",
     "VoronoiLayout",
     "pattern_frames",
     "restricted_voronoi",
@@ -301,8 +304,47 @@ def _csr(rows, cols, n):
     return start, cols.astype(np.int64)
 
 
+def _on_surface(grid: TriangleGrid, samples: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Nearest points of the surface to ``points (c, 3)`` (the nearest sample where a point is
+    farther than the grid's band)."""
+    _, foot, _ = grid.query(points)
+    far = ~np.isfinite(foot[:, 0])
+    if far.any():
+        foot[far] = samples[cKDTree(samples).query(points[far])[1]]
+    return foot
+
+
+def mirror(points: np.ndarray, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Reflections ``(k, 3)`` of ``points (k, 3)`` (or directions, with ``point`` = 0) in the plane
+    through ``point (3,)`` with normal ``normal (3,)``."""
+    n = np.asarray(normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    d = (np.asarray(points, dtype=np.float64) - point) @ n
+    return points - 2.0 * d[:, None] * n
+
+
+def symmetric_sites(sites: np.ndarray, point: np.ndarray, normal: np.ndarray, band: float) -> np.ndarray:
+    """Mirror-symmetric sites from a layout's ``sites (c, 3)``: those more than ``band`` on the
+    positive side of the plane and their reflections, and those within ``band`` of it moved onto
+    it (their own mirror images). The count may differ from ``c`` by a few."""
+    n = np.asarray(normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    d = (sites - point) @ n
+    pos, on = sites[d > band], sites[np.abs(d) <= band]
+    on = on - ((on - point) @ n)[:, None] * n
+    return np.concatenate([pos, mirror(pos, point, n), on])
+
+
+def mirror_partners(centers: np.ndarray, point: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each centre's mirror partner ``(c,)`` (the centre nearest its reflection; itself on the
+    plane) and the distance ``(c,)`` from the reflection to that partner (mesh units)."""
+    dist, partner = cKDTree(centers).query(mirror(centers, point, normal))
+    return partner.astype(np.int64), dist
+
+
 def restricted_voronoi(V: np.ndarray, F: np.ndarray, cells: int, samples_per_cell: int = SAMPLES_PER_CELL,
-                       max_iterations: int = 200, tol: float = LLOYD_TOL, seed: int = 0) -> VoronoiLayout:
+                       max_iterations: int = 200, tol: float = LLOYD_TOL, seed: int = 0,
+                       sites: np.ndarray | None = None) -> VoronoiLayout:
     """Restricted centroidal Voronoi tessellation of the surface ``(V, F)`` with ``cells`` sites
     by Lloyd's iterations on an area-uniform sampling (paper 000 §4.2.1, Fig. 6(b)).
 
@@ -319,6 +361,9 @@ def restricted_voronoi(V: np.ndarray, F: np.ndarray, cells: int, samples_per_cel
         cell spacing sqrt(A / cells).
     seed : int
         Seed of the sampling and of the initial sites (results are reproducible).
+    sites : (c, 3) float64, optional
+        Given sites (user pattern centres, or a mirrored layout): projected onto the surface and
+        kept there, no Lloyd iterations; ``cells`` is then ``len(sites)``.
 
     Returns
     -------
@@ -326,6 +371,9 @@ def restricted_voronoi(V: np.ndarray, F: np.ndarray, cells: int, samples_per_cel
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
+    if sites is not None:
+        sites = np.asarray(sites, dtype=np.float64).reshape(-1, 3)
+        cells = len(sites)
     if cells < 2:
         raise InputError(f"engrave: need at least 2 cells, got {cells}")
     rng = np.random.default_rng(seed)
@@ -339,10 +387,14 @@ def restricted_voronoi(V: np.ndarray, F: np.ndarray, cells: int, samples_per_cel
     spacing = np.sqrt(total_area / cells)
     sample_spacing = np.sqrt(total_area / n_samples)
     grid = TriangleGrid(V, F, band=spacing)
-    sites = samples[rng.choice(n_samples, size=cells, replace=False, p=weight / weight.sum())]
     wpos = samples * weight[:, None]
-
     iterations = 0
+    if sites is None:
+        sites = samples[rng.choice(n_samples, size=cells, replace=False, p=weight / weight.sum())]
+    else:
+        sites = _on_surface(grid, samples, sites)
+        max_iterations = 0
+    move = 0.0
     for iterations in range(1, max_iterations + 1):
         label = cKDTree(sites).query(samples, workers=-1)[1]
         count = np.bincount(label, weight, minlength=cells)
@@ -350,15 +402,15 @@ def restricted_voronoi(V: np.ndarray, F: np.ndarray, cells: int, samples_per_cel
         filled = count > 0
         centroid[filled] /= count[filled, None]
         centroid[~filled] = sites[~filled]
-        _, foot, _ = grid.query(centroid)
-        far = ~np.isfinite(foot[:, 0])
-        if far.any():  # centroid farther than a cell spacing from the surface: nearest sample
-            foot[far] = samples[cKDTree(samples).query(centroid[far])[1]]
+        foot = _on_surface(grid, samples, centroid)
         move = np.linalg.norm(foot - sites, axis=1).max()
         sites = foot
         if move < tol * spacing:
             break
     log.debug("Lloyd: %d iterations, last move %.3g of the spacing", iterations, move / spacing)
+    if (np.bincount(cKDTree(sites).query(samples, workers=-1)[1], minlength=cells) == 0).any():
+        raise InputError("engrave: a pattern centre has no part of the mid-surface nearer to it than to the "
+                         "others (a duplicate, or too close to another); move or remove it")
 
     dist2, near2 = cKDTree(sites).query(samples, k=2)
     label = near2[:, 0]

@@ -46,6 +46,7 @@ __all__ = [
     "irregular_pattern",
     "irregular_radius",
     "min_enclosing_circle",
+    "normalized_outline",
     "parameter_gradient",
     "regular_pattern",
     "regular_radius",
@@ -412,12 +413,24 @@ def _orient(a, b, c):
     return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
 
 
-def _check_outline(P: np.ndarray) -> None:
-    """Raise InputError when the closed polygon ``P (k, 2)`` intersects itself."""
+def _loop_next(offsets: np.ndarray) -> np.ndarray:
+    """Index ``(k,)`` of each vertex's successor on its own closed loop; ``offsets (L + 1,)`` are
+    the loops' starts in the stacked vertex array (the last entry its length)."""
+    k = int(offsets[-1])
+    nxt = np.arange(1, k + 1)
+    nxt[offsets[1:] - 1] = offsets[:-1]
+    return nxt
+
+
+def _check_outline(P: np.ndarray, offsets: np.ndarray | None = None) -> None:
+    """Raise InputError when the closed loops ``P (k, 2)`` (loop starts ``offsets``; one loop
+    when None) intersect themselves or each other."""
     k = len(P)
-    A, B = P, np.roll(P, -1, axis=0)
+    offsets = np.array([0, k]) if offsets is None else np.asarray(offsets)
+    nxt = _loop_next(offsets)
+    A, B = P, P[nxt]
     i, j = np.triu_indices(k, 1)
-    adjacent = (j == i + 1) | ((i == 0) & (j == k - 1))
+    adjacent = (nxt[i] == j) | (nxt[j] == i)
     i, j = i[~adjacent], j[~adjacent]
     tol = _OUTLINE_TOL * float(np.abs(P).max()) ** 2
     o1, o2 = _orient(A[i], B[i], A[j]), _orient(A[i], B[i], B[j])
@@ -434,14 +447,19 @@ def _check_outline(P: np.ndarray) -> None:
     bad = proper | touch
     if bad.any():
         a, b = i[bad][0], j[bad][0]
-        raise InputError(f"engrave: the custom pattern outline intersects itself (edges {a} and {b}); "
-                         "give a simple closed polygon")
+        la, lb = np.searchsorted(offsets, [a, b], side="right") - 1
+        where = (f"edges {a} and {b}" if len(offsets) == 2 else
+                 f"edge {a - offsets[la]} of contour {la} and edge {b - offsets[lb]} of contour {lb}")
+        raise InputError(f"engrave: the custom pattern outline intersects itself ({where}); "
+                         "give simple closed contours that do not cross")
 
 
-def _polygon_signed_distance(P: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Signed distance ``(q,)`` of points ``x (q, 2)`` to the closed polygon ``P (k, 2)``,
-    negative inside (even-odd rule)."""
-    A, B = P[None], np.roll(P, -1, axis=0)[None]
+def _polygon_signed_distance(P: np.ndarray, x: np.ndarray, offsets: np.ndarray | None = None) -> np.ndarray:
+    """Signed distance ``(q,)`` of points ``x (q, 2)`` to the closed loops ``P (k, 2)`` (loop
+    starts ``offsets``; one loop when None), negative inside under the even-odd rule over all
+    loops (so a loop inside another is a hole)."""
+    offsets = np.array([0, len(P)]) if offsets is None else np.asarray(offsets)
+    A, B = P[None], P[_loop_next(offsets)][None]
     e = B - A
     w = x[:, None, :] - A
     t = np.clip((w * e).sum(axis=2) / (e * e).sum(axis=2), 0.0, 1.0)
@@ -556,12 +574,14 @@ def _hermite_eval(x, table, lo, h, fit_radius):
 
 @dataclass
 class CustomOutline:
-    """A customized pattern's normalised outline and its thin-plate RBF fit (eq. 8).
+    """A customized pattern's normalised contours and their thin-plate RBF fit (eq. 8).
 
-    ``outline (k, 2)``: the user's polygon mapped so that its minimum enclosing circle is the unit
-    circle at the origin (counter-clockwise); ``centers (m, 2)``, ``weights (m,)``, ``affine (3,)``:
+    ``outline (k, 2)``: the user's contours stacked, mapped so that their minimum enclosing circle
+    is the unit circle at the origin; ``offsets (L + 1,)``: where each of the L contours starts in
+    ``outline`` (the last entry is k); the pattern is the even-odd interior of all contours (a
+    contour inside another is a hole). ``centers (m, 2)``, ``weights (m,)``, ``affine (3,)``:
     f(x) = sum_i w_i phi(|x - x_i|) + a0 + a1 x + a2 y, phi(r) = r^2 log r, fitted to the signed
-    distance to the outline (negative inside) on the disk of radius ``fit_radius``.
+    distance to the contours (negative inside) on the disk of radius ``fit_radius``.
     """
 
     outline: np.ndarray
@@ -569,7 +589,13 @@ class CustomOutline:
     weights: np.ndarray
     affine: np.ndarray
     fit_radius: float
+    offsets: np.ndarray | None = None
     table: np.ndarray | None = None
+
+    def contours(self) -> list[np.ndarray]:
+        """The normalised contours, one ``(k_i, 2)`` array each."""
+        o = self.offsets if self.offsets is not None else np.array([0, len(self.outline)])
+        return [self.outline[o[i]:o[i + 1]] for i in range(len(o) - 1)]
 
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Fitted function ``(q,)`` and its gradient ``(q, 2)`` at normalised points ``(q, 2)``
@@ -592,48 +618,81 @@ class CustomOutline:
                              self.fit_radius)
 
 
-def custom_outline(outline: np.ndarray, samples: int = CUSTOM_SAMPLES, seed: int = 0) -> CustomOutline:
-    """Normalise a user outline by its minimum enclosing circle and fit it with thin-plate RBFs
-    (paper 000 §4.1.3, eq. 8).
+def _stacked_contours(outline) -> tuple[np.ndarray, np.ndarray]:
+    """``outline``: one ``(k, 2)`` polygon or a sequence of them (contours) -> the stacked
+    vertices ``(k, 2)`` and loop starts ``(L + 1,)``, each loop without a repeated closing point
+    or repeated consecutive points. InputError for a malformed array or a loop of < 3 points."""
+    arr = None
+    if not isinstance(outline, (list, tuple)) or (len(outline) and np.ndim(outline[0]) == 1):
+        arr = np.asarray(outline, dtype=np.float64)
+        if arr.ndim != 2 or arr.shape[1] != 2:
+            raise InputError(f"engrave: a custom pattern outline is a (k, 2) array of points, got shape {arr.shape}")
+        loops = [arr]
+    else:
+        loops = [np.asarray(c, dtype=np.float64) for c in outline]
+    clean = []
+    for n, P in enumerate(loops):
+        if P.ndim != 2 or P.shape[1] != 2:
+            raise InputError(f"engrave: contour {n} of a custom pattern is a (k, 2) array of points, got shape {P.shape}")
+        if len(P) > 1 and np.allclose(P[0], P[-1]):
+            P = P[:-1]
+        P = P[np.r_[True, np.linalg.norm(np.diff(P, axis=0), axis=1) > 0]]
+        if len(P) < 3:
+            which = "outline" if len(loops) == 1 else f"contour {n}"
+            raise InputError(f"engrave: a custom pattern {which} needs at least 3 distinct points")
+        clean.append(P)
+    offsets = np.r_[0, np.cumsum([len(P) for P in clean])].astype(np.int64)
+    return np.concatenate(clean), offsets
 
-    The fit is in the pattern's plane (the 2D thin-plate spline r^2 log r with an affine term):
-    the pattern is the prism over this outline (see :func:`custom_pattern`), so the third
-    coordinate of eq. 8 carries no information. Of the ``samples`` centers, a share sits on the
-    outline (value 0, every vertex among them) and the rest on a jittered grid over the disk of
-    radius CUSTOM_FIT_RADIUS (value: signed distance to the outline); the interpolation system is
-    solved exactly, so the outline samples are reproduced to round-off.
 
-    Raises InputError for fewer than 3 distinct vertices, zero area or a self-intersecting outline.
+def normalized_outline(outline) -> tuple[np.ndarray, np.ndarray]:
+    """The contours of a customized pattern mapped into its minimum enclosing circle (the unit
+    circle at the origin, paper 000 §4.1.3, ref. [50]), checked: ``(P (k, 2), offsets (L + 1,))``.
+
+    ``outline``: one ``(k, 2)`` polygon or a sequence of contours (even-odd: a contour inside
+    another is a hole). Raises InputError for fewer than 3 distinct points in a contour, contours
+    that cross themselves or each other, or an even-odd interior of no area.
     """
-    P = np.asarray(outline, dtype=np.float64)
-    if P.ndim != 2 or P.shape[1] != 2:
-        raise InputError(f"engrave: a custom pattern outline is a (k, 2) array of points, got shape {P.shape}")
-    if len(P) > 1 and np.allclose(P[0], P[-1]):
-        P = P[:-1]
-    keep = np.r_[True, np.linalg.norm(np.diff(P, axis=0), axis=1) > 0]
-    P = P[keep]
-    if len(P) < 3:
-        raise InputError("engrave: a custom pattern outline needs at least 3 distinct points")
+    P, offsets = _stacked_contours(outline)
     center, radius = min_enclosing_circle(P)
     if radius <= 0:
         raise InputError("engrave: the custom pattern outline has no extent")
     P = (P - center) / radius
-    _check_outline(P)
-    area = 0.5 * np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
-    if abs(area) < 1e-9:
+    _check_outline(P, offsets)
+    areas = np.array([0.5 * np.sum(c[:, 0] * np.roll(c[:, 1], -1) - np.roll(c[:, 0], -1) * c[:, 1])
+                      for c in np.split(P, offsets[1:-1])])
+    if np.any(np.abs(areas) < 1e-9):
         raise InputError("engrave: the custom pattern outline encloses no area")
-    if area < 0:
-        P = P[::-1].copy()
+    return P, offsets
+
+
+def custom_outline(outline, samples: int = CUSTOM_SAMPLES, seed: int = 0) -> CustomOutline:
+    """Normalise a user outline (one polygon, or several contours with holes) by its minimum
+    enclosing circle and fit it with thin-plate RBFs (paper 000 §4.1.3, eq. 8).
+
+    The fit is in the pattern's plane (the 2D thin-plate spline r^2 log r with an affine term):
+    the pattern is the prism over these contours (see :func:`custom_pattern`), so the third
+    coordinate of eq. 8 carries no information. Of the ``samples`` centers, a share sits on the
+    contours (value 0: every vertex of every contour, plus points spaced evenly along all of them,
+    in proportion to their lengths) and the rest on a jittered grid over the disk of radius
+    CUSTOM_FIT_RADIUS (value: the signed distance to the nearest contour, negative in the even-odd
+    interior); the interpolation system is solved exactly, so the contour samples are reproduced
+    to round-off and every contour, outer or hole, is a zero level of the fit.
+
+    Raises InputError as :func:`normalized_outline`.
+    """
+    P, offsets = normalized_outline(outline)
+    nxt = _loop_next(offsets)
     rng = np.random.default_rng(seed)
-    # outline samples: all vertices plus points spaced evenly along the perimeter
+    # contour samples: all vertices plus points spaced evenly along the perimeters
     n_out = max(int(_OUTLINE_FRACTION * samples), len(P))
-    seg = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
+    seg = np.linalg.norm(P[nxt] - P, axis=1)
     per = np.maximum(np.rint(seg / seg.sum() * n_out).astype(np.int64), 1)
     e = np.repeat(np.arange(len(P)), per)
     t = (np.arange(per.sum()) - np.repeat(np.cumsum(per) - per, per)) / per[e]
-    on = P[e] + t[:, None] * (np.roll(P, -1, axis=0)[e] - P[e])
+    on = P[e] + t[:, None] * (P[nxt][e] - P[e])
     gap = _CENTER_GAP * seg.sum() / len(on)
-    # off-outline samples: a jittered grid over the fitting disk
+    # off-contour samples: a jittered grid over the fitting disk
     n_off = max(samples - len(on), 16)
     R = CUSTOM_FIT_RADIUS
     h = np.sqrt(np.pi * R * R / n_off)
@@ -641,7 +700,7 @@ def custom_outline(outline: np.ndarray, samples: int = CUSTOM_SAMPLES, seed: int
     grid = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
     grid += rng.uniform(-0.25 * h, 0.25 * h, grid.shape)
     grid = grid[np.linalg.norm(grid, axis=1) <= R]
-    sd = _polygon_signed_distance(P, grid)
+    sd = _polygon_signed_distance(P, grid, offsets)
     off, val = grid[np.abs(sd) > gap], sd[np.abs(sd) > gap]
     X = np.r_[on, off]
     f = np.r_[np.zeros(len(on)), val]
@@ -652,7 +711,7 @@ def custom_outline(outline: np.ndarray, samples: int = CUSTOM_SAMPLES, seed: int
     K = np.block([[A, poly], [poly.T, np.zeros((3, 3))]])
     coef = solve(K, np.r_[f, np.zeros(3)], assume_a="sym")
     return CustomOutline(outline=P, centers=np.ascontiguousarray(X), weights=coef[:len(X)].copy(),
-                         affine=coef[len(X):].copy(), fit_radius=R)
+                         affine=coef[len(X):].copy(), fit_radius=R, offsets=offsets)
 
 
 def custom_pattern(points: np.ndarray, cell: np.ndarray, centers: np.ndarray, frames: np.ndarray,

@@ -65,12 +65,15 @@ from ..thickness.mma import MMA
 from . import patterns as pt
 from .layout import (
     VoronoiLayout,
+    mirror,
+    mirror_partners,
     restricted_voronoi,
+    symmetric_sites,
     rotation_from_directions,
     size_bounds,
 )
 from ..options import method_options
-from .options import DEFAULT_MIN_FEATURE_M, EngraveOptions, check_outline
+from .options import DEFAULT_MIN_FEATURE_M, EngraveOptions, check_outline, custom_contours
 
 log = logging.getLogger(__name__)
 
@@ -209,7 +212,7 @@ class PatternDesign:
 
     def __init__(self, opts: EngraveOptions, layout: VoronoiLayout, thickness: float, min_feature: float,
                  points: np.ndarray, phi_shell: np.ndarray, alpha0: np.ndarray | None,
-                 strut_weight: np.ndarray | None = None):
+                 strut_weight: np.ndarray | None = None, contours: list | None = None):
         self.opts, self.layout, self.t = opts, layout, float(thickness)
         self.points, self.phi_shell = points, phi_shell
         c = len(layout.centers)
@@ -240,9 +243,11 @@ class PatternDesign:
             lo += [np.maximum(s_min, 0.02)]
             hi += [s_max]
             self.controls = pt.irregular_cells(layout.centers, layout.frames, layout.polygon_vertices,
-                                               layout.polygon_offsets, order=3)
+                                               layout.polygon_offsets, order=opts.bspline_order)
         else:
-            self.outline = pt.custom_outline(np.asarray(opts.outline), seed=opts.seed)
+            if contours is None:
+                contours = [np.asarray(opts.outline, dtype=np.float64)]
+            self.outline = pt.custom_outline(contours, seed=opts.seed)
             names += ["s_x"]
             lo += [l_min]
             hi += [l_max]
@@ -601,6 +606,140 @@ def _orientation_field(V: np.ndarray, F: np.ndarray, layout: VoronoiLayout, band
     return rotation_from_directions(layout.frames, field_dir[face])
 
 
+#: Mirror partners farther apart than this fraction of the cell spacing (after the symmetric
+#: layout) mean the mid-surface is not symmetric about the plane.
+MIRROR_TOL = 0.25
+
+
+def _layout(problem, opts: EngraveOptions, V: np.ndarray, F: np.ndarray, notes: list, step):
+    """The Voronoi layout (§4.2.1): Lloyd's CVT of ``cells`` sites, or the user's ``centers`` kept
+    where they are; with ``symmetry``, the sites on the plane's positive side mirrored (and those
+    near it moved onto it). Returns the layout, the mirror partner of each cell (or None) and
+    the mirror angles g (``mirror_angles``)."""
+    file = problem.path.name
+    if opts.centers is not None:
+        step(f"layout: Voronoi cells of the {len(opts.centers)} given centres")
+        layout = restricted_voronoi(V, F, len(opts.centers), seed=opts.seed, sites=np.asarray(opts.centers))
+    else:
+        step(f"layout: restricted centroidal Voronoi tessellation with {opts.cells} cells")
+        layout = restricted_voronoi(V, F, opts.cells, seed=opts.seed)
+    if opts.symmetry is None:
+        return layout, None, None
+    point, normal = np.asarray(opts.symmetry.point), np.asarray(opts.symmetry.normal)
+    normal = normal / np.linalg.norm(normal)
+    spacing = float(np.sqrt(face_areas(V, F).sum() / len(layout.centers)))
+    sites = symmetric_sites(layout.centers, point, normal, MIRROR_TOL * spacing)
+    if len(sites) < 2:
+        raise InputError(f"{file}: optimize.symmetry: fewer than 2 pattern centres lie on the plane's positive "
+                         "side; check the plane's point and normal")
+    layout = restricted_voronoi(V, F, len(sites), seed=opts.seed, sites=sites)
+    partner, dist = mirror_partners(layout.centers, point, normal)
+    if np.any(partner[partner] != np.arange(len(partner))) or np.any(dist > MIRROR_TOL * spacing):
+        raise InputError(f"{file}: optimize.symmetry: the mid-surface is not mirror-symmetric about this plane "
+                         f"(a centre's mirror image is {dist.max():.3g} {problem.units} from the nearest centre); "
+                         "fix the plane or remove symmetry")
+    notes.append(f"symmetry: {len(sites)} pattern centres mirrored about the plane through "
+                 f"{list(np.round(point, 6))} with normal {list(np.round(normal, 6))}")
+    return layout, partner, mirror_angles(layout, partner, point, normal)
+
+
+def _user_orientation(problem, opts: EngraveOptions, V: np.ndarray, F: np.ndarray, layout: VoronoiLayout,
+                      band: float) -> np.ndarray:
+    """Angles alpha (c,) of eq. 10 that turn each pattern's x axis onto the user's direction:
+    ``direction`` (global) or ``direction_file`` (one ``x y z`` row per mesh face, read at the face
+    under each centre), projected on the cell's tangent plane (``rotation_from_directions``)."""
+    file = problem.path.name
+    if opts.direction is not None:
+        d = np.broadcast_to(np.asarray(opts.direction, dtype=np.float64), (len(layout.centers), 3))
+    else:
+        path = problem.path.parent / opts.direction_file
+        try:
+            rows = np.loadtxt(path, delimiter=None if "," not in path.read_text()[:4096] else ",", ndmin=2,
+                              comments="#")
+        except (OSError, ValueError) as e:
+            raise InputError(f"{file}: optimize.direction_file: {opts.direction_file}: not a readable table of "
+                             f"x y z rows ({e}); write one direction per mesh face") from None
+        if rows.shape != (len(F), 3) or not np.all(np.isfinite(rows)):
+            raise InputError(f"{file}: optimize.direction_file: {opts.direction_file} has {rows.shape[0]} rows of "
+                             f"{rows.shape[1] if rows.ndim == 2 else 0} numbers; write {len(F)} rows x y z, one per "
+                             "mesh face")
+        _, _, face = TriangleGrid(V, F, band=band).query(layout.centers)
+        d = rows[np.where(face >= 0, face, 0)]
+    tangent = d - np.einsum("ck,ck->c", d, layout.normals)[:, None] * layout.normals
+    alpha = rotation_from_directions(layout.frames, d)
+    return np.where(np.linalg.norm(tangent, axis=1) > 1e-9 * np.linalg.norm(d, axis=1), alpha, 0.0)
+
+
+class Tying:
+    """Design variables shared between mirror partners (``symmetry``): the full normalized vector
+    is x = T x_r + b, ``T (n, n_r)`` sparse; gradients reduce as T^T g. The identity without a
+    plane of symmetry. Sizes (and strut widths) of a partner equal its representative's; a free
+    angle maps as alpha_m = g - alpha_r (a reflection reverses the sense of rotation), which in
+    normalized variables is x_m = 1 - x_r once the partner's reference angle is g - alpha0_r;
+    on-plane cells keep x = 1/2 (alpha = g / 2)."""
+
+    def __init__(self, n: int, T: sp.csr_matrix | None = None, b: np.ndarray | None = None,
+                 representatives: np.ndarray | None = None):
+        self.T, self.b, self.representatives = T, b, representatives
+        self.n = n if T is None else T.shape[1]
+
+    def expand(self, x_r: np.ndarray) -> np.ndarray:
+        return np.asarray(x_r) if self.T is None else self.T @ x_r + self.b
+
+    def reduce(self, g: np.ndarray) -> np.ndarray:
+        return g if self.T is None else self.T.T @ g
+
+    def restrict(self, x: np.ndarray) -> np.ndarray:
+        """The reduced variables of a full vector that already is symmetric (its representatives')."""
+        return np.asarray(x) if self.T is None else np.asarray(x)[self.representatives]
+
+
+def mirror_tying(design: "PatternDesign", layout: VoronoiLayout, partner: np.ndarray) -> Tying:
+    """The :class:`Tying` of a mirror-symmetric layout: cell i's representative is min(i,
+    partner[i]); struts (a, b) pair with (partner[a], partner[b]) where that edge exists."""
+    c = design.c
+    rep_cell = np.minimum(np.arange(c), partner)
+    on_plane = partner == np.arange(c)
+    rows, cols, vals = [], [], []
+    b = np.zeros(design.n)
+    for k, name in enumerate(design.pattern_names):
+        idx = k * c + np.arange(c)
+        rep = k * c + rep_cell
+        if name == "alpha":
+            mirrored = idx != rep
+            fixed = on_plane
+            sign = np.where(mirrored, -1.0, 1.0)
+            b[idx[mirrored]] = 1.0
+            b[idx[fixed]] = 0.5
+            keep = ~fixed
+            rows.append(idx[keep]), cols.append(rep[keep]), vals.append(sign[keep])
+        else:
+            rows.append(idx), cols.append(rep), vals.append(np.ones(c))
+    if design.e:
+        ends = np.r_[layout.edges, np.column_stack([layout.boundary_cells, layout.boundary_cells])]
+        key = {tuple(e): j for j, e in enumerate(np.sort(ends, axis=1).tolist())}
+        mate = np.array([key.get(tuple(sorted((int(partner[a]), int(partner[q])))), j)
+                         for j, (a, q) in enumerate(ends.tolist())], dtype=np.int64)
+        base = design.n_pattern_vars * c
+        idx = base + np.arange(design.e)
+        rep = base + np.minimum(np.arange(design.e), mate)
+        rows.append(idx), cols.append(rep), vals.append(np.ones(design.e))
+    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    used = np.unique(cols)
+    remap = np.full(design.n, -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    T = sp.csr_matrix((vals, (rows, remap[cols])), shape=(design.n, len(used)))
+    return Tying(design.n, T, b, used)
+
+
+def mirror_angles(layout: VoronoiLayout, partner: np.ndarray, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """g (c,) of each cell: the angle, in the partner's frame, of the reflected x axis of the
+    cell's frame, so that a pattern turned by alpha mirrors onto its partner turned by g - alpha."""
+    fx = mirror(layout.frames[:, 0], np.zeros(3), normal)
+    fm = layout.frames[partner]
+    return np.arctan2(np.einsum("ck,ck->c", fx, fm[:, 1]), np.einsum("ck,ck->c", fx, fm[:, 0]))
+
+
 # ------------------------------------------------------------------------------------------------
 # the analysis of one design
 
@@ -801,7 +940,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     if problem.kind != "shell":
         raise InputError(f"{file}: optimize.method: 'engrave' engraves shells; set geometry.kind = \"shell\"")
     opts = method_options(problem, EngraveOptions)
-    check_outline(opts, file)
+    check_outline(opts, file, problem.path)
+    contours = custom_contours(opts, problem.path) if opts.pattern == "custom" else None
     notes: list[str] = []
     timings: dict = {}
     to_si = problem.length_to_si
@@ -825,20 +965,33 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     timings["mesh"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    step(f"layout: restricted centroidal Voronoi tessellation with {opts.cells} cells")
-    layout = restricted_voronoi(V, F, opts.cells, seed=opts.seed)
+    layout, partner, g_mirror = _layout(problem, opts, V, F, notes, step)
+    n_cells = len(layout.centers)
     usable = usable_cells(layout, opts, t, min_feature)
+    if partner is not None:
+        usable &= usable[partner]                 # a pattern and its mirror image go together
     if not usable.all():
         if usable.sum() < 2:
-            raise InputError(f"{file}: optimize.cells: only {int(usable.sum())} of {opts.cells} Voronoi cells are "
+            raise InputError(f"{file}: optimize.cells: only {int(usable.sum())} of {n_cells} Voronoi cells are "
                              f"large enough for a pattern (min_feature {min_feature:g}, thickness {t:g}); use fewer cells")
-        notes.append(f"{int((~usable).sum())} of {opts.cells} Voronoi cells are too small for a pattern "
+        notes.append(f"{int((~usable).sum())} of {n_cells} Voronoi cells are too small for a pattern "
                      "(eq. 11: e_b - min_feature / 2 below the smallest size); they get no "
                      + ("island (void but for the struts of their neighbours)" if opts.dual else "hole"))
+        if partner is not None:
+            new = np.cumsum(usable) - 1
+            partner, g_mirror = new[partner[usable]], g_mirror[usable]
         layout = layout_subset(layout, usable)
+    band = float(np.sqrt(face_areas(V, F).sum() / n_cells))
     alpha0 = None
     if opts.orientation == "field":
-        alpha0 = _orientation_field(V, F, layout, band=float(np.sqrt(face_areas(V, F).sum() / opts.cells)))
+        alpha0 = _orientation_field(V, F, layout, band=band)
+    elif opts.orientation == "user":
+        alpha0 = _user_orientation(problem, opts, V, F, layout, band)
+    elif partner is not None and opts.pattern != "irregular":
+        # free angles with a mirror: the partner's reference is the reflection of its representative's
+        rep = np.minimum(np.arange(len(partner)), partner)
+        alpha0 = np.where(partner == np.arange(len(partner)), 0.5 * g_mirror,
+                          np.where(rep == np.arange(len(partner)), 0.0, g_mirror[rep]))
     timings["layout"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -875,7 +1028,12 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         mids = np.r_[a, 0.5 * (a + b), b]
         near_e = cKDTree(centres).query(mids)[1]
         strut_weight = energy[near_e].reshape(3, -1).mean(axis=0)
-    design = PatternDesign(opts, layout, t, min_feature, bg_points[near], phi_shell[near], alpha0, strut_weight)
+    design = PatternDesign(opts, layout, t, min_feature, bg_points[near], phi_shell[near], alpha0, strut_weight,
+                           contours=contours)
+    tying = mirror_tying(design, layout, partner) if partner is not None else Tying(design.n)
+    if partner is not None:
+        notes.append(f"symmetry: {design.n} variables tied to {tying.n} by the mirror plane "
+                     f"({int((partner == np.arange(len(partner))).sum())} patterns on it)")
 
     guard = protected_region(problem, model, t) if opts.protect else None
     # the protected wall: phi_shell cut off at the protected region's edge (continuous, so the
@@ -921,7 +1079,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
             else:
                 hi_l = mid
         lam = 0.5 * (lo_l + hi_l)
-    x = design.uniform(lam)
+    x = tying.restrict(design.uniform(lam))
     timings["start"] = time.perf_counter() - t0
     step(f"uniform start: size fraction {lam:.3f} of each pattern's range"
          + (" (optimize.initial_size)" if opts.initial_size is not None else ""))
@@ -931,7 +1089,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     def evaluate(x):
         """Compliance and volume at design x: one analysis (eq. 22-24); gradients in with_gradients."""
         t0 = time.perf_counter()
-        phi, fld = implicit(x)
+        phi, fld = implicit(tying.expand(x))
         vol, _, hbar = analysis.volume(phi)
         t1 = time.perf_counter()
         it_times["evaluate"] += t1 - t0
@@ -951,8 +1109,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         dH[kept > fld.phi] = 0.0             # where the protected wall is the larger, phi does not depend on x
         dC_dphi = analysis.compliance_gradient_H(state["disp"], state["hbar"])[near] * dH
         dV_dphi = analysis.dV_dH[near] * dH
-        state["gC"] = design.gradient(fld, dC_dphi)
-        state["gV"] = design.gradient(fld, dV_dphi)
+        state["gC"] = tying.reduce(design.gradient(fld, dC_dphi))
+        state["gV"] = tying.reduce(design.gradient(fld, dV_dphi))
         state["time_gradient"] = time.perf_counter() - t2
         it_times["gradient"] += state["time_gradient"]
         return state
@@ -960,7 +1118,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     # GCMMA (paper 000 §5.2.2, Svanberg 2002): each outer iteration tries candidates until the
     # convex approximations of compliance and volume are conservative there; every candidate costs
     # one analysis (the history's "analyses"), the gradients only the accepted one
-    mma = MMA(np.zeros(design.n), np.ones(design.n))
+    mma = MMA(np.zeros(tying.n), np.ones(tying.n))
     history: list[dict] = []
     best = None
     initial = None
@@ -971,7 +1129,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
 
     def fits(state):
         n = np.shape(state["x"])
-        return None if n == (design.n,) else f"its design has shape {n}, the problem {design.n} variables"
+        return None if n == (tying.n,) else f"its design has shape {n}, the problem {tying.n} variables"
 
     # "iteration": the GCMMA steps done; the next history entry is that iteration's
     saved = (ckpt.resume_state(checkpoint, fingerprint, notes, step, RESUME_KEYS, fits)
@@ -982,11 +1140,11 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     else:
         # the loop's whole memory; the GMG-CG warm starts are the last solve's displacements
         first, x, mma = int(saved["iteration"]), np.asarray(saved["x"], float), MMA.from_state(saved["mma"])
-        state = dict(saved["state"], hbar=analysis.volume(implicit(x)[0])[2])
+        state = dict(saved["state"], hbar=analysis.volume(implicit(tying.expand(x))[0])[2])
         if saved["best"] is not None:
             b = saved["best"]
             best = (b["compliance"], b["volume"], np.asarray(b["x"], float),
-                    analysis.volume(implicit(b["x"])[0])[2], b["disp"])
+                    analysis.volume(implicit(tying.expand(b["x"]))[0])[2], b["disp"])
         initial = saved["initial"]
         streak, prev_c = int(saved["streak"]), saved["prev_c"]
         analyses, inner = int(saved["analyses"]), int(saved["inner"])
@@ -1027,7 +1185,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
 
         _, (_, _, state), inner, _ = mma.conservative_step(
             x, comp, state["gC"], np.array([vol / v_target]), (state["gV"] / v_target)[None, :],
-            np.full(design.n, MOVE_LIMIT), candidate, accept_descent=ACCEPT_DESCENT)
+            np.full(tying.n, MOVE_LIMIT), candidate, accept_descent=ACCEPT_DESCENT)
         state = with_gradients(state)
         x = state["x"]
         analyses += inner
@@ -1050,6 +1208,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         best = (comp, vol, x.copy(), state["hbar"], state["disp"])
         status = "infeasible"
     comp_f, vol_f, x_f, hbar_f, disp_f = best
+    x_f = tying.expand(x_f)
     final = _metrics(comp_f, vol_f, mat.density, disp_f)
     u_first = next(iter(disp_f.values()))
     energy = analysis.element_energy(hbar_f, u_first)
@@ -1066,7 +1225,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     method = {
         "name": "engrave", "status": status, "iterations": len(history) - 1,
         "pattern": opts.pattern, "dual": opts.dual, "cells": len(layout.centers),
-        "orientation": opts.orientation, "variables": int(design.n),
+        "orientation": opts.orientation, "variables": int(tying.n),
         "volume_fraction": opts.volume_fraction, "initial_size": float(lam), "volume_target": v_target, "volume_shell": v_shell,
         "e0": e0, "e_over_e0": comp_f / e0, "initial_e_over_e0": initial["metrics"]["compliance"] / e0,
         "initial_volume_fraction": initial["metrics"]["volume"] / v_shell,
@@ -1081,6 +1240,19 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     }
     if opts.pattern == "regular":
         method["superellipsoid"] = {"n": opts.n_ellipsoids, "p": opts.p}
+    if opts.pattern == "irregular":
+        method["bspline_order"] = opts.bspline_order
+    if opts.pattern == "custom":
+        method["custom"] = {"source": opts.pattern_file or "outline", "contours": len(design.outline.offsets) - 1,
+                            "vertices": int(len(design.outline.outline)), "tps_centers": int(len(design.outline.centers))}
+    if opts.centers is not None:
+        method["centers"] = "user"
+    if opts.symmetry is not None:
+        method["symmetry"] = {"point": list(opts.symmetry.point), "normal": list(opts.symmetry.normal),
+                              "variables_full": int(design.n)}
+    if opts.max_iterations == 0:
+        method["status"] = "start"
+        notes.append("max_iterations = 0 (a preview): the uniform start, not optimized; e_over_e0 is the start's")
     notes.append("compliance and volume are the super-element grid's predictions (paper 000 eq. 22-24); "
                  "the solid check of the output mesh is independent")
     return EngraveResult(layout=layout, design={k: np.asarray(v) for k, v in params.items()}, grid=grid,

@@ -123,6 +123,23 @@ def plate_mesh(width: float = 40.0, depth: float = 16.0, spacing: float = 2.0) -
     return rectangle_mesh(width, depth, round(width / spacing), round(depth / spacing))
 
 
+def crescent_image(size: int = 160, radius: float = 0.42, offset: float = 0.32) -> np.ndarray:
+    """A black crescent on white, ``(size, size) uint8`` (0 black, 255 white): the disk of
+    ``radius`` (fraction of the image) at the centre minus the same disk moved right by ``offset``;
+    the pattern image of the engrave-crescent example (traced by ``geometry.drawing``)."""
+    c = (np.arange(size) + 0.5) / size - 0.5
+    x, y = np.meshgrid(c, c)
+    dark = (x * x + y * y <= radius ** 2) & ((x - offset) ** 2 + y * y > radius ** 2)
+    return np.where(dark, 0, 255).astype(np.uint8)
+
+
+def write_png(path: Path, image: np.ndarray) -> None:
+    """A greyscale ``(h, w) uint8`` image as PNG (Pillow, which matplotlib brings)."""
+    from PIL import Image
+
+    Image.fromarray(image, mode="L").save(path)
+
+
 def _write_obj(path: Path, V: np.ndarray, F: np.ndarray, header: str) -> None:
     lines = [f"# {header}"]
     lines += [f"v {x:.8g} {y:.8g} {z:.8g}" for x, y, z in V]
@@ -131,7 +148,8 @@ def _write_obj(path: Path, V: np.ndarray, F: np.ndarray, header: str) -> None:
 
 
 def write_example_meshes(folder: str | Path) -> list[Path]:
-    """Write the four example mid-surfaces as OBJ files into ``folder``; returns their paths."""
+    """Write the example mid-surfaces as OBJ files (and the crescent pattern image as PNG) into
+    ``folder``; returns their paths."""
     folder = Path(folder)
     shapes = {
         "engrave-chair.obj": (chair_mesh(), "Panton-like cantilever chair mid-surface, 36 mm wide (stressform)"),
@@ -144,6 +162,8 @@ def write_example_meshes(folder: str | Path) -> list[Path]:
     for name, ((V, F), header) in shapes.items():
         _write_obj(folder / name, V, F, f"{header}, {len(F)} triangles")
         out.append(folder / name)
+    write_png(folder / "engrave-crescent.png", crescent_image())
+    out.append(folder / "engrave-crescent.png")
     return out
 
 
