@@ -122,21 +122,42 @@ def test_pattern_file_errors_name_the_file(tmp_path, capsys):
 
 def test_preview_writes_the_start_without_iterating(tmp_path):
     """stressform run --preview: engraved.stl, report.html (with the layout picture), result.json;
-    no GCMMA iteration (history holds the start only, method.iterations 0, status "start"), no
-    solid check; the same as max_iterations = 0 in the file."""
+    no analysis and no GCMMA iteration (no history, method.iterations 0, analyses 0, status
+    "preview", compliance None), no solid check. Its start is the one max_iterations = 0 analyses:
+    the same size fraction within the bisection's resolution 2^-14 (the preview finds it by
+    Brent's method in fewer volume evaluations), the same volume within 1e-4 of the shell's."""
     _write_problem(tmp_path, 'pattern = "regular"\ncells = 6\nvolume_fraction = 0.8\nmax_iterations = 40\n')
     out = tmp_path / "preview"
     assert main(["run", str(tmp_path / "plate.toml"), "-o", str(out), "--preview", "--quiet"]) == 0
     doc = json.loads((out / "result.json").read_text())
-    assert (out / "engraved.stl").is_file() and (out / "report.html").is_file()
-    assert doc["method"]["iterations"] == 0 and len(doc["history"]) == 1 and doc["method"]["status"] == "start"
-    assert doc["method"]["analyses"] == 1 and "verification" not in doc
+    assert (out / "engraved.stl").is_file() and (out / "report.html").is_file() and (out / "engrave-grid.vtu").is_file()
+    me = doc["method"]
+    assert me["iterations"] == 0 and doc["history"] == [] and me["status"] == "preview" and me["analyses"] == 0
+    assert doc["metrics"]["compliance"] is None and me["e_over_e0"] is None and "verification" not in doc
     assert "layout: Voronoi cells and pattern centres" in (out / "report.html").read_text()
     assert any("preview" in n for n in doc["notes"])
-    # max_iterations = 0 written in the file gives the same start
+    # max_iterations = 0 written in the file: the same start, analysed
     problem = _write_problem(tmp_path, 'pattern = "regular"\ncells = 6\nvolume_fraction = 0.8\nmax_iterations = 0\n')
     res = pl.optimize(problem)
-    assert res.method["e_over_e0"] == pytest.approx(doc["method"]["e_over_e0"], rel=1e-9)
+    assert res.method["status"] == "start" and res.method["iterations"] == 0 and res.method["analyses"] == 1
+    assert abs(res.method["initial_size"] - me["initial_size"]) < 2.0 ** -14
+    assert res.method["initial_volume_fraction"] == pytest.approx(me["initial_volume_fraction"], abs=1e-4)
+    assert res.method["e_over_e0"] > 1
+
+
+def test_uniform_fraction_matches_the_bisection():
+    """Brent's method on a smooth decreasing volume finds the bisection's root to 2^-14 in fewer
+    evaluations than its 14 steps (here a cubic volume law with its root at 0.3)."""
+    calls = []
+
+    def volume(lam):
+        calls.append(lam)
+        return 1.0 - 0.8 * lam - 0.5 * lam ** 3
+
+    target = volume(0.3)
+    calls.clear()
+    lam = pl.uniform_fraction(volume, target, (1.0, volume(1.0)), (0.0, volume(0.0)), 2.0 ** -14)
+    assert abs(lam - 0.3) < 2.0 ** -14 and len(calls) <= 10
 
 
 def test_preview_needs_an_optimization(tmp_path, capsys):

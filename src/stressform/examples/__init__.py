@@ -37,7 +37,8 @@ def example_path(name: str) -> Path:
 
 
 def copy_example(name: str, dest: Path, force: bool = False) -> Path:
-    """Copy the example problem ``name`` and the mesh it names into ``dest``; returns the TOML path.
+    """Copy the example problem ``name``, the mesh it names and the drawing of its
+    ``optimize.pattern_file`` (engrave) into ``dest``; returns the TOML path.
 
     A file of the same name already in ``dest`` that differs from the shipped one (an edited copy)
     is not overwritten unless ``force``: InputError (exit 2) naming it and the way out. Identical
@@ -47,7 +48,9 @@ def copy_example(name: str, dest: Path, force: bool = False) -> Path:
     src = example_path(name)
     dest = output_folder(dest, "examples NAME DIR:")
     with open(src, "rb") as fh:
-        mesh = tomllib.load(fh)["geometry"]["mesh"]
+        data = tomllib.load(fh)
+    mesh = data["geometry"]["mesh"]
+    drawing = (data.get("optimize") or {}).get("pattern_file")
     mesh_path = (EXAMPLES_DIR / mesh).resolve()
     if mesh_path.parent == EXAMPLES_DIR.resolve():
         files = {src.name: src.read_bytes(), mesh: mesh_path.read_bytes()}
@@ -56,6 +59,8 @@ def copy_example(name: str, dest: Path, force: bool = False) -> Path:
             raise InputError(f"example {name!r} reads the shared mesh {mesh_path}, which is not here; "
                              "it needs the project's ../shared/meshes folder")
         files = {src.name: src.read_text().replace(f'mesh = "{mesh}"', f'mesh = "{mesh_path.as_posix()}"').encode()}
+    if drawing:
+        files[drawing] = (EXAMPLES_DIR / drawing).read_bytes()
     edited = [n for n, data in files.items() if (dest / n).is_file() and (dest / n).read_bytes() != data]
     if edited and not force:
         raise InputError(f"examples {name} {dest}: {dest / edited[0]} exists and differs from the shipped example "

@@ -111,7 +111,8 @@ def run(problem, out: str | Path | None = None, verify: bool = True, resume: boo
     out.mkdir(parents=True, exist_ok=True)
     checkpoint = out / wf.checkpoint_name if wf.resumable else None
     try:
-        design = wf.optimize(problem, progress, checkpoint, resume)
+        design = (wf.optimize(problem, progress, checkpoint, resume, preview=True) if preview and wf.previewable
+                  else wf.optimize(problem, progress, checkpoint, resume))
     except UnsolvableError as e:
         _write_unsolvable(wf, out, problem, e, t_start)
         raise

@@ -174,6 +174,9 @@ class Workflow:
     checkpoint_name: str | None = None
     #: The printed part's mesh file (result.json ``outputs.mesh``).
     mesh_name: str = ""
+    #: Whether ``optimize`` takes ``preview=True`` (the start without any analysis); other methods
+    #: preview with ``max_iterations = 0`` alone.
+    previewable: bool = False
 
     def optimize(self, problem, progress: Progress, checkpoint: Path | None, resume: bool):
         """The method's design (its own result object); writes nothing."""

@@ -58,7 +58,9 @@ def _summary(problem, result, me: dict) -> dict:
                  f"{g['background_elements']} background cubes ({g['ratio']}), eta {g['eta']:.3g} {g['units']}"),
         "Result": (f"{me['status']} after {me['iterations']} iterations: e/e0 {me['e_over_e0']:.4f} at "
                    f"{me['final_volume_fraction']:.3f} of the shell volume (uniform start: "
-                   f"{me['initial_e_over_e0']:.4f})"),
+                   f"{me['initial_e_over_e0']:.4f})" if me.get("e_over_e0") is not None else
+                   f"preview: the uniform start at {me['final_volume_fraction']:.3f} of the shell volume, "
+                   "not analysed"),
     }
     sw = me.get("same_weight_uniform")
     if sw:
@@ -113,10 +115,12 @@ class EngraveWorkflow(Workflow):
     resumable = True
     checkpoint_name = CHECKPOINT_NAME
     mesh_name = MESH_NAME
+    previewable = True
 
-    def optimize(self, problem, progress, checkpoint, resume):
-        progress(f"problem {problem.path.name}: engrave (paper 000) of {problem.mesh_path.name}")
-        return optimize(problem, progress=progress, checkpoint=checkpoint, resume=resume)
+    def optimize(self, problem, progress, checkpoint, resume, preview: bool = False):
+        progress(f"problem {problem.path.name}: engrave (paper 000) of {problem.mesh_path.name}"
+                 + (" (preview: the layout and the start)" if preview else ""))
+        return optimize(problem, progress=progress, checkpoint=checkpoint, resume=resume, preview=preview)
 
     def verify(self, problem, res, progress):
         """The engraved part and the un-engraved shell (e0), both P2 solids sampled over the
@@ -203,6 +207,8 @@ class EngraveWorkflow(Workflow):
                 table["verified"] = doc["verification"]["metrics"]
             hist = [{"iteration": h["iteration"], "e_over_e0": h["e_over_e0"], "volume_fraction": h["volume_fraction"]}
                     for h in doc["history"]]
+            if len(hist) < 2:
+                hist = None             # the start alone (a preview): no convergence to plot
             write_report(out / REPORT_NAME, title=f"stressform engrave: {problem.name}",
                          problem_summary=_summary(problem, res, doc["method"]), metrics_table=table,
                          pictures=_pictures(problem, res), history=hist, timings=doc["timings"],
@@ -213,8 +219,10 @@ class EngraveWorkflow(Workflow):
 
     def summary(self, result, problem, out):
         me = result["method"]
-        lines = [f"  engrave    pattern {me.get('pattern')}, {me.get('cells')} cells, predicted e/e0 "
-                 f"{me.get('e_over_e0', float('nan')):.3f}"]
+        e = me.get("e_over_e0")
+        lines = [f"  engrave    pattern {me.get('pattern')}, {me.get('cells')} cells, "
+                 + (f"predicted e/e0 {e:.3f}" if e is not None else
+                    f"preview: the start at {me.get('final_volume_fraction', float('nan')):.3f} of the shell volume")]
         if "verification" in result:
             lines.append(f"  verified   e/e0 = {result['verification']['e_over_e0']:.3f} (engraved / un-engraved "
                          "shell, P2 solids)")

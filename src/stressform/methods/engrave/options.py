@@ -39,13 +39,16 @@ def custom_contours(opts: EngraveOptions, problem_path: Path | None) -> list[np.
         raise InputError(f"{name}: {e}") from None
 
 
-def check_outline(opts: EngraveOptions, file: str, problem_path: Path | None = None) -> None:
+def check_outline(opts: EngraveOptions, file: str, problem_path: Path | None = None,
+                  loops: list[np.ndarray] | None = None) -> None:
     """InputError naming ``optimize.outline`` (or ``optimize.pattern_file``) of ``file`` when the
     custom contours intersect themselves or each other, enclose no area, or the drawing cannot be
-    read (the shape checks of ``patterns.normalized_outline``, without the fit)."""
-    if opts.pattern_file is not None and problem_path is None:
+    read (the shape checks of ``patterns.normalized_outline``, without the fit). ``loops``: the
+    contours when already read (``custom_contours``)."""
+    if opts.pattern_file is not None and problem_path is None and loops is None:
         return                              # read when the problem's folder is known (optimize)
-    loops = custom_contours(opts, problem_path)
+    if loops is None:
+        loops = custom_contours(opts, problem_path)
     if loops is None:
         return
     from .patterns import normalized_outline

@@ -744,14 +744,31 @@ def mirror_angles(layout: VoronoiLayout, partner: np.ndarray, point: np.ndarray,
 # the analysis of one design
 
 
-class GridAnalysis:
+class GridVolume:
+    """The volume of a design on the grid (eq. 24) without its stiffness: what a preview needs."""
+
+    def __init__(self, grid_si: HexGrid, bg, n: int, eta: float):
+        self.grid, self.bg, self.n, self.eta = grid_si, bg, n, float(eta)
+        self.v_b = grid_si.cell_volume / n ** 3
+        self.n_supported_nodes = None
+        self.solver = {"name": "none", "iterations": 0, "relative_residual": None}
+
+    def volume(self, phi: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Volume (m^3, eq. 24), H (q,) and Hbar (m, n^3) of implicit values ``phi (q,)`` (mesh units
+        scaled to the Heaviside's ``eta``)."""
+        H = heaviside(phi, self.eta, HEAVISIDE_FLOOR)
+        hbar = subcube_density(H, self.bg)
+        return float(hbar.sum() * self.v_b), H, hbar
+
+
+class GridAnalysis(GridVolume):
     """Compliance, volume and their gradients with respect to the implicit values at the
     background nodes, for one grid, supports and load set (paper 000 eq. 22-28)."""
 
     def __init__(self, grid_si: HexGrid, bg, n: int, youngs_modulus: float, poisson_ratio: float,
                  supports: sp.csr_matrix, loads: dict[str, np.ndarray], eta: float, incompatible: bool = True,
                  thickness_si: float | None = None):
-        self.grid, self.bg, self.n, self.eta = grid_si, bg, n, float(eta)
+        super().__init__(grid_si, bg, n, eta)
         # the coarsest multigrid cells no coarser than about the wall (GMG_COARSEST_CELL_THICKNESS)
         self.gmg_levels = MAX_LEVELS if thickness_si is None else 1 + max(1, int(np.ceil(
             np.log2(GMG_COARSEST_CELL_THICKNESS * thickness_si / float(grid_si.spacing.max())) - 1e-9)))
@@ -772,19 +789,11 @@ class GridAnalysis:
         scale = SUPPORT_PENALTY * float(np.median(full.diagonal())) / float(diag.max())
         self._springs = np.bincount(at, weights=S.data * scale, minlength=full.nnz)
         self.n_supported_nodes = int(np.count_nonzero(diag.reshape(-1, 3).any(axis=1)))
-        self.v_b = grid_si.cell_volume / n ** 3
         # dV/dH at the background nodes (eq. 24, 28): constant
         self.dV_dH = subcube_density_adjoint(np.full((grid_si.n_elements, n ** 3), self.v_b), bg)
         self.mg: GridMultigrid | None = None
         self.previous: dict[str, np.ndarray] = {}
         self.solver = {"name": "gmg-cg", "iterations": 0, "relative_residual": 0.0}
-
-    def volume(self, phi: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        """Volume (m^3, eq. 24), H (q,) and Hbar (m, n^3) of implicit values ``phi (q,)`` (mesh units
-        scaled to the Heaviside's ``eta``)."""
-        H = heaviside(phi, self.eta, HEAVISIDE_FLOOR)
-        hbar = subcube_density(H, self.bg)
-        return float(hbar.sum() * self.v_b), H, hbar
 
     def solve(self, hbar: np.ndarray, times: dict) -> tuple[float, dict]:
         """Compliance (J, sum over the load cases) and the full displacement (ndof,) per case."""
@@ -920,8 +929,26 @@ def _metrics(compliance: float, volume: float, density: float, disp: dict | None
             "mass": volume * density, "safety_factor": None}
 
 
-def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False) -> EngraveResult:
+def uniform_fraction(volume, target: float, low: tuple[float, float], high: tuple[float, float],
+                     tol: float) -> float:
+    """The size fraction lam in [0, 1] whose uniform design has ``volume(lam)`` = ``target``
+    (m^3), by Brent's method (``scipy.optimize.brentq``: superlinear on the smooth, monotone volume
+    of eq. 24) between the brackets ``low`` = (lam, volume) below the target and ``high`` above
+    it, to ``tol`` in lam. A bracket end whose volume already meets the target is returned."""
+    from scipy.optimize import brentq
+
+    if low[1] >= target:
+        return low[0]
+    return float(brentq(lambda lam: volume(lam) - target, min(low[0], high[0]), max(low[0], high[0]),
+                        xtol=tol, rtol=4 * np.finfo(float).eps))
+
+
+def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False,
+             preview: bool = False) -> EngraveResult:
     """Stiffest engraving of the shell's patterns at a volume budget (paper 000).
+
+    ``preview``: the layout and the uniform start only, with no analysis (no e0, no compliance:
+    None in the metrics) and no iteration -- ``stressform run --preview``.
 
     ``checkpoint``: file written after every GCMMA outer iteration; with ``resume`` the run
     continues from it when it belongs to the same problem and mesh (the layout, grid and start are
@@ -940,8 +967,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     if problem.kind != "shell":
         raise InputError(f"{file}: optimize.method: 'engrave' engraves shells; set geometry.kind = \"shell\"")
     opts = method_options(problem, EngraveOptions)
-    check_outline(opts, file, problem.path)
     contours = custom_contours(opts, problem.path) if opts.pattern == "custom" else None
+    check_outline(opts, file, problem.path, loops=contours)
     notes: list[str] = []
     timings: dict = {}
     to_si = problem.length_to_si
@@ -1000,10 +1027,13 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     grid = _si_grid(grid_mesh, to_si)
     bg_points = bg.points              # mesh units (bg was built on grid_mesh)
     near = phi_shell > -eta
-    springs = grid_supports(problem, model, grid, 0.5 * cell, notes)
-    loads = grid_loads(problem, model, grid)
-    analysis = GridAnalysis(grid, bg, n, mat.youngs_modulus, mat.poisson_ratio, springs, loads, eta,
-                            incompatible=opts.element == "incompatible", thickness_si=t * to_si)
+    if preview:                         # no analysis: no supports and loads on the grid either
+        analysis = GridVolume(grid, bg, n, eta)
+    else:
+        springs = grid_supports(problem, model, grid, 0.5 * cell, notes)
+        loads = grid_loads(problem, model, grid)
+        analysis = GridAnalysis(grid, bg, n, mat.youngs_modulus, mat.poisson_ratio, springs, loads, eta,
+                                incompatible=opts.element == "incompatible", thickness_si=t * to_si)
     timings["grid"] = time.perf_counter() - t0
     step(f"grid: {grid.n_elements} super elements, {grid.n_elements * n ** 3} background cubes, "
          f"{grid.ndof} DOFs")
@@ -1012,15 +1042,18 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     times: dict = {}
     t0 = time.perf_counter()
     v_shell, _, hbar_shell = analysis.volume(phi_shell)
-    e0, disp0 = analysis.solve(hbar_shell, times)
+    e0, disp0 = (None, None) if preview else analysis.solve(hbar_shell, times)
     full_shell = _metrics(e0, v_shell, mat.density, disp0)
     v_target = opts.volume_fraction * v_shell
     timings["full_shell"] = time.perf_counter() - t0
-    step(f"un-engraved shell: compliance e0 = {fmt_energy(e0)}, volume {fmt_volume(v_shell, problem.units)}; "
-         f"target {opts.volume_fraction:.0%} = {fmt_volume(v_target, problem.units)}")
+    step(f"un-engraved shell: " + ("" if preview else f"compliance e0 = {fmt_energy(e0)}, ")
+         + f"volume {fmt_volume(v_shell, problem.units)}; target {opts.volume_fraction:.0%} = "
+         f"{fmt_volume(v_target, problem.units)}")
 
     strut_weight = None
-    if opts.dual:
+    if opts.dual and preview:
+        notes.append("preview: the struts start at equal widths (the run weights them by the shell's strain energy)")
+    elif opts.dual:
         # paper §4.2.3: strut widths follow the strain energy of the input shell along the edge
         energy = analysis.element_energy(hbar_shell, next(iter(disp0.values())))
         centres = grid_mesh.origin + (grid_mesh.cells + 0.5) * grid_mesh.spacing
@@ -1066,10 +1099,14 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
             f"{'smallest islands and struts' if increasing else 'largest patterns the cells allow (eq. 11)'} "
             f"leave {v_least / v_shell:.3f} of the shell's volume; raise volume_fraction"
             + ("" if increasing else " or use fewer, larger cells"))
-    elif vol_of(1.0 if increasing else 0.0) <= v_target:
+    elif (v_most := vol_of(1.0 if increasing else 0.0)) <= v_target:
         lam = 1.0 if increasing else 0.0
         notes.append("the volume budget allows the " + ("largest islands and struts" if increasing else
                      "smallest patterns") + "; the uniform start is that design")
+    elif preview:
+        # the same start to the bisection's resolution, in fewer volume evaluations (Brent)
+        lam = uniform_fraction(vol_of, v_target, (0.0, v_least) if increasing else (1.0, v_least),
+                               (1.0, v_most) if increasing else (0.0, v_most), 2.0 ** -UNIFORM_STEPS)
     else:
         for _ in range(UNIFORM_STEPS):
             mid = 0.5 * (lo_l + hi_l)
@@ -1131,75 +1168,84 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         n = np.shape(state["x"])
         return None if n == (tying.n,) else f"its design has shape {n}, the problem {tying.n} variables"
 
-    # "iteration": the GCMMA steps done; the next history entry is that iteration's
-    saved = (ckpt.resume_state(checkpoint, fingerprint, notes, step, RESUME_KEYS, fits)
-             if resume and checkpoint is not None else None)
-    if saved is None:
-        state = with_gradients(evaluate(x))
-        analyses, inner = 1, 1
+    if preview:
+        # the start alone, no analysis (stressform run --preview): its volume and its solid
+        phi0 = implicit(tying.expand(x))[0]
+        vol0, _, hbar0 = analysis.volume(phi0)
+        initial = {"x": x.copy(), "metrics": _metrics(None, vol0, mat.density, None)}
+        best, status, analyses = (None, vol0, x.copy(), hbar0, None), "preview", 0
+        notes.append("preview: the layout and the uniform start, neither analysed nor optimized (stressform run "
+                     "--preview; max_iterations = 0 in the file analyses the start)")
     else:
-        # the loop's whole memory; the GMG-CG warm starts are the last solve's displacements
-        first, x, mma = int(saved["iteration"]), np.asarray(saved["x"], float), MMA.from_state(saved["mma"])
-        state = dict(saved["state"], hbar=analysis.volume(implicit(tying.expand(x))[0])[2])
-        if saved["best"] is not None:
-            b = saved["best"]
-            best = (b["compliance"], b["volume"], np.asarray(b["x"], float),
-                    analysis.volume(implicit(tying.expand(b["x"]))[0])[2], b["disp"])
-        initial = saved["initial"]
-        streak, prev_c = int(saved["streak"]), saved["prev_c"]
-        analyses, inner = int(saved["analyses"]), int(saved["inner"])
-        history = list(saved["history"])
-        analysis.previous = dict(saved["previous"])
-        analysis.solver = dict(saved["solver"])
-        it_times.update(saved["times"])
-    for it in range(first, opts.max_iterations + 1):
-        comp, vol = state["compliance"], state["volume"]
-        feasible = vol <= v_target * (1 + VOLUME_SLACK)
-        entry = {"iteration": it, "compliance": comp, "e_over_e0": comp / e0, "volume": vol,
-                 "volume_fraction": vol / v_shell, "feasible": bool(feasible), "analyses": inner,
-                 **{k: state[k] for k in ("cg_iterations", "time_evaluate", "time_assemble", "time_solve",
-                                          "time_gradient")}}
-        history.append(entry)
-        if initial is None:
-            initial = {"x": x.copy(), "metrics": _metrics(comp, vol, mat.density, state["disp"])}
-        if feasible and (best is None or comp < best[0]):
-            best = (comp, vol, x.copy(), state["hbar"], state["disp"])
-        step(f"iteration {it}: e/e0 {comp / e0:.4f}, volume {vol / v_shell:.4f} of the shell"
-             + (f" ({inner} analyses)" if inner > 1 else ""))
-        if prev_c is not None and abs(prev_c - comp) <= opts.tolerance * comp and feasible:
-            streak += 1
+        # "iteration": the GCMMA steps done; the next history entry is that iteration's
+        saved = (ckpt.resume_state(checkpoint, fingerprint, notes, step, RESUME_KEYS, fits)
+                 if resume and checkpoint is not None else None)
+        if saved is None:
+            state = with_gradients(evaluate(x))
+            analyses, inner = 1, 1
         else:
-            streak = 0
-        prev_c = comp
-        if streak >= CONVERGED_STREAK:
-            status = "converged"
-            break
-        if it == opts.max_iterations:
-            break
-        t3 = time.perf_counter()
-        spent = sum(it_times[k] for k in ("evaluate", "assemble", "solve", "gradient"))
+            # the loop's whole memory; the GMG-CG warm starts are the last solve's displacements
+            first, x, mma = int(saved["iteration"]), np.asarray(saved["x"], float), MMA.from_state(saved["mma"])
+            state = dict(saved["state"], hbar=analysis.volume(implicit(tying.expand(x))[0])[2])
+            if saved["best"] is not None:
+                b = saved["best"]
+                best = (b["compliance"], b["volume"], np.asarray(b["x"], float),
+                        analysis.volume(implicit(tying.expand(b["x"]))[0])[2], b["disp"])
+            initial = saved["initial"]
+            streak, prev_c = int(saved["streak"]), saved["prev_c"]
+            analyses, inner = int(saved["analyses"]), int(saved["inner"])
+            history = list(saved["history"])
+            analysis.previous = dict(saved["previous"])
+            analysis.solver = dict(saved["solver"])
+            it_times.update(saved["times"])
+        for it in range(first, opts.max_iterations + 1):
+            comp, vol = state["compliance"], state["volume"]
+            feasible = vol <= v_target * (1 + VOLUME_SLACK)
+            entry = {"iteration": it, "compliance": comp, "e_over_e0": comp / e0, "volume": vol,
+                     "volume_fraction": vol / v_shell, "feasible": bool(feasible), "analyses": inner,
+                     **{k: state[k] for k in ("cg_iterations", "time_evaluate", "time_assemble", "time_solve",
+                                              "time_gradient")}}
+            history.append(entry)
+            if initial is None:
+                initial = {"x": x.copy(), "metrics": _metrics(comp, vol, mat.density, state["disp"])}
+            if feasible and (best is None or comp < best[0]):
+                best = (comp, vol, x.copy(), state["hbar"], state["disp"])
+            step(f"iteration {it}: e/e0 {comp / e0:.4f}, volume {vol / v_shell:.4f} of the shell"
+                 + (f" ({inner} analyses)" if inner > 1 else ""))
+            if prev_c is not None and abs(prev_c - comp) <= opts.tolerance * comp and feasible:
+                streak += 1
+            else:
+                streak = 0
+            prev_c = comp
+            if streak >= CONVERGED_STREAK:
+                status = "converged"
+                break
+            if it == opts.max_iterations:
+                break
+            t3 = time.perf_counter()
+            spent = sum(it_times[k] for k in ("evaluate", "assemble", "solve", "gradient"))
 
-        def candidate(y):
-            out = evaluate(np.clip(y, 0.0, 1.0))
-            return out["compliance"], np.array([out["volume"] / v_target]), out
+            def candidate(y):
+                out = evaluate(np.clip(y, 0.0, 1.0))
+                return out["compliance"], np.array([out["volume"] / v_target]), out
 
-        _, (_, _, state), inner, _ = mma.conservative_step(
-            x, comp, state["gC"], np.array([vol / v_target]), (state["gV"] / v_target)[None, :],
-            np.full(tying.n, MOVE_LIMIT), candidate, accept_descent=ACCEPT_DESCENT)
-        state = with_gradients(state)
-        x = state["x"]
-        analyses += inner
-        spent = sum(it_times[k] for k in ("evaluate", "assemble", "solve", "gradient")) - spent
-        it_times["mma"] += time.perf_counter() - t3 - spent
-        if checkpoint is not None:
-            ckpt.save(checkpoint, {
-                "iteration": it + 1, "x": x, "mma": mma.state(),
-                "state": {k: state[k] for k in CHECKPOINT_STATE_KEYS},
-                "best": None if best is None else {"compliance": best[0], "volume": best[1], "x": best[2],
-                                                   "disp": best[4]},
-                "initial": initial, "streak": streak, "prev_c": prev_c, "analyses": analyses, "inner": inner,
-                "history": history, "previous": analysis.previous, "solver": analysis.solver,
-                "times": it_times}, fingerprint)
+            _, (_, _, state), inner, _ = mma.conservative_step(
+                x, comp, state["gC"], np.array([vol / v_target]), (state["gV"] / v_target)[None, :],
+                np.full(tying.n, MOVE_LIMIT), candidate, accept_descent=ACCEPT_DESCENT)
+            state = with_gradients(state)
+            x = state["x"]
+            analyses += inner
+            spent = sum(it_times[k] for k in ("evaluate", "assemble", "solve", "gradient")) - spent
+            it_times["mma"] += time.perf_counter() - t3 - spent
+            if checkpoint is not None:
+                ckpt.save(checkpoint, {
+                    "iteration": it + 1, "x": x, "mma": mma.state(),
+                    "state": {k: state[k] for k in CHECKPOINT_STATE_KEYS},
+                    "best": None if best is None else {"compliance": best[0], "volume": best[1], "x": best[2],
+                                                       "disp": best[4]},
+                    "initial": initial, "streak": streak, "prev_c": prev_c, "analyses": analyses, "inner": inner,
+                    "history": history, "previous": analysis.previous, "solver": analysis.solver,
+                    "times": it_times}, fingerprint)
     timings["optimize"] = sum(it_times.values())
     timings["iterations"] = dict(it_times)
 
@@ -1210,8 +1256,11 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     comp_f, vol_f, x_f, hbar_f, disp_f = best
     x_f = tying.expand(x_f)
     final = _metrics(comp_f, vol_f, mat.density, disp_f)
-    u_first = next(iter(disp_f.values()))
-    energy = analysis.element_energy(hbar_f, u_first)
+    if disp_f is None:        # a preview: nothing analysed
+        u_first, energy = np.zeros(grid.ndof), np.zeros(grid.n_elements)
+    else:
+        u_first = next(iter(disp_f.values()))
+        energy = analysis.element_energy(hbar_f, u_first)
 
     t0 = time.perf_counter()
     step("output: marching cubes of the engraved shell")
@@ -1223,11 +1272,12 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     params = design.unpack(x_f)
     sizes = {k: [float(v.min()), float(v.max())] for k, v in params.items()}
     method = {
-        "name": "engrave", "status": status, "iterations": len(history) - 1,
+        "name": "engrave", "status": status, "iterations": max(len(history) - 1, 0),
         "pattern": opts.pattern, "dual": opts.dual, "cells": len(layout.centers),
         "orientation": opts.orientation, "variables": int(tying.n),
         "volume_fraction": opts.volume_fraction, "initial_size": float(lam), "volume_target": v_target, "volume_shell": v_shell,
-        "e0": e0, "e_over_e0": comp_f / e0, "initial_e_over_e0": initial["metrics"]["compliance"] / e0,
+        "e0": e0, "e_over_e0": None if e0 is None else comp_f / e0,
+        "initial_e_over_e0": None if e0 is None else initial["metrics"]["compliance"] / e0,
         "initial_volume_fraction": initial["metrics"]["volume"] / v_shell,
         "final_volume_fraction": vol_f / v_shell,
         "grid": {"super_elements": int(grid.n_elements), "background_elements": int(grid.n_elements * n ** 3),
@@ -1250,7 +1300,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     if opts.symmetry is not None:
         method["symmetry"] = {"point": list(opts.symmetry.point), "normal": list(opts.symmetry.normal),
                               "variables_full": int(design.n)}
-    if opts.max_iterations == 0:
+    if opts.max_iterations == 0 and not preview:
         method["status"] = "start"
         notes.append("max_iterations = 0 (a preview): the uniform start, not optimized; e_over_e0 is the start's")
     notes.append("compliance and volume are the super-element grid's predictions (paper 000 eq. 22-24); "
