@@ -279,3 +279,25 @@ def test_mirror_symmetry_ties_the_design(tmp_path):
     gap = cKDTree(V).query(mirror(V, np.array([0, 8.0, 0]), np.array([0, 1.0, 0])))[0]
     cube = res.method["grid"]["super_element_size"] / 3
     assert np.quantile(gap, 0.99) < cube
+
+
+def test_mirror_symmetry_of_a_dual_custom_design(tmp_path):
+    """A dual custom design under symmetry (islands and struts, one GCMMA iteration): every
+    island's scale equals its mirror partner's and every strut's width that of the strut at its
+    mirror image (itself for a strut across the plane), to round-off: they are one variable."""
+    problem = _write_problem(tmp_path, 'pattern = "custom"\ndual = true\ncells = 8\nvolume_fraction = 0.6\n'
+                             'max_iterations = 1\noutline = [[0, 0], [2, 0], [2, 1], [1, 2], [0, 1]]\n'
+                             'symmetry = { point = [0, 8, 0], normal = [0, 1, 0] }\n')
+    res = pl.optimize(problem)
+    partner, _ = mirror_partners(res.layout.centers, np.array([0, 8.0, 0]), np.array([0, 1.0, 0]))
+    assert np.allclose(res.design["s_x"][partner], res.design["s_x"], rtol=1e-12)
+    # each strut's width equals that of the strut at its mirror image (itself for one across the plane)
+    a, b, _ = res.layout.strut_segments()
+    mid = 0.5 * (a + b)
+    from scipy.spatial import cKDTree
+
+    gap, mate = cKDTree(mid).query(mirror(mid, np.array([0, 8.0, 0]), np.array([0, 1.0, 0])))
+    assert gap.max() < 1e-6
+    w = res.design["strut_L1"]
+    assert np.allclose(w[mate], w, rtol=1e-12)
+    assert res.method["variables"] < 0.75 * res.method["symmetry"]["variables_full"]

@@ -639,7 +639,7 @@ def _layout(problem, opts: EngraveOptions, V: np.ndarray, F: np.ndarray, notes: 
                          f"(a centre's mirror image is {dist.max():.3g} {problem.units} from the nearest centre); "
                          "fix the plane or remove symmetry")
     notes.append(f"symmetry: {len(sites)} pattern centres mirrored about the plane through "
-                 f"{list(np.round(point, 6))} with normal {list(np.round(normal, 6))}")
+                 f"{[round(float(v), 6) for v in point]} with normal {[round(float(v), 6) for v in normal]}")
     return layout, partner, mirror_angles(layout, partner, point, normal)
 
 
@@ -853,12 +853,13 @@ class GridAnalysis(GridVolume):
 
 
 def engraved_solid(design: PatternDesign, x: np.ndarray, grid_mesh: HexGrid, n: int, V: np.ndarray,
-                   F: np.ndarray, thickness: float, eta: float, notes: list, guard=None
+                   F: np.ndarray, thickness: float, eta: float, notes: list, guard=None, shell=None
                    ) -> tuple[np.ndarray, np.ndarray, bool]:
     """The engraved part (mesh units): Phi of design ``x`` on the background lattice refined
     ``OUTPUT_REFINE`` times (while it fits in ``OUTPUT_MAX_NODES``), marching cubes at 0,
     the largest connected piece, outward oriented. Returns V, F and whether it is watertight.
-    ``design = None``: the un-engraved shell, phi_shell alone, on the same lattice."""
+    ``design = None``: the un-engraved shell, phi_shell alone, on the same lattice. ``shell``:
+    (background nodes, phi_shell) of ``shell_grid``, reused when the lattice is not refined."""
     from skimage.measure import marching_cubes
 
     from ...geometry.intersect import is_watertight
@@ -869,8 +870,11 @@ def engraved_solid(design: PatternDesign, x: np.ndarray, grid_mesh: HexGrid, n: 
     while refine > 1 and np.prod(grid_mesh.shape * n * refine + 1.0) > OUTPUT_MAX_NODES:
         refine -= 1
     m = n * refine
-    bg = background_nodes(grid_mesh, m)
-    phi_s = shell_implicit(V, F, thickness, bg.points, band=0.5 * thickness + eta + grid_mesh.spacing[0] / m)
+    if refine == 1 and shell is not None:
+        bg, phi_s = shell          # the analysis' own lattice and phi_shell (shell_grid): the same values
+    else:
+        bg = background_nodes(grid_mesh, m)
+        phi_s = shell_implicit(V, F, thickness, bg.points, band=0.5 * thickness + eta + grid_mesh.spacing[0] / m)
     near = phi_s > -eta
     phi = phi_s.copy()
     if design is not None:
@@ -1264,7 +1268,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
 
     t0 = time.perf_counter()
     step("output: marching cubes of the engraved shell")
-    Vs, Fs, tight = engraved_solid(design, x_f, grid_mesh, n, V, F, t, eta, notes, guard)
+    Vs, Fs, tight = engraved_solid(design, x_f, grid_mesh, n, V, F, t, eta, notes, guard, shell=(bg, phi_shell))
     timings["solid"] = time.perf_counter() - t0
     solid_volume = float(signed_volume(Vs, Fs)) * to_si ** 3
     timings["total"] = time.perf_counter() - t_start
