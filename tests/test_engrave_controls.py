@@ -301,3 +301,45 @@ def test_mirror_symmetry_of_a_dual_custom_design(tmp_path):
     w = res.design["strut_L1"]
     assert np.allclose(w[mate], w, rtol=1e-12)
     assert res.method["variables"] < 0.75 * res.method["symmetry"]["variables_full"]
+
+
+def test_flipped_custom_pattern_is_the_mirror_image_and_its_gradient_exact():
+    """custom_pattern(flip=-1) draws the outline mirrored: an asymmetric L-shaped outline in a cell
+    at the origin (frame I) turned by alpha equals, mirrored across y = 0, the unflipped pattern
+    turned by -alpha (g = 0 on a flat plate: alpha_m = g - alpha) at the mirrored points, to
+    round-off; and dP / d(s_x, alpha) of the flipped pattern matches central differences
+    (rel 1e-5, h = 1e-6)."""
+    out = pt.custom_outline(np.array([[0, 0], [3, 0], [3, 1], [1, 1], [1, 2], [0, 2]], dtype=float))
+    centers, frames = np.zeros((1, 3)), np.eye(3)[None]
+    rng = np.random.default_rng(5)
+    P = np.c_[rng.uniform(-4, 4, (400, 2)), np.zeros(400)]
+    cell = np.zeros(400, dtype=np.int64)
+    s_x, alpha = np.array([3.0]), np.array([0.4])
+    v, _ = pt.custom_pattern(P, cell, centers, frames, out, s_x, alpha, 5.0)
+    vm, _ = pt.custom_pattern(P * [1, -1, 1], cell, centers, frames, out, s_x, -alpha, 5.0, flip=np.array([-1.0]))
+    assert np.allclose(v, vm, atol=1e-12)
+    # without the flip the turned pattern is not the mirror image (the L has no mirror axis)
+    vn, _ = pt.custom_pattern(P * [1, -1, 1], cell, centers, frames, out, s_x, -alpha, 5.0)
+    assert np.abs(vn - v).max() > 0.1
+    _, g = pt.custom_pattern(P, cell, centers, frames, out, s_x, alpha, 5.0, flip=np.array([-1.0]))
+    h = 1e-6
+    for k, (ds, da) in enumerate(((h, 0.0), (0.0, h))):
+        vp, _ = pt.custom_pattern(P, cell, centers, frames, out, s_x + ds, alpha + da, 5.0, flip=np.array([-1.0]))
+        vq, _ = pt.custom_pattern(P, cell, centers, frames, out, s_x - ds, alpha - da, 5.0, flip=np.array([-1.0]))
+        fd = (vp - vq) / (2 * h)
+        assert np.allclose(g[:, k], fd, rtol=1e-5, atol=1e-5 * np.abs(fd).max())
+
+
+def test_mirror_symmetry_of_an_asymmetric_custom_outline(tmp_path):
+    """An L-shaped outline (no mirror axis) under symmetry about y = 8 on the plate, at its start:
+    the printed solid is its own mirror image within one background cube -- the partners draw the
+    L mirrored."""
+    problem = _write_problem(tmp_path, 'pattern = "custom"\ncells = 8\nvolume_fraction = 0.85\nmax_iterations = 0\n'
+                             'outline = [[0, 0], [3, 0], [3, 1], [1, 1], [1, 2], [0, 2]]\n'
+                             'symmetry = { point = [0, 8, 0], normal = [0, 1, 0] }\n')
+    res = pl.optimize(problem, preview=True)
+    from scipy.spatial import cKDTree
+
+    V = res.solid_vertices
+    gap = cKDTree(V).query(mirror(V, np.array([0, 8.0, 0]), np.array([0, 1.0, 0])))[0]
+    assert np.quantile(gap, 0.99) < res.method["grid"]["super_element_size"] / 3

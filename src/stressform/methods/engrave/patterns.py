@@ -715,7 +715,8 @@ def custom_outline(outline, samples: int = CUSTOM_SAMPLES, seed: int = 0) -> Cus
 
 
 def custom_pattern(points: np.ndarray, cell: np.ndarray, centers: np.ndarray, frames: np.ndarray,
-                   outline: CustomOutline, s_x: np.ndarray, alpha: np.ndarray, half_height: float):
+                   outline: CustomOutline, s_x: np.ndarray, alpha: np.ndarray, half_height: float,
+                   flip: np.ndarray | None = None):
     """Customized pattern of eq. 8: the normalised outline scaled by s_x (= s_y; s_z = 1) and
     turned by alpha in the tangent plane, as a prism of half-height ``half_height`` along the
     cell normal.
@@ -725,15 +726,20 @@ def custom_pattern(points: np.ndarray, cell: np.ndarray, centers: np.ndarray, fr
     radius (its minimum enclosing circle). H = ``half_height`` should exceed half the shell
     thickness so the hole goes through (the paper offsets the sheet by the thickness h0).
 
+    ``flip (c,)``: -1 where the cell draws the outline mirrored (y -> -y in the pattern's own
+    coordinates: the mirror image of a cell's pattern across a plane of symmetry), +1 or None
+    elsewhere.
+
     Returns value ``(k,)`` and ``grad (k, 2)`` = dP / d(s_x, alpha) (zero where the prism's caps
     are active).
     """
     X = _local(points, cell, centers, frames)
     ac, sc = alpha[cell], np.asarray(s_x, dtype=np.float64)[cell]
+    fl = 1.0 if flip is None else np.asarray(flip, dtype=np.float64)[cell]
     c, s = np.cos(ac), np.sin(ac)
     xh = c * X[:, 0] + s * X[:, 1]
     yh = -s * X[:, 0] + c * X[:, 1]
-    xi = np.column_stack([xh / sc, yh / sc])
+    xi = np.column_stack([xh / sc, fl * yh / sc])
     f, g = outline.interpolate(xi)
     side = sc * f
     cap = np.abs(X[:, 2]) - half_height
@@ -741,7 +747,8 @@ def custom_pattern(points: np.ndarray, cell: np.ndarray, centers: np.ndarray, fr
     grad = np.zeros((len(points), 2))
     act = side >= cap
     grad[act, 0] = f[act] - np.einsum("kj,kj->k", g[act], xi[act])
-    grad[act, 1] = g[act, 0] * yh[act] - g[act, 1] * xh[act]
+    # d xh / d alpha = yh, d yh / d alpha = -xh
+    grad[act, 1] = (g[:, 0] * yh - fl * g[:, 1] * xh)[act]
     return value, grad
 
 

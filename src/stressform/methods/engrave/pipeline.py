@@ -219,6 +219,9 @@ class PatternDesign:
         self.c = c
         self.alpha0 = np.zeros(c) if alpha0 is None else np.asarray(alpha0, dtype=np.float64)
         self.free_angle = opts.orientation == "free" and opts.pattern != "irregular"
+        #: custom patterns: -1 where a cell draws its outline mirrored (the mirror partner of a
+        #: representative under ``symmetry``, set by ``mirror_tying``); None: none does
+        self.flip = None
         self.phi_max = 0.5 * self.t
         l_min, l_max = size_bounds(layout.boundary_distance, self.t, min_feature)
         names, lo, hi = [], [], []
@@ -338,7 +341,7 @@ class PatternDesign:
             cols = [0]
         else:
             v, g = pt.custom_pattern(P, ci, L.centers, L.frames, self.outline, p["s_x"], p["alpha"],
-                                     CUSTOM_HALF_HEIGHT * self.t)
+                                     CUSTOM_HALF_HEIGHT * self.t, flip=self.flip)
             cols = [0] + ([1] if self.free_angle else [])
         return v, np.ascontiguousarray(g[:, cols])
 
@@ -700,6 +703,10 @@ def mirror_tying(design: "PatternDesign", layout: VoronoiLayout, partner: np.nda
     c = design.c
     rep_cell = np.minimum(np.arange(c), partner)
     on_plane = partner == np.arange(c)
+    if design.opts.pattern == "custom":
+        # the partner draws the outline mirrored: its pattern is the reflection of its
+        # representative's, whatever the drawing's own symmetry (alpha_m = g - alpha_r still holds)
+        design.flip = np.where(rep_cell != np.arange(c), -1.0, 1.0)
     rows, cols, vals = [], [], []
     b = np.zeros(design.n)
     for k, name in enumerate(design.pattern_names):
