@@ -58,7 +58,9 @@ def _summary(problem, result, me: dict) -> dict:
                  f"{g['background_elements']} background cubes ({g['ratio']}), eta {g['eta']:.3g} {g['units']}"),
         "Result": (f"{me['status']} after {me['iterations']} iterations: e/e0 {me['e_over_e0']:.4f} at "
                    f"{me['final_volume_fraction']:.3f} of the shell volume (uniform start: "
-                   f"{me['initial_e_over_e0']:.4f})"),
+                   f"{me['initial_e_over_e0']:.4f})" if me.get("e_over_e0") is not None else
+                   f"preview: the uniform start at {me['final_volume_fraction']:.3f} of the shell volume, "
+                   "not analysed"),
     }
     sw = me.get("same_weight_uniform")
     if sw:
@@ -68,8 +70,34 @@ def _summary(problem, result, me: dict) -> dict:
     return summary
 
 
+def _layout_picture(problem, result) -> dict | None:
+    """The mid-surface coloured by Voronoi cell (each face by the cell of its centroid's nearest
+    centre), the pattern centres marked: the layout of paper 000 §4.2.1 (Fig. 6(b))."""
+    from scipy.spatial import cKDTree
+
+    if result.model is None:
+        return None
+    V, F = result.model.domain.V, result.model.domain.F
+    label = cKDTree(result.layout.centers).query(V[F].mean(axis=1))[1]
+    # neighbouring cells get distant colours: a cell's colour is its index scrambled
+    colour = (label * 7919) % max(len(result.layout.centers), 1)
+    to_si = problem.length_to_si
+    try:
+        img, _ = render_mesh(V * to_si, F, colour.astype(np.float64), view=REPORT_VIEWS[0][1], size=(800, 600),
+                             cmap="tab20", per_face=True,
+                             markers=[{"kind": "hotspot", "points": result.layout.centers * to_si}])
+    except ValueError:
+        return None
+    return {"title": "layout: Voronoi cells and pattern centres", "image": img,
+            "caption": f"{len(result.layout.centers)} cells on the mid-surface (restricted Voronoi, paper 000 "
+                       "§4.2.1); dots: the pattern centres"}
+
+
 def _pictures(problem, result) -> list[dict]:
     pics = []
+    layout = _layout_picture(problem, result)
+    if layout is not None:
+        pics.append(layout)
     V = result.solid_vertices * problem.length_to_si
     for title, view in REPORT_VIEWS:
         try:
@@ -116,10 +144,12 @@ class EngraveWorkflow(Workflow):
     resumable = True
     checkpoint_name = CHECKPOINT_NAME
     mesh_name = MESH_NAME
+    previewable = True
 
-    def optimize(self, problem, progress, checkpoint, resume):
-        progress(f"problem {problem.path.name}: engrave (paper 000) of {problem.mesh_path.name}")
-        return optimize(problem, progress=progress, checkpoint=checkpoint, resume=resume)
+    def optimize(self, problem, progress, checkpoint, resume, preview: bool = False):
+        progress(f"problem {problem.path.name}: engrave (paper 000) of {problem.mesh_path.name}"
+                 + (" (preview: the layout and the start)" if preview else ""))
+        return optimize(problem, progress=progress, checkpoint=checkpoint, resume=resume, preview=preview)
 
     def verify(self, problem, res, progress):
         """The engraved part and the un-engraved shell (e0), both P2 solids sampled over the
@@ -206,6 +236,8 @@ class EngraveWorkflow(Workflow):
                 table["verified"] = doc["verification"]["metrics"]
             hist = [{"iteration": h["iteration"], "e_over_e0": h["e_over_e0"], "volume_fraction": h["volume_fraction"]}
                     for h in doc["history"]]
+            if len(hist) < 2:
+                hist = None             # the start alone (a preview): no convergence to plot
             write_report(out / REPORT_NAME, title=f"stressform engrave: {problem.name}",
                          problem_summary=_summary(problem, res, doc["method"]), metrics_table=table,
                          pictures=_pictures(problem, res), history=hist, timings=doc["timings"],
@@ -217,8 +249,10 @@ class EngraveWorkflow(Workflow):
 
     def summary(self, result, problem, out):
         me = result["method"]
-        lines = [f"  engrave    pattern {me.get('pattern')}, {me.get('cells')} cells, predicted e/e0 "
-                 f"{me.get('e_over_e0', float('nan')):.3f}"]
+        e = me.get("e_over_e0")
+        lines = [f"  engrave    pattern {me.get('pattern')}, {me.get('cells')} cells, "
+                 + (f"predicted e/e0 {e:.3f}" if e is not None else
+                    f"preview: the start at {me.get('final_volume_fraction', float('nan')):.3f} of the shell volume")]
         if "verification" in result:
             lines.append(f"  verified   e/e0 = {result['verification']['e_over_e0']:.3f} (engraved / un-engraved "
                          "shell, P2 solids)")

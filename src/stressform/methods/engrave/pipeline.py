@@ -65,12 +65,15 @@ from ..thickness.mma import MMA
 from . import patterns as pt
 from .layout import (
     VoronoiLayout,
+    mirror,
+    mirror_partners,
     restricted_voronoi,
+    symmetric_sites,
     rotation_from_directions,
     size_bounds,
 )
 from ..options import method_options
-from .options import DEFAULT_MIN_FEATURE_M, EngraveOptions, check_outline
+from .options import DEFAULT_MIN_FEATURE_M, EngraveOptions, check_outline, custom_contours
 
 log = logging.getLogger(__name__)
 
@@ -209,13 +212,16 @@ class PatternDesign:
 
     def __init__(self, opts: EngraveOptions, layout: VoronoiLayout, thickness: float, min_feature: float,
                  points: np.ndarray, phi_shell: np.ndarray, alpha0: np.ndarray | None,
-                 strut_weight: np.ndarray | None = None):
+                 strut_weight: np.ndarray | None = None, contours: list | None = None):
         self.opts, self.layout, self.t = opts, layout, float(thickness)
         self.points, self.phi_shell = points, phi_shell
         c = len(layout.centers)
         self.c = c
         self.alpha0 = np.zeros(c) if alpha0 is None else np.asarray(alpha0, dtype=np.float64)
         self.free_angle = opts.orientation == "free" and opts.pattern != "irregular"
+        #: custom patterns: -1 where a cell draws its outline mirrored (the mirror partner of a
+        #: representative under ``symmetry``, set by ``mirror_tying``); None: none does
+        self.flip = None
         self.phi_max = 0.5 * self.t
         l_min, l_max = size_bounds(layout.boundary_distance, self.t, min_feature)
         names, lo, hi = [], [], []
@@ -240,9 +246,11 @@ class PatternDesign:
             lo += [np.maximum(s_min, 0.02)]
             hi += [s_max]
             self.controls = pt.irregular_cells(layout.centers, layout.frames, layout.polygon_vertices,
-                                               layout.polygon_offsets, order=3)
+                                               layout.polygon_offsets, order=opts.bspline_order)
         else:
-            self.outline = pt.custom_outline(np.asarray(opts.outline), seed=opts.seed)
+            if contours is None:
+                contours = [np.asarray(opts.outline, dtype=np.float64)]
+            self.outline = pt.custom_outline(contours, seed=opts.seed)
             names += ["s_x"]
             lo += [l_min]
             hi += [l_max]
@@ -333,7 +341,7 @@ class PatternDesign:
             cols = [0]
         else:
             v, g = pt.custom_pattern(P, ci, L.centers, L.frames, self.outline, p["s_x"], p["alpha"],
-                                     CUSTOM_HALF_HEIGHT * self.t)
+                                     CUSTOM_HALF_HEIGHT * self.t, flip=self.flip)
             cols = [0] + ([1] if self.free_angle else [])
         return v, np.ascontiguousarray(g[:, cols])
 
@@ -601,18 +609,173 @@ def _orientation_field(V: np.ndarray, F: np.ndarray, layout: VoronoiLayout, band
     return rotation_from_directions(layout.frames, field_dir[face])
 
 
+#: Mirror partners farther apart than this fraction of the cell spacing (after the symmetric
+#: layout) mean the mid-surface is not symmetric about the plane.
+MIRROR_TOL = 0.25
+
+
+def _layout(problem, opts: EngraveOptions, V: np.ndarray, F: np.ndarray, notes: list, step):
+    """The Voronoi layout (§4.2.1): Lloyd's CVT of ``cells`` sites, or the user's ``centers`` kept
+    where they are; with ``symmetry``, the sites on the plane's positive side mirrored (and those
+    near it moved onto it). Returns the layout, the mirror partner of each cell (or None) and
+    the mirror angles g (``mirror_angles``)."""
+    file = problem.path.name
+    if opts.centers is not None:
+        step(f"layout: Voronoi cells of the {len(opts.centers)} given centres")
+        layout = restricted_voronoi(V, F, len(opts.centers), seed=opts.seed, sites=np.asarray(opts.centers))
+    else:
+        step(f"layout: restricted centroidal Voronoi tessellation with {opts.cells} cells")
+        layout = restricted_voronoi(V, F, opts.cells, seed=opts.seed)
+    if opts.symmetry is None:
+        return layout, None, None
+    point, normal = np.asarray(opts.symmetry.point), np.asarray(opts.symmetry.normal)
+    normal = normal / np.linalg.norm(normal)
+    spacing = float(np.sqrt(face_areas(V, F).sum() / len(layout.centers)))
+    sites = symmetric_sites(layout.centers, point, normal, MIRROR_TOL * spacing)
+    if len(sites) < 2:
+        raise InputError(f"{file}: optimize.symmetry: fewer than 2 pattern centres lie on the plane's positive "
+                         "side; check the plane's point and normal")
+    layout = restricted_voronoi(V, F, len(sites), seed=opts.seed, sites=sites)
+    partner, dist = mirror_partners(layout.centers, point, normal)
+    if np.any(partner[partner] != np.arange(len(partner))) or np.any(dist > MIRROR_TOL * spacing):
+        raise InputError(f"{file}: optimize.symmetry: the mid-surface is not mirror-symmetric about this plane "
+                         f"(a centre's mirror image is {dist.max():.3g} {problem.units} from the nearest centre); "
+                         "fix the plane or remove symmetry")
+    notes.append(f"symmetry: {len(sites)} pattern centres mirrored about the plane through "
+                 f"{[round(float(v), 6) for v in point]} with normal {[round(float(v), 6) for v in normal]}")
+    return layout, partner, mirror_angles(layout, partner, point, normal)
+
+
+def _user_orientation(problem, opts: EngraveOptions, V: np.ndarray, F: np.ndarray, layout: VoronoiLayout,
+                      band: float) -> np.ndarray:
+    """Angles alpha (c,) of eq. 10 that turn each pattern's x axis onto the user's direction:
+    ``direction`` (global) or ``direction_file`` (one ``x y z`` row per mesh face, read at the face
+    under each centre), projected on the cell's tangent plane (``rotation_from_directions``)."""
+    file = problem.path.name
+    if opts.direction is not None:
+        d = np.broadcast_to(np.asarray(opts.direction, dtype=np.float64), (len(layout.centers), 3))
+    else:
+        path = problem.path.parent / opts.direction_file
+        try:
+            rows = np.loadtxt(path, delimiter=None if "," not in path.read_text()[:4096] else ",", ndmin=2,
+                              comments="#")
+        except (OSError, ValueError) as e:
+            raise InputError(f"{file}: optimize.direction_file: {opts.direction_file}: not a readable table of "
+                             f"x y z rows ({e}); write one direction per mesh face") from None
+        if rows.shape != (len(F), 3) or not np.all(np.isfinite(rows)):
+            raise InputError(f"{file}: optimize.direction_file: {opts.direction_file} has {rows.shape[0]} rows of "
+                             f"{rows.shape[1] if rows.ndim == 2 else 0} numbers; write {len(F)} rows x y z, one per "
+                             "mesh face")
+        _, _, face = TriangleGrid(V, F, band=band).query(layout.centers)
+        d = rows[np.where(face >= 0, face, 0)]
+    tangent = d - np.einsum("ck,ck->c", d, layout.normals)[:, None] * layout.normals
+    alpha = rotation_from_directions(layout.frames, d)
+    return np.where(np.linalg.norm(tangent, axis=1) > 1e-9 * np.linalg.norm(d, axis=1), alpha, 0.0)
+
+
+class Tying:
+    """Design variables shared between mirror partners (``symmetry``): the full normalized vector
+    is x = T x_r + b, ``T (n, n_r)`` sparse; gradients reduce as T^T g. The identity without a
+    plane of symmetry. Sizes (and strut widths) of a partner equal its representative's; a free
+    angle maps as alpha_m = g - alpha_r (a reflection reverses the sense of rotation), which in
+    normalized variables is x_m = 1 - x_r once the partner's reference angle is g - alpha0_r;
+    on-plane cells keep x = 1/2 (alpha = g / 2)."""
+
+    def __init__(self, n: int, T: sp.csr_matrix | None = None, b: np.ndarray | None = None,
+                 representatives: np.ndarray | None = None):
+        self.T, self.b, self.representatives = T, b, representatives
+        self.n = n if T is None else T.shape[1]
+
+    def expand(self, x_r: np.ndarray) -> np.ndarray:
+        return np.asarray(x_r) if self.T is None else self.T @ x_r + self.b
+
+    def reduce(self, g: np.ndarray) -> np.ndarray:
+        return g if self.T is None else self.T.T @ g
+
+    def restrict(self, x: np.ndarray) -> np.ndarray:
+        """The reduced variables of a full vector that already is symmetric (its representatives')."""
+        return np.asarray(x) if self.T is None else np.asarray(x)[self.representatives]
+
+
+def mirror_tying(design: "PatternDesign", layout: VoronoiLayout, partner: np.ndarray) -> Tying:
+    """The :class:`Tying` of a mirror-symmetric layout: cell i's representative is min(i,
+    partner[i]); struts (a, b) pair with (partner[a], partner[b]) where that edge exists."""
+    c = design.c
+    rep_cell = np.minimum(np.arange(c), partner)
+    on_plane = partner == np.arange(c)
+    if design.opts.pattern == "custom":
+        # the partner draws the outline mirrored: its pattern is the reflection of its
+        # representative's, whatever the drawing's own symmetry (alpha_m = g - alpha_r still holds)
+        design.flip = np.where(rep_cell != np.arange(c), -1.0, 1.0)
+    rows, cols, vals = [], [], []
+    b = np.zeros(design.n)
+    for k, name in enumerate(design.pattern_names):
+        idx = k * c + np.arange(c)
+        rep = k * c + rep_cell
+        if name == "alpha":
+            mirrored = idx != rep
+            fixed = on_plane
+            sign = np.where(mirrored, -1.0, 1.0)
+            b[idx[mirrored]] = 1.0
+            b[idx[fixed]] = 0.5
+            keep = ~fixed
+            rows.append(idx[keep]), cols.append(rep[keep]), vals.append(sign[keep])
+        else:
+            rows.append(idx), cols.append(rep), vals.append(np.ones(c))
+    if design.e:
+        ends = np.r_[layout.edges, np.column_stack([layout.boundary_cells, layout.boundary_cells])]
+        key = {tuple(e): j for j, e in enumerate(np.sort(ends, axis=1).tolist())}
+        mate = np.array([key.get(tuple(sorted((int(partner[a]), int(partner[q])))), j)
+                         for j, (a, q) in enumerate(ends.tolist())], dtype=np.int64)
+        base = design.n_pattern_vars * c
+        idx = base + np.arange(design.e)
+        rep = base + np.minimum(np.arange(design.e), mate)
+        rows.append(idx), cols.append(rep), vals.append(np.ones(design.e))
+    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    used = np.unique(cols)
+    remap = np.full(design.n, -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    T = sp.csr_matrix((vals, (rows, remap[cols])), shape=(design.n, len(used)))
+    return Tying(design.n, T, b, used)
+
+
+def mirror_angles(layout: VoronoiLayout, partner: np.ndarray, point: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """g (c,) of each cell: the angle, in the partner's frame, of the reflected x axis of the
+    cell's frame, so that a pattern turned by alpha mirrors onto its partner turned by g - alpha."""
+    fx = mirror(layout.frames[:, 0], np.zeros(3), normal)
+    fm = layout.frames[partner]
+    return np.arctan2(np.einsum("ck,ck->c", fx, fm[:, 1]), np.einsum("ck,ck->c", fx, fm[:, 0]))
+
+
 # ------------------------------------------------------------------------------------------------
 # the analysis of one design
 
 
-class GridAnalysis:
+class GridVolume:
+    """The volume of a design on the grid (eq. 24) without its stiffness: what a preview needs."""
+
+    def __init__(self, grid_si: HexGrid, bg, n: int, eta: float):
+        self.grid, self.bg, self.n, self.eta = grid_si, bg, n, float(eta)
+        self.v_b = grid_si.cell_volume / n ** 3
+        self.n_supported_nodes = None
+        self.solver = {"name": "none", "iterations": 0, "relative_residual": None}
+
+    def volume(self, phi: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Volume (m^3, eq. 24), H (q,) and Hbar (m, n^3) of implicit values ``phi (q,)`` (mesh units
+        scaled to the Heaviside's ``eta``)."""
+        H = heaviside(phi, self.eta, HEAVISIDE_FLOOR)
+        hbar = subcube_density(H, self.bg)
+        return float(hbar.sum() * self.v_b), H, hbar
+
+
+class GridAnalysis(GridVolume):
     """Compliance, volume and their gradients with respect to the implicit values at the
     background nodes, for one grid, supports and load set (paper 000 eq. 22-28)."""
 
     def __init__(self, grid_si: HexGrid, bg, n: int, youngs_modulus: float, poisson_ratio: float,
                  supports: sp.csr_matrix, loads: dict[str, np.ndarray], eta: float, incompatible: bool = True,
                  thickness_si: float | None = None):
-        self.grid, self.bg, self.n, self.eta = grid_si, bg, n, float(eta)
+        super().__init__(grid_si, bg, n, eta)
         # the coarsest multigrid cells no coarser than about the wall (GMG_COARSEST_CELL_THICKNESS)
         self.gmg_levels = MAX_LEVELS if thickness_si is None else 1 + max(1, int(np.ceil(
             np.log2(GMG_COARSEST_CELL_THICKNESS * thickness_si / float(grid_si.spacing.max())) - 1e-9)))
@@ -633,19 +796,11 @@ class GridAnalysis:
         scale = SUPPORT_PENALTY * float(np.median(full.diagonal())) / float(diag.max())
         self._springs = np.bincount(at, weights=S.data * scale, minlength=full.nnz)
         self.n_supported_nodes = int(np.count_nonzero(diag.reshape(-1, 3).any(axis=1)))
-        self.v_b = grid_si.cell_volume / n ** 3
         # dV/dH at the background nodes (eq. 24, 28): constant
         self.dV_dH = subcube_density_adjoint(np.full((grid_si.n_elements, n ** 3), self.v_b), bg)
         self.mg: GridMultigrid | None = None
         self.previous: dict[str, np.ndarray] = {}
         self.solver = {"name": "gmg-cg", "iterations": 0, "relative_residual": 0.0}
-
-    def volume(self, phi: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        """Volume (m^3, eq. 24), H (q,) and Hbar (m, n^3) of implicit values ``phi (q,)`` (mesh units
-        scaled to the Heaviside's ``eta``)."""
-        H = heaviside(phi, self.eta, HEAVISIDE_FLOOR)
-        hbar = subcube_density(H, self.bg)
-        return float(hbar.sum() * self.v_b), H, hbar
 
     def solve(self, hbar: np.ndarray, times: dict) -> tuple[float, dict]:
         """Compliance (J, sum over the load cases) and the full displacement (ndof,) per case."""
@@ -705,12 +860,13 @@ class GridAnalysis:
 
 
 def engraved_solid(design: PatternDesign, x: np.ndarray, grid_mesh: HexGrid, n: int, V: np.ndarray,
-                   F: np.ndarray, thickness: float, eta: float, notes: list, guard=None
+                   F: np.ndarray, thickness: float, eta: float, notes: list, guard=None, shell=None
                    ) -> tuple[np.ndarray, np.ndarray, bool]:
     """The engraved part (mesh units): Phi of design ``x`` on the background lattice refined
     ``OUTPUT_REFINE`` times (while it fits in ``OUTPUT_MAX_NODES``), marching cubes at 0,
     the largest connected piece, outward oriented. Returns V, F and whether it is watertight.
-    ``design = None``: the un-engraved shell, phi_shell alone, on the same lattice."""
+    ``design = None``: the un-engraved shell, phi_shell alone, on the same lattice. ``shell``:
+    (background nodes, phi_shell) of ``shell_grid``, reused when the lattice is not refined."""
     from skimage.measure import marching_cubes
 
     from ...geometry.intersect import is_watertight
@@ -721,8 +877,11 @@ def engraved_solid(design: PatternDesign, x: np.ndarray, grid_mesh: HexGrid, n: 
     while refine > 1 and np.prod(grid_mesh.shape * n * refine + 1.0) > OUTPUT_MAX_NODES:
         refine -= 1
     m = n * refine
-    bg = background_nodes(grid_mesh, m)
-    phi_s = shell_implicit(V, F, thickness, bg.points, band=0.5 * thickness + eta + grid_mesh.spacing[0] / m)
+    if refine == 1 and shell is not None:
+        bg, phi_s = shell          # the analysis' own lattice and phi_shell (shell_grid): the same values
+    else:
+        bg = background_nodes(grid_mesh, m)
+        phi_s = shell_implicit(V, F, thickness, bg.points, band=0.5 * thickness + eta + grid_mesh.spacing[0] / m)
     near = phi_s > -eta
     phi = phi_s.copy()
     if design is not None:
@@ -781,8 +940,26 @@ def _metrics(compliance: float, volume: float, density: float, disp: dict | None
             "mass": volume * density, "safety_factor": None}
 
 
-def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False) -> EngraveResult:
+def uniform_fraction(volume, target: float, low: tuple[float, float], high: tuple[float, float],
+                     tol: float) -> float:
+    """The size fraction lam in [0, 1] whose uniform design has ``volume(lam)`` = ``target``
+    (m^3), by Brent's method (``scipy.optimize.brentq``: superlinear on the smooth, monotone volume
+    of eq. 24) between the brackets ``low`` = (lam, volume) below the target and ``high`` above
+    it, to ``tol`` in lam. A bracket end whose volume already meets the target is returned."""
+    from scipy.optimize import brentq
+
+    if low[1] >= target:
+        return low[0]
+    return float(brentq(lambda lam: volume(lam) - target, min(low[0], high[0]), max(low[0], high[0]),
+                        xtol=tol, rtol=4 * np.finfo(float).eps))
+
+
+def optimize(problem, progress=None, checkpoint: Path | None = None, resume: bool = False,
+             preview: bool = False) -> EngraveResult:
     """Stiffest engraving of the shell's patterns at a volume budget (paper 000).
+
+    ``preview``: the layout and the uniform start only, with no analysis (no e0, no compliance:
+    None in the metrics) and no iteration -- ``stressform run --preview``.
 
     ``checkpoint``: file written after every GCMMA outer iteration; with ``resume`` the run
     continues from it when it belongs to the same problem and mesh (the layout, grid and start are
@@ -801,7 +978,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     if problem.kind != "shell":
         raise InputError(f"{file}: optimize.method: 'engrave' engraves shells; set geometry.kind = \"shell\"")
     opts = method_options(problem, EngraveOptions)
-    check_outline(opts, file)
+    contours = custom_contours(opts, problem.path) if opts.pattern == "custom" else None
+    check_outline(opts, file, problem.path, loops=contours)
     notes: list[str] = []
     timings: dict = {}
     to_si = problem.length_to_si
@@ -825,20 +1003,33 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     timings["mesh"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    step(f"layout: restricted centroidal Voronoi tessellation with {opts.cells} cells")
-    layout = restricted_voronoi(V, F, opts.cells, seed=opts.seed)
+    layout, partner, g_mirror = _layout(problem, opts, V, F, notes, step)
+    n_cells = len(layout.centers)
     usable = usable_cells(layout, opts, t, min_feature)
+    if partner is not None:
+        usable &= usable[partner]                 # a pattern and its mirror image go together
     if not usable.all():
         if usable.sum() < 2:
-            raise InputError(f"{file}: optimize.cells: only {int(usable.sum())} of {opts.cells} Voronoi cells are "
+            raise InputError(f"{file}: optimize.cells: only {int(usable.sum())} of {n_cells} Voronoi cells are "
                              f"large enough for a pattern (min_feature {min_feature:g}, thickness {t:g}); use fewer cells")
-        notes.append(f"{int((~usable).sum())} of {opts.cells} Voronoi cells are too small for a pattern "
+        notes.append(f"{int((~usable).sum())} of {n_cells} Voronoi cells are too small for a pattern "
                      "(eq. 11: e_b - min_feature / 2 below the smallest size); they get no "
                      + ("island (void but for the struts of their neighbours)" if opts.dual else "hole"))
+        if partner is not None:
+            new = np.cumsum(usable) - 1
+            partner, g_mirror = new[partner[usable]], g_mirror[usable]
         layout = layout_subset(layout, usable)
+    band = float(np.sqrt(face_areas(V, F).sum() / n_cells))
     alpha0 = None
     if opts.orientation == "field":
-        alpha0 = _orientation_field(V, F, layout, band=float(np.sqrt(face_areas(V, F).sum() / opts.cells)))
+        alpha0 = _orientation_field(V, F, layout, band=band)
+    elif opts.orientation == "user":
+        alpha0 = _user_orientation(problem, opts, V, F, layout, band)
+    elif partner is not None and opts.pattern != "irregular":
+        # free angles with a mirror: the partner's reference is the reflection of its representative's
+        rep = np.minimum(np.arange(len(partner)), partner)
+        alpha0 = np.where(partner == np.arange(len(partner)), 0.5 * g_mirror,
+                          np.where(rep == np.arange(len(partner)), 0.0, g_mirror[rep]))
     timings["layout"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -847,10 +1038,13 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     grid = _si_grid(grid_mesh, to_si)
     bg_points = bg.points              # mesh units (bg was built on grid_mesh)
     near = phi_shell > -eta
-    springs = grid_supports(problem, model, grid, 0.5 * cell, notes)
-    loads = grid_loads(problem, model, grid)
-    analysis = GridAnalysis(grid, bg, n, mat.youngs_modulus, mat.poisson_ratio, springs, loads, eta,
-                            incompatible=opts.element == "incompatible", thickness_si=t * to_si)
+    if preview:                         # no analysis: no supports and loads on the grid either
+        analysis = GridVolume(grid, bg, n, eta)
+    else:
+        springs = grid_supports(problem, model, grid, 0.5 * cell, notes)
+        loads = grid_loads(problem, model, grid)
+        analysis = GridAnalysis(grid, bg, n, mat.youngs_modulus, mat.poisson_ratio, springs, loads, eta,
+                                incompatible=opts.element == "incompatible", thickness_si=t * to_si)
     timings["grid"] = time.perf_counter() - t0
     step(f"grid: {grid.n_elements} super elements, {grid.n_elements * n ** 3} background cubes, "
          f"{grid.ndof} DOFs")
@@ -859,15 +1053,18 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     times: dict = {}
     t0 = time.perf_counter()
     v_shell, _, hbar_shell = analysis.volume(phi_shell)
-    e0, disp0 = analysis.solve(hbar_shell, times)
+    e0, disp0 = (None, None) if preview else analysis.solve(hbar_shell, times)
     full_shell = _metrics(e0, v_shell, mat.density, disp0)
     v_target = opts.volume_fraction * v_shell
     timings["full_shell"] = time.perf_counter() - t0
-    step(f"un-engraved shell: compliance e0 = {fmt_energy(e0)}, volume {fmt_volume(v_shell, problem.units)}; "
-         f"target {opts.volume_fraction:.0%} = {fmt_volume(v_target, problem.units)}")
+    step(f"un-engraved shell: " + ("" if preview else f"compliance e0 = {fmt_energy(e0)}, ")
+         + f"volume {fmt_volume(v_shell, problem.units)}; target {opts.volume_fraction:.0%} = "
+         f"{fmt_volume(v_target, problem.units)}")
 
     strut_weight = None
-    if opts.dual:
+    if opts.dual and preview:
+        notes.append("preview: the struts start at equal widths (the run weights them by the shell's strain energy)")
+    elif opts.dual:
         # paper §4.2.3: strut widths follow the strain energy of the input shell along the edge
         energy = analysis.element_energy(hbar_shell, next(iter(disp0.values())))
         centres = grid_mesh.origin + (grid_mesh.cells + 0.5) * grid_mesh.spacing
@@ -875,7 +1072,12 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         mids = np.r_[a, 0.5 * (a + b), b]
         near_e = cKDTree(centres).query(mids)[1]
         strut_weight = energy[near_e].reshape(3, -1).mean(axis=0)
-    design = PatternDesign(opts, layout, t, min_feature, bg_points[near], phi_shell[near], alpha0, strut_weight)
+    design = PatternDesign(opts, layout, t, min_feature, bg_points[near], phi_shell[near], alpha0, strut_weight,
+                           contours=contours)
+    tying = mirror_tying(design, layout, partner) if partner is not None else Tying(design.n)
+    if partner is not None:
+        notes.append(f"symmetry: {design.n} variables tied to {tying.n} by the mirror plane "
+                     f"({int((partner == np.arange(len(partner))).sum())} patterns on it)")
 
     guard = protected_region(problem, model, t) if opts.protect else None
     # the protected wall: phi_shell cut off at the protected region's edge (continuous, so the
@@ -908,10 +1110,14 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
             f"{'smallest islands and struts' if increasing else 'largest patterns the cells allow (eq. 11)'} "
             f"leave {v_least / v_shell:.3f} of the shell's volume; raise volume_fraction"
             + ("" if increasing else " or use fewer, larger cells"))
-    elif vol_of(1.0 if increasing else 0.0) <= v_target:
+    elif (v_most := vol_of(1.0 if increasing else 0.0)) <= v_target:
         lam = 1.0 if increasing else 0.0
         notes.append("the volume budget allows the " + ("largest islands and struts" if increasing else
                      "smallest patterns") + "; the uniform start is that design")
+    elif preview:
+        # the same start to the bisection's resolution, in fewer volume evaluations (Brent)
+        lam = uniform_fraction(vol_of, v_target, (0.0, v_least) if increasing else (1.0, v_least),
+                               (1.0, v_most) if increasing else (0.0, v_most), 2.0 ** -UNIFORM_STEPS)
     else:
         for _ in range(UNIFORM_STEPS):
             mid = 0.5 * (lo_l + hi_l)
@@ -921,7 +1127,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
             else:
                 hi_l = mid
         lam = 0.5 * (lo_l + hi_l)
-    x = design.uniform(lam)
+    x = tying.restrict(design.uniform(lam))
     timings["start"] = time.perf_counter() - t0
     step(f"uniform start: size fraction {lam:.3f} of each pattern's range"
          + (" (optimize.initial_size)" if opts.initial_size is not None else ""))
@@ -931,7 +1137,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     def evaluate(x):
         """Compliance and volume at design x: one analysis (eq. 22-24); gradients in with_gradients."""
         t0 = time.perf_counter()
-        phi, fld = implicit(x)
+        phi, fld = implicit(tying.expand(x))
         vol, _, hbar = analysis.volume(phi)
         t1 = time.perf_counter()
         it_times["evaluate"] += t1 - t0
@@ -951,8 +1157,8 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         dH[kept > fld.phi] = 0.0             # where the protected wall is the larger, phi does not depend on x
         dC_dphi = analysis.compliance_gradient_H(state["disp"], state["hbar"])[near] * dH
         dV_dphi = analysis.dV_dH[near] * dH
-        state["gC"] = design.gradient(fld, dC_dphi)
-        state["gV"] = design.gradient(fld, dV_dphi)
+        state["gC"] = tying.reduce(design.gradient(fld, dC_dphi))
+        state["gV"] = tying.reduce(design.gradient(fld, dV_dphi))
         state["time_gradient"] = time.perf_counter() - t2
         it_times["gradient"] += state["time_gradient"]
         return state
@@ -960,7 +1166,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     # GCMMA (paper 000 §5.2.2, Svanberg 2002): each outer iteration tries candidates until the
     # convex approximations of compliance and volume are conservative there; every candidate costs
     # one analysis (the history's "analyses"), the gradients only the accepted one
-    mma = MMA(np.zeros(design.n), np.ones(design.n))
+    mma = MMA(np.zeros(tying.n), np.ones(tying.n))
     history: list[dict] = []
     best = None
     initial = None
@@ -971,77 +1177,86 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
 
     def fits(state):
         n = np.shape(state["x"])
-        return None if n == (design.n,) else f"its design has shape {n}, the problem {design.n} variables"
+        return None if n == (tying.n,) else f"its design has shape {n}, the problem {tying.n} variables"
 
-    # "iteration": the GCMMA steps done; the next history entry is that iteration's
-    saved = (ckpt.resume_state(checkpoint, fingerprint, notes, step, RESUME_KEYS, fits)
-             if resume and checkpoint is not None else None)
-    if saved is None:
-        state = with_gradients(evaluate(x))
-        analyses, inner = 1, 1
+    if preview:
+        # the start alone, no analysis (stressform run --preview): its volume and its solid
+        phi0 = implicit(tying.expand(x))[0]
+        vol0, _, hbar0 = analysis.volume(phi0)
+        initial = {"x": x.copy(), "metrics": _metrics(None, vol0, mat.density, None)}
+        best, status, analyses = (None, vol0, x.copy(), hbar0, None), "preview", 0
+        notes.append("preview: the layout and the uniform start, neither analysed nor optimized (stressform run "
+                     "--preview; max_iterations = 0 in the file analyses the start)")
     else:
-        # the loop's whole memory; the GMG-CG warm starts are the last solve's displacements
-        first, x, mma = int(saved["iteration"]), np.asarray(saved["x"], float), MMA.from_state(saved["mma"])
-        state = dict(saved["state"], hbar=analysis.volume(implicit(x)[0])[2])
-        if saved["best"] is not None:
-            b = saved["best"]
-            best = (b["compliance"], b["volume"], np.asarray(b["x"], float),
-                    analysis.volume(implicit(b["x"])[0])[2], b["disp"])
-        initial = saved["initial"]
-        streak, prev_c = int(saved["streak"]), saved["prev_c"]
-        analyses, inner = int(saved["analyses"]), int(saved["inner"])
-        history = list(saved["history"])
-        analysis.previous = dict(saved["previous"])
-        analysis.solver = dict(saved["solver"])
-        it_times.update(saved["times"])
-    for it in range(first, opts.max_iterations + 1):
-        comp, vol = state["compliance"], state["volume"]
-        feasible = vol <= v_target * (1 + VOLUME_SLACK)
-        entry = {"iteration": it, "compliance": comp, "e_over_e0": comp / e0, "volume": vol,
-                 "volume_fraction": vol / v_shell, "feasible": bool(feasible), "analyses": inner,
-                 **{k: state[k] for k in ("cg_iterations", "time_evaluate", "time_assemble", "time_solve",
-                                          "time_gradient")}}
-        history.append(entry)
-        if initial is None:
-            initial = {"x": x.copy(), "metrics": _metrics(comp, vol, mat.density, state["disp"])}
-        if feasible and (best is None or comp < best[0]):
-            best = (comp, vol, x.copy(), state["hbar"], state["disp"])
-        step(f"iteration {it}: e/e0 {comp / e0:.4f}, volume {vol / v_shell:.4f} of the shell"
-             + (f" ({inner} analyses)" if inner > 1 else ""))
-        if prev_c is not None and abs(prev_c - comp) <= opts.tolerance * comp and feasible:
-            streak += 1
+        # "iteration": the GCMMA steps done; the next history entry is that iteration's
+        saved = (ckpt.resume_state(checkpoint, fingerprint, notes, step, RESUME_KEYS, fits)
+                 if resume and checkpoint is not None else None)
+        if saved is None:
+            state = with_gradients(evaluate(x))
+            analyses, inner = 1, 1
         else:
-            streak = 0
-        prev_c = comp
-        if streak >= CONVERGED_STREAK:
-            status = "converged"
-            break
-        if it == opts.max_iterations:
-            break
-        t3 = time.perf_counter()
-        spent = sum(it_times[k] for k in ("evaluate", "assemble", "solve", "gradient"))
+            # the loop's whole memory; the GMG-CG warm starts are the last solve's displacements
+            first, x, mma = int(saved["iteration"]), np.asarray(saved["x"], float), MMA.from_state(saved["mma"])
+            state = dict(saved["state"], hbar=analysis.volume(implicit(tying.expand(x))[0])[2])
+            if saved["best"] is not None:
+                b = saved["best"]
+                best = (b["compliance"], b["volume"], np.asarray(b["x"], float),
+                        analysis.volume(implicit(tying.expand(b["x"]))[0])[2], b["disp"])
+            initial = saved["initial"]
+            streak, prev_c = int(saved["streak"]), saved["prev_c"]
+            analyses, inner = int(saved["analyses"]), int(saved["inner"])
+            history = list(saved["history"])
+            analysis.previous = dict(saved["previous"])
+            analysis.solver = dict(saved["solver"])
+            it_times.update(saved["times"])
+        for it in range(first, opts.max_iterations + 1):
+            comp, vol = state["compliance"], state["volume"]
+            feasible = vol <= v_target * (1 + VOLUME_SLACK)
+            entry = {"iteration": it, "compliance": comp, "e_over_e0": comp / e0, "volume": vol,
+                     "volume_fraction": vol / v_shell, "feasible": bool(feasible), "analyses": inner,
+                     **{k: state[k] for k in ("cg_iterations", "time_evaluate", "time_assemble", "time_solve",
+                                              "time_gradient")}}
+            history.append(entry)
+            if initial is None:
+                initial = {"x": x.copy(), "metrics": _metrics(comp, vol, mat.density, state["disp"])}
+            if feasible and (best is None or comp < best[0]):
+                best = (comp, vol, x.copy(), state["hbar"], state["disp"])
+            step(f"iteration {it}: e/e0 {comp / e0:.4f}, volume {vol / v_shell:.4f} of the shell"
+                 + (f" ({inner} analyses)" if inner > 1 else ""))
+            if prev_c is not None and abs(prev_c - comp) <= opts.tolerance * comp and feasible:
+                streak += 1
+            else:
+                streak = 0
+            prev_c = comp
+            if streak >= CONVERGED_STREAK:
+                status = "converged"
+                break
+            if it == opts.max_iterations:
+                break
+            t3 = time.perf_counter()
+            spent = sum(it_times[k] for k in ("evaluate", "assemble", "solve", "gradient"))
 
-        def candidate(y):
-            out = evaluate(np.clip(y, 0.0, 1.0))
-            return out["compliance"], np.array([out["volume"] / v_target]), out
+            def candidate(y):
+                out = evaluate(np.clip(y, 0.0, 1.0))
+                return out["compliance"], np.array([out["volume"] / v_target]), out
 
-        _, (_, _, state), inner, _ = mma.conservative_step(
-            x, comp, state["gC"], np.array([vol / v_target]), (state["gV"] / v_target)[None, :],
-            np.full(design.n, MOVE_LIMIT), candidate, accept_descent=ACCEPT_DESCENT)
-        state = with_gradients(state)
-        x = state["x"]
-        analyses += inner
-        spent = sum(it_times[k] for k in ("evaluate", "assemble", "solve", "gradient")) - spent
-        it_times["mma"] += time.perf_counter() - t3 - spent
-        if checkpoint is not None:
-            ckpt.save(checkpoint, {
-                "iteration": it + 1, "x": x, "mma": mma.state(),
-                "state": {k: state[k] for k in CHECKPOINT_STATE_KEYS},
-                "best": None if best is None else {"compliance": best[0], "volume": best[1], "x": best[2],
-                                                   "disp": best[4]},
-                "initial": initial, "streak": streak, "prev_c": prev_c, "analyses": analyses, "inner": inner,
-                "history": history, "previous": analysis.previous, "solver": analysis.solver,
-                "times": it_times}, fingerprint)
+            _, (_, _, state), inner, _ = mma.conservative_step(
+                x, comp, state["gC"], np.array([vol / v_target]), (state["gV"] / v_target)[None, :],
+                np.full(tying.n, MOVE_LIMIT), candidate, accept_descent=ACCEPT_DESCENT)
+            state = with_gradients(state)
+            x = state["x"]
+            analyses += inner
+            spent = sum(it_times[k] for k in ("evaluate", "assemble", "solve", "gradient")) - spent
+            it_times["mma"] += time.perf_counter() - t3 - spent
+            if checkpoint is not None:
+                ckpt.save(checkpoint, {
+                    "iteration": it + 1, "x": x, "mma": mma.state(),
+                    "state": {k: state[k] for k in CHECKPOINT_STATE_KEYS},
+                    "best": None if best is None else {"compliance": best[0], "volume": best[1], "x": best[2],
+                                                       "disp": best[4]},
+                    "initial": initial, "streak": streak, "prev_c": prev_c, "analyses": analyses, "inner": inner,
+                    "history": history, "previous": analysis.previous, "solver": analysis.solver,
+                    "times": it_times}, fingerprint)
     timings["optimize"] = sum(it_times.values())
     timings["iterations"] = dict(it_times)
 
@@ -1050,13 +1265,17 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         best = (comp, vol, x.copy(), state["hbar"], state["disp"])
         status = "infeasible"
     comp_f, vol_f, x_f, hbar_f, disp_f = best
+    x_f = tying.expand(x_f)
     final = _metrics(comp_f, vol_f, mat.density, disp_f)
-    u_first = next(iter(disp_f.values()))
-    energy = analysis.element_energy(hbar_f, u_first)
+    if disp_f is None:        # a preview: nothing analysed
+        u_first, energy = np.zeros(grid.ndof), np.zeros(grid.n_elements)
+    else:
+        u_first = next(iter(disp_f.values()))
+        energy = analysis.element_energy(hbar_f, u_first)
 
     t0 = time.perf_counter()
     step("output: marching cubes of the engraved shell")
-    Vs, Fs, tight = engraved_solid(design, x_f, grid_mesh, n, V, F, t, eta, notes, guard)
+    Vs, Fs, tight = engraved_solid(design, x_f, grid_mesh, n, V, F, t, eta, notes, guard, shell=(bg, phi_shell))
     timings["solid"] = time.perf_counter() - t0
     solid_volume = float(signed_volume(Vs, Fs)) * to_si ** 3
     timings["total"] = time.perf_counter() - t_start
@@ -1064,11 +1283,12 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     params = design.unpack(x_f)
     sizes = {k: [float(v.min()), float(v.max())] for k, v in params.items()}
     method = {
-        "name": "engrave", "status": status, "iterations": len(history) - 1,
+        "name": "engrave", "status": status, "iterations": max(len(history) - 1, 0),
         "pattern": opts.pattern, "dual": opts.dual, "cells": len(layout.centers),
-        "orientation": opts.orientation, "variables": int(design.n),
+        "orientation": opts.orientation, "variables": int(tying.n),
         "volume_fraction": opts.volume_fraction, "initial_size": float(lam), "volume_target": v_target, "volume_shell": v_shell,
-        "e0": e0, "e_over_e0": comp_f / e0, "initial_e_over_e0": initial["metrics"]["compliance"] / e0,
+        "e0": e0, "e_over_e0": None if e0 is None else comp_f / e0,
+        "initial_e_over_e0": None if e0 is None else initial["metrics"]["compliance"] / e0,
         "initial_volume_fraction": initial["metrics"]["volume"] / v_shell,
         "final_volume_fraction": vol_f / v_shell,
         "grid": {"super_elements": int(grid.n_elements), "background_elements": int(grid.n_elements * n ** 3),
@@ -1081,6 +1301,19 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     }
     if opts.pattern == "regular":
         method["superellipsoid"] = {"n": opts.n_ellipsoids, "p": opts.p}
+    if opts.pattern == "irregular":
+        method["bspline_order"] = opts.bspline_order
+    if opts.pattern == "custom":
+        method["custom"] = {"source": opts.pattern_file or "outline", "contours": len(design.outline.offsets) - 1,
+                            "vertices": int(len(design.outline.outline)), "tps_centers": int(len(design.outline.centers))}
+    if opts.centers is not None:
+        method["centers"] = "user"
+    if opts.symmetry is not None:
+        method["symmetry"] = {"point": list(opts.symmetry.point), "normal": list(opts.symmetry.normal),
+                              "variables_full": int(design.n)}
+    if opts.max_iterations == 0 and not preview:
+        method["status"] = "start"
+        notes.append("max_iterations = 0 (a preview): the uniform start, not optimized; e_over_e0 is the start's")
     notes.append("compliance and volume are the super-element grid's predictions (paper 000 eq. 22-24); "
                  "the solid check of the output mesh is independent")
     return EngraveResult(layout=layout, design={k: np.asarray(v) for k, v in params.items()}, grid=grid,
