@@ -1,13 +1,13 @@
 """stressform: lighter 3D-printable parts that still carry the load.
 
 The Python API (docs/api.md): ``load_problem``, ``analyze``, ``run``, ``verify``, ``field``,
-``compare``; errors ``InputError`` (bad input, exit 2) and ``UnsolvableError`` (exit 3). The API's
+``compare``, ``load_sweep``, ``sweep``; errors ``InputError`` (bad input, exit 2) and ``UnsolvableError`` (exit 3). The API's
 modules load on first use, so ``import stressform`` stays light.
 """
 
 __version__ = "0.1.0"
 
-_API = ("load_problem", "analyze", "run", "verify", "field", "compare", "RunResult")
+_API = ("load_problem", "analyze", "run", "verify", "field", "compare", "load_sweep", "sweep", "RunResult")
 _ERRORS = ("InputError", "UnsolvableError", "StressformError")
 
 __all__ = ["__version__", *_API, *_ERRORS]

@@ -4,6 +4,7 @@
     >>> problem = stressform.load_problem("bracket.toml")          # doctest: +SKIP
     >>> result = stressform.run(problem, out="out/bracket")         # doctest: +SKIP
     >>> result.metrics["compliance"], result.baseline["compliance_ratio"]   # doctest: +SKIP
+    >>> table = stressform.sweep("bracket-sweep.toml", workers=2)   # doctest: +SKIP
 
 Every function takes a problem as a validated :class:`~stressform.problem.Problem`, a path to a
 problem file or a dictionary of the problem file's tables, and returns a
@@ -96,4 +97,31 @@ def compare(problem, methods=None, out: str | Path | None = None, progress=None)
         return _compare(p, methods=methods, out=out, progress=progress)
 
 
-__all__ = ["load_problem", "analyze", "run", "verify", "field", "compare", "RunResult"]
+def load_sweep(source, base_dir: str | Path | None = None):
+    """A validated sweep (``.variants``: name, params, problem tables) from a sweep file's path, or
+    from a dict of its tables (its ``problem`` then relative to ``base_dir``, default the working
+    folder). InputError naming the variant and key when a variant is not a valid problem."""
+    from .workflow.sweep_spec import Sweep, load_sweep as _load_sweep, parse_sweep
+
+    if isinstance(source, Sweep):
+        return source
+    if isinstance(source, dict):
+        return parse_sweep(source, (Path(base_dir) if base_dir is not None else Path.cwd()) / "sweep.toml")
+    return _load_sweep(source)
+
+
+def sweep(source, out: str | Path | None = None, scheduler: str | None = None, workers: int | None = None,
+          resume: bool = False, progress=None):
+    """``stressform sweep``: every variant of a sweep file (docs/sweep.md) run on Dask -- a local
+    cluster of ``workers`` processes, or the running scheduler at ``scheduler`` -- into
+    ``out/<variant>/`` (default ``out/<sweep-name>/``) with sweep.parquet, sweep.csv and sweep.html;
+    ``resume`` runs only the variants without a finished row. Returns a
+    :class:`~stressform.workflow.sweep.SweepResult` (``.rows``, ``.ran``, ``.skipped``, ``.failed``)."""
+    from .workflow.sweep import default_out, sweep as _sweep
+
+    s = load_sweep(source)
+    with _out(s, out, progress, default_out, [v.name for v in s.variants]) as out:
+        return _sweep(s, out, scheduler=scheduler, workers=workers, resume=resume, progress=progress)
+
+
+__all__ = ["load_problem", "analyze", "run", "verify", "field", "compare", "load_sweep", "sweep", "RunResult"]

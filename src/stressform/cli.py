@@ -1,4 +1,4 @@
-"""Command line: ``stressform run|analyze|verify|compare|field|demo|examples``. Thin: parse the
+"""Command line: ``stressform run|analyze|verify|compare|sweep|field|demo|examples``. Thin: parse the
 arguments, call the API (``stressform.api``), print progress and the method's summary, map errors
 to exit codes.
 
@@ -136,6 +136,20 @@ def cmd_compare(args) -> int:
     return _finish(args, con, res, compare_summary(res))
 
 
+def cmd_sweep(args) -> int:
+    from . import api
+    from .workflow.sweep import sweep_summary
+
+    con = Console(args.quiet)
+    res = api.sweep(args.sweep, out=args.out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
+                    progress=con.step)
+    con.out(sweep_summary(res))
+    if args.json:
+        print(res.to_json())
+    bad = [r for r in res.rows if r["verdict"] == "fail" or r["exit_code"] != 0]
+    return EXIT_VERDICT_FAILED if bad and args.strict else 0
+
+
 def cmd_examples(args) -> int:
     if not args.name:
         for name in list_examples():
@@ -208,6 +222,18 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("problem", help="problem file (TOML)")
     a.add_argument("--methods", metavar="A,B,...", help="methods to compare (default: all that apply)")
     a.set_defaults(func=cmd_compare)
+    a = sub.add_parser("sweep", parents=[common],
+                       help="variants of a problem (a sweep file's axes) on Dask: a local cluster, or --scheduler",
+                       description="Run every variant of a sweep file (docs/sweep.md) on Dask. --strict: exit 4 when "
+                                   "a variant's verdict fails or a variant did not run to the end.")
+    a.add_argument("sweep", help="sweep file (TOML): [sweep] problem, mode, [sweep.axes]")
+    a.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running Dask scheduler (tcp://host:8786); default: a local cluster on this machine")
+    a.add_argument("--workers", type=int, metavar="N",
+                   help="worker processes of the local cluster, one thread each (default: one per core)")
+    a.add_argument("--resume", action="store_true",
+                   help="run only the variants the output folder's sweep.parquet has no finished row of")
+    a.set_defaults(func=cmd_sweep)
     a = sub.add_parser("field", parents=[common],
                        help="weight-optimal strain field and field-aligned cell layout of a shell (reinforce, step 1)")
     a.add_argument("problem", help="problem file (TOML); [optimize] with method = \"reinforce\" sets cell_size, field")

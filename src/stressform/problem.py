@@ -8,6 +8,7 @@ message names the file and the key path, e.g. ``roof.toml: supports[0].fix: unkn
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from dataclasses import dataclass, field
@@ -679,6 +680,43 @@ def load_problem(path: str | Path) -> Problem:
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"{path.name}: not valid TOML: {e}") from None
     return parse_problem(data, path)
+
+
+def _toml_key(key: str) -> str:
+    return key if key and all(c.isalnum() or c in "-_" for c in key) else json.dumps(key)
+
+
+def _toml_value(value: Any) -> str:
+    """One TOML value: strings, numbers, booleans, arrays and (inline) tables."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else ("nan" if math.isnan(value) else ("inf" if value > 0 else "-inf"))
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)     # a JSON string is a TOML basic string
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    raise TypeError(f"no TOML value for {type(value).__name__}")
+
+
+def problem_toml(data: dict) -> str:
+    """The text of a problem file with the tables ``data`` (``tomllib.loads`` gives ``data`` back):
+    each top-level table as ``[name]``, each array of tables as ``[[name]]`` items, nested tables
+    inline."""
+    lines = []
+    for name, value in data.items():
+        if isinstance(value, dict):
+            lines += ["", f"[{_toml_key(name)}]"] + [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()]
+        elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+            for item in value:
+                lines += ["", f"[[{_toml_key(name)}]]"] + [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in item.items()]
+        else:
+            lines.insert(0, f"{_toml_key(name)} = {_toml_value(value)}")
+    return "\n".join(lines).lstrip("\n") + "\n"
 
 
 #: ``[check]`` entries under this prefix assert the verdict, which only a checked part has (a verified
