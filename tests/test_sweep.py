@@ -149,8 +149,21 @@ def test_resume_after_an_interrupt_runs_only_the_missing_variants(quick_plate, t
     assert main(["sweep", str(sweep), "-o", str(out), "--resume"]) == 0
     err = capsys.readouterr().err
     assert "4 finished before, 0 to run" in err and "Dask cluster" not in err
-    # an edited sweep file changes the variants' problems: resume runs them again
-    assert stressform.load_sweep(sweep).variants[0].sha == first[0]["sha"] or done != "v00"
+
+
+def test_resume_reruns_changed_and_lost_variants(quick_plate, tmp_path):
+    """A row counts as finished for ``--resume`` only with the same problem and mesh (its sha) and
+    an exit code a rerun would repeat (0, 2, 3); exit 1 (a bug, a lost task) runs again."""
+    from stressform.workflow.sweep import finished_rows, write_tables
+
+    sweep = stressform.load_sweep(_sweep_file(quick_plate, AXES_4))
+    rows = [{"variant": v.name, "sha": v.sha, "exit_code": code} for v, code in zip(sweep.variants, (0, 2, 3, 1))]
+    write_tables(tmp_path, rows)
+    assert sorted(finished_rows(tmp_path, sweep)) == ["v00", "v01", "v02"]
+    edited = stressform.load_sweep(_sweep_file(quick_plate, AXES_4 + '\n"loads.tip.force.2" = [-6.0]'))
+    assert finished_rows(tmp_path, edited) == {}
+    (quick_plate / "plate.obj").write_text((quick_plate / "plate.obj").read_text() + "\n")   # the mesh changed
+    assert finished_rows(tmp_path, stressform.load_sweep(_sweep_file(quick_plate, AXES_4))) == {}
 
 
 def _free_port() -> int:
@@ -161,7 +174,8 @@ def _free_port() -> int:
 
 def test_a_separately_started_scheduler_and_worker_by_address(quick_plate, tmp_path, capsys):
     """``--scheduler`` connects to a ``dask scheduler`` and ``dask worker`` started apart (their own
-    processes, random free ports, stopped at the end); the worker runs in a folder of its own."""
+    processes, random free ports, stopped at the end); the worker runs in a folder of its own and,
+    with ``--outputs-url``, writes the variants' folders there itself (fsspec, here file://)."""
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     src = str(Path(stressform.__file__).resolve().parents[1])
@@ -176,13 +190,19 @@ def test_a_separately_started_scheduler_and_worker_by_address(quick_plate, tmp_p
         procs.append(subprocess.Popen(dask + ["worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
                                       env=env, cwd=elsewhere, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         sweep = _sweep_file(quick_plate, '"optimize.max_stress" = [20e6, 30e6]')
-        out = tmp_path / "sweep"
-        assert main(["sweep", str(sweep), "-o", str(out), "--scheduler", address]) == 0
+        out, remote = tmp_path / "sweep", tmp_path / "remote"
+        url = remote.as_uri()
+        assert main(["sweep", str(sweep), "-o", str(out), "--scheduler", address, "--outputs-url", url]) == 0
         err = capsys.readouterr().err
         assert f"connected to the Dask scheduler at {address}" in err
         rows = read_rows(out)
         assert [r["exit_code"] for r in rows] == [0, 0] and [r["optimize.max_stress"] for r in rows] == [20e6, 30e6]
         assert all(r["worker"].split(":")[-1] not in ("", str(os.getpid())) for r in rows)
+        for r in rows:
+            assert r["report"] == f"{url}/{r['variant']}/report.html"
+            assert json.loads((remote / r["variant"] / "result.json").read_text())["metrics"]["mass"] == r["mass"]
+            assert sorted(p.name for p in (out / r["variant"]).iterdir()) == ["plate.toml"]
+        assert f'href="{url}/v00/report.html"' in (out / "sweep.html").read_text()
         # --workers sizes the local cluster only
         assert main(["sweep", str(sweep), "-o", str(out), "--scheduler", address, "--workers", "2"]) == 2
     finally:
@@ -193,6 +213,16 @@ def test_a_separately_started_scheduler_and_worker_by_address(quick_plate, tmp_p
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+@pytest.mark.parametrize("url, expected", [("memory://x", "a memory filesystem lives in one process"),
+                                           ("nosuchprotocol://x", "give a URL fsspec can write")])
+def test_outputs_url_the_workers_cannot_write_exits_2(quick_plate, tmp_path, capsys, url, expected):
+    sweep = _sweep_file(quick_plate, '"optimize.max_stress" = [20e6]')
+    assert main(["sweep", str(sweep), "-o", str(tmp_path / "o"), "--outputs-url", url]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"error: --outputs-url {url}: ") and expected in err[-1]
+    assert not (tmp_path / "o" / "sweep.parquet").exists()
 
 
 def test_no_scheduler_at_the_address_exits_2(quick_plate, tmp_path, capsys, monkeypatch):
@@ -207,9 +237,9 @@ def test_no_scheduler_at_the_address_exits_2(quick_plate, tmp_path, capsys, monk
 
 @pytest.mark.parametrize("axes, extra, expected", [
     ('"optimize.max_stress" = [20e6, -1.0]', "",
-     r"variant v01 \(optimize\.max_stress = -1\.0\): plate\.toml: optimize\.max_stress"),
+     r"variant v01 \(optimize\.max_stress = -1\): plate\.toml: optimize\.max_stress"),
     ('"loads.tip.force" = [[0, 0, -5.0], [0, -5.0]]', "",
-     r"variant v01 \(loads\.tip\.force = \[0, -5\.0\]\): plate\.toml: loads\[0\]\.force: expected a list of 3 numbers"),
+     r"variant v01 \(loads\.tip\.force = \[0, -5\]\): plate\.toml: loads\[0\]\.force: expected a list of 3 numbers"),
     ('"optimize.max_stres" = [20e6]', "", r"variant v00 .*optimize\.max_stres"),
     ('"loads.nope.force" = [[0, 0, 1.0]]', "", r'sweep\.axes\."loads\.nope\.force": plate\.toml has no load named '
                                               r"'nope' \(its loads: tip\)"),

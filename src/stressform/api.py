@@ -111,17 +111,19 @@ def load_sweep(source, base_dir: str | Path | None = None):
 
 
 def sweep(source, out: str | Path | None = None, scheduler: str | None = None, workers: int | None = None,
-          resume: bool = False, progress=None):
+          resume: bool = False, progress=None, outputs_url: str | None = None):
     """``stressform sweep``: every variant of a sweep file (docs/sweep.md) run on Dask -- a local
     cluster of ``workers`` processes, or the running scheduler at ``scheduler`` -- into
     ``out/<variant>/`` (default ``out/<sweep-name>/``) with sweep.parquet, sweep.csv and sweep.html;
-    ``resume`` runs only the variants without a finished row. Returns a
+    ``resume`` runs only the variants without a finished row; ``outputs_url`` (fsspec: ``s3://...``)
+    has the workers write the variants' folders there instead. Returns a
     :class:`~stressform.workflow.sweep.SweepResult` (``.rows``, ``.ran``, ``.skipped``, ``.failed``)."""
     from .workflow.sweep import default_out, sweep as _sweep
 
     s = load_sweep(source)
     with _out(s, out, progress, default_out, [v.name for v in s.variants]) as out:
-        return _sweep(s, out, scheduler=scheduler, workers=workers, resume=resume, progress=progress)
+        return _sweep(s, out, scheduler=scheduler, workers=workers, resume=resume, progress=progress,
+                      outputs_url=outputs_url)
 
 
 __all__ = ["load_problem", "analyze", "run", "verify", "field", "compare", "load_sweep", "sweep", "RunResult"]

@@ -142,7 +142,7 @@ def cmd_sweep(args) -> int:
 
     con = Console(args.quiet)
     res = api.sweep(args.sweep, out=args.out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
-                    progress=con.step)
+                    progress=con.step, outputs_url=args.outputs_url)
     con.out(sweep_summary(res))
     if args.json:
         print(res.to_json())
@@ -233,6 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="worker processes of the local cluster, one thread each (default: one per core)")
     a.add_argument("--resume", action="store_true",
                    help="run only the variants the output folder's sweep.parquet has no finished row of")
+    a.add_argument("--outputs-url", metavar="URL",
+                   help="the workers write each variant's folder to URL/<variant>/ (fsspec: s3://, gcs://, file://) "
+                        "instead of sending it back; -o keeps the tables and sweep.html")
     a.set_defaults(func=cmd_sweep)
     a = sub.add_parser("field", parents=[common],
                        help="weight-optimal strain field and field-aligned cell layout of a shell (reinforce, step 1)")

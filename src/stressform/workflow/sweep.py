@@ -74,18 +74,23 @@ def pin_threads() -> None:
         sys.modules["numba"].set_num_threads(1)
 
 
-def run_variant(name: str, problem: dict, problem_file: str, mesh_name: str, mesh: bytes) -> dict:
+def run_variant(name: str, problem: dict, problem_file: str, mesh_name: str, mesh: bytes,
+                outputs_url: str | None = None) -> dict:
     """Run one variant: ``problem`` (the problem file's tables), its mesh file's bytes as
     ``mesh_name``, through ``workflow.run`` in a temporary folder. Returns a dict: ``exit_code``
     (DESIGN.md; 0 done), ``error`` (one line or None), ``time_s`` (s, the run alone), ``result``
-    (result.json's dict or None), ``files`` (output path relative to the run's folder -> bytes),
+    (result.json's dict or None), ``files`` (output path relative to the run's folder -> bytes; None
+    for each file written to ``outputs_url``/<name>/ instead, by fsspec from this worker),
     ``worker`` (host and pid)."""
     import socket
 
     pin_threads()
     from ..problem import parse_problem
-    from . import run as run_workflow
+    from . import WORKFLOWS, run as run_workflow
 
+    method = (problem.get("optimize") or {}).get("method")
+    with contextlib.suppress(Exception):     # the method's modules imported before the clock starts; an
+        WORKFLOWS[method]                    # import error is raised again by the run, into its row
     t0 = time.perf_counter()
     exit_code, error, result = 0, None, None
     with tempfile.TemporaryDirectory(prefix="stressform-sweep-") as tmp:
@@ -106,8 +111,49 @@ def run_variant(name: str, problem: dict, problem_file: str, mesh_name: str, mes
             if out.is_dir() else {}
     if result is None and "result.json" in files:      # an unsolvable design is written with its error
         result = json.loads(files["result.json"])
+    if outputs_url is not None and files:
+        try:
+            upload(files, variant_url(outputs_url, name))
+            files = dict.fromkeys(files)
+        except Exception as e:  # fsspec's and its backends' errors (credentials, network) vary
+            files = {}
+            if exit_code == 0:
+                exit_code, error = 2, (f"--outputs-url {outputs_url}: cannot write the outputs of variant {name} "
+                                       f"({type(e).__name__}: {e}); check the URL and the workers' access to it")
     return {"name": name, "exit_code": exit_code, "error": error, "time_s": seconds, "result": result,
             "files": files, "worker": f"{socket.gethostname()}:{os.getpid()}"}
+
+
+def variant_url(outputs_url: str, name: str) -> str:
+    """Where a variant's outputs go under an fsspec URL: ``<outputs_url>/<name>``."""
+    return f"{outputs_url.rstrip('/')}/{name}"
+
+
+def upload(files: dict, url: str) -> None:
+    """Write ``files`` (relative path -> bytes) under the fsspec ``url`` (each file one put: an object
+    store never shows half of one)."""
+    import fsspec
+
+    fs, root = fsspec.core.url_to_fs(url)
+    for rel, data in files.items():
+        path = f"{root}/{rel}"
+        fs.makedirs(path.rsplit("/", 1)[0], exist_ok=True)
+        fs.pipe_file(path, data)
+
+
+def check_outputs_url(url: str) -> None:
+    """InputError (exit 2) for an fsspec URL the workers cannot write to: an unknown protocol, one
+    whose package is missing here, or ``memory://`` (each worker's memory is its own)."""
+    import fsspec
+
+    try:
+        fs, _ = fsspec.core.url_to_fs(url)
+    except (ValueError, ImportError) as e:
+        raise InputError(f"--outputs-url {url}: {e}; give a URL fsspec can write (file://, s3://, gcs://, ...) "
+                         "with its package installed") from None
+    if "memory" in ((fs.protocol,) if isinstance(fs.protocol, str) else fs.protocol):
+        raise InputError(f"--outputs-url {url}: a memory filesystem lives in one process, the workers' outputs "
+                         "would be lost; give a shared one (file:// on a shared disk, s3://, ...)")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -124,7 +170,10 @@ def variant_row(sweep: Sweep, variant: Variant, outcome: dict) -> dict:
     base = r.get("baseline") or {}
     stress = next((c for c in (r.get("verdict") or {}).get("checks", []) if c.get("name") == "stress"), {})
     ok = outcome["exit_code"] == 0
-    report = f"{variant.name}/report.html" if "report.html" in outcome.get("files", {}) else None
+    report = None
+    if "report.html" in outcome.get("files", {}):
+        uploaded = outcome.get("outputs_url")
+        report = f"{variant_url(uploaded, variant.name)}/report.html" if uploaded else f"{variant.name}/report.html"
     row = {"variant": variant.name, **{k: variant.params[k] for k in sweep.keys}}
     row.update({
         "verdict": (r.get("verdict") or {}).get("status") if ok else "error",
@@ -202,10 +251,11 @@ def _write_variant(out: Path, sweep: Sweep, variant: Variant, outcome: dict) -> 
     name, its mesh named relative to it: ``stressform run`` on it repeats the variant)."""
     folder = out / variant.name
     for rel, data in outcome["files"].items():
-        path = folder / rel
+        if data is None:                          # written to --outputs-url by the worker
+            continue
         if Path(rel).is_absolute() or ".." in Path(rel).parts:
             raise ValueError(f"variant {variant.name}: the worker returned an output outside its folder: {rel}")
-        write_bytes_atomic(path, data)
+        write_bytes_atomic(folder / rel, data)
     problem = copy.deepcopy(variant.problem)
     problem["geometry"]["mesh"] = Path(os.path.relpath(variant.mesh_path, folder.resolve())).as_posix()
     header = f"# variant {variant.name} of {sweep.path.name}: {params_text(variant.params)}\n"
@@ -272,7 +322,7 @@ def dask_client(scheduler: str | None, workers: int | None, progress):
                              f"({type(e).__name__}: {e}); check the address (tcp://host:8786), or leave --scheduler "
                              "out to run on a local cluster") from None
         with client:
-            n = len(client.scheduler_info().get("workers", {}))
+            n = len(client.nthreads())
             progress(f"connected to the Dask scheduler at {scheduler}: {n} worker{'s' if n != 1 else ''}"
                      + ("; waiting for workers to join" if n == 0 else ""))
             yield client
@@ -299,32 +349,30 @@ def _quiet_dask():
         logger.setLevel(level)
 
 
-def _worker_problem(variant: Variant) -> dict:
-    """The tables a worker receives: the variant's, the mesh named by its file name alone."""
-    data = copy.deepcopy(variant.problem)
-    data["geometry"]["mesh"] = variant.mesh_path.name
-    return data
-
-
 def _lost(variant: Variant, future) -> dict:
     """The outcome of a task the cluster could not run to the end (its worker died too often, or it
     was cancelled)."""
     try:
         exc = future.exception()
-        why = f"{type(exc).__name__}: {exc}"
     except Exception as e:  # a cancelled future raises instead of returning its exception
-        why = f"{type(e).__name__}: {e}"
+        exc = e
+    way_out = ("install stressform (this version) on the workers" if isinstance(exc, ImportError) else
+               "--resume runs it again")
     return {"name": variant.name, "exit_code": 1, "files": {}, "result": None, "time_s": None, "worker": None,
-            "error": f"the Dask task of variant {variant.name} did not finish ({why}); --resume runs it again"}
+            "error": f"the Dask task of variant {variant.name} did not finish ({type(exc).__name__}: {exc}); {way_out}"}
 
 
 def sweep(sweep: Sweep, out: str | Path | None = None, scheduler: str | None = None, workers: int | None = None,
-          resume: bool = False, progress=None) -> SweepResult:
+          resume: bool = False, progress=None, outputs_url: str | None = None) -> SweepResult:
     """Run every variant of ``sweep`` (``resume``: those ``out`` has no finished row of) on Dask and
     write ``out/<variant>/``, ``sweep.parquet``, ``sweep.csv`` and ``sweep.html`` (default
     ``out/<sweep-name>/``). ``scheduler``: a running Dask scheduler's address; else a LocalCluster
-    of ``workers`` processes."""
+    of ``workers`` processes. ``outputs_url``: the workers write each variant's outputs to
+    ``<outputs_url>/<variant>/`` (fsspec) instead of sending them back (``out`` keeps the tables,
+    sweep.html and each variant's problem file)."""
     progress = progress or quiet
+    if outputs_url is not None:
+        check_outputs_url(outputs_url)
     out = Path(out) if out is not None else default_out(sweep)
     out.mkdir(parents=True, exist_ok=True)
     kept = finished_rows(out, sweep) if resume else {}
@@ -338,7 +386,7 @@ def sweep(sweep: Sweep, out: str | Path | None = None, scheduler: str | None = N
             with dask_client(scheduler, workers, progress) as client:
                 result.dashboard = _dashboard(client)
                 progress(_dashboard_line(result.dashboard, local=not scheduler))
-                _run_all(client, sweep, todo, out, rows, result, progress)
+                _run_all(client, sweep, todo, out, rows, result, progress, outputs_url)
     finally:
         result.rows = [rows[v.name] for v in sweep.variants if v.name in rows]
         if result.rows:
@@ -350,7 +398,8 @@ def sweep(sweep: Sweep, out: str | Path | None = None, scheduler: str | None = N
     return result
 
 
-def _run_all(client, sweep: Sweep, todo: list[Variant], out: Path, rows: dict, result: SweepResult, progress):
+def _run_all(client, sweep: Sweep, todo: list[Variant], out: Path, rows: dict, result: SweepResult, progress,
+             outputs_url: str | None):
     """Submit one task per variant of ``todo`` and record each as it finishes."""
     from distributed import as_completed
 
@@ -358,20 +407,20 @@ def _run_all(client, sweep: Sweep, todo: list[Variant], out: Path, rows: dict, r
     for path in dict.fromkeys(v.mesh_path for v in todo):
         meshes[path] = client.scatter(path.read_bytes(), broadcast=True, hash=True)
     token = uuid.uuid4().hex[:8]
-    futures = {client.submit(run_variant, v.name, _worker_problem(v), sweep.problem_path.name, v.mesh_path.name,
-                             meshes[v.mesh_path], key=f"stressform-variant-{v.name}-{token}", retries=TASK_RETRIES,
+    futures = {client.submit(run_variant, v.name, v.problem, sweep.problem_path.name, v.mesh_path.name,
+                             meshes[v.mesh_path], outputs_url, key=f"stressform-variant-{v.name}-{token}", retries=TASK_RETRIES,
                              pure=False): v for v in todo}
     failed = 0
     for k, future in enumerate(as_completed(futures), 1):
         v = futures[future]
         outcome = future.result() if future.status == "finished" else _lost(v, future)
+        outcome["outputs_url"] = outputs_url
         _write_variant(out, sweep, v, outcome)
         rows[v.name] = variant_row(sweep, v, outcome)
         write_tables(out, [rows[x.name] for x in sweep.variants if x.name in rows])
         result.ran.append(v.name)
         failed += outcome["exit_code"] != 0
-        threads = sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values())
-        running = min(sum(len(keys) for keys in client.processing().values()), threads)
+        running = min(sum(len(keys) for keys in client.processing().values()), sum(client.nthreads().values()))
         what = rows[v.name]["verdict"] if outcome["exit_code"] == 0 else f"exit {outcome['exit_code']}: {outcome['error']}"
         took = f", {outcome['time_s']:.1f} s" if outcome.get("time_s") is not None else ""
         progress(f"{v.name} ({params_text(v.params)}): {what}{took} | {k - failed} done, {running} running, "

@@ -87,7 +87,6 @@ class Variant:
     and ``sha`` (sha256 of the problem tables and the mesh bytes: what ``--resume`` matches)."""
 
     name: str
-    index: int
     params: dict
     problem: dict
     mesh_path: Path
@@ -254,11 +253,18 @@ def _sha(problem: dict, mesh_sha: str) -> str:
 
 
 def _shown(value: Any) -> str:
-    return json.dumps(value) if not isinstance(value, str) else f'"{value}"'
+    """A value as a message shows it: TOML-like, floats to 6 digits (``2e+07``, ``[0, 0, -5]``)."""
+    if isinstance(value, float):
+        return format(value, ".6g")
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_shown(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_shown(v)}" for k, v in value.items()) + " }"
+    return json.dumps(value)
 
 
 def params_text(params: dict) -> str:
-    """``optimize.max_stress = 2e7, loads.tip.force = [0, 0, -5]``: a variant's axis values."""
+    """``optimize.max_stress = 2e+07, loads.tip.force = [0, 0, -5]``: a variant's axis values."""
     return ", ".join(f"{k} = {_shown(v)}" for k, v in params.items())
 
 
@@ -301,7 +307,7 @@ def parse_sweep(data: dict, path: Path) -> Sweep:
     sweep = Sweep(path=path.resolve(), problem_path=problem_path, mode=spec.mode, axes=axes)
     rows = variant_problems(spec, base, axes, file, problem_path.name, f"{file}: sweep")
     failures, mesh_shas = [], {}
-    for index, (name, params, problem) in enumerate(rows):
+    for name, params, problem in rows:
         try:
             mesh_path = parse_problem(problem, problem_path).mesh_path   # the problem file's own checks
         except InputError as e:
@@ -309,7 +315,7 @@ def parse_sweep(data: dict, path: Path) -> Sweep:
             continue
         if mesh_path not in mesh_shas:
             mesh_shas[mesh_path] = hashlib.sha256(mesh_path.read_bytes()).hexdigest()
-        sweep.variants.append(Variant(name, index, params, problem, mesh_path, _sha(problem, mesh_shas[mesh_path])))
+        sweep.variants.append(Variant(name, params, problem, mesh_path, _sha(problem, mesh_shas[mesh_path])))
     if failures:
         more = len(failures) - LISTED_FAILURES
         rest = f"; {more} more variant{'s' if more > 1 else ''} fail too" if more > 0 else ""
