@@ -23,7 +23,7 @@ from stressform.cli import main
 from stressform.errors import InputError
 from stressform.problem import problem_toml, tomllib
 from stressform.report.sweep import pareto_front
-from stressform.workflow.sweep import read_rows
+from stressform.workflow.sweep import THREAD_ENV, read_rows
 from stressform.workflow.sweep_spec import set_key
 
 from conftest import thickness_plate_problem
@@ -103,6 +103,13 @@ def test_six_variants_on_two_workers_equal_their_single_runs(plate, tmp_path, ca
     assert 'src="http' not in html and 'href="http' not in html and "default-src 'none'" in html
 
 
+def _solver_threads() -> dict:
+    """In a worker: its thread settings (environment and numba's count)."""
+    import numba
+
+    return {**{k: os.environ.get(k) for k in THREAD_ENV}, "numba": numba.get_num_threads()}
+
+
 def test_a_worker_killed_mid_sweep_is_replaced_and_the_sweep_completes(quick_plate, tmp_path):
     """A worker process killed (SIGKILL) while it runs a variant: the scheduler reruns the variant on
     another worker (the nanny restarts the dead one) and every row finishes."""
@@ -114,12 +121,17 @@ def test_a_worker_killed_mid_sweep_is_replaced_and_the_sweep_completes(quick_pla
         if "done," in msg and not killed:
             client = distributed.default_client()          # the sweep's own client
             pids = client.run(os.getpid)
-            busy = [addr for addr, keys in client.processing().items() if keys]
-            killed["pid"], killed["keys"] = pids[busy[0]], list(client.processing()[busy[0]])
-            os.kill(killed["pid"], signal.SIGKILL)
+            killed["threads"] = client.run(_solver_threads)
+            busy = {addr: list(keys) for addr, keys in client.processing().items() if keys}
+            if busy:                                       # else: at the next finished variant
+                addr = next(iter(busy))
+                killed["pid"], killed["keys"] = pids[addr], busy[addr]
+                os.kill(killed["pid"], signal.SIGKILL)
 
     res = stressform.sweep(_sweep_file(quick_plate, AXES_4), out=tmp_path / "sweep", workers=2, progress=progress)
     assert killed, "no worker was killed"
+    # every worker runs its solvers on one thread (THREAD_ENV, numba once loaded)
+    assert all(t == {**THREAD_ENV, "numba": 1} for t in killed["threads"].values()), killed["threads"]
     assert len(res.rows) == 4 and res.failed == []
     assert all(r["exit_code"] == 0 and r["verdict"] in ("pass", "fail", "unverified") for r in res.rows)
     lost = [r for r in res.rows if any(k.startswith(f"stressform-variant-{r['variant']}-") for k in killed["keys"])]
@@ -248,6 +260,8 @@ def test_no_scheduler_at_the_address_exits_2(quick_plate, tmp_path, capsys, monk
     ('"optimize.max_stress" = { start = 1e6, stop = 2e6 }', "", r"a range needs num .* or step"),
     ('"optimize.max_stress" = [20e6]', 'mode = "sample"', r"sweep\.samples: mode = \"sample\" needs samples"),
     ('"optimize.max_stress" = [20e6]', 'mode = "grd"', r"sweep\.mode: "),
+    ('"geometry.mesh" = ["plate.obj", "nope.obj"]', "",
+     r"variant v01 \(geometry\.mesh = \"nope\.obj\"\): plate\.toml: geometry\.mesh: file 'nope\.obj' not found"),
 ])
 def test_validation_exits_2_naming_the_variant_and_key_before_anything_runs(plate, tmp_path, capsys, axes, extra,
                                                                              expected):
@@ -284,6 +298,10 @@ def test_grid_zip_ranges_and_named_items(plate):
     assert [v.params["optimize.max_iterations"] for v in zipped.variants] == [10, 15, 20]
     assert all(type(v.params["optimize.max_iterations"]) is int for v in zipped.variants)
     assert zipped.variants[2].problem["loads"][0]["force"] == [0, 0, -3.0]
+    (plate / "other.obj").write_bytes((plate / "plate.obj").read_bytes() + b"\n")
+    meshes = stressform.load_sweep(_sweep_file(plate, '"geometry.mesh" = ["plate.obj", "other.obj"]'))
+    assert [v.mesh_path.name for v in meshes.variants] == ["plate.obj", "other.obj"]
+    assert meshes.variants[0].sha != meshes.variants[1].sha
 
 
 def test_latin_hypercube_sample_is_stratified_and_repeatable(plate):

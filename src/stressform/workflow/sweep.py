@@ -324,7 +324,9 @@ def dask_client(scheduler: str | None, workers: int | None, progress):
         with client:
             n = len(client.nthreads())
             progress(f"connected to the Dask scheduler at {scheduler}: {n} worker{'s' if n != 1 else ''}"
-                     + ("; waiting for workers to join" if n == 0 else ""))
+                     + ("; waiting for a worker to join (Ctrl-C stops)" if n == 0 else ""))
+            if n == 0:                           # the meshes are scattered to the workers first
+                client.wait_for_workers(1)
             yield client
         return
     if workers is not None and workers < 1:
@@ -408,8 +410,8 @@ def _run_all(client, sweep: Sweep, todo: list[Variant], out: Path, rows: dict, r
         meshes[path] = client.scatter(path.read_bytes(), broadcast=True, hash=True)
     token = uuid.uuid4().hex[:8]
     futures = {client.submit(run_variant, v.name, v.problem, sweep.problem_path.name, v.mesh_path.name,
-                             meshes[v.mesh_path], outputs_url, key=f"stressform-variant-{v.name}-{token}", retries=TASK_RETRIES,
-                             pure=False): v for v in todo}
+                             meshes[v.mesh_path], outputs_url, key=f"stressform-variant-{v.name}-{token}",
+                             retries=TASK_RETRIES, pure=False): v for v in todo}
     failed = 0
     for k, future in enumerate(as_completed(futures), 1):
         v = futures[future]
