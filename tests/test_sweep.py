@@ -346,6 +346,19 @@ def test_pareto_front_keeps_the_points_no_other_point_beats_on_both():
     assert pareto_front(mass, compliance).tolist() == [0, 1, 2]
 
 
+def test_the_front_is_of_the_passing_variants_else_of_all_that_ran():
+    from stressform.report.sweep import front_candidates, sweep_html
+
+    rows = [{"variant": f"v0{i}", "verdict": v, "exit_code": c, "method": "thickness", "mass": m, "compliance": m,
+             "max_von_mises_regular": 1e7, "report": None} for i, (v, c, m) in
+            enumerate([("pass", 0, 2e-3), ("fail", 0, 1e-3), ("error", 3, None), ("pass", 0, 3e-3)])]
+    assert front_candidates(rows)[0].tolist() == [0, 3]
+    unverified = [dict(r, verdict="unverified" if r["exit_code"] == 0 else "error") for r in rows]
+    assert front_candidates(unverified)[0].tolist() == [0, 1, 3]
+    page = sweep_html(rows, [], "t")
+    assert "Pareto front: v00</figcaption>" in page and "of the passing variants" in page
+
+
 def test_rows_of_a_sweep_table_read_back(tmp_path):
     """sweep.parquet's columns keep their types (lists of numbers, numbers, text), mixed ones as JSON."""
     from stressform.workflow.sweep import write_tables

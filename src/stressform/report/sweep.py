@@ -179,14 +179,23 @@ def _shown(v) -> str:
     return json.dumps(v) if isinstance(v, (list, dict)) else str(v)
 
 
-def _legend(rows: list[dict]) -> str:
+def front_candidates(rows: list[dict]) -> tuple[np.ndarray, str]:
+    """(indices of the rows the Pareto front is taken over, what they are): the passing variants,
+    or, when none passes, every variant that ran to the end (e.g. a sweep without solid checks)."""
+    passing = np.flatnonzero([r["verdict"] == "pass" for r in rows])
+    if len(passing):
+        return passing, "the passing variants"
+    return np.flatnonzero([r["exit_code"] == 0 for r in rows]), "the variants that ran (none passes)"
+
+
+def _legend(rows: list[dict], of: str) -> str:
     verdicts = dict.fromkeys(r["verdict"] or "unverified" for r in rows)
     methods = dict.fromkeys(r["method"] for r in rows)
     items = [f'<span><svg width="14" height="14"><path fill="{VERDICT_COLOURS.get(v, "#7a7a7a")}" '
              f'd="{_marker("circle", 7, 7, 6)}"/></svg> {_esc(v)}</span>' for v in verdicts]
     items += [f'<span><svg width="14" height="14"><path fill="#5b6575" '
               f'd="{_marker(METHOD_SHAPES.get(m, "circle"), 7, 7, 6)}"/></svg> {_esc(m)}</span>' for m in methods]
-    return f'<p class="legend">{"".join(items)} <span>outlined, dashed: the Pareto front of the passing variants</span></p>'
+    return f'<p class="legend">{"".join(items)} <span>outlined, dashed: the Pareto front of {_esc(of)}</span></p>'
 
 
 def _table(rows: list[dict], keys: list[str], mass_unit, energy_unit) -> str:
@@ -231,12 +240,11 @@ def sweep_html(rows: list[dict], keys: list[str], title: str, subtitle: str = ""
     mass_unit = _choose_unit([_value(r.get("mass")) for r in rows], METRIC_ROWS["mass"][1])
     energy_unit = _choose_unit([_value(r.get("compliance")) for r in rows], METRIC_ROWS["compliance"][1])
     mass = np.array([_value(r.get("mass")) for r in rows]) / mass_unit[0]
-    passing = np.array([r["verdict"] == "pass" for r in rows])
+    front_of, of = front_candidates(rows)
     plots = []
     for key, label, scale in (("compliance", f"verified compliance [{energy_unit[1]}]", energy_unit[0]),
                               ("max_von_mises_regular", f"regular max von Mises [{STRESS_UNIT}]", PA_PER_STRESS_UNIT)):
         y = np.array([_value(r.get(key)) for r in rows]) / scale
-        front_of = np.flatnonzero(passing)
         front = [int(front_of[i]) for i in pareto_front(mass[front_of], y[front_of])]
         points = [{"x": mass[i], "y": y[i], "colour": VERDICT_COLOURS.get(r["verdict"] or "unverified", "#7a7a7a"),
                    "shape": METHOD_SHAPES.get(r["method"], "circle"), "href": r.get("report"),
@@ -244,7 +252,7 @@ def sweep_html(rows: list[dict], keys: list[str], title: str, subtitle: str = ""
                             f": mass {_number(mass[i])} {mass_unit[1]}, {label.split(' [')[0]} {_number(y[i])} "
                             + "; ".join(f"{k} = {_shown(r.get(k))}" for k in keys)}
                   for i, r in enumerate(rows)]
-        names = ", ".join(rows[i]["variant"] for i in front) or "none (no variant passes)"
+        names = ", ".join(rows[i]["variant"] for i in front) or "none"
         plots.append(f"<figure>{scatter_svg(points, f'mass [{mass_unit[1]}]', label, front)}"
                      f"<figcaption>{_esc(label.split(' [')[0])} against mass; Pareto front: {_esc(names)}</figcaption>"
                      "</figure>")
@@ -260,7 +268,7 @@ def sweep_html(rows: list[dict], keys: list[str], title: str, subtitle: str = ""
         "</head>\n<body>\n<main>\n"
         f'<header><h1>{_esc(title)}</h1><p class="sub">{_esc(subtitle)}; {_esc(tally)}</p>'
         '<nav><a href="#front">Pareto front</a><a href="#variants">Variants</a></nav></header>\n'
-        f'<section id="front"><h2>Pareto front</h2>{_legend(rows)}<div class="plots">{"".join(plots)}</div>'
+        f'<section id="front"><h2>Pareto front</h2>{_legend(rows, of)}<div class="plots">{"".join(plots)}</div>'
         "<p class=\"sub\">Each point links to its variant's report.html. Figures are the verified solid's where the "
         "part was checked, else the method model's.</p></section>\n"
         f'<section id="variants"><h2>Variants</h2><p class="sub">Click a column to sort by it.</p>'
