@@ -82,7 +82,9 @@ def test_six_variants_on_two_workers_equal_their_single_runs(plate, tmp_path, ca
     for row in rows:
         assert row["exit_code"] == 0 and row["error"] is None and row["verified"] and row["method"] == "thickness"
         folder = out / row["variant"]
-        single = stressform.run(folder / "plate.toml", out=tmp_path / "single" / row["variant"]).result
+        alone = tmp_path / "single" / row["variant"]
+        assert main(["run", str(folder / "plate.toml"), "-o", str(alone), "--quiet"]) == 0
+        single = json.loads((alone / "result.json").read_text())
         checked = single["verification"]["metrics"]
         for key in FIGURES:
             assert row[key] == pytest.approx(checked[key], rel=SAME_RUN_RTOL), (row["variant"], key)

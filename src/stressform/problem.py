@@ -492,14 +492,16 @@ class Problem:
         return tuple(dict.fromkeys(ld.case for ld in self.loads))
 
 
-def _pydantic_message(err: ValidationError) -> str:
+def _pydantic_message(err: ValidationError, docs: str = "docs/problem-file.md") -> str:
+    """``key.path: what is wrong`` for the first error of ``err`` (an unknown key first); ``docs``
+    names the page an unknown key's message points to."""
     errors = err.errors()
     # an unknown key explains the 'missing' error that often comes with it (a misspelt key)
     e = next((x for x in errors if x["type"] == "extra_forbidden"), errors[0])
     typ, msg = e["type"], e["msg"]
     loc = dotted(key_path(e["loc"], keep_last=typ == "extra_forbidden"))
     if typ == "extra_forbidden":
-        return f"{loc}: unknown key (check the spelling; see docs/problem-file.md)"
+        return f"{loc}: unknown key (check the spelling; see {docs})"
     if typ == "missing":
         if loc == "geometry.units":             # no default: a file without units was silently metres
             return f"geometry.units is required: {' | '.join(UNITS_TO_METRES)}"

@@ -23,7 +23,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Optional, Union
+from typing import Any, Literal, Optional
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -35,6 +35,8 @@ from ..problem import _pydantic_message, parse_problem, tomllib
 #: Arrays of tables whose items a key path may name by their ``name`` (singular for messages).
 NAMED_ARRAYS = {"loads": "load", "supports": "support", "probes": "probe"}
 MODES = ("grid", "zip", "sample")
+#: The page of the sweep file's contract, named by messages about its keys.
+SWEEP_DOCS = "docs/sweep.md"
 #: How many failing variants a validation error lists by name before counting the rest.
 LISTED_FAILURES = 3
 
@@ -48,8 +50,8 @@ class RangeSpec(_SweepModel):
     (both included; ``scale = "log"``: geometrically spaced), or ``start, start + step, ...`` up to
     ``stop``; in ``sample`` mode with neither, any value in [start, stop]. Integer ends give integers."""
 
-    start: Union[Integer, Number]
-    stop: Union[Integer, Number]
+    start: Number
+    stop: Number
     num: Optional[Integer] = None
     step: Optional[Number] = None
     scale: Literal["linear", "log"] = "linear"
@@ -73,11 +75,12 @@ class SweepFile(_SweepModel):
 @dataclass(frozen=True)
 class Axis:
     """One axis: its key path, its discrete ``values`` (None for a continuous range, sample mode
-    only) and, for a continuous one, its range."""
+    only) and, for a continuous one, its range (``integer``: its ends are integers, so are its values)."""
 
     key: str
     values: Optional[tuple]
     range: Optional[RangeSpec] = None
+    integer: bool = False
 
 
 @dataclass(frozen=True)
@@ -124,9 +127,9 @@ def _read_toml(path: Path, what: str) -> dict:
         raise InputError(f"{path.name}: not valid TOML: {e}") from None
 
 
-def _range_values(spec: RangeSpec, where: str, mode: str) -> Optional[tuple]:
-    """The discrete values of a range (None: continuous, which only ``sample`` mode takes)."""
-    integer = isinstance(spec.start, int) and isinstance(spec.stop, int)
+def _range_values(spec: RangeSpec, integer: bool, where: str, mode: str) -> Optional[tuple]:
+    """The discrete values of a range (None: continuous, which only ``sample`` mode takes); rounded
+    to integers when ``integer``."""
     if spec.num is not None and spec.step is not None:
         raise InputError(f"{where}: give num or step, not both")
     if spec.scale == "log" and (spec.start <= 0 or spec.stop <= 0):
@@ -161,8 +164,9 @@ def _axis(key: str, raw: Any, where: str, mode: str) -> Axis:
         try:
             spec = RangeSpec.model_validate(raw)
         except ValidationError as err:
-            raise InputError(f"{where}.{_pydantic_message(err)}") from None
-        return Axis(key, _range_values(spec, where, mode), spec)
+            raise InputError(f"{where}.{_pydantic_message(err, SWEEP_DOCS)}") from None
+        integer = type(raw.get("start")) is int and type(raw.get("stop")) is int
+        return Axis(key, _range_values(spec, integer, where, mode), spec, integer)
     raise InputError(f"{where}: expected a list of values or a range {{ start = .., stop = .., num = .. }}, "
                      f"got {raw!r}")
 
@@ -200,7 +204,7 @@ def _sampled(axis: Axis, u: float):
         value = math.exp(math.log(r.start) + u * (math.log(r.stop) - math.log(r.start)))
     else:
         value = r.start + u * (r.stop - r.start)
-    return int(round(value)) if isinstance(r.start, int) and isinstance(r.stop, int) else float(value)
+    return int(round(value)) if axis.integer else float(value)
 
 
 def set_key(data: dict, key: str, value: Any, problem_name: str) -> None:
@@ -296,7 +300,7 @@ def parse_sweep(data: dict, path: Path) -> Sweep:
     try:
         spec = SweepFile.model_validate(data).sweep
     except ValidationError as err:
-        raise InputError(f"{file}: {_pydantic_message(err)} (see docs/sweep.md)") from None
+        raise InputError(f"{file}: {_pydantic_message(err, SWEEP_DOCS)}") from None
     if not spec.axes:
         raise InputError(f"{file}: sweep.axes: no axes; give at least one problem key with its values, e.g. "
                          "\"optimize.max_stress\" = [20e6, 30e6]")
