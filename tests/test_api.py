@@ -41,7 +41,7 @@ def test_run_a_shipped_example_without_the_command_line(tmp_path):
 def test_python_dash_m_is_the_command_line(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "stressform", "--help"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0
-    for command in ("run", "analyze", "verify", "compare", "field", "demo", "examples"):
+    for command in ("run", "analyze", "verify", "compare", "sweep", "field", "demo", "examples"):
         assert command in proc.stdout
     bad = subprocess.run([sys.executable, "-m", "stressform", "run", str(tmp_path / "missing.toml")],
                          capture_output=True, text=True, timeout=120)
@@ -49,7 +49,7 @@ def test_python_dash_m_is_the_command_line(tmp_path):
 
 
 def test_the_package_exports_the_api():
-    for name in ("load_problem", "analyze", "run", "verify", "field", "compare", "RunResult"):
+    for name in ("load_problem", "analyze", "run", "verify", "field", "compare", "load_sweep", "sweep", "RunResult"):
         assert callable(getattr(stressform, name)), name
     with pytest.raises(AttributeError):
         stressform.no_such_function  # noqa: B018

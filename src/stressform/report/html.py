@@ -360,6 +360,16 @@ def _notes_section(notes: list[str] | None) -> str:
 # The report
 # ----------------------------------------------------------------------------------------------
 
+def page_head(title: str, css: str = "", script: str = "") -> str:
+    """The start of a self-contained page, up to ``</head>``: its Content-Security-Policy (it loads
+    nothing), the report's style sheet followed by ``css``, and the inline ``script``."""
+    return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+            f'<meta http-equiv="Content-Security-Policy" content="{_CSP}">\n'
+            '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+            '<link rel="icon" href="data:,">\n'
+            f"<title>{_esc(title)}</title>\n<style>{_CSS}{css}</style>\n<script>{script}</script>\n</head>\n")
+
+
 def report_html(*, title: str, problem_summary: dict, metrics_table: dict[str, dict], pictures: list[dict],
                 history: list[dict] | None = None, timings: dict | None = None,
                 notes: list[str] | None = None, units: str | None = None, verdict: dict | None = None) -> str:
@@ -381,11 +391,7 @@ def report_html(*, title: str, problem_summary: dict, metrics_table: dict[str, d
             nav.append((anchor, label))
     links = "".join(f'<a href="#{a}">{_esc(t)}</a>' for a, t in nav)
     return (
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
-        f'<meta http-equiv="Content-Security-Policy" content="{_CSP}">\n'
-        '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
-        '<link rel="icon" href="data:,">\n'
-        f"<title>{_esc(title)}</title>\n<style>{_CSS}{VERDICT_CSS}</style>\n<script>{_SCRIPT}</script>\n</head>\n<body>\n<main>\n"
+        page_head(title, VERDICT_CSS, _SCRIPT) + "<body>\n<main>\n"
         f'<header><h1>{_esc(title)}</h1><p class="sub">stressform {_esc(__version__)} report</p>'
         f"<nav>{links}</nav></header>\n"
         + "\n".join(sections)

@@ -15,7 +15,7 @@ import numpy as np
 from .. import __version__
 from ..files import write_text_atomic
 from ..units import PA_PER_STRESS_UNIT, STRESS_UNIT
-from .html import _CSP, _CSS, METRIC_ROWS, MISSING, _choose_unit, _esc, _number
+from .html import METRIC_ROWS, MISSING, _choose_unit, _esc, _number, page_head
 
 #: Point colours by verdict (an error: the variant did not run to the end).
 VERDICT_COLOURS = {"pass": "#2e7d32", "fail": "#c62828", "unverified": "#d08700", "error": "#7a7a7a"}
@@ -261,11 +261,7 @@ def sweep_html(rows: list[dict], keys: list[str], title: str, subtitle: str = ""
         counts[r["verdict"] or "unverified"] = counts.get(r["verdict"] or "unverified", 0) + 1
     tally = ", ".join(f"{n} {v}" for v, n in counts.items())
     return (
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
-        f'<meta http-equiv="Content-Security-Policy" content="{_CSP}">\n'
-        '<meta name="viewport" content="width=device-width, initial-scale=1">\n<link rel="icon" href="data:,">\n'
-        f"<title>{_esc(title)}</title>\n<style>{_CSS}{_SWEEP_CSS}</style>\n<script>{_SORT_SCRIPT}</script>\n"
-        "</head>\n<body>\n<main>\n"
+        page_head(title, _SWEEP_CSS, _SORT_SCRIPT) + "<body>\n<main>\n"
         f'<header><h1>{_esc(title)}</h1><p class="sub">{_esc(subtitle)}; {_esc(tally)}</p>'
         '<nav><a href="#front">Pareto front</a><a href="#variants">Variants</a></nav></header>\n'
         f'<section id="front"><h2>Pareto front</h2>{_legend(rows, of)}<div class="plots">{"".join(plots)}</div>'
