@@ -361,6 +361,42 @@ def test_the_front_is_of_the_passing_variants_else_of_all_that_ran():
     assert "Pareto front: v00</figcaption>" in page and "of the passing variants" in page
 
 
+#: Clicks a header of sweep.html's table twice and records the variants' order each time.
+_CLICK_SCRIPT = """<script>
+document.addEventListener("DOMContentLoaded", function () {
+  var table = document.querySelector("table.sortable"), heads = table.tHead.rows[0].cells, seen = [];
+  var col = Array.prototype.findIndex.call(heads, function (h) { return h.textContent.indexOf("mass") === 0; });
+  for (var k = 0; k < 2; k++) {
+    heads[col].click();
+    seen.push(Array.prototype.map.call(table.tBodies[0].rows, function (r) { return r.cells[0].textContent; }).join(","));
+  }
+  document.body.dataset.sorted = seen.join("|");
+});
+</script></body>"""
+
+
+def test_sweep_html_sorts_by_a_clicked_column_and_loads_nothing_in_chromium(tmp_path):
+    """In headless Chromium the table sorts by mass on a click (ascending, then descending, the
+    variant without a mass last both times), and the page requests no resource."""
+    from test_report import CHROMIUM_FLAGS, _chromium
+
+    from stressform.report.sweep import sweep_html
+
+    exe = _chromium()
+    rows = [{"variant": f"v0{i}", "verdict": v, "exit_code": c, "method": "thickness", "mass": m, "compliance": 1.0,
+             "max_von_mises_regular": 1e7, "report": f"v0{i}/report.html", "optimize.max_stress": 2e7}
+            for i, (v, c, m) in enumerate([("pass", 0, 2e-3), ("fail", 0, 1e-3), ("error", 3, None),
+                                           ("pass", 0, 3e-3)])]
+    page = tmp_path / "sweep.html"
+    page.write_text(sweep_html(rows, ["optimize.max_stress"], "t").replace("</body>", _CLICK_SCRIPT))
+    dom = subprocess.run([exe, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=3000",
+                          "--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=60)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    assert 'data-sorted="v01,v00,v03,v02|v03,v00,v01,v02"' in dom.stdout, dom.stdout[-800:]
+    bad = [ln for ln in dom.stderr.splitlines() if "Failed to load resource" in ln or "net::ERR" in ln]
+    assert not bad, bad
+
+
 def test_rows_of_a_sweep_table_read_back(tmp_path):
     """sweep.parquet's columns keep their types (lists of numbers, numbers, text), mixed ones as JSON."""
     from stressform.workflow.sweep import write_tables
