@@ -69,9 +69,10 @@ class JobQueue:
             if job.state == "queued":
                 self._pending.remove(job)
                 job.state = "cancelled"
-            elif job.state == "running" and job.process is not None:
+            elif job.state == "running":
                 job.state = "cancelled"
-                job.process.terminate()        # the CLI's SIGTERM handler removes its temporary files
+                if job.process is not None:    # else _run sees the state when it has started it
+                    job.process.terminate()    # the CLI's SIGTERM handler removes its temporary files
             self._lock.notify_all()
         return job
 
@@ -85,6 +86,10 @@ class JobQueue:
             self._run(job)
 
     def _run(self, job: Job) -> None:
+        with self._lock:
+            if job.state == "cancelled":       # cancelled between the queue and the start
+                self._lock.notify_all()
+                return
         cmd = [self.python, "-m", "stressform", "run", str(job.problem), "-o", str(job.out)]
         env = {**os.environ, **(self.env or {}), "PYTHONUNBUFFERED": "1"}
         try:
