@@ -331,12 +331,12 @@ def _arch(n_theta: int = 4):
 
 def _outside_of_members(X, T, graph, samples=33):
     from stressform.fem.tet import boundary_faces
-    from stressform.geometry.distance import outside_distance
+    from stressform.geometry.distance import TriangleGrid, outside_distance
 
     a, b = graph.nodes[graph.edges[:, 0]], graph.nodes[graph.edges[:, 1]]
     t = np.linspace(0.0, 1.0, samples)
     pts = (a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
-    return outside_distance(X, T, boundary_faces(T)[0], pts, band=1.0).max()
+    return outside_distance(X, T, TriangleGrid(X, boundary_faces(T)[0], 1.0), pts).max()
 
 
 def test_members_follow_their_curve_where_a_chord_would_leave_a_concave_outline():

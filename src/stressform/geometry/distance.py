@@ -314,15 +314,15 @@ def locate_in_tets(points: np.ndarray, tets: np.ndarray, X: np.ndarray, candidat
                    ) -> tuple[np.ndarray, np.ndarray]:
     """The tet containing each point of ``X`` (p, 3): among the ``candidates`` tets of nearest
     centroid, the one whose smallest barycentric coordinate is largest. Returns its index (p,)
-    int64 and that coordinate (p,): >= 0 inside it, negative for a point outside all candidates
-    (the nearest tet is then returned)."""
+    int64 and the point's barycentric coordinates in it (p, 4), all >= 0 inside it; some negative
+    for a point outside all candidates (the nearest tet is then returned)."""
     from scipy.spatial import cKDTree
 
     points = np.asarray(points, dtype=np.float64)
     tets = np.asarray(tets, dtype=np.int64)
     X = np.asarray(X, dtype=np.float64).reshape(-1, 3)
     if len(X) == 0:
-        return np.zeros(0, np.int64), np.zeros(0)
+        return np.zeros(0, np.int64), np.zeros((0, 4))
     k = int(min(candidates, len(tets)))
     _, near = cKDTree(points[tets].mean(axis=1)).query(X, k=k)
     near = np.asarray(near).reshape(len(X), k)
@@ -332,26 +332,27 @@ def locate_in_tets(points: np.ndarray, tets: np.ndarray, X: np.ndarray, candidat
     ok = np.abs(np.linalg.det(A)) > 0
     lam = np.zeros((len(X), k, 3))
     lam[ok] = np.linalg.solve(A[ok], rhs[ok][..., None])[..., 0]
-    bary = np.concatenate([1.0 - lam.sum(axis=2, keepdims=True), lam], axis=2).min(axis=2)
+    bary = np.concatenate([1.0 - lam.sum(axis=2, keepdims=True), lam], axis=2)   # (p, k, 4)
     bary[~ok] = -np.inf
-    best = np.argmax(bary, axis=1)
+    best = np.argmax(bary.min(axis=2), axis=1)
     return near[np.arange(len(X)), best], bary[np.arange(len(X)), best]
 
 
-def outside_distance(points: np.ndarray, tets: np.ndarray, surface: np.ndarray, X: np.ndarray, band: float,
+def outside_distance(points: np.ndarray, tets: np.ndarray, surface: TriangleGrid, X: np.ndarray,
                      inside_tol: float = 1e-9) -> np.ndarray:
     """(p,) distance of each point of ``X`` (p, 3) outside the tetrahedral solid ``(points, tets)``:
     0 inside a tet (smallest barycentric coordinate >= -``inside_tol``), else the distance to its
-    boundary triangles ``surface`` (k, 3), exact up to ``band`` (mesh units) and ``band`` beyond."""
+    boundary triangles, queried on ``surface`` (a :class:`TriangleGrid` of them: exact up to its
+    band, the band beyond), built once by the caller for many queries."""
     X = np.asarray(X, dtype=np.float64).reshape(-1, 3)
     out = np.zeros(len(X))
     if len(X) == 0:
         return out
     _, bary = locate_in_tets(points, tets, X)
-    outside = np.flatnonzero(bary < -inside_tol)
+    outside = np.flatnonzero(bary.min(axis=1) < -inside_tol)
     if len(outside):                    # a large tet among small ones: look wider before calling it out
         _, wide = locate_in_tets(points, tets, X[outside], candidates=64)
-        outside = outside[wide < -inside_tol]
+        outside = outside[wide.min(axis=1) < -inside_tol]
     if len(outside):
-        out[outside] = surface_distance(points, surface, X[outside], band)[0]
+        out[outside] = surface.query(X[outside])[0]
     return out

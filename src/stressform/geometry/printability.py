@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .topology import connected_components_faces, face_areas, face_normals
+from .topology import _signed_volumes6, connected_components_faces, face_areas, face_normals
 
 #: A connected body whose enclosed volume is below this fraction of the whole mesh's is a stray
 #: sliver of the boolean or the remeshing, not a part of the design: it is dropped from the printed
@@ -42,9 +42,7 @@ def _body_volumes(V: np.ndarray, F: np.ndarray, connectivity: str = "vertex") ->
         return label, np.zeros(0)
     V = np.asarray(V, dtype=np.float64)
     o = 0.5 * (V.min(axis=0) + V.max(axis=0))
-    a, b, c = V[F[:, 0]] - o, V[F[:, 1]] - o, V[F[:, 2]] - o
-    per_face = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
-    return label, np.bincount(label, weights=per_face)
+    return label, np.bincount(label, weights=_signed_volumes6(V, F, o) / 6.0)
 
 
 def body_counts(V: np.ndarray, F: np.ndarray) -> tuple[int, int]:

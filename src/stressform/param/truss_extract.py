@@ -516,10 +516,7 @@ def _splice_kernel(n, edges, family, removable):
 def _phi_at(points: np.ndarray, tets: np.ndarray, phi: np.ndarray, X: np.ndarray) -> np.ndarray:
     """(q, 3) the linear-per-tet ``phi`` at points X (q, 3) of the mesh (the tet containing each, or
     the nearest for a point on the boundary up to round-off)."""
-    t, _ = locate_in_tets(points, tets, X)
-    P = points[tets[t]]
-    lam = np.linalg.solve(np.transpose(P[:, 1:] - P[:, :1], (0, 2, 1)), (X - P[:, 0])[..., None])[..., 0]
-    bary = np.column_stack([1.0 - lam.sum(axis=1), lam])
+    t, bary = locate_in_tets(points, tets, X)
     return np.einsum("qc,qcd->qd", bary, phi[tets[t]])
 
 
@@ -959,9 +956,10 @@ def extract_truss(points: np.ndarray, tets: np.ndarray, phi: np.ndarray, *,
     if max_outside is not None and len(edges_c):
         surface = bfaces_oriented if len(bfaces_oriented) else tet_boundary_faces(tets)[0]
         band = max(4.0 * max_outside, 1e-12 * diag)
+        near = TriangleGrid(points, surface, band)                        # the excursions
         grid = TriangleGrid(points, surface, max(band, 0.02 * diag))     # closest points of far samples too
         nodes_c, edges_c, origin, split_inside = _split_at_boundary(
-            nodes_c, edges_c, lambda X: outside_distance(points, tets, surface, X, band),
+            nodes_c, edges_c, lambda X: outside_distance(points, tets, near, X),
             lambda X: grid.query(X)[1], max_outside)
         fam_g = fam_g[origin]
         extra = len(nodes_c) - len(param_c)

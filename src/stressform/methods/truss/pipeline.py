@@ -38,7 +38,7 @@ from ...analysis import FrameAnalysis
 from ...fields.frames3d import (FrameField, fit_frame_field, frame_alignment_deg, frame_integrability,
                                 matched_principal_directions, member_stress_alignment)
 from ...geometry.booleans import from_manifold, to_manifold
-from ...geometry.distance import outside_distance, surface_distance
+from ...geometry.distance import TriangleGrid, outside_distance, surface_distance
 from ...geometry.mesh_io import check_unit, read_mesh
 from ...geometry.printability import float32_printable
 from ...units import fmt_length, fmt_stress, fmt_volume
@@ -708,7 +708,7 @@ def members_outside(points, tets, surface, nodes, edges, radii) -> dict:
     t = np.linspace(0.0, 1.0, OUTSIDE_SAMPLES)
     X = (a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
     band = 4.0 * MAX_OUTSIDE_OVER_RADIUS * float(np.max(radii, initial=0.0)) or 1.0
-    d = outside_distance(points, tets, surface, X, band).reshape(len(edges), -1)
+    d = outside_distance(points, tets, TriangleGrid(points, surface, band), X).reshape(len(edges), -1)
     ratio = d.max(axis=1) / np.maximum(radii, 1e-300)
     worst = int(np.argmax(ratio)) if len(ratio) else 0
     return {"max_over_radius": float(ratio.max(initial=0.0)),
