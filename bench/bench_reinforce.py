@@ -19,7 +19,14 @@ example's problem on ``bowl_mesh(50, 1.75)`` (10,282 triangles) at ``cell_size =
 cells) with the default ``max_height`` (half a cell); targets: local-global under 10 s, the whole
 ``run`` under 3 min.
 
-Usage: .venv/bin/python bench/bench_reinforce.py [case ...]   (appends to bench/results/reinforce.md)
+3. ``--steps``: paper 001 Table 1's step size s and iteration count k (``optimize.step_size``,
+   ``optimize.iterations``) against today's undamped loop (s = 1, stop at the 1e-3 volume change),
+   in the method's own model (no verification): the blocks' volume after the repair, the largest
+   block stress ratio, the local steps + repair rounds and the optimization time, per case. The
+   variants: undamped; the paper's (s, k) for the case (Table 1: shelf 0.5 / 60, bowl 0.2 / 32,
+   pipe 0.2 / 82, beetle 0.5 / 50); s = 0.5 with the tolerance stop.
+
+Usage: .venv/bin/python bench/bench_reinforce.py [--steps] [case ...]   (appends to bench/results/reinforce.md)
 """
 
 from __future__ import annotations
@@ -40,9 +47,19 @@ EXAMPLES = HERE.parent / "src" / "stressform" / "examples"
 CASES = ("shelf", "bowl", "pipe", "beetle", "pipe-straight")
 PERFORMANCE_CASE = "bowl-10k"
 CASE_TIMEOUT_S = 1800
+#: Paper 001 Table 1: (step size s, iterations k) of the models we ship.
+PAPER_STEPS = {"shelf": (0.5, 60), "bowl": (0.2, 32), "pipe": (0.2, 82), "beetle": (0.5, 50)}
+STEP_CASES = ("shelf", "bowl", "pipe")
 
 
-def run_case(example: str, volume_model: str) -> dict:
+def step_variants(example: str) -> list[tuple[str, dict]]:
+    """(label, extra [optimize] keys) of the --steps study for ``example``."""
+    s, k = PAPER_STEPS.get(example, (0.5, 50))
+    return [("undamped (s = 1, tolerance)", {}), (f"paper (s = {s:g}, k = {k})", {"step_size": s, "iterations": k}),
+            ("s = 0.5, tolerance", {"step_size": 0.5, "max_iterations": 100})]
+
+
+def run_case(example: str, volume_model: str, extra: dict | None = None) -> dict:
     import stressform
     from stressform.errors import StressformError
 
@@ -61,6 +78,12 @@ def run_case(example: str, volume_model: str) -> dict:
         args = []
         if volume_model == "convex":
             src = src.replace('method = "reinforce"', 'method = "reinforce"\nvolume_model = "convex"')
+            args = ["--no-verify"]
+        if extra is not None:                   # the --steps study: the method's own model only
+            for key in extra:
+                src = re.sub(rf"^{key} = .*\n", "", src, flags=re.M)
+            src = src.replace('method = "reinforce"', 'method = "reinforce"\n' +
+                              "".join(f"{k} = {v}\n" for k, v in extra.items()))
             args = ["--no-verify"]
         problem = Path(tmp) / f"{example}.toml"
         problem.write_text(src)
@@ -82,10 +105,10 @@ def run_case(example: str, volume_model: str) -> dict:
             "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6}
 
 
-def _child(name: str, model: str) -> dict:
+def _child(name: str, model: str, extra: dict | None = None) -> dict:
     try:
-        p = subprocess.run([sys.executable, __file__, "--child", name, model], capture_output=True, text=True,
-                           timeout=CASE_TIMEOUT_S)
+        p = subprocess.run([sys.executable, __file__, "--child", name, model, json.dumps(extra)],
+                           capture_output=True, text=True, timeout=CASE_TIMEOUT_S)
         line = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
         return json.loads(line[-1][7:]) if line else {"rc": p.returncode, "err": p.stderr.strip()[-300:]}
     except subprocess.TimeoutExpired:
@@ -94,7 +117,10 @@ def _child(name: str, model: str) -> dict:
 
 def main(argv: list[str]) -> None:
     if argv[:1] == ["--child"]:
-        print("RESULT " + json.dumps(run_case(argv[1], argv[2])))
+        print("RESULT " + json.dumps(run_case(argv[1], argv[2], json.loads(argv[3]))))
+        return
+    if argv[:1] == ["--steps"]:
+        steps_study(argv[1:] or list(STEP_CASES))
         return
     rows = []
     for name in argv or CASES:
@@ -125,6 +151,33 @@ def main(argv: list[str]) -> None:
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     text = (f"\n## `stressform run` on the reinforce examples, {stamp} ({platform.node() or 'vm'}, 2 cores, "
             f"Python {platform.python_version()})\n\n{head}\n" + "\n".join(rows) + "\n")
+    print(text)
+    with open(HERE / "results" / "reinforce.md", "a") as fh:
+        fh.write(text)
+
+
+def steps_study(cases: list[str]) -> None:
+    """Part 3: Table 1's s and k against the undamped loop (module docstring)."""
+    rows = []
+    for name in cases:
+        base = None
+        for label, extra in step_variants(name):
+            r = _child(name, "exact", extra)
+            if r.get("rc") != 0:
+                rows.append(f"| {name} | {label} | failed ({r.get('rc')}: {r.get('err', '')}) |" + " |" * 5)
+                print(rows[-1], flush=True)
+                continue
+            me, t = r["result"]["method"], r["result"]["timings"]
+            vol = me["volume_blocks"]
+            base = vol if base is None else base
+            rows.append(f"| {name} | {label} | {vol * 1e9:,.1f} | {vol / base:.3f} | {me['max_stress_ratio']:.4f} | "
+                        f"{me['iterations']} + {me['repair_iterations']} | {t.get('method_optimization', 0):.1f} |")
+            print(rows[-1], flush=True)
+    head = ("| case | variant | blocks mm³ (model, repaired) | / undamped | max block σ/σ0 | local steps + repair | "
+            "optimization s |\n" + "|---" * 7 + "|")
+    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    text = (f"\n## Table 1's step size s and iteration count k against the undamped loop, {stamp} "
+            f"({platform.node() or 'vm'}, 2 cores; method's model, no verification)\n\n{head}\n" + "\n".join(rows) + "\n")
     print(text)
     with open(HERE / "results" / "reinforce.md", "a") as fh:
         fh.write(text)

@@ -101,6 +101,38 @@ def test_float32_keeps_two_blocks_that_touch_along_an_edge_apart():
     assert len(np.unique(V2[edge], axis=0)) == len(edge)
 
 
+def test_float32_separates_a_pinch_of_many_vertices_at_one_point():
+    """A boolean's pinch (the beetle's ribs: up to 13 vertices of manifold3d's output at one float64
+    point): 12 closed tetrahedra, each with its own copy of the apex P = (0.1, 0.2, 0.3), which
+    float32 cannot hold. float32_printable keeps all 12 copies apart (the j-th moved j steps), so
+    trimesh (a position weld) reads 12 watertight bodies with the float64 volume (1e-6); its
+    `watertight` is that of the welded mesh, and is False when a weld would collapse faces."""
+    P = np.array([0.1, 0.2, 0.3])
+    V, F = [], []
+    for k in range(12):
+        a = 2 * np.pi * k / 12
+        d = np.array([np.cos(a), np.sin(a), 0.3 * (-1) ** k])
+        e1 = np.cross(d, [0.0, 0.0, 1.0]); e1 /= np.linalg.norm(e1)
+        e2 = np.cross(d, e1)
+        base = [P + d + 0.2 * (np.cos(t) * e1 + np.sin(t) * e2) for t in (0.0, 2.1, 4.2)]
+        o = len(V)
+        V += [P] + base
+        tet = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]]) + o
+        vol = np.dot(np.cross(base[0] - P, base[1] - P), base[2] - P)
+        F += (tet if vol < 0 else tet[:, ::-1]).tolist()
+    V, F = np.array(V), np.array(F)
+    from stressform.geometry.topology import signed_volume
+    assert signed_volume(V, F) > 0 and is_watertight(F)
+    V2, F2, info = float32_printable(V, F)
+    assert info["separated"] == 11 and info["watertight"]
+    assert len(np.unique(V2, axis=0)) == len(V2)
+    read = trimesh.Trimesh(V2, F2, process=True)
+    assert read.is_watertight and len(read.split(only_watertight=False)) == 12
+    assert read.volume == pytest.approx(signed_volume(V, F), rel=1e-6)
+    assert float32_printable(V2, F2)[2] == {"separated": 0, "watertight": True}     # a second pass: nothing
+    # (8 rounds of one step each, the previous scheme, left 4 of the 12 copies on one point)
+
+
 def test_float32_printable_leaves_a_clean_mesh_as_it_is():
     """A closed box with float32-exact corners: nothing moved, the same vertices and faces."""
     import manifold3d

@@ -266,3 +266,29 @@ def test_trapezoid_sections_hold_the_material_eq1_counts():
             w_eff = effective_widths(w.ravel(), a.ravel())[k]
             assert w_eff * lengths[0, k] * 0.2 == pytest.approx(eq1, rel=1e-12)
             assert eq1 == pytest.approx(float(np.ravel(area)[0]) * y * (2 - y) * 0.2, rel=1e-12)
+
+
+def test_step_size_moves_part_of_the_way_and_iterations_fix_the_count():
+    """Paper 001 Table 1's step size s and iteration count k: from the same start (so the same
+    global solution and local optimum x*), a damped first step lands at x0 + s (x* - x0), so for
+    s = 1, 0.5, 0.25: x* - x_0.5 = 2 (x_0.5 - x_0.25) (to the void threshold, 1e-4 of a cell
+    height ~ 1e-5 m); with k = 6 there are exactly 6 local steps, the tolerance not consulted; the
+    damped design is repaired within the bound like the undamped one."""
+    states = {}
+
+    def keep(name):
+        return lambda st: states.setdefault(name, []).append((st["widths"].copy(), st["heights"].copy()))
+
+    undamped = bending(0.1, max_iterations=1, checkpoint=keep(1.0))
+    bending(0.1, max_iterations=1, step_size=0.25, checkpoint=keep(0.25))
+    damped = bending(0.1, step_size=0.5, iterations=6, checkpoint=keep(0.5))
+    for x in (0, 1):                         # widths, heights
+        one, half, quarter = (states[s][0][x] for s in (1.0, 0.5, 0.25))
+        assert np.abs(one - half).max() > 1e-3                     # the step is not trivial
+        assert np.allclose(one - half, 2.0 * (half - quarter), rtol=0, atol=2e-5)
+    assert len(states[0.5]) == 6 and damped.iterations == 6 and not damped.converged
+    assert [h["iteration"] for h in damped.history if h["phase"] in ("init", "optimize")] == list(range(7))
+    assert np.nanmax(damped.stress_ratio) <= 1.0 + 1e-3
+    assert undamped.iterations == 1
+    with pytest.raises(Exception, match="step_size"):
+        bending(0.1, step_size=1.5)

@@ -187,6 +187,16 @@ def test_report_3d_view_in_headless_chromium(method, method_reports, browser):
         if shots and method in ("thickness", "truss"):
             canvas_shot(page)
             page.locator("#sf-viewer").screenshot(path=str(Path(shots) / f"report-3d-{method}.png"))
+        # a stress legend (of a shown layer) says its values are the surface's nodal averages, not
+        # the verdict's figure; the thickness report shows its part's stress first
+        for sel in page.locator(".sf-layers select").all():
+            stress = [o for o in sel.locator("option").all_inner_texts() if o.startswith("von Mises")]
+            if stress:
+                sel.select_option(label=stress[0])
+        legend = page.inner_text(".sf-legend")
+        assert ("von Mises" in legend) >= (method == "thickness"), legend
+        if "von Mises" in legend:
+            assert "the verdict (banner) checks the element stresses" in legend, legend
         # colour by a field of each case where a layer has one (a displacement)
         for sel in page.locator(".sf-layers select").all():
             options = sel.locator("option").all_inner_texts()

@@ -18,8 +18,9 @@ from .topology import _signed_volumes6, connected_components_faces, face_areas, 
 #: one nozzle line could print.
 STRAY_VOLUME_RTOL = 1e-6
 
-#: Most ulps by which :func:`float32_printable` moves a vertex to keep it apart from another one
-#: that float32 would round onto the same point (one more per round; one has been enough).
+#: Rounds of :func:`float32_printable`: each moves the j-th of every group of vertices that float32
+#: rounds onto one point by j steps, then looks again (a moved vertex may meet another; one round
+#: has separated every shipped part, the beetle's groups of up to 15 included).
 FLOAT32_SEPARATION_ROUNDS = 8
 
 #: Faces whose lowest point is within this fraction of the part's height along the build direction
@@ -103,8 +104,9 @@ def float32_printable(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndar
     on the skin's). Rounded to float32 their vertices fall onto the same points, and a slicer (or
     trimesh) welds two distinct edges into one edge of four faces, "non-manifold", or collapses
     triangles. Here each vertex that rounding would put onto another's point is moved instead by
-    one float32 step (then two, ...) per coordinate, towards where it lies in float64: the sheets
-    stay apart on the sides they were on, by a few 1e-6 of the size.
+    float32 steps per coordinate, towards where it lies in float64 -- the j-th of a group by j
+    steps, since a boolean's pinch leaves groups of vertices at one float64 point (the beetle's
+    ribs: up to 13) -- so the sheets stay apart on the sides they were on, by a few 1e-6 of the size.
 
     Parameters
     ----------
@@ -117,8 +119,9 @@ def float32_printable(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndar
     V : (n, 3) float64, exactly representable in float32, rows distinct
     F : (m, 3) int64, the input faces
     info : dict
-        ``separated`` (vertices moved off a shared float32 point), ``watertight`` (every edge of
-        two faces running oppositely, which position-welding now keeps).
+        ``separated`` (vertices moved off a shared float32 point), ``watertight`` (of the mesh a
+        reader gets by welding the float32 points: no face collapsed, every edge of two faces
+        running oppositely).
     """
     from .intersect import is_watertight
 
@@ -128,13 +131,21 @@ def float32_printable(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndar
     toward = np.where(V >= V32.astype(np.float64), np.float32(np.inf), np.float32(-np.inf))
     moved = np.zeros(len(V), dtype=bool)
     for _ in range(FLOAT32_SEPARATION_ROUNDS):
-        _, first, inverse, counts = np.unique(V32, axis=0, return_index=True, return_inverse=True,
-                                              return_counts=True)
+        _, inverse, counts = np.unique(V32, axis=0, return_inverse=True, return_counts=True)
         inverse = inverse.ravel()
-        clash = counts[inverse] > 1
-        clash[first] = False                       # one vertex of each group keeps the point
-        if not clash.any():
+        if counts.max(initial=1) == 1:
             break
-        V32[clash] = np.nextafter(V32[clash], toward[clash])
-        moved |= clash
-    return V32.astype(np.float64), F, {"separated": int(moved.sum()), "watertight": bool(is_watertight(F))}
+        # the j-th vertex (by index) of each group sharing a point moves j float32 steps: a
+        # boolean's pinch leaves up to ~15 vertices at one float64 point, all moving the same way
+        order = np.argsort(inverse, kind="stable")
+        start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        rank = np.empty(len(V), np.int64)
+        rank[order] = np.arange(len(V)) - start[inverse[order]]
+        for step in range(1, int(rank.max()) + 1):
+            go = rank >= step
+            V32[go] = np.nextafter(V32[go], toward[go])
+        moved |= rank > 0
+    welded = np.unique(V32, axis=0, return_inverse=True)[1].ravel()[F]     # what a reader's weld gives
+    collapsed = (welded[:, 0] == welded[:, 1]) | (welded[:, 1] == welded[:, 2]) | (welded[:, 0] == welded[:, 2])
+    return V32.astype(np.float64), F, {"separated": int(moved.sum()),
+                                       "watertight": bool(not collapsed.any() and is_watertight(welded))}

@@ -11,7 +11,7 @@ from typing import Literal, get_args
 
 from pydantic import Field, model_validator
 
-from .common import PRINTER_RESOLUTION_M, AutoNumber, Flag, Integer, MethodOptions, Number, length_field, stress_field
+from .common import PRINTER_RESOLUTION_M, AutoInteger, AutoNumber, Flag, Integer, MethodOptions, Number, length_field, stress_field
 
 #: Default cell size H as a fraction of the bounding-box diagonal: about 20 cells across a part.
 CELL_SIZE_DIAGONAL_FRACTION = 0.05
@@ -70,6 +70,12 @@ class ReinforceOptions(MethodOptions):
     max_iterations: Integer = Field(30, ge=1, description="local steps at most")
     tolerance: Number = Field(
         1e-3, gt=0, lt=1, description="stop at this relative volume change")
+    step_size: Number = Field(
+        1.0, gt=0, le=1, description="s of paper 001 Table 1: each local step moves widths and heights this "
+        "fraction of the way to the local optimum (1: undamped)")
+    iterations: AutoInteger = Field(
+        None, ge=1, description="k of paper 001 Table 1: exactly this many local steps, in place of "
+        "`max_iterations` and `tolerance`; `\"auto\"`: stop at `tolerance`")
     verify: Flag = Field(
         True, description="run the solid check and the uniform-shell baseline after `stressform run`")
     correction_rounds: Integer = Field(

@@ -157,10 +157,11 @@ class Scene:
         self.notes: list[str] = []
 
     def _field(self, name: str, unit: str, per: str, values: dict, cmap: str, symmetric: bool, index=None,
-               n=None, cluster=None, clip: bool = False) -> dict:
+               n=None, cluster=None, clip: bool = False, about: str | None = None) -> dict:
         """One field: ``values`` case -> (n,) array, or ``{"all": array}`` for every case; with
         ``clip`` the colour range ends at ``CLIP_PERCENTILE`` where the peak is far above it
-        (the field's ``peak`` then gives the true maximum)."""
+        (the field's ``peak`` then gives the field's true maximum); ``about`` says what the values
+        are, under the legend (a stress on the shown surface is not the verdict's element maximum)."""
         if "all" not in values and ENVELOPE in self.cases and ENVELOPE not in values:
             stack = np.array([np.abs(v) if symmetric else v for v in values.values()])
             values = {**values, ENVELOPE: stack.max(axis=0)}
@@ -179,7 +180,7 @@ class Scene:
                 v = v[index]
             packed[case] = b64(v, "<f4")
         return {"name": name, "unit": unit, "per": per, "cmap": cmap, "min": lo, "max": hi,
-                "peak": peak if peak > hi else None, "values": packed}
+                "peak": peak if peak > hi else None, "about": about, "values": packed}
 
     def add_surface(self, name: str, V, F, fields=(), displacement: dict | None = None, visible: bool = True,
                     opacity: float = 1.0, max_faces: int = MAX_VIEW_TRIANGLES) -> dict:
@@ -194,7 +195,8 @@ class Scene:
             array, or ``{"all": array}``), optional ``cmap`` (a matplotlib colour map, default
             viridis; the page gets 64 entries of each one used) and ``symmetric``
             (a signed field, coloured symmetric about 0) and ``clip`` (a stress: the colour range
-            ends below a far peak, ``CLIP_PERCENTILE``).
+            ends below a far peak, ``CLIP_PERCENTILE``) and ``about`` (a line under the legend: what the
+            values are).
         displacement : dict, optional
             Case -> (n, 3) displacement in the problem's units (the deformed shape).
         """
@@ -215,7 +217,7 @@ class Scene:
             layer["fields"].append(self._field(f["name"], f.get("unit", ""), per, vals, f.get("cmap", "viridis"),
                                                bool(f.get("symmetric")), index=kept if per == "face" else None,
                                                n=len(Vu), cluster=cluster if decimated else None,
-                                               clip=bool(f.get("clip"))))
+                                               clip=bool(f.get("clip")), about=f.get("about")))
         if displacement:
             layer["displacement"] = {c: b64(_cluster_values(np.asarray(u, np.float64)[used], cluster, len(Vu))
                                             if decimated else np.asarray(u)[used], "<f4")
@@ -301,7 +303,9 @@ def analysis_layer(scene: Scene, name: str, analysis, problem, source: str = "mo
         vm = {c: np.asarray(v, np.float64) / PA_PER_STRESS_UNIT for c, v in per_case("von_mises").items()}
         if several:
             vm[ENVELOPE] = np.asarray(point["von_mises"], np.float64) / PA_PER_STRESS_UNIT
-        out.append({"name": f"von Mises stress ({source})", "unit": STRESS_UNIT, "values": vm, "clip": True})
+        out.append({"name": f"von Mises stress ({source})", "unit": STRESS_UNIT, "values": vm, "clip": True,
+                    "about": "nodal averages on the surface shown; the verdict (banner) checks the "
+                             "element stresses of the whole part"})
     if "displacement" in fields:
         out.append({"name": "displacement", "unit": problem.units, "cmap": "magma",
                     "values": {c: np.linalg.norm(u, axis=1) for c, u in disp.items()}})

@@ -205,9 +205,10 @@
       });
       item.appendChild(ticks);
       if (F.peak != null) {
-        item.appendChild(el("div", { "class": "sf-legend-peak" }, "peak " + fmt(F.peak) + (F.unit ? " " + F.unit : "") +
-                            " (range clipped: peaks at supports and point loads)"));
+        item.appendChild(el("div", { "class": "sf-legend-peak" }, "highest on this surface " + fmt(F.peak) +
+                            (F.unit ? " " + F.unit : "") + " (range clipped: peaks at supports and point loads)"));
       }
+      if (F.about) item.appendChild(el("div", { "class": "sf-legend-peak" }, F.about));
       legend.appendChild(item);
     });
   }

@@ -556,7 +556,8 @@ def consistent_diagonals(w, h, cell_of):
 
 def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, min_height=0.0,
                    min_width=0.0, shell_thickness=0.0, poisson_ratio=0.3, volume_model="exact",
-                   max_iterations=30, tolerance=1e-3, void_stiffness=1e-6, solver="auto",
+                   max_iterations=30, tolerance=1e-3, step_size=1.0, iterations=None,
+                   void_stiffness=1e-6, solver="auto",
                    progress=None, cell_of=None, diagonal=None, continuation=None, checkpoint=None,
                    resume=None, stress_factor=None, initial=None, skin_factor=None,
                    block_stiffness="paper") -> CellResult:
@@ -590,6 +591,14 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
         Most local steps.
     tolerance : float
         Stop when ``|V_k - V_{k-1}| / V_k < tolerance``.
+    step_size : float
+        ``s`` of paper 001 Table 1, in (0, 1]: each local step moves the design this fraction of the
+        way to the local optimum, ``x_{k+1} = x_k + s (x* - x_k)`` for widths and heights (1: the
+        undamped local-global iteration of §7.1).
+    iterations : int or None
+        ``k`` of Table 1: exactly this many local steps in place of ``max_iterations``, the
+        tolerance not consulted (None: stop at ``tolerance`` or ``max_iterations``; ignored when
+        ``max_iterations = 0``, a preview or a correction round's re-optimization).
     void_stiffness : float
         Ersatz stiffness fraction (module docstring); 0 disables.
     solver : str
@@ -632,6 +641,12 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
     """
     if volume_model not in VOLUME_MODELS:
         raise InputError(f"optimize_cells: volume_model must be one of {VOLUME_MODELS}, got {volume_model!r}")
+    if not 0.0 < step_size <= 1.0:
+        raise InputError(f"optimize_cells: step_size must be in (0, 1], got {step_size}")
+    if iterations is not None and max_iterations > 0:
+        max_iterations = int(iterations)
+    else:
+        iterations = None
     if not (stress_limit > 0 and max_height > min_height >= 0 and min_width >= 0 and youngs_modulus > 0):
         raise InputError("optimize_cells: need stress_limit > 0, max_height > min_height >= 0, "
                          "min_width >= 0, youngs_modulus > 0")
@@ -695,12 +710,14 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
         U = g.solve(w.ravel(), h.ravel())
         gm, gb, r = g.forces_and_ratio(U, w.ravel(), h.ravel(), sigma0)
         rec = record("init" if it == 0 else "optimize", it, w, h, r, chosen)
-        if previous is not None and abs(rec["volume"] - previous) < tolerance * abs(rec["volume"]):
+        if (iterations is None and previous is not None
+                and abs(rec["volume"] - previous) < tolerance * abs(rec["volume"])):
             converged = True
             break
         if it >= max_iterations:
             break
         previous = rec["volume"]
+        w_prev, h_prev = w, h
         if volume_model == "exact":
             ls = optimal_blocks(g.lengths, gm.reshape(m, 3), gb.reshape(m, 3), max_height=max_height,
                                 stress_bound=sigma0, min_height=min_height, min_width=min_width,
@@ -710,6 +727,9 @@ def optimize_cells(V, F, fixed, f, *, youngs_modulus, stress_limit, max_height, 
         else:
             w, h = _convex_blocks(g.a, gm.reshape(m, 3), gb.reshape(m, 3), sigma0, max_height,
                                   min_height, min_width)
+        if step_size < 1.0:                      # Table 1's s: part of the way to the local optimum
+            w = w_prev + step_size * (w - w_prev)
+            h = h_prev + step_size * (h - h_prev)
         if min_width == 0:                       # vanishing blocks are void (module docstring)
             w = np.where(w < VOID_WIDTH_RTOL * g.a, 0.0, w)
         it += 1
