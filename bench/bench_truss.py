@@ -13,6 +13,11 @@ sizes for stress (the arora cases and the shared solids) and with ``--stress`` f
 with ``sizing = "stress"`` for the others; peak RSS; and the paper's Table 2 totals (2017 MacBook Pro, MATLAB) with the speed-up, also
 without the tetrahedralization (the paper's Sim of 0.2-4 s cannot include one).
 
+Cases ``paper-bar-*``: the paper's procedural bars (0.2 x 0.1 x 0.1 m held at x = min x, 4 N on the
+free end: bending, torsion, compression and tension, which Table 2 does not list) at its 16,704 tets
+(a structured 23 x 11 x 11 x 6 = 16,698-tet mesh written here), in ABS; ``antenna``: the authors'
+antenna arm (arora-antenna.toml).
+
 MEDIT ``.mesh`` problems: geometry/mesh_io.py reads them but problem.py (not this bench's file)
 accepts only MSH/VTU volume meshes, so the bench converts the mesh to VTU in its temp folder and
 points a copy of the problem file at it (the shipped problem files keep the shared .mesh path).
@@ -49,6 +54,12 @@ CASES: dict[str, tuple[str, str | None, tuple | None]] = {
     "top-pylon": ("arora-top-pylon", "Pylon (helicopter, top)", (35449, 831.9, 1.0, 44.4, 4.3, 782.3)),
     "engine-bracket": ("arora-engine-bracket", "Jet engine bracket", (135649, 3996.4, 4.0, 1501.2, 52.1, 2439.1)),
     "bar-100k": ("truss-bar-bending", "Bar (bending)", (16704, 618.0, 0.5, 20.8, 1.2, 595.4)),
+    "antenna": ("arora-antenna", "Antenna arm", (13459, 1345.6, 0.3, 13.0, 0.7, 1331.6)),
+    # the paper's procedural bars at its tet count (PAPER_BAR_CUBES: 16,698 tets against 16,704)
+    "paper-bar-bending": (None, "Bar (bending)", (16704, 618.0, 0.5, 20.8, 1.2, 595.4)),
+    "paper-bar-torsion": (None, "Bar (torsion)", (16704, 2239.2, 0.4, 17.3, 1.0, 2220.4)),
+    "paper-bar-compression": (None, "Bar (compression)", (16704, 1411.4, 0.5, 15.5, 1.0, 1394.4)),
+    "paper-bar-tension": (None, None, None),
     "cow": ("shared-cow", None, None),
     "fandisk": ("shared-fandisk", None, None),
     "rocker-arm": ("shared-rocker-arm", None, None),
@@ -88,6 +99,35 @@ def structured_bar_vtu(path: Path, cubes=BAR_100K_CUBES, size=BAR_SIZE_MM) -> in
     T[vol < 0] = T[vol < 0][:, [0, 2, 1, 3]]
     meshio.write(path, meshio.Mesh(P, [("tetra", T)]))
     return len(T)
+
+
+#: The paper's procedural bars (shared/meshes/arora/README.md): 0.2 x 0.1 x 0.1 m, held at x = min x,
+#: 4 N on the free end; 23 x 11 x 11 cubes of 6 tets = 16,698 tets (Table 2: 16,704). The material is
+#: not stated: ABS, as the shipped truss bars.
+PAPER_BAR_SIZE_M = (0.2, 0.1, 0.1)
+PAPER_BAR_CUBES = (23, 11, 11)
+PAPER_BAR_LOADS = {
+    "bending": '[[loads]]\nname = "end"\nselect = { extreme = { axis = "x", side = "max" } }\nforce = [0.0, 0.0, -4.0]\n',
+    "tension": '[[loads]]\nname = "end"\nselect = { extreme = { axis = "x", side = "max" } }\nforce = [4.0, 0.0, 0.0]\n',
+    "compression": '[[loads]]\nname = "end"\nselect = { extreme = { axis = "x", side = "max" } }\nforce = [-4.0, 0.0, 0.0]\n',
+    # opposite forces on the free end's top and bottom edges: a torque of 0.4 N m about x
+    "torsion": ('[[loads]]\nname = "top-edge"\nselect = { box = { min = [0.19999, -1.0, 0.09999], max = [1.0, 1.0, 1.0] } }\n'
+                'force = [0.0, 4.0, 0.0]\n\n[[loads]]\nname = "bottom-edge"\n'
+                'select = { box = { min = [0.19999, -1.0, -1.0], max = [1.0, 1.0, 0.00001] } }\nforce = [0.0, -4.0, 0.0]\n'),
+}
+
+
+def paper_bar_problem(kind: str, folder: Path) -> Path:
+    """Write the paper's procedural bar (``kind`` of PAPER_BAR_LOADS) as a VTU and a problem file."""
+    mesh = folder / "paper-bar.vtu"
+    if not mesh.exists():
+        structured_bar_vtu(mesh, cubes=PAPER_BAR_CUBES, size=PAPER_BAR_SIZE_M)
+    text = (f'[geometry]\nmesh = "{mesh.as_posix()}"\nkind = "solid"\nunits = "m"\n\n[material]\npreset = "ABS"\n\n'
+            '[[supports]]\nname = "wall"\nselect = { extreme = { axis = "x", side = "min" } }\nfix = "all"\n\n'
+            f'{PAPER_BAR_LOADS[kind]}\n[optimize]\nmethod = "truss"\n')
+    path = folder / f"paper-bar-{kind}.toml"
+    path.write_text(text)
+    return path
 
 
 def problem_copy(stem: str, folder: Path, sizing: str | None = None, mesh_override: Path | None = None
@@ -173,7 +213,10 @@ def bench(case: str, folder: Path, timeout: float, stress: bool) -> dict:
     if case == "bar-100k":
         override = folder / "bar-100k.vtu"
         structured_bar_vtu(override)
-    problem, checks = problem_copy(stem, folder, mesh_override=override)
+    if stem is None:
+        problem, checks = paper_bar_problem(case.removeprefix("paper-bar-"), folder), {}
+    else:
+        problem, checks = problem_copy(stem, folder, mesh_override=override)
     rc, wall, rss, err = run_case(problem, folder / case, timeout)
     row.update(rc=rc, wall=wall, rss=rss, err=err)
     if rc != 0:
