@@ -246,7 +246,7 @@ def _g(x, digits=3) -> str:
 def table(rows: list[dict]) -> str:
     head = ("| case | tets | sim s (mesh) | frames s | tex s | extract s | sizing s | geometry s | baseline s | "
             "total s | nodes / members | C_truss J | C_axis / C_truss | V_stress / V_unif | C_unif / C_stress | "
-            "peak RSS GB | paper tets | paper total s (sim / frames / tex / extract) | speed-up (excl. mesh) | checks |")
+            "peak RSS GB | paper tets | paper total s (sim / frames / tex / extract) | speed-up (excl. mesh) | verdict | checks |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         p = r["paper"]
@@ -254,7 +254,7 @@ def table(rows: list[dict]) -> str:
         if r["rc"] != 0:
             why = "timeout" if r["rc"] == -9 else f"exit {r['rc']}"
             lines.append(f"| {r['case']} | failed ({why}, {r['wall']:.0f} s): {r['err'][-160:].replace('|', '/')} |" + " |" * 13
-                         + f" {_g(r['rss'])} | {paper_cols} | – | – |")
+                         + f" {_g(r['rss'])} | {paper_cols} | – | – | – |")
             continue
         res = r["result"]
         t, m = res["timings"], res["method"]
@@ -262,13 +262,16 @@ def table(rows: list[dict]) -> str:
         speed = f"{p[1] / total:.1f}x ({p[1] / (total - t['mesh']):.1f}x)" if p else "–"
         ab = m.get("axis_baseline") or {}
         checks = "ok" if not r["check_failures"] else "; ".join(r["check_failures"])
+        v = res.get("verdict") or {}
+        failed = [c["name"] for c in v.get("checks", []) if c.get("pass") is False]
+        verdict = v.get("status", "–") + (f" ({', '.join(failed)})" if failed else "")
         stress_v = _g(r.get("stress_volume_ratio")) if r.get("rc_stress", 0) == 0 else f"exit {r['rc_stress']}"
         lines.append(
             f"| {r['case']} | {m['tets']:,} | {t['sim']:.1f} ({t['mesh']:.1f}) | {t['frames']:.1f} | {t['tex']:.2f} | "
             f"{t['extract']:.2f} | {t['sizing']:.2f} | {t['geometry']:.1f} | {t.get('baseline', 0):.1f} | {total:.1f} | "
             f"{m['counts']['nodes']:,} / {m['counts']['members']:,} | {_g(m['frame_compliance'])} | "
             f"{_g(ab.get('compliance_ratio'))} | {stress_v} | {_g(r.get('stress_compliance_ratio'))} | "
-            f"{_g(r['rss'])} | {paper_cols} | {speed} | {checks} |")
+            f"{_g(r['rss'])} | {paper_cols} | {speed} | {verdict} | {checks} |")
     return "\n".join(lines)
 
 
@@ -288,6 +291,11 @@ def main(argv=None) -> int:
             row = bench(case, Path(tmp), args.timeout, args.stress)
             rows.append(row)
             print(f"{case}: rc {row['rc']}, {row['wall']:.1f} s wall, {row['rss']:.2f} GB", flush=True)
+            if row["rc"] == 0:          # the figures a problem file's [check] table records
+                m = row["result"]["method"]
+                print(f"  volume_over_solid {m.get('volume_over_solid')}, frame_stress_over_limit "
+                      f"{m.get('frame_stress_over_limit')}, buckling {m.get('buckling')}, "
+                      f"verdict {row['result'].get('verdict', {}).get('status')}", flush=True)
     text = table(rows)
     print(text)
     if not args.no_append:
