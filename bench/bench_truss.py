@@ -40,6 +40,8 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from stressform.problem import check_failures   # the [check] tables, as tests/test_examples.py reads them
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 EXAMPLES = ROOT / "src" / "stressform" / "examples"
@@ -64,14 +66,6 @@ CASES: dict[str, tuple[str, str | None, tuple | None]] = {
     "fandisk": ("shared-fandisk", None, None),
     "rocker-arm": ("shared-rocker-arm", None, None),
 }
-
-
-def lookup(result: dict, dotted: str):
-    """Value at a dotted path of result.json."""
-    x = result
-    for part in dotted.split("."):
-        x = x[int(part)] if isinstance(x, list) else x[part]
-    return x
 
 
 #: The 100k-tet case: the bending bar of truss-bar-bending.toml (120 x 20 x 20 mm) on a structured
@@ -191,21 +185,6 @@ def run_case(problem: Path, out: Path, timeout: float) -> tuple[int, float, floa
     return rc, wall, usage.ru_maxrss / 1024**2, err.read_text()[-300:].strip().replace("\n", " ")
 
 
-def check_table(result: dict, checks: dict) -> list[str]:
-    """Failed [check] entries as 'key: got x, expected y'."""
-    bad = []
-    for key, spec in checks.items():
-        try:
-            got = lookup(result, key)
-        except (KeyError, IndexError, TypeError):
-            bad.append(f"{key}: missing")
-            continue
-        tol = max(spec.get("rel_tol", 1e-6) * abs(spec["expected"]), spec.get("abs_tol", 0.0))
-        if got is None or abs(got - spec["expected"]) > tol:
-            bad.append(f"{key}: got {got}, expected {spec['expected']} +- {tol:g}")
-    return bad
-
-
 def bench(case: str, folder: Path, timeout: float, stress: bool) -> dict:
     stem, paper_name, paper = CASES[case]
     row: dict = {"case": case, "paper_name": paper_name, "paper": paper}
@@ -223,7 +202,7 @@ def bench(case: str, folder: Path, timeout: float, stress: bool) -> dict:
         return row
     res = json.loads((folder / case / "result.json").read_text())
     row["result"] = res
-    row["check_failures"] = check_table(res, checks)
+    row["check_failures"] = check_failures(res, checks)
     if "frame_sized" in res["method"]:             # shipped stress-sized: the run has both designs
         rs = res["method"]
         row["stress_volume_ratio"] = rs["frame_sized"]["volume"] / rs["frame_uniform"]["volume"]
