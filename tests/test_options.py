@@ -34,7 +34,9 @@ OLD_DEFAULTS = {
                       max_height=None, min_height=None, min_width=None, shell_thickness=None, volume_model="exact",
                       diagonal="short", max_iterations=30, tolerance=1e-3, verify=True,
                       correction_rounds=4,    # issue 22: new, the correction loop's rounds
-                      rib_side="both"),       # issue 23: new, ribs centred as before
+                      rib_side="both",        # issue 23: new, ribs centred as before
+                      field_max_triangles=10_000),  # issue 24: new; above it the field is solved on a
+                                                    # coarsened mesh (before: always the full mesh)
     "engrave": dict(pattern="regular", dual=False, cells=40, volume_fraction=0.8, outline=None, n_ellipsoids=1, p=4.0,
                     orientation="free", ratio=3, resolution=None, element="incompatible", eta=None, min_feature=None,
                     max_iterations=120, tolerance=1e-4, seed=0, verify=True, protect=True, initial_size=None,
@@ -132,7 +134,7 @@ BAD = [
      "aggregation_p, alternate, correction_rounds, crease_angle, direct_limit, exact_constraints, fair_creases, max_iterations, max_stress, "
      "max_thickness, min_thickness, mode, patches, safety_factor, smoothness, tolerance, transition_rings, verify)"),
     ("reinforce", "ribs = 3", "optimize.ribs: unknown option of method 'reinforce' (known: cell_size, correction_rounds, "
-     "diagonal, field, field_thickness, max_height, max_iterations, max_stress, min_height, min_width, rib_side, "
+     "diagonal, field, field_max_triangles, field_thickness, max_height, max_iterations, max_stress, min_height, min_width, rib_side, "
      "safety_factor, shell_thickness, tolerance, verify, volume_model)"),
     ("engrave", "cell_count = 3", "optimize.cell_count: unknown option of method 'engrave' (known: bspline_order, "
      "cells, centers, direction, direction_file, dual, "

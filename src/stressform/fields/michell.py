@@ -97,6 +97,7 @@ __all__ = [
     "MichellField",
     "bending_strain_operator",
     "cross_average",
+    "field_from_strains",
     "hinge_angle_operator",
     "membrane_strain_operator",
     "michell_field",
@@ -212,6 +213,10 @@ class MichellField:
         Clarabel's solve time and the time to build the strain operators and the cone program (s).
     n_cones : int
         Number of 3-dimensional second-order cones (4 per face with bending, 2 without).
+    coarse : dict or None
+        None when the cone program was solved on this mesh; else what
+        :func:`stressform.fields.michell_coarse.michell_field_coarse` reports of the coarse mesh it
+        was solved on and transferred from (triangles, times, load transfer).
     """
 
     u: np.ndarray
@@ -237,6 +242,7 @@ class MichellField:
     solve_time_s: float
     build_time_s: float
     n_cones: int
+    coarse: dict | None = None
 
 
 # ---------------------------------------------------------------------------------- operators
@@ -683,6 +689,48 @@ def michell_field(V: np.ndarray, F: np.ndarray, fixed: np.ndarray, f: np.ndarray
         strain_b = (Bb @ u + Wb @ (strain_limit * L * x[len(x) - n_extra:])).reshape(m, 3)
     else:
         strain_b = np.zeros((m, 3))
+    # Dual (z per cone pair) -> A_T τ in scaled units -> τ (N/m); see the module docstring.
+    z = np.asarray(sol.z).reshape(len(layers), m, 6)
+    S = np.stack([0.5 * (z[..., 0] - z[..., 1] - z[..., 3] - z[..., 4]),
+                  0.5 * (z[..., 0] + z[..., 1] - z[..., 3] + z[..., 4]),
+                  -0.5 * (z[..., 2] + z[..., 5])], axis=-1)
+    tau = (L * scale_f) * S / area[None, :, None]
+    if not bending:
+        tau = np.concatenate([0.5 * tau, 0.5 * tau])
+    return field_from_strains(
+        R, u.reshape(n, 3), strain_m, strain_b, np.moveaxis(tau, 0, 1), half, strain_limit, stress_limit,
+        value=value, status=status, iterations=int(sol.iterations), solve_time_s=float(sol.solve_time),
+        build_time_s=build, n_cones=2 * len(layers) * m)
+
+
+def field_from_strains(R: np.ndarray, u: np.ndarray, strain_m: np.ndarray, strain_b: np.ndarray,
+                       tau: np.ndarray, half: float, strain_limit: float, stress_limit: float,
+                       **solver) -> MichellField:
+    """The :class:`MichellField` of given per-face strains and beam-layer forces (§6.2-6.3).
+
+    The principal strains of the two sides ε_m ± (t/2) ε_b (eq. 11), their cross fields and the
+    angular average, the §6.3 zones and salience, and the densities ρ_i = |λ_i(τ)| / σ0: what
+    :func:`michell_field` derives from the optimum, and what a field transferred from another mesh
+    (``fields.michell_coarse``) is derived with, face by face.
+
+    Parameters
+    ----------
+    R : (m, 3, 3) float64
+        Face frames (rows e1, e2, n); the Voigt arrays are in them.
+    u : (n, 3) float64
+        Virtual displacement (m), stored as given.
+    strain_m, strain_b : (m, 3) float64
+        ε_m (dimensionless) and ε_b (1/m), Voigt [E11, E22, E12] (eqs. 12, 13).
+    tau : (m, 2, 3) float64
+        Beam-layer membrane forces per side (−, +), N/m.
+    half : float
+        t/2 (m): the sides are at z = ±half along n.
+    strain_limit, stress_limit : float
+        ε0 and σ0 (Pa).
+    **solver
+        ``value``, ``status``, ``iterations``, ``solve_time_s``, ``build_time_s``, ``n_cones``
+        and optionally ``coarse``: stored as given (``volume`` = value / (ε0 σ0)).
+    """
     strain = strain_m[:, None, :] + np.array([-half, half])[None, :, None] * strain_b[:, None, :]
     eig, ang = principal_strains(strain)                         # (m, 2, 2), (m, 2)
     dirs = _frame_vectors(R, ang)
@@ -693,21 +741,11 @@ def michell_field(V: np.ndarray, F: np.ndarray, fixed: np.ndarray, f: np.ndarray
     zones = np.array([1, 3, 2, 4])[rank[side_zones].min(axis=1)]
     salient = np.any(np.isin(side_zones, (1, 3))
                      & (eig[..., 0] - eig[..., 1] >= SALIENT_GAP * strain_limit), axis=1)
-
-    # Dual (z per cone pair) -> A_T τ in scaled units -> τ (N/m); see the module docstring.
-    z = np.asarray(sol.z).reshape(len(layers), m, 6)
-    S = np.stack([0.5 * (z[..., 0] - z[..., 1] - z[..., 3] - z[..., 4]),
-                  0.5 * (z[..., 0] + z[..., 1] - z[..., 3] + z[..., 4]),
-                  -0.5 * (z[..., 2] + z[..., 5])], axis=-1)
-    tau = (L * scale_f) * S / area[None, :, None]
-    if not bending:
-        tau = np.concatenate([0.5 * tau, 0.5 * tau])
-    tau = np.moveaxis(tau, 0, 1)                                 # (m, 2, 3)
     density = np.sort(np.abs(principal_strains(tau)[0]), axis=-1)[..., ::-1] / stress_limit
+    value = float(solver.pop("value"))
     return MichellField(
-        u=u.reshape(n, 3), strain_membrane=strain_m, strain_bending=strain_b, strain=strain,
+        u=u, strain_membrane=strain_m, strain_bending=strain_b, strain=strain,
         eigenvalues=eig, directions=dirs, direction=_frame_vectors(R, avg), direction_weight=weight,
         stress=tau, density=density, rho1=density[..., 0].sum(axis=1), rho2=density[..., 1].sum(axis=1),
         value=value, volume=value / (strain_limit * stress_limit), zones=zones, side_zones=side_zones,
-        salient=salient, frames=R, status=status, iterations=int(sol.iterations),
-        solve_time_s=float(sol.solve_time), build_time_s=build, n_cones=2 * len(layers) * m)
+        salient=salient, frames=R, **solver)

@@ -23,7 +23,8 @@ from numba import njit, prange
 
 from stressform.errors import InputError
 
-__all__ = ["TriangleGrid", "locate_in_tets", "outside_distance", "shell_implicit", "surface_distance"]
+__all__ = ["TriangleGrid", "locate_in_tets", "locate_on_surface", "outside_distance", "shell_implicit",
+           "surface_distance"]
 
 #: Target grid cell edge, in units of max(band, mean triangle edge): a cell then holds a few
 #: triangles' worth of surface and each triangle lands in about 2^3 to 3^3 cells.
@@ -218,6 +219,38 @@ def surface_distance(V: np.ndarray, F: np.ndarray, points: np.ndarray, band: flo
     band) and the face it lies on ``(q,)`` (-1 beyond the band).
     """
     return TriangleGrid(V, F, band).query(points)
+
+
+def locate_on_surface(V: np.ndarray, F: np.ndarray, points: np.ndarray, band: float
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The closest point of the mesh to each of ``points (q, 3)``, as a face and barycentric
+    coordinates in it: every point is located (the band is doubled for the points beyond it, so
+    ``band`` is a first guess, e.g. a few edge lengths, not a limit).
+
+    Returns ``face (q,)`` int64, ``bary (q, 3)`` (non-negative, summing to 1: the closest point is
+    ``bary @ V[F[face]]``) and ``dist (q,)`` (mesh units).
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    face = np.full(len(P), -1, np.int64)
+    dist = np.zeros(len(P))
+    closest = np.zeros((len(P), 3))
+    todo = np.arange(len(P))
+    reach = 2.0 * float(np.linalg.norm(np.ptp(np.vstack([V, P]), axis=0))) + band
+    while len(todo):
+        d, c, f = TriangleGrid(V, F, band).query(P[todo])
+        hit = (f >= 0) | (band > reach)
+        face[todo[hit]], dist[todo[hit]], closest[todo[hit]] = f[hit], d[hit], c[hit]
+        todo, band = todo[~hit], 2.0 * band
+    T = V[F[face]]
+    e1, e2, r = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0], closest - T[:, 0]
+    d11, d12, d22 = (np.einsum("ij,ij->i", x, y) for x, y in ((e1, e1), (e1, e2), (e2, e2)))
+    r1, r2 = np.einsum("ij,ij->i", r, e1), np.einsum("ij,ij->i", r, e2)
+    det = np.maximum(d11 * d22 - d12 * d12, np.finfo(float).tiny)
+    l1, l2 = (d22 * r1 - d12 * r2) / det, (d11 * r2 - d12 * r1) / det
+    bary = np.clip(np.column_stack([1.0 - l1 - l2, l1, l2]), 0.0, None)
+    return face, bary / bary.sum(axis=1, keepdims=True), dist
 
 
 def shell_implicit(V: np.ndarray, F: np.ndarray, thickness: float, points: np.ndarray,

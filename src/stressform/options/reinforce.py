@@ -7,17 +7,26 @@ uses ``max_stress``, ``cell_size``, ``field`` and ``field_thickness``; the cell 
 
 from __future__ import annotations
 
-from typing import Literal, get_args
+import typing
+from typing import Annotated, Literal, get_args
 
 from pydantic import Field, model_validator
 
-from .common import PRINTER_RESOLUTION_M, AutoNumber, Flag, Integer, MethodOptions, Number, length_field, stress_field
+from .common import (PRINTER_RESOLUTION_M, AutoNumber, Flag, Integer, Keyword, MethodOptions, Number, length_field,
+                     stress_field)
 
 #: Default cell size H as a fraction of the bounding-box diagonal: about 20 cells across a part.
 CELL_SIZE_DIAGONAL_FRACTION = 0.05
 
 #: Default largest rib height as a multiple of the cell size (a rib as tall as half its cell).
 MAX_HEIGHT_CELL_FRACTION = 0.5
+
+#: Default size of the mesh the Michell cone program is solved on (``field_max_triangles``): about
+#: 12 s of cone program on 2 cores (bench/results/field.md), 1.7-2.0 power of the triangles beyond.
+FIELD_MAX_TRIANGLES = 10_000
+
+#: An integer, or "full" / 0 (None: no limit).
+FullInteger = Annotated[typing.Optional[Integer], Keyword("full", zero=True)]
 
 FieldKind = Literal["optimal", "stress", "curvature", "rotated45"]
 #: The direction fields the cells can follow (paper Fig. 17).
@@ -44,6 +53,10 @@ class ReinforceOptions(MethodOptions):
     field_thickness: AutoNumber = length_field(
         None, gt=0, description="shell thickness t of the field problem: fibres at ±t/2; `\"auto\"`: "
         "`max_height / 2` (paper §6.2 takes half the largest allowed thickness)")
+    field_max_triangles: FullInteger = Field(
+        FIELD_MAX_TRIANGLES, ge=100, description="the Michell cone program (paper 001 eq. 14) of a mesh with more "
+        "triangles is solved on a coarsened mesh of about this many and transferred back (its cost grows as "
+        "triangles^1.7-2: 12 s at 10k, 1,041 s on the 69k bunny); `\"full\"` or 0: solve on the full mesh")
     max_height: AutoNumber = length_field(
         None, gt=0, description=f"largest block height h_max (eq. 2); `\"auto\"`: "
         f"{MAX_HEIGHT_CELL_FRACTION:g} × `cell_size`")

@@ -56,7 +56,8 @@ def field_result(problem, fl: FieldLayout, outputs: dict, timings: dict) -> dict
         "michell_volume": mf.volume,
         "michell_value": mf.value,
         "michell_solver": {"name": "clarabel", "status": str(mf.status), "iterations": int(mf.iterations),
-                           "cones": int(mf.n_cones), "solve_time_s": float(mf.solve_time_s)},
+                           "cones": int(mf.n_cones), "solve_time_s": float(mf.solve_time_s),
+                           "coarse": mf.coarse},
         "zones": {str(k): int(np.sum(zones == k)) for k in (1, 2, 3, 4)},
         "salient_fraction": float(np.mean(mf.salient)) if len(mf.salient) else 0.0,
         "field_deviation_from_guide_deg": fl.guide_deviation_deg,
@@ -528,7 +529,9 @@ def field_summary(result: dict, out: Path) -> list[str]:
     z = me["zones"]
     return [f"  field      {me['field']}: Michell volume {fmt_volume(me['michell_volume'], units_of(result))} at "
             f"{fmt_stress(me['stress_limit'])} (Clarabel {me['michell_solver']['iterations']} iterations, "
-            f"{me['michell_solver']['solve_time_s']:.1f} s)",
+            f"{me['michell_solver']['solve_time_s']:.1f} s"
+            + (f" on a coarsened mesh of {me['michell_solver']['coarse']['triangles']:,} triangles)"
+               if me["michell_solver"].get("coarse") else ")"),
             f"  zones      two families {z['1']}, undefined {z['2']}, one family {z['3']}, no beams {z['4']} "
             f"triangles; {len(me['singularities'])} singular vertices",
             f"  layout     {st['cells']} cells, {100 * st['quad_fraction']:.1f}% quads, mean deviation "

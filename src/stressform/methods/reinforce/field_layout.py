@@ -95,15 +95,32 @@ def _problem_vectors(problem, model, notes: list[str]) -> tuple[np.ndarray, np.n
     return fixed, f
 
 
-def field_and_layout(problem, progress=None) -> FieldLayout:
-    """Michell field (paper 001 eq. 14), completed cross field (§6.3) and cell layout (§6.4)."""
-    from ...fields.alternatives import curvature_field, rotated_field, stress_field
-    from ...fields.cross import (boundary_aligned_constraints, complete_cross_field, cross_field_singularities,
-                                  cross_deviation_deg, smooth_cross_field)
-    from ...fields.michell import michell_field
-    from ...param import quad_layout
+@dataclass
+class FieldProblem:
+    """What the Michell field of a shell problem is solved from (lengths in mesh units unless said).
 
-    step = progress or (lambda msg: None)
+    options : the reinforce options (the defaults for a problem of another method)
+    stress_limit : σ0 (Pa)
+    model : the shell Model (SI points ``model.points``, faces ``model.elements``)
+    cell_size, field_thickness : H and t of the field problem (mesh units)
+    fixed : (n, 3) bool fixed translations; force : (n, 3) N, all load cases together
+    notes : what the set-up found worth saying (result.json "notes")
+    """
+
+    options: ReinforceOptions
+    stress_limit: float
+    model: object
+    cell_size: float
+    field_thickness: float
+    fixed: np.ndarray
+    force: np.ndarray
+    notes: list[str]
+
+
+def field_problem(problem) -> FieldProblem:
+    """The set-up of the field step: options, σ0, the shell model, H, t and the supports and loads
+    as vectors (``_problem_vectors``); ``field_and_layout`` and bench/bench_reinforce_field.py start
+    from it."""
     file = problem.path.name
     if problem.kind != "shell":
         raise InputError(f"{file}: geometry.kind: the reinforce field and layout need a shell mid-surface; "
@@ -112,19 +129,51 @@ def field_and_layout(problem, progress=None) -> FieldLayout:
     opts = problem.options if isinstance(problem.options, ReinforceOptions) else ReinforceOptions()
     sigma0 = stress_limit(problem, opts.max_stress, opts.safety_factor)
     notes: list[str] = []
+    model = build_model(problem)
+    V = model.domain.V
+    diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    H, _, t_field = resolved_lengths(opts, diag)
+    fixed, f = _problem_vectors(problem, model, notes)
+    return FieldProblem(opts, sigma0, model, H, t_field, fixed, f, notes)
+
+
+def michell_of(fp: FieldProblem, problem, max_triangles: int | None, progress=None):
+    """The Michell field (paper 001 eq. 14) of ``fp``: on the full mesh (``max_triangles`` None or
+    not below its size) or on a coarsened one of about ``max_triangles`` triangles
+    (``fields.michell_coarse``)."""
+    from ...fields.michell import michell_field
+    from ...fields.michell_coarse import michell_field_coarse
+
+    F = fp.model.elements
+    kwargs = dict(thickness=fp.field_thickness * problem.length_to_si, stress_limit=fp.stress_limit, progress=progress)
+    if max_triangles is not None and len(F) > max_triangles:
+        return michell_field_coarse(fp.model.points, F, fp.fixed, fp.force, max_triangles=max_triangles, **kwargs)
+    return michell_field(fp.model.points, F, fp.fixed, fp.force, **kwargs)
+
+
+def field_and_layout(problem, progress=None) -> FieldLayout:
+    """Michell field (paper 001 eq. 14), completed cross field (§6.3) and cell layout (§6.4)."""
+    from ...fields.alternatives import curvature_field, rotated_field, stress_field
+    from ...fields.cross import (boundary_aligned_constraints, complete_cross_field, cross_field_singularities,
+                                  cross_deviation_deg, smooth_cross_field)
+    from ...param import quad_layout
+
+    step = progress or (lambda msg: None)
     timings: dict = {}
     t0 = time.perf_counter()
-    model = build_model(problem)
+    fp = field_problem(problem)
+    opts, sigma0, model, H, t_field, notes = (fp.options, fp.stress_limit, fp.model, fp.cell_size, fp.field_thickness,
+                                              fp.notes)
     V, F = model.domain.V, model.elements
-    diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-    H, h_max, t_field = resolved_lengths(opts, diag)
-    fixed_dofs, f = _problem_vectors(problem, model, notes)
     timings["setup"] = time.perf_counter() - t0
 
     step(f"Michell field with bending: {len(F)} triangles, field thickness {t_field:.4g} {problem.units}")
     t0 = time.perf_counter()
-    mf = michell_field(model.points, F, fixed_dofs, f, thickness=t_field * problem.length_to_si,
-                       stress_limit=sigma0, progress=step)
+    mf = michell_of(fp, problem, opts.field_max_triangles, progress=step)
+    if mf.coarse:
+        notes.append(f"the Michell field was solved on a coarsened mesh of {mf.coarse['triangles']:,} triangles "
+                     f"(optimize.field_max_triangles = {opts.field_max_triangles}) and transferred to the "
+                     f"{len(F):,} triangles of the shell; \"full\" solves the full mesh")
     timings["michell"] = time.perf_counter() - t0
     if mf.status != "Solved":
         notes.append(f"the Michell cone program ended {mf.status} after {mf.iterations} iterations: within "
