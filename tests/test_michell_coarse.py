@@ -113,7 +113,7 @@ def test_transfer_onto_its_own_mesh_is_the_identity():
 
 def test_coarse_path_agrees_with_the_full_solve():
     """The 2,048-triangle roof solved on 1,000 triangles against its own full solve. Measured
-    (2026-12-25): volume -4.9 %, crosses 13.7 deg apart on average (area-weighted over the faces
+    (2026-12-25): volume -5.0 %, crosses 13.3 deg apart on average (area-weighted over the faces
     salient in the full solve), 69 % of the area in the same zone. A *structured* 1,152-triangle
     roof transferred the same way differs by -0.5 %, 10.7 deg and 75 %: most of the difference is
     the mesh dependence of the discrete field (eq. 13), not the coarsening. Tolerances: 8 %, 18 deg,

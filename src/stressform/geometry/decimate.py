@@ -44,8 +44,9 @@ MAX_NORMAL_TURN_DEG = 30.0
 MIN_QUALITY = 0.2
 #: A boundary vertex whose boundary turns by more than this (degrees) is kept.
 CORNER_DEG = 20.0
-#: Fraction of the edges, the shortest, considered in one pass.
-CANDIDATE_FRACTION = 0.3
+#: Fraction of the edges, the shortest, considered in one pass (0.3, 0.15, 0.08: 34, 20, 18 s for the
+#: 278k-triangle subdivided bunny to 10k on the loaded 2-core machine, the same triangle quality).
+CANDIDATE_FRACTION = 0.15
 #: Collapse priorities within this relative width count as equal (taken in random order).
 KEY_BINS = 0.1
 #: Passes at most (each removes up to about a tenth of the vertices).
