@@ -129,14 +129,14 @@ def michell_field_coarse(V: np.ndarray, F: np.ndarray, fixed: np.ndarray, f: np.
     MichellField
         Per-face arrays on ``F``, ``u`` on ``V``; ``value``/``volume`` the coarse optimum's;
         ``coarse`` = {"triangles", "vertices", "decimate_s", "solve_s", "transfer_s",
-        "load_moment_moved", "load_moment_error", "load_on_supports"} (times in s; the load entries
-        are :func:`carry_loads`'s report).
+        "load_moment_moved", "load_moment_error", "load_on_supports", "normals_flipped"} (times in s;
+        the load entries are :func:`carry_loads`'s report, the last :func:`transfer_field`'s).
 
     Raises
     ------
     InputError, UnsolvableError
-        As ``michell_field``, the latter naming the coarse mesh (the supports may hold the fine mesh
-        and not the coarse one: solve the full mesh then).
+        As ``michell_field``; from the coarse solve they name the coarse mesh (the supports may hold
+        the fine mesh and not the coarse one: solve the full mesh then).
     """
     step = progress or (lambda message: None)
     V = np.asarray(V, dtype=np.float64)
@@ -164,9 +164,9 @@ def michell_field_coarse(V: np.ndarray, F: np.ndarray, fixed: np.ndarray, f: np.
     try:
         mc = michell_field(Vc, Fc, fixed_c, fc, thickness, strain_limit=strain_limit, bending=bending,
                            stress_limit=stress_limit, boundary_hinges=boundary_hinges, progress=progress)
-    except UnsolvableError as e:
-        raise UnsolvableError(f"{e} (on the coarse mesh of {len(Fc)} triangles the field is solved on; "
-                              "optimize.field_max_triangles = \"full\" solves the full mesh)") from None
+    except (InputError, UnsolvableError) as e:   # e.g. loads that all land on coarse supports
+        raise type(e)(f"{e} (on the coarse mesh of {len(Fc)} triangles the field is solved on; "
+                      "optimize.field_max_triangles = \"full\" solves the full mesh)") from None
     t_solve = time.perf_counter() - t0
 
     t0 = time.perf_counter()
