@@ -14,8 +14,10 @@ solve, on meshes of 20k-280k triangles (TIME_CASES). Per case: the full solve's 
 in ``--cache`` since it takes up to an hour; skipped above ``FULL_MAX_TRIANGLES`` unless cached),
 the coarse path's times (decimation and load transfer, cone program, transfer back), its volume's
 difference, the mean angle between the two fields' representative directions (line fields, mod 180,
-area-weighted over the faces salient in the full solve), the same between the crosses (mod 90: what the
-layout follows), and the area fraction of faces in the same zone (§6.3) and with the same salience.
+area-weighted over the faces salient in the full solve; in zone 1 both families are critical and the
+representative arm is either, so also over the faces in zone 3 in both), the same between the crosses
+(mod 90: what the layout follows), and the area fraction of faces in the same zone (§6.3) and with the
+same salience.
 ``--max-triangles N`` sets the coarse size. Each case runs in a subprocess (peak RSS is its own).
 """
 
@@ -106,8 +108,10 @@ def _compare(full, coarse, area) -> dict:
     w = area * full["salient"]
     line = np.degrees(np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", full["direction"], coarse["direction"])), 0, 1)))
     cross = np.minimum(line, 90.0 - line)
+    w3 = w * (full["zones"] == 3) * (coarse["zones"] == 3)
     return {"volume_diff": coarse["volume"] / full["volume"] - 1.0,
             "line_deg": float(np.sum(w * line) / np.sum(w)), "cross_deg": float(np.sum(w * cross) / np.sum(w)),
+            "line3_deg": float(np.sum(w3 * line) / max(np.sum(w3), 1e-300)),
             "zones_same": float(np.sum(area * (full["zones"] == coarse["zones"])) / np.sum(area)),
             "salient_same": float(np.sum(area * (full["salient"] == coarse["salient"])) / np.sum(area))}
 
@@ -171,20 +175,21 @@ def times_main(argv: list[str]) -> None:
         except subprocess.TimeoutExpired:
             res = {"rc": "timeout"}
         if res.get("rc") != 0:
-            rows.append(f"| {name} | failed ({res.get('rc')}: {res.get('err', '')}) |" + " |" * 14)
+            rows.append(f"| {name} | failed ({res.get('rc')}: {res.get('err', '')}) |" + " |" * 17)
         else:
             c, fu, lo = res["coarse"], res.get("full"), res.get("loss")
             full_cols = (f"{fu['total_s']:.1f} | {fu['iterations']} | {fu['volume']:.5g}" if fu else "not run | | ")
-            loss_cols = (f"{100 * lo['volume_diff']:+.2f}% | {lo['line_deg']:.1f} | {lo['cross_deg']:.1f} | "
-                         f"{100 * lo['zones_same']:.1f}% | {100 * lo['salient_same']:.1f}%" if lo else " | | | | ")
+            loss_cols = (f"{100 * lo['volume_diff']:+.2f}% | {lo['line_deg']:.1f} | {lo['line3_deg']:.1f} | "
+                         f"{lo['cross_deg']:.1f} | "
+                         f"{100 * lo['zones_same']:.1f}% | {100 * lo['salient_same']:.1f}%" if lo else " | | | | | ")
             rows.append(f"| {name} | {res['triangles']:,} | {full_cols} | {c['triangles']:,} | {c['decimate_s']:.1f} | "
                         f"{c['solve_s']:.1f} | {c['transfer_s']:.1f} | {c['total_s']:.1f} | {c['iterations']} | "
                         f"{c['volume']:.5g} | {loss_cols} | {res['peak_rss_gb']:.2f} |")
         print(rows[-1], flush=True)
     head = ("| case | triangles | full s | full iterations | full volume m³ | coarse triangles | decimate + loads s | "
             "coarse cone s | transfer s | coarse total s | coarse iterations | coarse volume m³ | volume diff | "
-            "direction diff deg (line) | cross diff deg | same zone | same salience | peak RSS GB |\n"
-            + "|---" * 18 + "|")
+            "direction diff deg (line) | line diff, zone 3 deg | cross diff deg | same zone | same salience | "
+            "peak RSS GB |\n" + "|---" * 19 + "|")
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     text = (f"\n## Field times: Michell field on a coarsened mesh ({max_triangles:,} triangles) vs the full solve, "
             f"{stamp} ({platform.node() or 'vm'}, 2 cores, Python {platform.python_version()})\n\n{head}\n"
