@@ -10,8 +10,10 @@ zone), and where the regular maximum sits (distance to its joint, along its memb
 frame stress). The changes between the first two spacings are the convergence figures of
 docs/methods/truss.md. Appends the table to bench/results/truss_check.md.
 
-Usage: .venv/bin/python bench/bench_truss_check_convergence.py [--cells 1.0 1.25] [--no-append] [example]
-(default truss-bar-bending; each check of it takes 2-4 minutes on 2 cores)
+Usage: .venv/bin/python bench/bench_truss_check_convergence.py [--cells 1.0 1.25] [--no-append] [--uniform]
+[--min-radius R] [example]
+(default truss-bar-bending; the graded mesh of geometry.capsule_graded, --uniform the grid before it;
+each check of the bending bar takes 1-3 minutes on 2 cores). Wall and CPU seconds of each check.
 """
 
 from __future__ import annotations
@@ -34,26 +36,28 @@ HERE = Path(__file__).resolve().parent
 CREASE_RADII = (2.0, 3.0, 4.0)
 
 
-def check_at(problem, res, cells: float) -> dict:
+def check_at(problem, res, cells: float, graded: bool = True) -> dict:
     """The design's check at ``cells`` per thinnest radius: its figures and what the regular maximum
     needs to be recomputed with other crease zones (surface crease points, the support zone)."""
     import stressform.verification as ver_mod
 
-    limit_tets = ver_mod.MAX_CHECK_TETRAHEDRA
-    ver_mod.MAX_CHECK_TETRAHEDRA = 10 * limit_tets          # the finer spacing exceeds the shipped limit
+    name = "MAX_TRUSS_CHECK_TETRAHEDRA" if graded else "MAX_CHECK_TETRAHEDRA"
+    limit_tets = getattr(ver_mod, name)
+    setattr(ver_mod, name, 10 * limit_tets)                 # the finer spacing may exceed the shipped limit
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         ver, _ = ver_mod.verify_truss_result(problem, res, notes=[], timings={}, baseline=False,
-                                             cells_per_radius=cells)
-        seconds = time.perf_counter() - t0
+                                             cells_per_radius=cells, graded=graded)
+        seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
-        ver_mod.MAX_CHECK_TETRAHEDRA = limit_tets
+        setattr(ver_mod, name, limit_tets)
     a = ver.analysis
     z = a.stress_zone
     creases = z["steps"]                                     # the joints' crease points (m)
     # (the zone ``in_zone`` holds the support / load zones and the shipped crease zones; larger crease
     # zones contain the shipped ones, so regular_with adds them to it)
-    return {"cells": cells, "tets": ver.mesh["tetrahedra"], "seconds": seconds, "compliance": a.metrics["compliance"],
+    return {"cells": cells, "tets": ver.mesh["tetrahedra"], "dofs": ver.mesh["dofs"], "seconds": seconds, "cpu": cpu,
+            "mesher": ver.mesh["mesher"], "solver": a.solver["name"], "compliance": a.metrics["compliance"],
             "peak": z["peak"], "regular": z["regular"], "regular_at": np.asarray(z["regular_at"]),
             "supports_only": z["regular_without_steps"], "points": a.model.points, "vm": a.vertex_von_mises,
             "zone": z["in_zone"], "creases": creases}
@@ -87,6 +91,9 @@ def main() -> None:
     ap.add_argument("example", nargs="?", default="truss-bar-bending")
     ap.add_argument("--cells", type=float, nargs="+", default=[1.0, 1.25])
     ap.add_argument("--no-append", action="store_true")
+    ap.add_argument("--uniform", action="store_true", help="the uniform grid (before issue 26 item 2) instead of the graded mesh")
+    ap.add_argument("--min-radius", type=float, default=None,
+                    help="optimize.min_radius (mesh units) instead of the example's (0.4 mm is the printable default)")
     args = ap.parse_args()
 
     from stressform.examples import EXAMPLES_DIR
@@ -94,23 +101,32 @@ def main() -> None:
     from stressform.problem import load_problem
     from stressform.verdict import stress_limit
 
-    problem = load_problem(EXAMPLES_DIR / f"{args.example}.toml")
+    path = EXAMPLES_DIR / f"{args.example}.toml"
+    problem = load_problem(path)
+    if args.min_radius is not None:                       # the problem file with another optimize.min_radius
+        from stressform.problem import parse_problem, tomllib
+
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+        data["optimize"]["min_radius"] = args.min_radius
+        problem = parse_problem(data, path)
     res = optimize(problem)
     limit, _ = stress_limit(problem)
     r_min = float(res.truss.sized.radii.min())
-    checks = [check_at(problem, res, cells) for cells in args.cells]
-    head = ("| cells / radius | tets | s | compliance (J) | peak / limit | supports only | "
+    checks = [check_at(problem, res, cells, graded=not args.uniform) for cells in args.cells]
+    head = ("| cells / radius | tets | DOFs | wall s | CPU s | compliance (J) | peak / limit | supports only | "
             + " | ".join(f"creases {k:g} r_min" for k in CREASE_RADII) + " | where (shipped zone) |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for c in checks:
-        cols = [f"{c['cells']:g}", f"{c['tets']:,}", f"{c['seconds']:.0f}", f"{c['compliance']:.5g}",
+        cols = [f"{c['cells']:g}", f"{c['tets']:,}", f"{c['dofs']:,}", f"{c['seconds']:.0f}", f"{c['cpu']:.0f}",
+                f"{c['compliance']:.5g}",
                 f"{c['peak'] / limit:.3f}", f"{c['supports_only'] / limit:.3f}",
                 *(f"{regular_with(c, k * r_min) / limit:.3f}" for k in CREASE_RADII), where(c, res, problem)]
         lines.append("| " + " | ".join(cols) + " |")
     if len(checks) > 1:
         c0, c1 = checks[0], checks[1]
         change = lambda x0, x1: f"{(x1 / x0 - 1) * 100:+.1f}%"  # noqa: E731
-        lines.append("| change | | | " + " | ".join([
+        lines.append("| change | | | | | " + " | ".join([
             change(c0["compliance"], c1["compliance"]), change(c0["peak"], c1["peak"]),
             change(c0["supports_only"], c1["supports_only"]),
             *(change(regular_with(c0, k * r_min), regular_with(c1, k * r_min)) for k in CREASE_RADII), ""]) + " |")
@@ -119,8 +135,10 @@ def main() -> None:
     if not args.no_append:
         stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
         with open(HERE / "results" / "truss_check.md", "a") as fh:
-            fh.write(f"\n## {args.example}: the P2 check of one frame design under refinement ({stamp}, "
-                     f"{platform.node()}, {os.cpu_count()} cores)\n\nThinnest radius {r_min * 1e3:.2f} mm; "
+            fh.write(f"\n## {args.example}{'' if args.min_radius is None else f' at min_radius {args.min_radius:g}'}: "
+                     f"the P2 check of one frame design under refinement ({stamp}, "
+                     f"{platform.node()}, {os.cpu_count()} cores)\n\n{checks[0]['mesher']} mesh, {checks[0]['solver']} "
+                     f"solver. Thinnest radius {r_min * 1e3:.2f} mm; "
                      f"regular maxima over the limit ({limit / 1e6:.3g} MPa) outside the support and load "
                      f"zones and crease zones of the stated radii (bench/bench_truss_check_convergence.py).\n\n"
                      f"{table}\n")

@@ -195,3 +195,84 @@ def test_bad_input():
     x, info = mg.solve(np.zeros_like(b))
     assert info.iterations == 0 and not np.any(x)
     assert isinstance(mg.levels[0].A, sp.csr_matrix)
+
+
+def _p2_cantilever(divisions=(24, 4, 4)):
+    """A 6 x 1 x 1 P2 tet beam (box_tet_mesh, p2_tets), E = 1, nu = 0.3, clamped at x = 0 and
+    pulled down at x = 6: (A, b, prolongation, coarse rigid modes) on the free DOFs."""
+    from stressform.fem.tet import p1_prolongation, p2_tets, tet_stiffness
+    from stressform.geometry.primitives import box_tet_mesh
+    from stressform.linalg.rigid import rigid_body_modes
+
+    V, T = box_tet_mesh((6.0, 1.0, 1.0), divisions)
+    points, tets10 = p2_tets(V, T)
+    K = tet_stiffness(points, tets10, 1.0, 0.3)
+    held = np.flatnonzero(points[:, 0] == 0.0)
+    fixed = np.zeros(3 * len(points), dtype=bool)
+    fixed[(3 * held[:, None] + np.arange(3)).ravel()] = True
+    free = np.flatnonzero(~fixed)
+    f = np.zeros(3 * len(points))
+    f[3 * np.flatnonzero(points[:, 0] == 6.0) + 2] = -1.0
+    P = p1_prolongation(tets10, len(points))
+    coarse = free[free < P.shape[1]]
+    modes = rigid_body_modes(V, 3)[coarse]
+    return K[free][:, free].tocsr(), f[free], P[free][:, coarse].tocsr(), modes, points, tets10
+
+
+def test_p1_prolongation_reproduces_linear_fields():
+    """Vertex values of a linear field, interpolated, equal the field at every P2 node."""
+    from stressform.fem.tet import p1_prolongation, p2_tets
+    from stressform.geometry.primitives import box_tet_mesh
+
+    V, T = box_tet_mesh((2.0, 1.0, 1.5), (3, 2, 2))
+    points, tets10 = p2_tets(V, T)
+    field = lambda x: np.column_stack([x @ [1.0, 2.0, -1.0] + 0.5, x @ [0.3, 0.0, 1.0], 2.0 - x[:, 1]])  # noqa: E731
+    P = p1_prolongation(tets10, len(points))
+    assert P.shape == (3 * len(points), 3 * len(V))
+    np.testing.assert_allclose(P @ field(V).ravel(), field(points).ravel(), atol=1e-12)
+
+
+def test_p2_multigrid_matches_the_direct_solve():
+    """P2 cantilever (11.7k free DOFs): the P2-over-P1 multigrid CG (Chebyshev on P2, one AMG
+    V-cycle on the P1 Galerkin matrix) reaches 1e-8 in few iterations (measured 21) and agrees with
+    PARDISO; the P1 level has under a sixth of the unknowns (1,800)."""
+    from stressform.linalg.multigrid import P2MultigridCGSolver
+
+    A, b, P, modes, *_ = _p2_cantilever()
+    solver = P2MultigridCGSolver(P, modes)
+    solver.factorize(A)
+    x = solver.solve(b)
+    assert solver.info.name == "p2mg-cg" and solver.info.iterations < 40
+    assert solver.info.relative_residual < 1e-8 * 1.01
+    x_direct, _ = solve(A, b, kind="direct")
+    np.testing.assert_allclose(x, x_direct, rtol=0, atol=1e-6 * np.abs(x_direct).max())
+    assert solver.multigrid.level_dofs[1] < A.shape[0] / 5
+
+
+def test_large_p2_solids_use_the_p2_multigrid(monkeypatch):
+    """analysis.solve_static picks the P2 multigrid for a P2 solid above the direct solver's DOF
+    limit under solver "auto" (here lowered to this small beam), and its displacements match the
+    direct solve's; surfaces (thin walls), explicit solvers and small P2 solids keep the old choice."""
+    import stressform.linalg.solvers as solvers
+    from stressform.analysis import p2_multigrid_applies, solid_model, solve_static
+
+    _, _, _, _, points, tets10 = _p2_cantilever((12, 2, 2))
+    model = solid_model(points[: int(tets10[:, :4].max()) + 1], tets10[:, :4], 1.0, order=2)
+    from stressform.fem.tet import tet_stiffness
+
+    K = tet_stiffness(model.points, model.elements, 1.0, 0.3)
+    constrained = np.zeros(model.ndof, dtype=bool)
+    constrained[(3 * np.flatnonzero(model.points[:, 0] == 0.0)[:, None] + np.arange(3)).ravel()] = True
+    f = np.zeros(model.ndof)
+    f[3 * np.flatnonzero(model.points[:, 0] == 6.0) + 2] = -1.0
+    n_free = int((~constrained).sum())
+    assert not p2_multigrid_applies(model, "auto", n_free)            # below the direct limit
+    u_direct, info_direct = solve_static(K, f[:, None], constrained, model, "auto")
+    assert info_direct["name"] != "p2mg-cg"
+    monkeypatch.setitem(solvers.DIRECT_MAX_DOFS, "volume", 100)
+    assert p2_multigrid_applies(model, "auto", n_free)
+    assert not p2_multigrid_applies(model, "direct", n_free) and not p2_multigrid_applies(model, "amg", n_free)
+    assert not p2_multigrid_applies(model, "auto", n_free, "surface")
+    u, info = solve_static(K, f[:, None], constrained, model, "auto")
+    assert info["name"] == "p2mg-cg" and info["iterations"] > 0
+    np.testing.assert_allclose(u, u_direct, rtol=0, atol=1e-6 * np.abs(u_direct).max())

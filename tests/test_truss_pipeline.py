@@ -297,7 +297,7 @@ def test_verify_truss_cantilever_matches_beam_theory(tmp_path):
     assert ver.mesh["volume"] == pytest.approx(ver.mesh["printed_volume"], rel=0.01)
     # the nodal force is applied in full and reacted at the held joint
     np.testing.assert_allclose(ver.analysis.f.reshape(-1, 3).sum(axis=0), [0.0, 0.0, -F], atol=1e-9)
-    assert ver.mesh["mesher"] == "capsule-sdf" and ver.mesh["supported_joints"] == 1
+    assert ver.mesh["mesher"] == "capsule-sdf-graded" and ver.mesh["supported_joints"] == 1
 
 
 def test_truss_and_lattice_are_checked_in_p2(tmp_path):
@@ -353,3 +353,40 @@ def test_a_support_on_one_foot_of_two_holds_the_truss(tmp_path):
     nodes = result.truss.graph.nodes[held]
     assert np.all(nodes[:, 0] <= 20.0 + 1e-9) and np.all(nodes[:, 2] <= 1e-6)
     assert np.isfinite(result.method["frame_compliance"]) and result.method["frame_compliance"] > 0
+
+
+def test_graded_truss_check_matches_the_uniform_grid(tmp_path, monkeypatch):
+    """Issue 26 item 2: the truss check meshes each member at its own radius (geometry.capsule_graded)
+    and solves large P2 meshes by P2-over-P1 multigrid CG. On a braced 2-cell cantilever frame
+    (10 mm cells, struts 0.8 mm, chords and joints 2.4 mm, held at x = 0, 20 N down at the tip) the
+    graded check at the same spacing across the thinnest strut has 0.60 of the uniform grid's tets
+    (19,050 against 31,717) and a compliance 4.5 % higher: the uniform grid meshes the chords at 3
+    cells per radius, the graded one at 1. Measured under refinement (graded, cells per radius 1 /
+    1.5 / 2 / 3): 0.918 / 0.854 / 0.855 / 0.830 mJ; uniform at r_min / 1 and / 2: 0.878 / 0.836 mJ.
+    Both are solved by the multigrid (above the direct limit, lowered to the graded mesh's size; its
+    agreement with the direct solve: tests/test_multigrid.py)."""
+    import stressform.linalg.solvers as solvers
+    from stressform.verification import verify_truss
+
+    problem = bar_problem(tmp_path)
+    cells = 2
+    x = np.arange(cells + 1) * 10.0
+    nodes = np.array([[xi, y, z] for xi in x for y in (0.0, 10.0) for z in (0.0, 10.0)])
+    idx = np.arange(len(nodes)).reshape(cells + 1, 4)
+    chords = [(idx[i, k], idx[i + 1, k]) for i in range(cells) for k in range(4)]
+    struts = ([(idx[i, a], idx[i, b]) for i in range(cells + 1) for a, b in ((0, 1), (2, 3), (0, 2), (1, 3))]
+              + [(idx[i, a], idx[i + 1, b]) for i in range(cells) for a, b in ((0, 3), (1, 2), (0, 1), (2, 3))])
+    edges = np.array(chords + struts)
+    radii = np.r_[np.full(len(chords), 2.4), np.full(len(struts), 0.8)]
+    fixed = np.zeros((len(nodes), 6), dtype=bool)
+    fixed[idx[0]] = True
+    loads = np.zeros((len(nodes), 6))
+    loads[idx[-1], 2] = -5.0
+    uniform = verify_truss(problem, nodes, edges, radii, fixed, loads, graded=False)
+    monkeypatch.setitem(solvers.DIRECT_MAX_DOFS, "volume", 1000)
+    graded = verify_truss(problem, nodes, edges, radii, fixed, loads)
+    assert graded.mesh["mesher"] == "capsule-sdf-graded" and uniform.mesh["mesher"] == "capsule-sdf"
+    assert graded.mesh["spacing"] == pytest.approx(uniform.mesh["spacing"], rel=1e-12)
+    assert graded.mesh["tetrahedra"] < 0.65 * uniform.mesh["tetrahedra"]
+    assert graded.metrics["compliance"] == pytest.approx(uniform.metrics["compliance"], rel=0.06)
+    assert graded.analysis.solver["name"] == "p2mg-cg"

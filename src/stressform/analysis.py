@@ -507,13 +507,45 @@ def solve_static(K: sp.csr_matrix, f: np.ndarray, constrained: np.ndarray, model
     """
     free = np.flatnonzero(~constrained)
     Kff = K[free][:, free].tocsr()
-    rbm = rigid_body_modes(model.points, model.dofs_per_node)[free]
     hint = "surface" if model.kind == "shell" or model.thin_walled else "volume"
-    x, info = solve(Kff, f[free], kind=solver, near_null_space=rbm, dimension_hint=hint)
+    if p2_multigrid_applies(model, solver, free.size, hint):
+        x, info = _solve_p2_multigrid(Kff, f[free], model, free)
+    else:
+        rbm = rigid_body_modes(model.points, model.dofs_per_node)[free]
+        x, info = solve(Kff, f[free], kind=solver, near_null_space=rbm, dimension_hint=hint)
     u = np.zeros((model.ndof,) + f.shape[1:])
     u[free] = x
     return u, {"name": info.name, "relative_residual": float(info.relative_residual),
                "iterations": info.iterations}
+
+
+def p2_multigrid_applies(model: Model, solver: str, n_free: int, hint: str = "volume") -> bool:
+    """Whether :func:`solve_static` solves ``model`` with ``linalg.multigrid.P2MultigridCGSolver``:
+    a P2 solid (volume) under ``solver = "auto"`` too large for the direct solver
+    (``DIRECT_MAX_DOFS``), where AMG-CG on the whole P2 matrix was the choice before. Measured on
+    the truss checks (issue 26 item 2, bench/results/truss_check.md): AMG's hierarchy of a 3.6M-DOF
+    P2 matrix ran out of 23 GB, the P1-coarse multigrid needs little beyond the matrix."""
+    from .linalg.solvers import DIRECT_MAX_DOFS
+
+    return (solver == "auto" and model.kind == "solid" and hint == "volume" and model.elements.shape[1] == 10
+            and n_free > DIRECT_MAX_DOFS["volume"])
+
+
+def _solve_p2_multigrid(Kff: sp.csr_matrix, f: np.ndarray, model: Model, free: np.ndarray):
+    """``solve``'s ``(x, info)`` by P2-over-P1 multigrid CG on the free DOFs ``free``."""
+    from .fem.tet import p1_prolongation
+    from .linalg.multigrid import P2MultigridCGSolver
+
+    P = p1_prolongation(model.elements, len(model.points), model.dofs_per_node)
+    coarse = free[free < P.shape[1]]                     # the free vertex DOFs (vertices come first)
+    P = P[free][:, coarse].tocsr()
+    n_vertices = int(model.elements[:, :4].max()) + 1
+    modes = rigid_body_modes(model.points[:n_vertices], model.dofs_per_node)[coarse]
+    solver = P2MultigridCGSolver(P, modes)
+    solver.near_null_space = rigid_body_modes(model.points, model.dofs_per_node)[free]
+    solver.factorize(Kff)
+    x = solver.solve(f)
+    return x, solver.info
 
 
 def analyze_model(problem: Problem, model: Model, progress=None, load_options: dict | None = None,

@@ -662,6 +662,14 @@ def baseline_entry(kind: str, thickness_si: float | None, base: Verification, pa
 # trusses (paper 004): the union of member capsules, meshed from its distance field
 # ----------------------------------------------------------------------------------------------
 
+#: Largest truss check (P2 tetrahedra of the graded mesh, geometry.capsule_graded); a larger truss
+#: is not checked (its note says why, its verdict is ``unverified``). Grounded in the checks of the
+#: shipped trusses on the 2-core, 23 GB machine (issue 26 item 2, bench/results/truss_check.md;
+#: P2-over-P1 multigrid CG): 440k tets (2.35M DOFs) 205 s wall / 131 s CPU and 6.6 GB peak; 642k
+#: tets (3.15M DOFs) 277 s / 169 s and 9.5 GB peak, about 15 kB a tet. 800k then needs ~12 GB and
+#: 4-6 minutes, half the machine's memory. The shells' MAX_CHECK_TETRAHEDRA (PARDISO) is apart.
+MAX_TRUSS_CHECK_TETRAHEDRA = 800_000
+
 #: Background grid cells per smallest member radius of the truss check mesh
 #: (geometry.capsule_tets): two cells across the thinnest member, whose inscribed ball (radius
 #: r = h) then still holds grid nodes (a cube's circumradius is 0.87 h). Issue 26 item 2, measured
@@ -689,16 +697,23 @@ def _member_volume(nodes_mesh: np.ndarray, edges_: np.ndarray, radii_mesh: np.nd
 
 
 def truss_check_tetrahedra(nodes_mesh: np.ndarray, edges_: np.ndarray, radii_mesh: np.ndarray,
-                           spacing: float) -> int:
-    """Estimated tetrahedra of :func:`verify_truss`'s mesh at grid ``spacing`` (mesh units): the
-    member volume Σ π r² l over the Kuhn tet volume h³/6, times 1.5 for the clipped tets along the
-    surface and the joints' spheres (measured 1.2-1.4 on lattices)."""
+                           spacing: float, graded: bool = False) -> int:
+    """Estimated tetrahedra of :func:`verify_truss`'s mesh at grid ``spacing`` (mesh units, at the
+    thinnest member). Uniform: the member volume Σ π r² l over the Kuhn tet volume h³/6, times 1.5
+    for the clipped tets along the surface and the joints' spheres (measured 1.2-1.4 on lattices).
+    ``graded``: ``capsule_graded.graded_tetrahedra_estimate``, each member at its own size."""
+    if graded:
+        from .geometry.capsule_graded import graded_tetrahedra_estimate
+
+        lengths = np.linalg.norm(nodes_mesh[edges_[:, 1]] - nodes_mesh[edges_[:, 0]], axis=1)
+        return graded_tetrahedra_estimate(lengths, radii_mesh, float(radii_mesh.min()) / spacing)
     return int(1.5 * _member_volume(nodes_mesh, edges_, radii_mesh) / (spacing**3 / 6.0))
 
 
 def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, radii_mesh: np.ndarray,
                  fixed: np.ndarray, loads: np.ndarray, spacing: float | None = None,
-                 progress=None, cases: tuple = ()) -> Verification:
+                 progress=None, cases: tuple = (), graded: bool = True,
+                 max_tetrahedra: int | None = None) -> Verification:
     """P2 solid check of a truss: its union of capsules, with the frame model's supports and loads.
 
     Parameters
@@ -710,7 +725,11 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
     loads : (k, 6) nodal forces (N), or (c, k, 6) for c load cases named ``cases``; each node's
         force is spread by area over its joint's boundary faces (moments: none in a truss problem).
     spacing : background grid spacing (mesh units); default the smallest radius /
-        ``TRUSS_CELLS_PER_RADIUS``.
+        ``TRUSS_CELLS_PER_RADIUS``. ``graded`` (the default): the spacing at the thinnest member,
+        every other member meshed at the same cells per radius (geometry.capsule_graded); else one
+        uniform grid of that spacing (geometry.capsule_tets).
+    max_tetrahedra : the graded mesh's limit: ``capsule_graded.TooManyTetrahedra`` is raised in
+        the mesher, before any solve, when it is passed.
 
     The truss solid is meshed from its signed distance field (geometry.capsule_tets: the same union
     of member cylinders and node spheres as ``truss_solid`` writes to truss.stl, without facets),
@@ -721,6 +740,7 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
     """
     from dataclasses import replace
 
+    from .geometry.capsule_graded import graded_capsule_tets
     from .geometry.capsule_tets import capsule_union_tets
     from .geometry.topology import signed_volume
     from .geometry.tubes import largest_member_radius, truss_solid
@@ -732,8 +752,16 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
     node_radius = largest_member_radius(len(nodes_mesh), edges_, radii_mesh)
     h = spacing if spacing is not None else float(radii_mesh.min()) / TRUSS_CELLS_PER_RADIUS
     step(f"solid check: meshing the truss's {len(edges_)} members from their distance field (spacing "
-         f"{h:.3g} {problem.units})")
-    cm = capsule_union_tets(nodes_mesh, edges_, radii_mesh, node_radius, spacing=h)
+         f"{h:.3g} {problem.units}{', graded: the same cells per radius on every member' if graded else ''})")
+
+    def mesh_at(scale: float):
+        if graded:           # cells per radius such that the thinnest member gets spacing h
+            return graded_capsule_tets(nodes_mesh, edges_, radii_mesh * scale, node_radius * scale,
+                                       cells_per_radius=float(radii_mesh.min()) * scale / h,
+                                       max_tets=max_tetrahedra)
+        return capsule_union_tets(nodes_mesh, edges_, radii_mesh * scale, node_radius * scale, spacing=h)
+
+    cm = mesh_at(1.0)
     # the mesh is inscribed in the round surface (its boundary vertices lie on it), so it holds 4-10 %
     # less volume and its members bend ~2x that much more; one re-mesh with the radii scaled to the
     # printed volume (truss_solid's union, whose facets keep the circle's area) removes that bias
@@ -742,7 +770,7 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
     grow = 1.0
     if target > 0 and cm.volume > 0:
         grow = float(np.sqrt(target / cm.volume))
-        cm = capsule_union_tets(nodes_mesh, edges_, radii_mesh * grow, node_radius * grow, spacing=h)
+        cm = mesh_at(grow)
     boundary = np.unique(cm.boundary)
     tree = cKDTree(cm.points[boundary])
 
@@ -789,7 +817,8 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
     crease_radius = TRUSS_CREASE_ZONE_RADII * float(radii_mesh.min())
     _leave_out_steps(a, creases * to_si, crease_radius * to_si, problem.material.yield_strength,
                      kind="joint creases")
-    mesh = {"mesher": "capsule-sdf", "tetrahedra": len(cm.tets), "nodes": len(a.model.points),
+    mesh = {"mesher": "capsule-sdf-graded" if graded else "capsule-sdf", "tetrahedra": len(cm.tets),
+            "nodes": len(a.model.points),
             "dofs": int(a.model.ndof), "order": 2, "spacing": h * to_si,
             "volume": cm.volume * to_si**3, "printed_volume": target * to_si**3,
             "inscribed_volume": inscribed_volume * to_si**3,
@@ -802,16 +831,26 @@ def verify_truss(problem: Problem, nodes_mesh: np.ndarray, edges_: np.ndarray, r
     return ver
 
 
+#: A graded check is skipped without meshing only when its estimate is this many times over
+#: MAX_TRUSS_CHECK_TETRAHEDRA (the estimate is within a factor 2 of the meshes measured); nearer the limit
+#: the mesher itself stops at the limit (``capsule_graded.TooManyTetrahedra``), in seconds.
+TRUSS_ESTIMATE_SLACK = 3.0
+
+
 def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: float = TRUSS_CELLS_PER_RADIUS,
-                        notes: list | None = None, timings: dict | None = None, baseline: bool = True
-                        ) -> tuple[Verification | None, Verification | None]:
+                        notes: list | None = None, timings: dict | None = None, baseline: bool = True,
+                        graded: bool = True) -> tuple[Verification | None, Verification | None]:
     """P2 solid checks of a truss run (``methods.truss.pipeline.TrussResult``): the truss and its
     axis-lattice baseline (its stress-sized design when the truss is stress-sized, else its uniform
-    one), each when its mesh stays within ``MAX_CHECK_TETRAHEDRA`` (a note in ``notes`` says why one
-    is skipped; no baseline check without the truss's). Both are meshed
-    at one spacing (the smaller of their smallest radii / ``cells_per_radius``), so that their
-    ratio compares the layouts, not the meshes. Times go to ``timings``. ``notes`` and ``timings``
+    one), each when its mesh stays within ``MAX_TRUSS_CHECK_TETRAHEDRA`` (``graded``, the default;
+    ``MAX_CHECK_TETRAHEDRA`` on the uniform grid; a note in ``notes`` says why one is skipped; no
+    baseline check without the truss's). Both are meshed at one spacing at their thinnest member
+    (the smaller of their smallest radii / ``cells_per_radius``), so that their ratio compares the
+    layouts, not the meshes. Times go to ``timings``. ``notes`` and ``timings``
     default to ``res.notes`` and ``res.timings``."""
+    from .geometry.capsule_graded import TooManyTetrahedra
+
+    limit = MAX_TRUSS_CHECK_TETRAHEDRA if graded else MAX_CHECK_TETRAHEDRA
     step = progress or (lambda msg: None)
     notes = res.notes if notes is None else notes
     timings = res.timings if timings is None else timings
@@ -828,17 +867,25 @@ def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: 
         if out and (out[0] is None or not baseline):     # no baseline ratio without the truss's own check
             out.append(None)
             continue
-        est = truss_check_tetrahedra(lay.graph.nodes, lay.edges, radii / to_si, h)
-        if est > MAX_CHECK_TETRAHEDRA:
-            notes.append(f"P2 check of the {what} skipped: about {est:,} tetrahedra at spacing {h:.3g} "
-                             f"{problem.units} (limit {MAX_CHECK_TETRAHEDRA:,}); its frame-model figures stand. "
-                             "A lower optimize.resolution (fewer, thicker members) can be checked")
+        est = truss_check_tetrahedra(lay.graph.nodes, lay.edges, radii / to_si, h, graded=graded)
+        skipped = (f"P2 check of the {what} skipped: about {{:,}} tetrahedra at spacing {h:.3g} {problem.units}"
+                   f"{' (graded)' if graded else ''} (limit {limit:,}); its frame-model figures "
+                   "stand. A lower optimize.resolution (fewer, thicker members) or a larger optimize.min_radius "
+                   "can be checked")
+        if est > (TRUSS_ESTIMATE_SLACK if graded else 1.0) * limit:
+            notes.append(skipped.format(est))
             out.append(None)
             continue
         step(f"verifying the {what} (P2 solid of its members and joints)")
         t0 = time.perf_counter()
-        out.append(verify_truss(problem, lay.graph.nodes, lay.edges, radii / to_si, lay.fixed,
-                                lay.loads if lay.case_loads is None else lay.case_loads,
-                                spacing=h, progress=step, cases=lay.cases))
+        try:
+            out.append(verify_truss(problem, lay.graph.nodes, lay.edges, radii / to_si, lay.fixed,
+                                    lay.loads if lay.case_loads is None else lay.case_loads,
+                                    spacing=h, progress=step, cases=lay.cases, graded=graded,
+                                    max_tetrahedra=limit if graded else None))
+        except TooManyTetrahedra as e:                   # the graded mesher stops at the limit
+            notes.append(skipped.format(e.count))
+            out.append(None)
+            continue
         timings["verify" if what == "truss" else "verify_baseline"] = time.perf_counter() - t0
     return out[0], (out[1] if len(out) > 1 else None)

@@ -128,6 +128,26 @@ def p2_tets(points: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return points10, tets10
 
 
+def p1_prolongation(tets10: np.ndarray, n_nodes: int, dofs_per_node: int = DOFS_PER_NODE) -> sp.csr_matrix:
+    """Linear interpolation ``(d n_nodes, d n_vertices)`` of vertex values to every node of P2 tets.
+
+    ``tets10 (m, 10)`` as :func:`p2_tets` writes them (vertices ``0 .. n_vertices - 1`` first, the
+    mid-edge nodes after them): a vertex takes its own value, a mid-edge node the mean of its
+    edge's ends, so the columns span the P1 functions on the same tets. DOFs node-major.
+    """
+    tets10 = _as_tets(tets10, allowed=(10,))
+    n_vertices = int(tets10[:, :4].max()) + 1
+    mid = tets10[:, 4:].ravel()
+    ends = tets10[:, TET10_EDGES].reshape(-1, 2)
+    mid, first = np.unique(mid, return_index=True)
+    ends = ends[first]
+    rows = np.concatenate([np.arange(n_vertices), mid, mid])
+    cols = np.concatenate([np.arange(n_vertices), ends[:, 0], ends[:, 1]])
+    vals = np.concatenate([np.ones(n_vertices), np.full(2 * len(mid), 0.5)])
+    nodal = sp.csr_matrix((vals, (rows, cols)), shape=(n_nodes, n_vertices))
+    return sp.kron(nodal, sp.identity(dofs_per_node, format="csr"), format="csr")
+
+
 def tet_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
     """Signed volumes (m,) of 4- or 10-node tets from their corners; positive when positively
     oriented. Units: length^3."""

@@ -417,19 +417,16 @@ def _node_xyz(v, origin, h, sx, sy):
 
 
 @njit(cache=True, parallel=True)
-def _cut_roots(cuts, phi, prims, origin, h, dims, size, nb, start, items):
-    """Root ``t (c,)`` of ``phi`` on each crossing edge, as a fraction from its lower node."""
-    sx, sy = dims[0], dims[1]
-    t_out = np.empty(cuts.size)
+def _cut_roots_points(A, B, fa_all, fb_all, prims, h, origin, size, nb, start, items):
+    """Root ``t (c,)`` of ``phi`` on each crossing edge ``A -> B`` (``(c, 3)`` ends of signs
+    ``fa, fb``), as a fraction from ``A``; ``h`` scales the tolerance ``ROOT_RTOL h``."""
+    t_out = np.empty(A.shape[0])
     tol = ROOT_RTOL * h
-    for c in prange(cuts.size):
-        v = cuts[c] // 7
-        d = cuts[c] % 7 + 1
-        u = v + _dir_offset(d, sx, sy)
-        x0, y0, z0 = _node_xyz(v, origin, h, sx, sy)
-        ex, ey, ez = (d & 1) * h, ((d >> 1) & 1) * h, ((d >> 2) & 1) * h
+    for c in prange(A.shape[0]):
+        x0, y0, z0 = A[c, 0], A[c, 1], A[c, 2]
+        ex, ey, ez = B[c, 0] - x0, B[c, 1] - y0, B[c, 2] - z0
         ta, tb = 0.0, 1.0
-        fa, fb = phi[v], phi[u]
+        fa, fb = fa_all[c], fb_all[c]
         t = fa / (fa - fb)
         side = 0
         for _ in range(ROOT_ITERATIONS):
@@ -451,16 +448,25 @@ def _cut_roots(cuts, phi, prims, origin, h, dims, size, nb, start, items):
     return t_out
 
 
+def _cut_roots(cuts, phi, prims, origin, h, dims, size, nb, start, items):
+    """Root ``t (c,)`` of ``phi`` on each crossing grid edge, as a fraction from its lower node."""
+    sx, sy = int(dims[0]), int(dims[1])
+    v = cuts // 7
+    d = cuts % 7 + 1
+    u = v + (d & 1) + sx * ((d >> 1) & 1) + sx * sy * ((d >> 2) & 1)
+    return _cut_roots_points(_grid_points(v, origin, h, sx, sy), _grid_points(u, origin, h, sx, sy),
+                             phi[v], phi[u], prims, h, origin, size, nb, start, items)
+
+
 @njit(cache=True, parallel=True)
-def _snap_nodes(snapped, phi, arg, prims, origin, h, dims, size, nb, start, items):
-    """Positions ``(s, 3)`` of the snapped nodes, projected onto the surface."""
-    sx, sy = dims[0], dims[1]
-    out = np.empty((snapped.size, 3))
+def _snap_points(X, phi, arg, prims, h, origin, size, nb, start, items):
+    """Positions ``(s, 3)`` of the points ``X (s, 3)`` (distance ``phi``, nearest capsule ``arg``)
+    projected onto the surface; ``h`` scales the tolerance ``ROOT_RTOL h``."""
+    out = np.empty((X.shape[0], 3))
     tol = ROOT_RTOL * h
-    for s in prange(snapped.size):
-        v = snapped[s]
-        x, y, z = _node_xyz(v, origin, h, sx, sy)
-        f, p = phi[v], arg[v]
+    for s in prange(X.shape[0]):
+        x, y, z = X[s, 0], X[s, 1], X[s, 2]
+        f, p = phi[s], arg[s]
         for _ in range(SNAP_ITERATIONS):
             if abs(f) <= tol or p < 0:
                 break
@@ -482,6 +488,12 @@ def _snap_nodes(snapped, phi, arg, prims, origin, h, dims, size, nb, start, item
         out[s, 1] = y
         out[s, 2] = z
     return out
+
+
+def _snap_nodes(snapped, phi, arg, prims, origin, h, dims, size, nb, start, items):
+    """Positions ``(s, 3)`` of the snapped grid nodes, projected onto the surface."""
+    X = _grid_points(snapped, origin, h, int(dims[0]), int(dims[1]))
+    return _snap_points(X, phi[snapped], arg[snapped], prims, h, origin, size, nb, start, items)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -691,10 +703,7 @@ def _stencil_counts(active, phi, cuts, t_cut, origin, h, dims, n_nodes):
     steiner = np.zeros(n_bg, dtype=np.int64)
     n_chunks = (active.size + CUBE_CHUNK - 1) // CUBE_CHUNK
     for ch in prange(n_chunks):
-        s = np.empty(4, dtype=np.int64)
-        gid = np.empty(11, dtype=np.int64)
-        pos = np.empty((11, 3))
-        pieces = np.empty((8, 4), dtype=np.int64)
+        s, gid, pos, pieces = _scratch()
         for q in range(ch * CUBE_CHUNK, min((ch + 1) * CUBE_CHUNK, active.size)):
             for kt in range(6):
                 _cube_tet(active[q], kt, phi, cuts, t_cut, origin, h, dims, n_nodes, s, gid, pos)
@@ -710,28 +719,49 @@ def _stencil_fill(active, phi, cuts, t_cut, origin, h, dims, n_nodes, offsets, s
     """Write the pieces (global ids, positively oriented on the unsnapped geometry)."""
     n_chunks = (active.size + CUBE_CHUNK - 1) // CUBE_CHUNK
     for ch in prange(n_chunks):
-        s = np.empty(4, dtype=np.int64)
-        gid = np.empty(11, dtype=np.int64)
-        pos = np.empty((11, 3))
-        pieces = np.empty((8, 4), dtype=np.int64)
+        s, gid, pos, pieces = _scratch()
         for q in range(ch * CUBE_CHUNK, min((ch + 1) * CUBE_CHUNK, active.size)):
             for kt in range(6):
                 b = 6 * q + kt
                 if offsets[b + 1] == offsets[b]:
                     continue
                 _cube_tet(active[q], kt, phi, cuts, t_cut, origin, h, dims, n_nodes, s, gid, pos)
-                n, st, az = _stencil(s, gid, pos, pieces)
-                if st:
-                    si = steiner_offsets[b]
-                    gid[_STEINER] = steiner_base + si
-                    for a in range(3):
-                        steiner_pos[si, a] = pos[_STEINER, a]
-                o = offsets[b]
-                for k in range(n):
-                    _orient(pieces, k, pos)
-                    for c in range(4):
-                        tets[o + k, c] = gid[pieces[k, c]]
-                    allzero[o + k] = az
+                _emit_pieces(s, gid, pos, pieces, steiner_offsets[b], steiner_base, steiner_pos, offsets[b],
+                             tets, allzero)
+
+
+@njit(cache=True)
+def _scratch():
+    """Per-chunk buffers of the stencil loops: signs (4,), ids (11,), positions (11, 3) of a
+    background tet's corners, cut points and Steiner point, and its pieces (8, 4)."""
+    return (np.empty(4, dtype=np.int64), np.empty(11, dtype=np.int64), np.empty((11, 3)),
+            np.empty((8, 4), dtype=np.int64))
+
+
+def _piece_buffers(counts, steiner):
+    """Offsets ``(b + 1,)`` of each background tet's pieces and Steiner points from their
+    ``counts, steiner (b,)``, and the empty ``tets (t, 4)``, ``allzero (t,)``, ``steiner_pos (s, 3)``."""
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    steiner_offsets = np.concatenate([[0], np.cumsum(steiner)])
+    n_pieces, n_steiner = int(offsets[-1]), int(steiner_offsets[-1])
+    return (offsets, steiner_offsets, np.empty((n_pieces, 4), dtype=np.int64), np.empty(n_pieces, dtype=np.bool_),
+            np.empty((n_steiner, 3)))
+
+
+@njit(cache=True)
+def _emit_pieces(s, gid, pos, pieces, si, steiner_base, steiner_pos, o, tets, allzero):
+    """Write the stencil pieces of one background tet (signs ``s``, ids ``gid``, positions ``pos``)
+    from row ``o`` of ``tets``, positively oriented; its Steiner point, if any, as number ``si``."""
+    n, st, az = _stencil(s, gid, pos, pieces)
+    if st:
+        gid[_STEINER] = steiner_base + si
+        for a in range(3):
+            steiner_pos[si, a] = pos[_STEINER, a]
+    for k in range(n):
+        _orient(pieces, k, pos)
+        for c in range(4):
+            tets[o + k, c] = gid[pieces[k, c]]
+        allzero[o + k] = az
 
 
 # ----------------------------------------------------------------------------------------------
@@ -739,11 +769,17 @@ def _stencil_fill(active, phi, cuts, t_cut, origin, h, dims, n_nodes, offsets, s
 # ----------------------------------------------------------------------------------------------
 
 @njit(cache=True, parallel=True)
-def _phi_points(P, prims, origin, size, nb, start, items):
+def _phi_arg_points(P, prims, origin, size, nb, start, items):
+    """``phi (n,)`` and the nearest capsule ``(n,) int64`` (-1 when none is near) at points ``P (n, 3)``."""
     out = np.empty(P.shape[0])
+    arg = np.empty(P.shape[0], dtype=np.int64)
     for q in prange(P.shape[0]):
-        out[q], _p = _phi_point(P[q, 0], P[q, 1], P[q, 2], prims, origin, size, nb, start, items)
-    return out
+        out[q], arg[q] = _phi_point(P[q, 0], P[q, 1], P[q, 2], prims, origin, size, nb, start, items)
+    return out, arg
+
+
+def _phi_points(P, prims, origin, size, nb, start, items):
+    return _phi_arg_points(P, prims, origin, size, nb, start, items)[0]
 
 
 def tet_quality(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
@@ -1067,29 +1103,43 @@ def capsule_union_tets(nodes, edges, radii, node_radius=None, spacing=None, *, s
     del active_mask
     active = ii + sx * (jj + sy * kk)
     counts, steiner = _stencil_counts(active, phi, cuts, t_cut, origin, h, dims, n_nodes)
-    offsets = np.concatenate([[0], np.cumsum(counts)])
-    steiner_offsets = np.concatenate([[0], np.cumsum(steiner)])
-    n_steiner = int(steiner_offsets[-1])
-    tets = np.empty((int(offsets[-1]), 4), dtype=np.int64)
-    allzero = np.empty(len(tets), dtype=np.bool_)
-    steiner_pos = np.empty((n_steiner, 3))
+    offsets, steiner_offsets, tets, allzero, steiner_pos = _piece_buffers(counts, steiner)
+    n_steiner = len(steiner_pos)
     _stencil_fill(active, phi, cuts, t_cut, origin, h, dims, n_nodes, offsets, steiner_offsets,
                   8 * n_nodes, tets, allzero, steiner_pos)
     del counts, steiner, offsets, steiner_offsets, active
 
+    def positions(ids):
+        return _positions(ids, n_nodes, origin, h, dims, snapped, snapped_pos, cuts, t_cut, steiner_pos)
+
+    def phi_points(X):
+        return _phi_points(X, prims, origin, size, nb, start, items)
+
+    mesh = _finish(tets, allzero, positions, phi_points, h, step)
+    mesh.sdf_volume_estimate = sdf_estimate
+    mesh.steiner = n_steiner
+    mesh.time_s = time.perf_counter() - t_start
+    return mesh
+
+
+def _finish(tets, allzero, positions, phi_points, h, step) -> CapsuleMesh:
+    """Steps 5 (all-surface tets) and 6 of the stuffing, shared by the uniform and the graded
+    background: ``tets (t, 4)`` global vertex ids of the pieces, ``allzero (t,)`` the pieces of
+    background tets with every corner on the surface, ``positions(ids) -> (n, 3)``,
+    ``phi_points(X) -> (n,)``, ``h`` the finest spacing. ``sdf_volume_estimate``, ``time_s`` and
+    ``steiner`` are left to the caller."""
     # all-surface tets: keep those whose centroid is inside, unless flat
     flagged = np.flatnonzero(allzero)
     if flagged.size:
-        corners = _positions(tets[flagged].ravel(), n_nodes, origin, h, dims, snapped, snapped_pos,
-                             cuts, t_cut, steiner_pos).reshape(-1, 4, 3)
-        outside = _phi_points(corners.mean(axis=1), prims, origin, size, nb, start, items) >= 0.0
+        corners = positions(tets[flagged].ravel()).reshape(-1, 4, 3)
+        outside = phi_points(corners.mean(axis=1)) >= 0.0
         sliver = np.abs(_corner_quality(corners)) < SURFACE_TET_MIN_QUALITY
         tets = np.delete(tets, flagged[outside | sliver], axis=0)
 
     # compact the vertex ids, then drop pieces that snapping made non-positive
     used, inverse = np.unique(tets, return_inverse=True)
     tets = inverse.reshape(-1, 4).astype(np.int64)
-    points = _positions(used, n_nodes, origin, h, dims, snapped, snapped_pos, cuts, t_cut, steiner_pos)
+    points = positions(used)
     vol = tet_signed_volumes(points, tets)
     bad = vol <= 0.0
     n_bad = int(bad.sum())
@@ -1123,6 +1173,5 @@ def capsule_union_tets(nodes, edges, radii, node_radius=None, spacing=None, *, s
         vol = tet_signed_volumes(points, tets)
     step(f"capsule mesh: {len(tets)} tets, {len(points)} points, {n_pinch} pinched vertices split, {n_cap} tunnel tets")
     return CapsuleMesh(points=points, tets=tets, boundary=np.ascontiguousarray(boundary, dtype=np.int64),
-                       spacing=h, volume=float(vol.sum()), sdf_volume_estimate=sdf_estimate,
-                       time_s=time.perf_counter() - t_start, inverted=n_bad, steiner=n_steiner,
+                       spacing=h, volume=float(vol.sum()), sdf_volume_estimate=None, time_s=0.0, inverted=n_bad,
                        pinches=n_pinch, tunnel_tets=n_cap)

@@ -146,46 +146,37 @@ class _Level:
     lam: float = 0.0
 
 
-class GridMultigrid:
-    """Geometric multigrid V-cycle and PCG for a masked structured grid.
+class Multigrid:
+    """Multigrid V-cycle and PCG over given prolongations (finest first).
 
     Parameters
     ----------
     A : (n, n) sparse SPD
-        Stiffness of the free DOFs (all DOFs when ``free_dofs`` is None), DOFs node-major over the
-        active nodes (node ``k`` has DOFs ``dofs_per_node * k + c``).
-    grid_shape_nodes : (3,) int
-        Lattice nodes per axis ``(Nx, Ny, Nz)``; flat index ``(i Ny + j) Nz + k``.
-    active_node_index : (Nx * Ny * Nz,) int
-        Active node number of each lattice node, -1 where inactive (``HexGrid.node_index``).
-    dofs_per_node : int
-    free_dofs : (n,) int or None
-        Sorted DOFs of the active nodes that ``A`` keeps (supports eliminated); None: all.
-    smoother : {"chebyshev", "jacobi"}
-    degree : int or None
-        Chebyshev degree or Jacobi sweeps per smoothing; None: ``CHEBYSHEV_DEGREE`` / ``JACOBI_SWEEPS``.
-    coarsest_dofs : int
-        Direct solve at the first level with at most this many unknowns.
-    warm_start : bool
-        ``solve(b)`` without ``x0`` starts from the previous solution.
-    degree_growth : int
-        Factor of the smoothing degree per level down.
-    max_levels : int
-        Most levels (>= 2), kept unless the coarsest would then exceed ``COARSEST_DIRECT_MAX_DOFS``.
-        A thin wall must stay resolved on the coarsest grid: on the chair example (wall t, fine
-        cells t/2) a third level of 2 t cells took CG from 39 to 145 iterations.
-
-    Raises
-    ------
-    InputError
-        If the lattice, node map or free DOFs do not fit ``A``.
+        The finest level's matrix.
+    prolongations : list of sparse (n_l, n_(l+1))
+        Level ``l + 1`` to level ``l``; the coarse operators are Galerkin ``P^T A P``.
+    smoother, degree, warm_start, degree_growth
+        As :class:`GridMultigrid`.
+    coarse : object with ``factorize(A)`` and ``solve(b)``, optional
+        The coarsest level's (approximate) inverse, SPD; default a SuperLU factorization.
     """
 
-    def __init__(self, A, grid_shape_nodes, active_node_index, dofs_per_node: int = 3,
-                 free_dofs=None, smoother: str = "chebyshev", degree: int | None = None,
-                 coarsest_dofs: int = COARSEST_DOFS, warm_start: bool = True,
-                 degree_growth: int = DEGREE_GROWTH, max_levels: int = MAX_LEVELS) -> None:
+    name = "mg-cg"
+
+    def __init__(self, A, prolongations, smoother: str = "chebyshev", degree: int | None = None,
+                 coarse=None, warm_start: bool = True, degree_growth: int = DEGREE_GROWTH) -> None:
         start = time.perf_counter()
+        self._options(smoother, degree, degree_growth)
+        self.warm_start = bool(warm_start)
+        self._prolongations = [_csr_rect(P) for P in prolongations]
+        self._restrictions = [P.T.tocsr() for P in self._prolongations]
+        self.levels: list[_Level] = []
+        self._coarse = coarse
+        self._previous: np.ndarray | None = None
+        self._assemble_levels(_csr(A))
+        self.setup_time = time.perf_counter() - start
+
+    def _options(self, smoother: str, degree: int | None, degree_growth: int) -> None:
         if smoother not in SMOOTHERS:
             raise InputError(f"unknown smoother {smoother!r}: use one of {', '.join(SMOOTHERS)}")
         self.smoother = smoother
@@ -193,82 +184,12 @@ class GridMultigrid:
                           (CHEBYSHEV_DEGREE if smoother == "chebyshev" else JACOBI_SWEEPS))
         if self.degree < 1:
             raise InputError(f"smoother degree must be >= 1, got {self.degree}")
-        self.dofs_per_node = int(dofs_per_node)
         self.degree_growth = int(degree_growth)
         if self.degree_growth < 1:
             raise InputError(f"degree_growth must be >= 1, got {self.degree_growth}")
-        self.coarsest_dofs = int(coarsest_dofs)
-        self.max_levels = max(2, min(int(max_levels), MAX_LEVELS))
-        self.warm_start = bool(warm_start)
-        A = _csr(A)
-        shape = np.asarray(grid_shape_nodes, dtype=np.int64).reshape(3)
-        index = np.asarray(active_node_index, dtype=np.int64).ravel()
-        if np.any(shape < 1) or index.size != int(np.prod(shape)):
-            raise InputError(f"active_node_index has {index.size} entries, the lattice {shape.tolist()} "
-                             f"has {int(np.prod(shape))} nodes")
-        n_nodes = int(index.max()) + 1 if index.size else 0
-        lattice = np.flatnonzero(index >= 0)
-        if lattice.size != n_nodes or not np.array_equal(np.sort(index[lattice]), np.arange(n_nodes)):
-            raise InputError("active_node_index must number the active nodes 0..n-1 once each")
-        d = self.dofs_per_node
-        all_dofs = n_nodes * d
-        keep = np.arange(all_dofs) if free_dofs is None else np.asarray(free_dofs, dtype=np.int64).ravel()
-        if keep.size != A.shape[0] or (keep.size and (keep.min() < 0 or keep.max() >= all_dofs
-                                                      or np.any(np.diff(keep) <= 0))):
-            raise InputError(f"free_dofs must be {A.shape[0]} sorted DOFs below {all_dofs}, one per row of A")
-        self._prolongations = self._build_prolongations(shape, index, keep)
-        self._restrictions = [P.T.tocsr() for P in self._prolongations]
-        self.levels: list[_Level] = []
-        self._coarse = None
-        self._previous: np.ndarray | None = None
-        self._assemble_levels(A)
-        self.setup_time = time.perf_counter() - start
+
 
     # ---------------------------------------------------------------- hierarchy
-
-    def _build_prolongations(self, shape, index, keep) -> list[sp.csr_matrix]:
-        """Prolongations (free fine DOFs x kept coarse DOFs), finest first, until the coarse level
-        has at most ``coarsest_dofs`` unknowns or no axis can be coarsened."""
-        d = self.dofs_per_node
-        out = []
-        # node position of every active node, in lattice coordinates
-        order = np.argsort(index[index >= 0])
-        lattice = np.flatnonzero(index >= 0)[order]          # lattice id of node 0, 1, ...
-        while (keep.size > self.coarsest_dofs and len(out) < MAX_LEVELS - 1
-               and (len(out) < self.max_levels - 1 or keep.size > COARSEST_DIRECT_MAX_DOFS)):
-            cells = shape - 1
-            coarsen = cells >= MIN_CELLS_TO_COARSEN
-            if not np.any(coarsen):
-                break
-            coarse_shape = np.where(coarsen, (cells + 1) // 2, cells) + 1
-            ijk = np.stack(np.unravel_index(lattice, tuple(shape)), axis=1)      # (nf, 3)
-            lo = np.where(coarsen, ijk // 2, ijk)
-            odd = coarsen & (ijk % 2 == 1)
-            hi = np.where(odd, lo + 1, lo)
-            w_hi = np.where(odd, 0.5, 0.0)
-            w_lo = 1.0 - w_hi
-            # the 8 combinations of (lo, hi) per axis
-            bits = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)], dtype=bool)
-            cidx = np.where(bits[None], hi[:, None, :], lo[:, None, :])          # (nf, 8, 3)
-            cw = np.where(bits[None], w_hi[:, None, :], w_lo[:, None, :]).prod(axis=2)
-            clat = np.ravel_multi_index(tuple(np.moveaxis(cidx, 2, 0)), tuple(coarse_shape))
-            # every coarse node that receives a weight exists, so P is the full trilinear
-            # interpolation and reproduces linear fields (bending) up to the wall's surface. Keeping
-            # only the coarse nodes injected into active fine nodes and renormalizing the others'
-            # weights made P piecewise constant there: GMG-CG took 124-138 iterations instead of
-            # 19-20 on the chair at 0.7 mm. Parallel columns (coarse nodes that share the same one
-            # or two fine nodes) can make a coarse level singular: see COARSEST_SHIFT.
-            nz = cw > 0.0
-            coarse_lattice, cols = np.unique(clat[nz], return_inverse=True)
-            rows = np.broadcast_to(np.arange(lattice.size)[:, None], cw.shape)[nz]
-            P_nodes = sp.csr_matrix((cw[nz], (rows, cols.ravel())), shape=(lattice.size, coarse_lattice.size))
-            P = sp.kron(P_nodes, sp.identity(d, format="csr"), format="csr")[keep]
-            used = np.flatnonzero(np.diff(P.tocsc().indptr) > 0)
-            P = P[:, used].tocsr()
-            P.sort_indices()
-            out.append(P)
-            shape, lattice, keep = coarse_shape, coarse_lattice, used
-        return out
 
     def _assemble_levels(self, A: sp.csr_matrix) -> None:
         """Galerkin operators, smoother data and the coarsest factorization for fine matrix ``A``."""
@@ -401,7 +322,7 @@ class GridMultigrid:
         bnorm = float(np.sqrt(_dot(b, b)))
         if bnorm == 0.0:
             x[:] = 0.0
-            return x, MultigridInfo("gmg-cg", 0, 0.0, True, self.setup_time,
+            return x, MultigridInfo(self.name, 0, 0.0, True, self.setup_time,
                                     time.perf_counter() - start, self.level_dofs, warm)
         r = b - _matvec(A, x) if warm else b.copy()
         target = rtol * bnorm
@@ -426,40 +347,137 @@ class GridMultigrid:
                 rz = rz_next
         residual = float(np.linalg.norm(b - _matvec(A, x))) / bnorm
         if not converged:
-            logger.warning("gmg-cg: no convergence to %.1e in %d iterations (residual %.2e)",
-                           rtol, maxiter, residual)
+            logger.warning("%s: no convergence to %.1e in %d iterations (residual %.2e)",
+                           self.name, rtol, maxiter, residual)
         self._previous = x.copy()
-        info = MultigridInfo("gmg-cg", iterations, residual, converged, self.setup_time,
+        info = MultigridInfo(self.name, iterations, residual, converged, self.setup_time,
                              time.perf_counter() - start, self.level_dofs, warm)
-        logger.debug("gmg-cg: %d iterations, residual %.2e, %.3f s", iterations, residual, info.solve_time)
+        logger.debug("%s: %d iterations, residual %.2e, %.3f s", self.name, iterations, residual, info.solve_time)
         return x, info
 
 
-class GMGCGSolver(LinearSolver):
-    """:class:`GridMultigrid` PCG behind the ``LinearSolver`` interface (``name = "gmg-cg"``).
+class GridMultigrid(Multigrid):
+    """Geometric multigrid V-cycle and PCG for a masked structured grid.
 
-    Constructor arguments are those of :class:`GridMultigrid` besides ``A``, plus ``rtol`` and
-    ``maxiter``. A later ``factorize`` of a matrix of the same size re-uses the prolongations
-    (:meth:`GridMultigrid.update`); each solved column warm-starts from the previous solution.
+    Parameters
+    ----------
+    A : (n, n) sparse SPD
+        Stiffness of the free DOFs (all DOFs when ``free_dofs`` is None), DOFs node-major over the
+        active nodes (node ``k`` has DOFs ``dofs_per_node * k + c``).
+    grid_shape_nodes : (3,) int
+        Lattice nodes per axis ``(Nx, Ny, Nz)``; flat index ``(i Ny + j) Nz + k``.
+    active_node_index : (Nx * Ny * Nz,) int
+        Active node number of each lattice node, -1 where inactive (``HexGrid.node_index``).
+    dofs_per_node : int
+    free_dofs : (n,) int or None
+        Sorted DOFs of the active nodes that ``A`` keeps (supports eliminated); None: all.
+    smoother : {"chebyshev", "jacobi"}
+    degree : int or None
+        Chebyshev degree or Jacobi sweeps per smoothing; None: ``CHEBYSHEV_DEGREE`` / ``JACOBI_SWEEPS``.
+    coarsest_dofs : int
+        Direct solve at the first level with at most this many unknowns.
+    warm_start : bool
+        ``solve(b)`` without ``x0`` starts from the previous solution.
+    degree_growth : int
+        Factor of the smoothing degree per level down.
+    max_levels : int
+        Most levels (>= 2), kept unless the coarsest would then exceed ``COARSEST_DIRECT_MAX_DOFS``.
+        A thin wall must stay resolved on the coarsest grid: on the chair example (wall t, fine
+        cells t/2) a third level of 2 t cells took CG from 39 to 145 iterations.
+
+    Raises
+    ------
+    InputError
+        If the lattice, node map or free DOFs do not fit ``A``.
     """
 
     name = "gmg-cg"
 
-    def __init__(self, grid_shape_nodes, active_node_index, dofs_per_node: int = 3, free_dofs=None,
-                 rtol: float = GMG_RTOL, maxiter: int = GMG_MAX_ITERATIONS, **options) -> None:
-        super().__init__()
-        self._grid = (grid_shape_nodes, active_node_index, dofs_per_node, free_dofs)
-        self.rtol, self.maxiter = float(rtol), int(maxiter)
-        self.options = options
-        self.multigrid: GridMultigrid | None = None
-        self.last_info: MultigridInfo | None = None
+    def __init__(self, A, grid_shape_nodes, active_node_index, dofs_per_node: int = 3,
+                 free_dofs=None, smoother: str = "chebyshev", degree: int | None = None,
+                 coarsest_dofs: int = COARSEST_DOFS, warm_start: bool = True,
+                 degree_growth: int = DEGREE_GROWTH, max_levels: int = MAX_LEVELS) -> None:
+        start = time.perf_counter()
+        self._options(smoother, degree, degree_growth)
+        self.dofs_per_node = int(dofs_per_node)
+        self.coarsest_dofs = int(coarsest_dofs)
+        self.max_levels = max(2, min(int(max_levels), MAX_LEVELS))
+        A = _csr(A)
+        shape = np.asarray(grid_shape_nodes, dtype=np.int64).reshape(3)
+        index = np.asarray(active_node_index, dtype=np.int64).ravel()
+        if np.any(shape < 1) or index.size != int(np.prod(shape)):
+            raise InputError(f"active_node_index has {index.size} entries, the lattice {shape.tolist()} "
+                             f"has {int(np.prod(shape))} nodes")
+        n_nodes = int(index.max()) + 1 if index.size else 0
+        lattice = np.flatnonzero(index >= 0)
+        if lattice.size != n_nodes or not np.array_equal(np.sort(index[lattice]), np.arange(n_nodes)):
+            raise InputError("active_node_index must number the active nodes 0..n-1 once each")
+        d = self.dofs_per_node
+        all_dofs = n_nodes * d
+        keep = np.arange(all_dofs) if free_dofs is None else np.asarray(free_dofs, dtype=np.int64).ravel()
+        if keep.size != A.shape[0] or (keep.size and (keep.min() < 0 or keep.max() >= all_dofs
+                                                      or np.any(np.diff(keep) <= 0))):
+            raise InputError(f"free_dofs must be {A.shape[0]} sorted DOFs below {all_dofs}, one per row of A")
+        super().__init__(A, self._build_prolongations(shape, index, keep), smoother, degree, None,
+                         warm_start, degree_growth)
+        self.setup_time = time.perf_counter() - start
 
-    def _factorize(self, A: sp.csr_matrix) -> None:
-        if self.multigrid is not None and self.multigrid.levels[0].A.shape == A.shape:
-            self.multigrid.update(A)
-        else:
-            shape, index, d, free = self._grid
-            self.multigrid = GridMultigrid(A, shape, index, d, free, **self.options)
+    def _build_prolongations(self, shape, index, keep) -> list[sp.csr_matrix]:
+        """Prolongations (free fine DOFs x kept coarse DOFs), finest first, until the coarse level
+        has at most ``coarsest_dofs`` unknowns or no axis can be coarsened."""
+        d = self.dofs_per_node
+        out = []
+        # node position of every active node, in lattice coordinates
+        order = np.argsort(index[index >= 0])
+        lattice = np.flatnonzero(index >= 0)[order]          # lattice id of node 0, 1, ...
+        while (keep.size > self.coarsest_dofs and len(out) < MAX_LEVELS - 1
+               and (len(out) < self.max_levels - 1 or keep.size > COARSEST_DIRECT_MAX_DOFS)):
+            cells = shape - 1
+            coarsen = cells >= MIN_CELLS_TO_COARSEN
+            if not np.any(coarsen):
+                break
+            coarse_shape = np.where(coarsen, (cells + 1) // 2, cells) + 1
+            ijk = np.stack(np.unravel_index(lattice, tuple(shape)), axis=1)      # (nf, 3)
+            lo = np.where(coarsen, ijk // 2, ijk)
+            odd = coarsen & (ijk % 2 == 1)
+            hi = np.where(odd, lo + 1, lo)
+            w_hi = np.where(odd, 0.5, 0.0)
+            w_lo = 1.0 - w_hi
+            # the 8 combinations of (lo, hi) per axis
+            bits = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)], dtype=bool)
+            cidx = np.where(bits[None], hi[:, None, :], lo[:, None, :])          # (nf, 8, 3)
+            cw = np.where(bits[None], w_hi[:, None, :], w_lo[:, None, :]).prod(axis=2)
+            clat = np.ravel_multi_index(tuple(np.moveaxis(cidx, 2, 0)), tuple(coarse_shape))
+            # every coarse node that receives a weight exists, so P is the full trilinear
+            # interpolation and reproduces linear fields (bending) up to the wall's surface. Keeping
+            # only the coarse nodes injected into active fine nodes and renormalizing the others'
+            # weights made P piecewise constant there: GMG-CG took 124-138 iterations instead of
+            # 19-20 on the chair at 0.7 mm. Parallel columns (coarse nodes that share the same one
+            # or two fine nodes) can make a coarse level singular: see COARSEST_SHIFT.
+            nz = cw > 0.0
+            coarse_lattice, cols = np.unique(clat[nz], return_inverse=True)
+            rows = np.broadcast_to(np.arange(lattice.size)[:, None], cw.shape)[nz]
+            P_nodes = sp.csr_matrix((cw[nz], (rows, cols.ravel())), shape=(lattice.size, coarse_lattice.size))
+            P = sp.kron(P_nodes, sp.identity(d, format="csr"), format="csr")[keep]
+            used = np.flatnonzero(np.diff(P.tocsc().indptr) > 0)
+            P = P[:, used].tocsr()
+            P.sort_indices()
+            out.append(P)
+            shape, lattice, keep = coarse_shape, coarse_lattice, used
+        return out
+
+
+class _MultigridCG(LinearSolver):
+    """A :class:`Multigrid`'s PCG behind the ``LinearSolver`` interface: ``_factorize`` sets
+    ``self.multigrid``; every right-hand side is one ``Multigrid.solve`` to ``rtol``."""
+
+    label = "multigrid CG"
+
+    def __init__(self, rtol: float, maxiter: int) -> None:
+        super().__init__()
+        self.rtol, self.maxiter = float(rtol), int(maxiter)
+        self.multigrid: Multigrid | None = None
+        self.last_info: MultigridInfo | None = None
 
     def _solve(self, B: np.ndarray) -> tuple[np.ndarray, int]:
         X = np.empty_like(B)
@@ -472,12 +490,45 @@ class GMGCGSolver(LinearSolver):
         return X, most
 
     def _residual_detail(self, residual: float, iterations: int | None) -> str:
-        return (f"relative residual {residual:.3g} after {iterations} GMG-CG iterations; if the supports "
+        return (f"relative residual {residual:.3g} after {iterations} {self.label} iterations; if the supports "
                 f"suffice, try solver = \"direct\"")
+
+
+class GMGCGSolver(_MultigridCG):
+    """:class:`GridMultigrid` PCG behind the ``LinearSolver`` interface (``name = "gmg-cg"``).
+
+    Constructor arguments are those of :class:`GridMultigrid` besides ``A``, plus ``rtol`` and
+    ``maxiter``. A later ``factorize`` of a matrix of the same size re-uses the prolongations
+    (:meth:`GridMultigrid.update`); each solved column warm-starts from the previous solution.
+    """
+
+    name = "gmg-cg"
+    label = "GMG-CG"
+
+    def __init__(self, grid_shape_nodes, active_node_index, dofs_per_node: int = 3, free_dofs=None,
+                 rtol: float = GMG_RTOL, maxiter: int = GMG_MAX_ITERATIONS, **options) -> None:
+        super().__init__(rtol, maxiter)
+        self._grid = (grid_shape_nodes, active_node_index, dofs_per_node, free_dofs)
+        self.options = options
+
+    def _factorize(self, A: sp.csr_matrix) -> None:
+        if self.multigrid is not None and self.multigrid.levels[0].A.shape == A.shape:
+            self.multigrid.update(A)
+        else:
+            shape, index, d, free = self._grid
+            self.multigrid = GridMultigrid(A, shape, index, d, free, **self.options)
 
 
 # --------------------------------------------------------------------------------------------
 # kernels
+
+
+def _csr_rect(P) -> sp.csr_matrix:
+    """A prolongation as CSR float64 with sorted indices."""
+    P = sp.csr_matrix(P, dtype=np.float64)
+    P.sum_duplicates()
+    P.sort_indices()
+    return P
 
 
 def _csr(A) -> sp.csr_matrix:
@@ -560,3 +611,72 @@ def _lambda_max(A: sp.csr_matrix, dinv: np.ndarray, steps: int = LANCZOS_STEPS) 
     k = len(alphas)
     T = np.diag(alphas) + np.diag(betas[:k - 1], 1) + np.diag(betas[:k - 1], -1)
     return float(np.linalg.eigvalsh(T)[-1])
+
+
+# --------------------------------------------------------------------------------------------
+# P2 elements over their P1 subspace
+
+
+#: Relative tolerance of :class:`P2MultigridCGSolver`: two orders below the 1e-6 a solution must
+#: reach (``solvers.MAX_RELATIVE_RESIDUAL``); the compliance is then exact to ~1e-10.
+P2MG_RTOL = 1e-8
+
+#: Most iterations of :class:`P2MultigridCGSolver`.
+P2MG_MAX_ITERATIONS = 1000
+
+
+class AMGCycle:
+    """One smoothed-aggregation AMG V-cycle (pyamg, ``solvers.AMG_OPTIONS``) as a level's
+    approximate inverse: SPD, ``factorize(A)`` then ``solve(b)``. ``near_null_space (n, k)``: the
+    rigid-body modes of the level's DOFs."""
+
+    def __init__(self, near_null_space: np.ndarray | None) -> None:
+        self.near_null_space = near_null_space
+        self.hierarchy = None
+        self._cycle = None
+
+    def factorize(self, A) -> None:
+        import pyamg
+
+        from stressform.linalg.solvers import AMG_OPTIONS
+
+        self.hierarchy = pyamg.smoothed_aggregation_solver(_csr(A), B=self.near_null_space, **AMG_OPTIONS)
+        self._cycle = self.hierarchy.aspreconditioner(cycle="V")
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return self._cycle @ b
+
+
+class P2MultigridCGSolver(_MultigridCG):
+    """CG for quadratic (P2) elements preconditioned by a two-level V-cycle: Chebyshev smoothing
+    on the P2 matrix and, for the coarse correction, one AMG V-cycle on its P1 subspace (the
+    Galerkin ``P^T A P`` of the vertex DOFs, ``P`` the linear interpolation of the vertex values
+    to the mid-edge nodes: the P1 stiffness on the same tets). The AMG hierarchy is built for the
+    P1 matrix only (~1/7 of the DOFs), so memory stays near that of the matrix itself.
+
+    Parameters
+    ----------
+    prolongation : (n, n1) sparse
+        Free P2 DOFs from free P1 (vertex) DOFs.
+    coarse_near_null_space : (n1, 6) float64
+        Rigid-body modes of the free vertex DOFs (AMG's near-null-space).
+    rtol, maxiter : CG stops at ``||r|| <= rtol ||b||`` or after ``maxiter`` iterations.
+    smoother, degree : the P2 level's smoother (:class:`Multigrid`).
+    """
+
+    name = "p2mg-cg"
+    label = "P2-multigrid CG"
+
+    def __init__(self, prolongation, coarse_near_null_space: np.ndarray | None, rtol: float = P2MG_RTOL,
+                 maxiter: int = P2MG_MAX_ITERATIONS, smoother: str = "chebyshev", degree: int | None = None) -> None:
+        super().__init__(rtol, maxiter)
+        self.prolongation = prolongation
+        self.coarse_near_null_space = coarse_near_null_space
+        self.smoother, self.degree = smoother, degree
+
+    def _factorize(self, A: sp.csr_matrix) -> None:
+        if self.prolongation.shape[0] != A.shape[0]:
+            raise InputError(f"the prolongation has {self.prolongation.shape[0]} rows, the matrix {A.shape[0]}")
+        self.multigrid = Multigrid(A, [self.prolongation], self.smoother, self.degree,
+                                   coarse=AMGCycle(self.coarse_near_null_space), warm_start=False)
+        self.multigrid.name = self.name
