@@ -29,8 +29,11 @@ radius:
    instead of the grid's. Snapping is relative to each edge's own length.
 
 On a uniform size field (all radii equal) the result is the uniform grid's mesh. Measured on the
-stress-sized bars of issue 26 (radii 0.4 - 4 mm, 1 cell per radius): 3-10 x fewer tets than the
-uniform grid at the same spacing across the thinnest member (bench/results/truss_check.md).
+stress-sized trusses of issue 26 (radii 0.4 - 4 mm, 1 cell per radius): 360-670k tets where the
+uniform grid at the same spacing across the thinnest member needed 1.1-2.8M (1.9-4.4 x fewer;
+bench/results/truss_check.md). The thicker members get coarser cells than on the uniform grid, so
+the compliance is that of a coarser mesh there (+4.5 % on a frame of 0.8 / 2.4 mm members:
+tests/test_truss_pipeline.py).
 """
 
 from __future__ import annotations
@@ -64,7 +67,7 @@ SIZE_BAND_SIDES = 1.0 / GRADING
 #: reach the finest size, the closure adds a few).
 MAX_ROUNDS = 60
 
-#: Background tets per tet of the final mesh, measured 1.7-2.3 on the stress-sized bars (the
+#: Background tets per tet of the final mesh, measured 1.5-2.3 on the stress-sized bars (the
 #: background also covers the band just outside the surface): ``max_tets`` stops the refinement
 #: once the background holds this many times more.
 BACKGROUND_PER_TET = 2.5
@@ -80,7 +83,8 @@ class TooManyTetrahedra(ct.InputError):
 
 #: Tets per member from the size field, for :func:`graded_tetrahedra_estimate`: the tets of the
 #: member's own cells ``6 pi r^2 l / s^3`` times this factor for the clipped tets at the surface,
-#: the joints' spheres and the grading between sizes (measured 2.0-2.4 on the stress-sized bars).
+#: the joints' spheres and the grading between sizes. On the shipped stress-sized trusses the
+#: volume-matched meshes had 0.73 - 1.55 times the estimate (issue 26 item 2).
 ESTIMATE_FACTOR = 2.4
 
 
