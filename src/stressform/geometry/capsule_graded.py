@@ -241,8 +241,8 @@ def _bisect(T, tag, split):
 
 
 def _edge_keys(T):
-    """Vertex ids ``(m, 4)``, edge keys ``(m, 6)`` and the refinement edge's key ``(m,)`` of
-    lattice tets ``T`` with tags (the caller's); keys are ``lo * nv + hi`` of vertex ids."""
+    """Vertex ids ``(m, 4)``, edge keys ``(m, 6)`` (``lo * nv + hi`` of vertex ids) and the number
+    of vertices ``nv`` of lattice tets ``T (m, 4, 3)``."""
     _, first, inv = _lattice_vertices(T)
     return _edge_keys_from_ids(inv.reshape(-1, 4), len(first))
 
