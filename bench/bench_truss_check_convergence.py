@@ -11,9 +11,10 @@ frame stress). The changes between the first two spacings are the convergence fi
 docs/methods/truss.md. Appends the table to bench/results/truss_check.md.
 
 Usage: .venv/bin/python bench/bench_truss_check_convergence.py [--cells 1.0 1.25] [--no-append]
-[--uniform] [--min-radius R] [example]
-(default truss-bar-bending; the graded mesh of geometry.capsule_graded, --uniform the grid before
-it; each check of the bending bar takes 1-3 minutes on 2 cores). Wall and CPU seconds of each check.
+[--mesh auto|graded|uniform] [--min-radius R] [example]
+(default truss-bar-bending; --mesh auto: the shipped choice, uniform grid or geometry.capsule_graded's
+graded mesh; each check of the bending bar takes 1-3 minutes on 2 cores). Wall and CPU seconds of
+each check.
 """
 
 from __future__ import annotations
@@ -36,15 +37,17 @@ HERE = Path(__file__).resolve().parent
 CREASE_RADII = (2.0, 3.0, 4.0)
 
 
-def check_at(problem, res, cells: float, graded: bool = True) -> dict:
-    """The design's check at ``cells`` per thinnest radius (``graded`` False: on the uniform grid):
-    its figures and what the regular maximum needs to be recomputed with other crease zones
-    (surface crease points, the support zone)."""
+def check_at(problem, res, cells: float, graded: bool | None = None) -> dict:
+    """The design's check at ``cells`` per thinnest radius (``graded`` None: the shipped choice of
+    mesh at that spacing): its figures and what the regular maximum needs to be recomputed with
+    other crease zones (surface crease points, the support zone)."""
     import stressform.verification as ver_mod
 
     limits = {k: getattr(ver_mod, k) for k in ("MAX_CHECK_TETRAHEDRA", "MAX_TRUSS_CHECK_TETRAHEDRA")}
     for k, v in limits.items():                             # the finer spacing may exceed the shipped limits
         setattr(ver_mod, k, 10 * v)
+    if graded is None:                                       # the shipped choice: the limit decides the mesher
+        ver_mod.MAX_CHECK_TETRAHEDRA = limits["MAX_CHECK_TETRAHEDRA"]
     try:
         t0, c0 = time.perf_counter(), time.process_time()
         ver, _ = ver_mod.verify_truss_result(problem, res, notes=[], timings={}, baseline=False,
@@ -93,8 +96,9 @@ def main() -> None:
     ap.add_argument("example", nargs="?", default="truss-bar-bending")
     ap.add_argument("--cells", type=float, nargs="+", default=[1.0, 1.25])
     ap.add_argument("--no-append", action="store_true")
-    ap.add_argument("--uniform", action="store_true",
-                    help="the uniform grid (the check before issue 26 item 2) instead of the graded mesh")
+    ap.add_argument("--mesh", choices=("auto", "graded", "uniform"), default="auto",
+                    help="auto: the shipped choice at the first spacing (the uniform grid while its estimate is "
+                         "within MAX_CHECK_TETRAHEDRA, else the graded mesh), for every spacing")
     ap.add_argument("--min-radius", type=float, default=None,
                     help="optimize.min_radius (mesh units) instead of the example's (0.4 mm is the printable default)")
     args = ap.parse_args()
@@ -116,7 +120,11 @@ def main() -> None:
     res = optimize(problem)
     limit, _ = stress_limit(problem)
     r_min = float(res.truss.sized.radii.min())
-    checks = [check_at(problem, res, cells, graded=not args.uniform) for cells in args.cells]
+    graded = {"auto": None, "graded": True, "uniform": False}[args.mesh]
+    checks = []
+    for cells in args.cells:
+        checks.append(check_at(problem, res, cells, graded=graded))
+        graded = checks[0]["mesher"] == "capsule-sdf-graded"   # the finer spacings on the same mesher
     head = ("| cells / radius | tets | DOFs | wall s | CPU s | compliance (J) | peak / limit | supports only | "
             + " | ".join(f"creases {k:g} r_min" for k in CREASE_RADII) + " | where (shipped zone) |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]

@@ -392,21 +392,21 @@ def test_graded_truss_check_matches_the_uniform_grid(tmp_path, monkeypatch):
     assert graded.analysis.solver["name"] == "p2mg-cg"
 
 
-def test_truss_check_is_graded_and_skipped_above_its_limit(tmp_path, monkeypatch):
-    """verify.verify_truss_result meshes graded by default (the uniform grid on request, at the same
-    spacing across the thinnest member); above MAX_TRUSS_CHECK_TETRAHEDRA the mesher stops and a
-    note says the check was skipped (the frame's figures stand)."""
+def test_truss_check_takes_the_graded_mesh_above_the_uniform_limit(tmp_path, monkeypatch):
+    """verify.verify_truss_result keeps the uniform grid while its estimate is within
+    MAX_CHECK_TETRAHEDRA (the checks as before issue 26 item 2) and meshes graded above it, within
+    MAX_TRUSS_CHECK_TETRAHEDRA; above that the mesher stops and a note says the check was skipped."""
     import stressform.verification as verification
 
     problem = bar_problem(tmp_path, resolution=3, volume_fraction=0.3, sizing="uniform")
     result = optimize(problem)
     notes: list[str] = []
+    small, _ = verification.verify_truss_result(problem, result, notes=notes, timings={}, baseline=False)
+    assert small.mesh["mesher"] == "capsule-sdf" and not notes
+    monkeypatch.setattr(verification, "MAX_CHECK_TETRAHEDRA", 100)
     graded, _ = verification.verify_truss_result(problem, result, notes=notes, timings={}, baseline=False)
     assert graded.mesh["mesher"] == "capsule-sdf-graded" and not notes
-    uniform, _ = verification.verify_truss_result(problem, result, notes=notes, timings={}, baseline=False,
-                                                  graded=False)
-    assert uniform.mesh["mesher"] == "capsule-sdf" and not notes
-    assert graded.mesh["spacing"] == pytest.approx(uniform.mesh["spacing"], rel=1e-12)
+    assert graded.mesh["spacing"] == pytest.approx(small.mesh["spacing"], rel=1e-12)
     monkeypatch.setattr(verification, "MAX_TRUSS_CHECK_TETRAHEDRA", graded.mesh["tetrahedra"] // 2)
     skipped, _ = verification.verify_truss_result(problem, result, notes=notes, timings={}, baseline=False)
     assert skipped is None and len(notes) == 1 and "P2 check of the truss skipped" in notes[0]

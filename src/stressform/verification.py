@@ -839,17 +839,20 @@ TRUSS_ESTIMATE_SLACK = 3.0
 
 def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: float = TRUSS_CELLS_PER_RADIUS,
                         notes: list | None = None, timings: dict | None = None, baseline: bool = True,
-                        graded: bool = True) -> tuple[Verification | None, Verification | None]:
+                        graded: bool | None = None) -> tuple[Verification | None, Verification | None]:
     """P2 solid checks of a truss run (``methods.truss.pipeline.TrussResult``): the truss and its
     axis-lattice baseline (its stress-sized design when the truss is stress-sized, else its uniform
     one), each when its mesh stays within its limit (a note in ``notes`` says why one is skipped; no
-    baseline check without the truss's). ``graded`` (the default): both on the graded mesh, within
-    ``MAX_TRUSS_CHECK_TETRAHEDRA``; else on the uniform grid of before issue 26 item 2, within
-    ``MAX_CHECK_TETRAHEDRA``. On truss-bar-bending the graded check's compliance changes +1.9 % to
-    one refinement finer (1 -> 1.25 cells per radius), the uniform grid's +5.5 %: one factor of
-    volume matching fattens the uniform grid's finely meshed thick members and leaves its thin ones
-    short, where the graded mesh has the same cells per radius, and so the same deficit, on every
-    member (bench/results/truss_check.md). Both are meshed at one spacing at their thinnest member
+    baseline check without the truss's). ``graded`` None (the default): both on the uniform grid
+    while its estimate stays within ``MAX_CHECK_TETRAHEDRA`` for each (the checks as they were
+    before issue 26 item 2), else both on the graded mesh, within ``MAX_TRUSS_CHECK_TETRAHEDRA``;
+    True / False force one. At one spacing the graded mesh is nowhere finer than the uniform grid
+    and coarser in the thick members, where the regular stress of a joint is resolved: on
+    truss-bar-bending the graded check read 1.319 x the limit where the uniform grid read 1.297,
+    and its correction loop stalled at 1.319 x (fail) where the uniform grid's reached 0.989 x
+    (2026-12-25). Its compliance converges better (+1.9 % to one refinement finer against +5.5 %:
+    one factor of volume matching fattens the uniform grid's finely meshed thick members and
+    leaves its thin ones short), but the finer mesh is kept where it is affordable. Both are meshed at one spacing at their thinnest member
     (the smaller of their smallest radii / ``cells_per_radius``), so that their ratio compares the
     layouts, not the meshes. Times go to ``timings``. ``notes`` and ``timings``
     default to ``res.notes`` and ``res.timings``."""
@@ -866,6 +869,10 @@ def verify_truss_result(problem: Problem, res, progress=None, cells_per_radius: 
         stress_sized = res.method.get("sizing") == "stress" and res.axis.sized is not res.axis.uniform
         layouts.append(("axis lattice", res.axis, (res.axis.sized if stress_sized else res.axis.uniform).radii))
     h = min(float(r.min()) for _, _, r in layouts) / to_si / cells_per_radius
+    if graded is None:
+        checked = layouts if baseline else layouts[:1]
+        graded = max(truss_check_tetrahedra(lay.graph.nodes, lay.edges, radii / to_si, h)
+                     for _, lay, radii in checked) > MAX_CHECK_TETRAHEDRA
     limit = MAX_TRUSS_CHECK_TETRAHEDRA if graded else MAX_CHECK_TETRAHEDRA
     out: list[Verification | None] = []
     for what, lay, radii in layouts:
