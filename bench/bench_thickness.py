@@ -114,7 +114,8 @@ def run_case(case: str) -> dict:
                "per_iteration_s": sum(h["seconds"] for h in slp) / max(len(slp), 1),
                "phase_s": {ph: (sum(h["seconds"] for h in slp if h["phase"] == ph),
                                 sum(1 for h in slp if h["phase"] == ph)) for ph in ("patch", "transition", "joint")},
-               "setup_s": res.timings.get("setup", float("nan")) + res.timings.get("segmentation", 0.0),
+               "setup_s": res.timings.get("setup", float("nan")) + res.timings.get("segmentation", 0.0)
+                          + res.timings.get("bounds", 0.0),
                "finish_s": res.timings.get("extrude", float("nan")),
                "volume_final": res.method["volume_final"],
                "optimize_s": res.timings.get("optimize", float("nan")), "total_s": total,

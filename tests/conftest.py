@@ -35,13 +35,31 @@ def write_obj(path: Path, V: np.ndarray, F: np.ndarray) -> Path:
     return path
 
 
-def plate_problem(tmp_path: Path, extra: str = "", force: float = -5.0) -> Path:
-    """``tmp_path/plate.toml``: a 100 x 20 mm ABS plate (20 x 4 cells, 2 mm wall), clamped at x = 0,
-    ``force`` N down on its tip edge; ``extra`` is appended (further tables)."""
+def ring_crease(slope=0.6, n=40):
+    """A 2 x 2 plate (h = 2 / n) with a sharp circular valley of radius 0.5: z = slope |r - 0.5|;
+    (V, F, r) with r each vertex's distance from the axis."""
     from stressform.geometry.primitives import rectangle_mesh
 
-    V, F = rectangle_mesh(100.0, 20.0, 20, 4)
-    V = np.c_[V, np.zeros(len(V))] if V.shape[1] == 2 else V
+    V, F = rectangle_mesh(2.0, 2.0, n, n)
+    V = np.c_[V, np.zeros(len(V))] if V.shape[1] == 2 else np.asarray(V, float)
+    V[:, :2] -= 1.0
+    r = np.linalg.norm(V[:, :2], axis=1)
+    V[:, 2] = slope * np.abs(r - 0.5)
+    return V, F, r
+
+
+def plate_problem(tmp_path: Path, extra: str = "", force: float = -5.0, mesh=None,
+                  load_select: str = '{ extreme = { axis = "x", side = "max", tol = 0.01 } }') -> Path:
+    """``tmp_path/plate.toml``: a 100 x 20 mm ABS plate (20 x 4 cells, 2 mm wall), clamped at x = 0,
+    ``force`` N down on its tip edge; ``extra`` is appended (further tables). ``mesh`` (V, F) in mm
+    replaces the plate (clamped at its least x), ``load_select`` the tip edge as the load's faces."""
+    from stressform.geometry.primitives import rectangle_mesh
+
+    if mesh is None:
+        V, F = rectangle_mesh(100.0, 20.0, 20, 4)
+        V = np.c_[V, np.zeros(len(V))] if V.shape[1] == 2 else V
+    else:
+        V, F = mesh
     write_obj(tmp_path / "plate.obj", V, F)
     (tmp_path / "plate.toml").write_text(f"""
 [geometry]
@@ -57,7 +75,7 @@ select = {{ extreme = {{ axis = "x", side = "min", tol = 0.01 }} }}
 fix = "all"
 [[loads]]
 name = "tip"
-select = {{ extreme = {{ axis = "x", side = "max", tol = 0.01 }} }}
+select = {load_select}
 force = [0, 0, {force}]
 {extra}
 """)

@@ -7,17 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from stressform.geometry.fairing import fair_thin_spots, wall_allowance
-from stressform.geometry.primitives import rectangle_mesh
 
-
-def ring_crease(slope=0.6, n=40):
-    """A 2 x 2 plate (h = 0.05) with a sharp circular valley of radius 0.5: z = slope |r - 0.5|."""
-    V, F = rectangle_mesh(2.0, 2.0, n, n)
-    V = np.c_[V, np.zeros(len(V))] if V.shape[1] == 2 else np.asarray(V, float)
-    V[:, :2] -= 1.0
-    r = np.linalg.norm(V[:, :2], axis=1)
-    V[:, 2] = slope * np.abs(r - 0.5)
-    return V, F, r
+from conftest import ring_crease
 
 
 def test_a_sharp_crease_is_rounded_until_it_allows_the_wall():

@@ -235,24 +235,93 @@ def test_fully_stressed_start_is_exact_for_a_bending_cantilever():
     assert model.solve(np.full(len(F), start[0])).max_von_mises == pytest.approx(30e6, rel=2e-3)
 
 
+def _stepped_cantilever():
+    """The cantilever with two patches (root half, tip half) and transitional vertices around
+    x = L/2 and at the root: (V, F, shell model, design space (t_max 5 mm), transitional count)."""
+    V, F, cons, f = cantilever(20, 4)
+    x = V[:, 0]
+    vertex_patch = np.where(x < 0.05, 0, 1)
+    vertex_patch[(np.abs(x - 0.05) < 0.011) | (x < 0.006)] = -1
+    model = ShellThicknessModel(V, F, E_ABS, 0.0, cons, f)
+    space = design_space(V, F, vertex_patch, 0.4e-3, np.full(len(V), 5e-3), cotangent_weights(V, F))
+    return V, F, model, space, int(np.sum(vertex_patch == -1))
+
+
 def test_phase_two_moves_the_patches_when_it_runs_mma():
     # Two patches (root half, tip half) and transitional vertices around x = L/2 and at the root; a
     # direct_limit below their number makes phase 2 an MMA step, which then moves patch and
     # transitional thicknesses together ("joint"). The result must be feasible and lighter than the
     # uniform optimum (a two-step stepped beam is, analytically: 0.854 of it at the best step).
-    V, F, cons, f = cantilever(20, 4)
-    x = V[:, 0]
-    vertex_patch = np.where(x < 0.05, 0, 1)
-    vertex_patch[(np.abs(x - 0.05) < 0.011) | (x < 0.006)] = -1
-    n_t = int(np.sum(vertex_patch == -1))
-    model = ShellThicknessModel(V, F, E_ABS, 0.0, cons, f)
-    space = design_space(V, F, vertex_patch, 0.4e-3, np.full(len(V), 5e-3), cotangent_weights(V, F))
+    V, F, model, space, n_t = _stepped_cantilever()
     opt = SLPOptimizer(model, F, space, 30e6, 1e-4, ThicknessOptions(direct_limit=n_t - 1, max_iterations=40))
     assert opt.phases() == ["patch", "joint"]
     assert SLPOptimizer(model, F, space, 30e6, 1e-4, ThicknessOptions()).phases() == ["patch", "transition"]
     res = opt.run(0.8 * space.alpha_max(), 0.8 * space.beta_max())
     assert res.feasible and res.state.max_von_mises <= 30e6 * 1.001
     assert any(h["phase"] == "joint" for h in res.history)
+    uniform = 0.1 * 0.02 * np.sqrt(6 * 10.0 * 0.1 / (0.02 * 30e6))
+    assert (space.vertex_volume @ res.t_vertex) / uniform < 0.95
+
+
+def _ring_problem(tmp_path, relieve: bool):
+    """A 100 x 100 mm ABS plate with a sharp ring valley (conftest.ring_crease, slope 1.5, radius
+    25 mm) clamped at x = -50, 900 N down on the valley at (-25, 0, 0) (within 4 mm), limit 32.5 MPa,
+    t_max capped at 5 mm: the valley caps t_max at 3.3 mm (wall_allowance), where the load needs more."""
+    from conftest import plate_problem, ring_crease
+
+    V, F, _ = ring_crease(1.5, 30)
+    return plate_problem(tmp_path, f"""[optimize]
+method = "thickness"
+max_stress = 32.5e6
+max_thickness = 5.0
+patches = 2
+relieve_bounds = {str(relieve).lower()}
+verify = false
+""", force=-900.0, mesh=(50.0 * V, F), load_select="{ sphere = { center = [-25, 0, 0], radius = 4.0 } }")
+
+
+def test_a_concavity_that_caps_t_max_is_smoothed_instead_of_exit_3(tmp_path, capsys):
+    # Issue 25 item 5 (paper 003 §6). Measured (this implementation, 2026-12-25): at t_max the valley
+    # reaches 1.033 x the limit (exit 3 without relieve_bounds); smoothing it (70 vertices moved, at
+    # most 1.4 mm, one round) lets 28 vertices take a thicker wall, 0.973 x at t_max, and the run
+    # converges at the limit. Tolerances: the feasibility tolerance (1e-3) on the final stress;
+    # the ratios at t_max within 1% of the measured ones.
+    from stressform.methods.thickness.pipeline import InfeasibleDesign, optimize
+    from stressform.problem import load_problem
+
+    with pytest.raises(InfeasibleDesign, match="cannot be met even at the largest thickness"):
+        optimize(load_problem(_ring_problem(tmp_path, relieve=False)))
+    lines = []
+    res = optimize(load_problem(_ring_problem(tmp_path, relieve=True)), progress=lines.append)
+    m, bound = res.method, res.method["thickness_bound"]
+    assert m["status"] == "converged" and m["max_stress_ratio"] <= 1 + 1e-3
+    assert bound["relieved"] and bound["vertices_capped"] > 0 and bound["still_capped"] == 0
+    before, after = bound["max_stress_ratio_at_t_max"]
+    assert before == pytest.approx(1.033, rel=0.01) and after == pytest.approx(0.973, rel=0.01)
+    assert 0 < bound["vertices_raised"] and 0 < bound["max_move"] < 2.5e-3       # under an edge (3.3 mm)
+    lo, hi = np.array(bound["moved_region"])
+    assert lo[0] > -40 and hi[0] < -10                  # only around the valley under the load
+    assert res.surface is not None and any("t_max relieved" in ln for ln in lines)
+
+
+def test_smoothness_rows_hold_at_the_end_of_an_mma_phase():
+    # Eq. 13's |t_i - sum_j lambda_j t_j| <= zeta in a joint (MMA) phase too (issue 25 item 6): the
+    # stepped cantilever above with zeta = 0.1 mm. Measured: without the smoothness projection of the
+    # MMA step the rows reached 5.67 zeta at the end (gradient norm 0.0474); with it 1.000 zeta
+    # (0.0335), for 0.8 % more volume. Tolerance: the LP's (HiGHS) feasibility, 1e-6 relative.
+    from stressform.methods.thickness.optimizer import smoothness_ratio
+    from stressform.methods.thickness.pipeline import thickness_gradient_norm
+
+    V, F, model, space, n_t = _stepped_cantilever()
+    zeta = 1e-4
+    opt = SLPOptimizer(model, F, space, 30e6, zeta, ThicknessOptions(direct_limit=n_t - 1, max_iterations=40))
+    res = opt.run(0.8 * space.alpha_max(), 0.8 * space.beta_max())
+    assert res.feasible and res.state.max_von_mises <= 30e6 * 1.001
+    joint = [h for h in res.history if h["phase"] == "joint"]
+    assert joint and all("mma" in h["sensitivities"] for h in joint)
+    assert max(h["smoothness_ratio"] for h in joint) <= 1 + 1e-6
+    assert smoothness_ratio(space, res.t_vertex, zeta) <= 1 + 1e-6
+    assert thickness_gradient_norm(V, F, res.t_vertex) < 0.040
     uniform = 0.1 * 0.02 * np.sqrt(6 * 10.0 * 0.1 / (0.02 * 30e6))
     assert (space.vertex_volume @ res.t_vertex) / uniform < 0.95
 

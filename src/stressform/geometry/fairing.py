@@ -38,7 +38,7 @@ class FairingReport:
     rounds: int           # smoothing rounds run
     thin_before: int      # vertices allowing less than the wall asked for, before
     thin_after: int       # ... and after (walls that come close: smoothing cannot open them)
-    worst_at: np.ndarray | None = None   # (3,) the thinnest vertex left, if any
+    worst_at: np.ndarray | None = None   # (3,) the vertex left farthest below its wall, if any
 
 
 def wall_allowance(V: np.ndarray, F: np.ndarray, thickness: float, side="mid",
@@ -52,7 +52,7 @@ def wall_allowance(V: np.ndarray, F: np.ndarray, thickness: float, side="mid",
     return np.minimum(t, info.thickness), info
 
 
-def fair_thin_spots(V: np.ndarray, F: np.ndarray, thickness: float, side="mid", rounds: int = 12,
+def fair_thin_spots(V: np.ndarray, F: np.ndarray, thickness, side="mid", rounds: int = 12,
                     steps: int = 4, fixed: np.ndarray | None = None) -> tuple[np.ndarray, FairingReport]:
     """Smooth the mid-surface locally where it allows a wall thinner than ``thickness``.
 
@@ -62,8 +62,9 @@ def fair_thin_spots(V: np.ndarray, F: np.ndarray, thickness: float, side="mid", 
         Mid-surface vertices (mesh units).
     F : (m, 3) int64
         Its triangles (consistently oriented).
-    thickness : float
-        The wall every vertex should allow (mesh units), e.g. the least printable wall.
+    thickness : float or (n,) float64
+        The wall every vertex should allow (mesh units), e.g. the least printable wall; per vertex
+        where only some vertices need a thicker wall (0 where any wall will do).
     side : str
         ``geometry.offset`` of the walls.
     rounds : int
@@ -91,9 +92,13 @@ def fair_thin_spots(V: np.ndarray, F: np.ndarray, thickness: float, side="mid", 
     if fixed is not None:
         frozen |= np.asarray(fixed, dtype=bool)
 
+    target = np.broadcast_to(np.asarray(thickness, dtype=np.float64), (n,))
+    cap = float(target.max(initial=0.0))
     Vf = V0.copy()
-    allow, _ = wall_allowance(Vf, F, thickness, side)
-    thin = used & (allow < thickness * (1 - 1e-6))
+    if cap <= 0:                                   # no vertex asks for a wall
+        return Vf, FairingReport(moved=0, max_move=0.0, rounds=0, thin_before=0, thin_after=0)
+    allow, _ = wall_allowance(Vf, F, cap, side)
+    thin = used & (allow < target * (1 - 1e-6))
     thin_before, k = int(thin.sum()), 0
     while thin.any() and k < rounds:
         k += 1
@@ -106,9 +111,9 @@ def fair_thin_spots(V: np.ndarray, F: np.ndarray, thickness: float, side="mid", 
             for w in (TAUBIN_LAMBDA, TAUBIN_MU):
                 lap = (A[idx] @ Vf) / deg[idx, None] - Vf[idx]
                 Vf[idx] += w * lap
-        allow, _ = wall_allowance(Vf, F, thickness, side)
-        thin = used & (allow < thickness * (1 - 1e-6))
+        allow, _ = wall_allowance(Vf, F, cap, side)
+        thin = used & (allow < target * (1 - 1e-6))
     move = np.linalg.norm(Vf - V0, axis=1)
-    worst = Vf[int(np.argmin(np.where(used, allow, np.inf)))] if thin.any() else None
+    worst = Vf[int(np.argmin(np.where(thin, allow - target, np.inf)))] if thin.any() else None
     return Vf, FairingReport(moved=int(np.count_nonzero(move > 0)), max_move=float(move.max(initial=0.0)),
                              rounds=k, thin_before=thin_before, thin_after=int(thin.sum()), worst_at=worst)

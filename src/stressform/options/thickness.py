@@ -58,6 +58,10 @@ class ThicknessOptions(MethodOptions):
         False, description="smooth the mid-surface locally (Taubin, at most a few rings around each spot) "
         "where a sharp crease or spike allows no wall of `min_thickness` before the offset sheets meet; "
         "without it those walls are thinned below `min_thickness` (the verdict's `min_feature`)")
+    relieve_bounds: Flag = Field(
+        True, description="where the design at the largest thickness t_max still exceeds the limit because "
+        "a sharp concavity caps t_max there, smooth the mid-surface locally until it allows the wall the load "
+        "needs (paper 003 §6; result.json `method.thickness_bound`); `false`: exit 3 there")
     exact_constraints: Integer = Field(
         16, ge=1, description="stress points kept as individual rows when the variables are many (adjoint "
         "method: one solve each)")

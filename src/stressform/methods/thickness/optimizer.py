@@ -155,6 +155,13 @@ def design_space(V: np.ndarray, F: np.ndarray, vertex_patch: np.ndarray, t_min: 
                        vertex_volume, smooth_rows)
 
 
+def smoothness_ratio(space: DesignSpace, t_v: np.ndarray, zeta: float) -> float:
+    """Largest ``|t_i - sum_j lambda_j t_j| / zeta`` over ``space``'s transitional vertices
+    (eq. 13's rows; at most 1 where they all hold), for the vertex thickness ``t_v (n,)`` (m)."""
+    rows = space.smooth_rows @ np.asarray(t_v, float)
+    return float(np.max(np.abs(rows), initial=0.0) / zeta)
+
+
 def _reach(J: np.ndarray, z: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Largest increase of each linearized row inside the box [lo, hi] (k,), with thinning steps
     (dz < 0) measured by the reciprocal approximation ``J dz z / (z + dz)`` -- exact for a stress
@@ -265,6 +272,25 @@ class SLPOptimizer:
         if phase == "transition":
             return alpha, z
         return z[:s.n_patches], z[s.n_patches:]
+
+    def _smooth_projection(self, M, c: np.ndarray, z: np.ndarray, z_max: np.ndarray, cost: np.ndarray
+                           ) -> tuple[np.ndarray, float]:
+        """Eq. 13's smoothness rows ``|t_i - sum_j lambda_j t_j| <= zeta`` on an MMA iterate ``z``.
+
+        MMA's subproblem takes a few dense constraint rows (the aggregated stress measures), not one
+        sparse row per transitional vertex, so an MMA step is made smooth afterwards: the least
+        volume added by thickening only (``z <= z' <= z_max``) that meets every row, one sparse LP
+        (:func:`linear_step`, elastic where the caps leave no way). Only thickening keeps the stress
+        rows MMA met (a thicker wall is stiffer; the next solve measures it). Returns ``z'`` and
+        the largest smoothness slack used (in units of the reference thickness; 0: all rows met)."""
+        L = (self.space.smooth_rows @ M).tocsr()
+        l0 = self.space.smooth_rows @ (M @ z + c)
+        if not len(l0) or np.max(np.abs(l0)) <= self.zeta:
+            return z, 0.0
+        zeta = np.full(L.shape[0], self.zeta)
+        lp = linear_step(cost, np.zeros((0, len(z))), np.zeros(0), np.zeros(len(z)), np.maximum(z_max - z, 0.0),
+                         self.t_ref, L, l0, -zeta, zeta)
+        return np.minimum(z + np.maximum(lp.dz, 0.0), z_max), lp.smooth_slack
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, alpha: np.ndarray, beta: np.ndarray) -> Iterate:
@@ -512,7 +538,10 @@ class SLPOptimizer:
                 # aims below the limit by a margin that grows while its iterates overshoot and
                 # decays once they do not (the aggregation is then exact at convergence)
                 z_new, elastic = mma.step(z, cost, r_rows * (1.0 + self.margin), J * (1.0 + self.margin), move)
-                step = LinearStepInfo(elastic, 0.0, time.perf_counter() - t1)
+                smooth_slack = 0.0
+                if smooth and self.space.n_transitional:
+                    z_new, smooth_slack = self._smooth_projection(M, c, np.clip(z_new, z_min, z_max), z_max, cost)
+                step = LinearStepInfo(elastic, smooth_slack, time.perf_counter() - t1)
                 method += "+mma"
             else:
                 lp = linear_step(cost, J, r_rows, lo, hi, self.t_ref, L, l0,
@@ -550,6 +579,8 @@ class SLPOptimizer:
                      "volume_change": change, "move_limit": mu, "lp_rows": int(len(r_rows)),
                      "variables": int(len(z)), "sensitivities": method,
                      "stress_slack": step.stress_slack, "smooth_slack": step.smooth_slack,
+                     "smoothness_ratio": smoothness_ratio(self.space, self.space.vertex_thickness(cur.alpha, cur.beta),
+                                                          self.zeta),
                      "lp_seconds": step.seconds, "seconds": time.perf_counter() - t0,
                      "linearize_seconds": t_sens - step.seconds}
             self.history.append(entry)

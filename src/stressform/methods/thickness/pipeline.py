@@ -21,7 +21,7 @@ from ...geometry.topology import cotangent_weights
 from ...linalg import check_supported
 from .. import checkpoint as ckpt
 from ..options import method_options, stress_limit
-from .optimizer import SLPOptimizer, design_space
+from .optimizer import SLPOptimizer, design_space, smoothness_ratio
 from .options import (DEFAULT_MIN_THICKNESS_M, MAX_THICKNESS_DIAGONAL_FRACTION, START_FRACTION,
                       ThicknessOptions)
 from .segmentation import thickness_regions
@@ -74,6 +74,9 @@ class ThicknessResult:
     alpha: np.ndarray | None = None
     beta: np.ndarray | None = None
     stress_factor: np.ndarray | None = None
+    #: The mid-surface (mesh units) when the run smoothed it to relieve a collapsed t_max
+    #: (``method.thickness_bound.relieved``); a correction round starts from it. None: as given.
+    surface: np.ndarray | None = None
 
 
 def _load_matrix(problem, model, notes) -> tuple[np.ndarray, np.ndarray, list[str]]:
@@ -104,7 +107,7 @@ def thickness_bounds(problem, model, opts: ThicknessOptions, notes: list[str]) -
     that thins where the solid would still intersect itself."""
     V, F = model.domain.V, model.elements
     to_si = problem.length_to_si
-    cap = opts.max_thickness if opts.max_thickness is not None else MAX_THICKNESS_DIAGONAL_FRACTION * model.domain.diagonal
+    cap = _cap_si(problem, opts, model.domain.diagonal) / to_si
     try:   # relax_folds: a scan that folds back on itself (flipped slivers) gets relaxed walls there
         t_max, info = wall_allowance(V, F, cap, side=problem.offset, units=problem.units)
     except ExtrusionError as e:
@@ -122,6 +125,86 @@ def thickness_bounds(problem, model, opts: ThicknessOptions, notes: list[str]) -
                      "thinned there" + ("" if opts.fair_creases else " (optimize.fair_creases = true smooths sharp creases)"))
         t_max = np.maximum(t_max, t_min)
     return t_min, t_max
+
+
+def _classify(regions, model, t_max: np.ndarray, notes: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle patch labels (m,) and vertex classes (n,) (see DesignSpace) of the segmentation
+    ``regions`` (None: vertex mode, every vertex its own thickness) under the bound ``t_max``."""
+    F = model.elements
+    if regions is None:
+        vertex_patch = np.full(len(model.domain.V), -2, dtype=np.int64)
+        vertex_patch[np.unique(F)] = -1
+        return np.zeros(len(F), dtype=np.int64), vertex_patch
+    labels, vertex_patch = regions.labels, regions.vertex_patch.copy()
+    # a patch's thickness is capped by its thinnest vertex (§4.2): a few vertices that allow
+    # much less than the rest of their patch (a sharp or noisy spot) get their own thickness
+    # instead of capping the whole patch
+    inpatch = np.flatnonzero(vertex_patch >= 0)
+    if len(inpatch):
+        med = np.zeros(int(vertex_patch.max()) + 1)
+        for p in range(len(med)):                      # a loop over patches (<= a few tens)
+            med[p] = np.median(t_max[inpatch[vertex_patch[inpatch] == p]])
+        spot = inpatch[t_max[inpatch] < THIN_SPOT_FRACTION * med[vertex_patch[inpatch]]]
+        if len(spot):
+            vertex_patch[spot] = -1
+            notes.append(f"{len(spot)} vertices allowing less than {THIN_SPOT_FRACTION:g} x their patch's "
+                         "median maximum thickness got their own thickness")
+    return labels, vertex_patch
+
+
+def _cap_si(problem, opts: ThicknessOptions, diagonal: float) -> float:
+    """t^d of §4.2 in metres: ``max_thickness``, else 0.05 x the bounding-box diagonal."""
+    cap = opts.max_thickness if opts.max_thickness is not None else MAX_THICKNESS_DIAGONAL_FRACTION * diagonal
+    return cap * problem.length_to_si
+
+
+def relieve_bounds(problem, model, opts: ThicknessOptions, space, vm_at_max: np.ndarray, limit: float, step):
+    """The model on a mid-surface smoothed where the design at t_max is over the limit and its
+    thickness there is capped by the geometry (a sharp concavity: the offset sheets would meet),
+    paper 003 §6 (its authors pre-smooth such regions with [DMSB99]); and what was done, a dict.
+
+    The wall each such vertex needs is the bending estimate t sqrt(ratio) (stress ~ 1/t^2, as
+    :func:`fully_stressed_start`), 10% more, at most t^d; for a patch vertex the largest need of its
+    patch (a patch's bound is its thinnest vertex's). ``fair_thin_spots`` then smooths those vertices
+    that allow less, and three rings around them, until they allow it or the rounds run out.
+    Returns (None, report) when no over-stressed vertex is capped by the geometry."""
+    to_si = problem.length_to_si
+    F = model.elements
+    n = len(space.t_max)
+    cap = _cap_si(problem, opts, model.domain.diagonal)
+    ratio_f = np.asarray(vm_at_max).max(axis=(0, 2)) / limit
+    ratio_v = np.zeros(n)
+    np.maximum.at(ratio_v, F.ravel(), np.repeat(ratio_f, 3))
+    t_top = space.vertex_thickness(space.alpha_max(), space.beta_max())
+    need = np.where(ratio_v > 1.0, np.minimum(1.1 * t_top * np.sqrt(ratio_v), cap), 0.0)
+    vp = space.vertex_patch
+    for p in np.unique(vp[(need > 0) & (vp >= 0)]):       # a loop over the over-stressed patches
+        members = vp == p
+        need[members] = need[members].max()
+    target = np.where(space.t_max < need * (1 - 1e-6), need, 0.0)
+    report = {"vertices_over": int(np.count_nonzero(ratio_v > 1.0)), "vertices_capped": int(np.count_nonzero(target))}
+    if not report["vertices_capped"]:
+        return None, report
+    step(f"t_max is below what the load needs at {report['vertices_capped']} vertices (sharp concavities): "
+         "smoothing the mid-surface there (paper 003 §6)")
+    V_f, rep = fair_thin_spots(model.domain.V, F, target / to_si, side=problem.offset)
+    move = np.linalg.norm(V_f - model.domain.V, axis=1)
+    report.update({"vertices_moved": rep.moved, "max_move": rep.max_move * to_si, "rounds": rep.rounds,
+                   "still_capped": rep.thin_after})
+    if rep.moved == 0:
+        return None, report
+    moved = move > 0
+    report["moved_region"] = [V_f[moved].min(axis=0).tolist(), V_f[moved].max(axis=0).tolist()]
+    return _with_surface(model, V_f, problem.thickness_si, to_si), report
+
+
+def bound_summary(V_mesh: np.ndarray, t_max: np.ndarray, problem, opts: ThicknessOptions, diagonal: float) -> dict:
+    """result.json's ``method.thickness_bound`` figures of a bound ``t_max (n,)`` (m): how many
+    vertices the geometry caps below t^d, the lowest bound and where (mesh units)."""
+    cap = _cap_si(problem, opts, diagonal)
+    i = int(np.argmin(t_max))
+    return {"cap": cap, "vertices_below_cap": int(np.count_nonzero(t_max < cap * (1 - 1e-6))),
+            "lowest": float(t_max[i]), "lowest_at": [float(x) for x in V_mesh[i]]}
 
 
 def faired_model(problem, model, opts: ThicknessOptions, notes: list[str]):
@@ -182,62 +265,75 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     model = build_model(problem)
     if opts.fair_creases:
         model = faired_model(problem, model, opts, notes)
-    t_min, t_max = thickness_bounds(problem, model, opts, notes)
+    if correction is not None and correction.surface is not None:   # the mid-surface the last round relieved
+        model = _with_surface(model, correction.surface, problem.thickness_si, problem.length_to_si)
     E, nu = problem.material.youngs_modulus, problem.material.poisson_ratio
+    F = model.elements
     constrained, loads, cases = _load_matrix(problem, model, notes)
-    check_supported(model.points, model.elements, 6, constrained)
+    check_supported(model.points, F, 6, constrained)
     step("initial design: the problem's own thickness")
     initial = analyze_model(problem, model)
     timings["setup"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    V_mesh, F = model.domain.V, model.elements
-    if opts.mode == "patches":
-        regions = thickness_regions(V_mesh, F, patches="auto" if opts.patches is None else opts.patches,
-                                    rings=opts.transition_rings, concave_angle_deg=opts.crease_angle)
-        labels, vertex_patch = regions.labels, regions.vertex_patch.copy()
-        # a patch's thickness is capped by its thinnest vertex (§4.2): a few vertices that allow
-        # much less than the rest of their patch (a sharp or noisy spot) get their own thickness
-        # instead of capping the whole patch
-        inpatch = np.flatnonzero(vertex_patch >= 0)
-        if len(inpatch):
-            med = np.zeros(int(vertex_patch.max()) + 1)
-            for p in range(len(med)):                      # a loop over patches (<= a few tens)
-                med[p] = np.median(t_max[inpatch[vertex_patch[inpatch] == p]])
-            spot = inpatch[t_max[inpatch] < THIN_SPOT_FRACTION * med[vertex_patch[inpatch]]]
-            if len(spot):
-                vertex_patch[spot] = -1
-                notes.append(f"{len(spot)} vertices allowing less than {THIN_SPOT_FRACTION:g} x their patch's "
-                             "median maximum thickness got their own thickness")
-    else:
-        labels = np.zeros(len(F), dtype=np.int64)
-        vertex_patch = np.full(len(V_mesh), -2, dtype=np.int64)
-        vertex_patch[np.unique(F)] = -1
-    space = design_space(model.points, F, vertex_patch, t_min, t_max, cotangent_weights(model.points, F))
-    if only_thicken and correction is not None and correction.alpha is not None:
-        space.alpha_floor, space.beta_floor = correction.alpha.copy(), correction.beta.copy()
+    regions = (thickness_regions(model.domain.V, F, patches="auto" if opts.patches is None else opts.patches,
+                                 rings=opts.transition_rings, concave_angle_deg=opts.crease_angle)
+               if opts.mode == "patches" else None)
     timings["segmentation"] = time.perf_counter() - t0
-    step(f"{space.n_patches} patches, {space.n_transitional} vertices with their own thickness; "
-         f"t_min {fmt_length(t_min, problem.units, 3)}, t_max {fmt_length(t_max.min(), problem.units, 3)} to "
-         f"{fmt_length(t_max.max(), problem.units, 3)}, limit {fmt_stress(limit)}")
-
-    shell = ShellThicknessModel(model.points, F, E, nu, constrained, loads, problem.solver)
-    if stress_factor is not None:
-        shell.stress_factor = np.asarray(stress_factor, dtype=np.float64).copy()
-    zeta = (opts.smoothness * problem.length_to_si if opts.smoothness is not None
-            else 0.02 * float(np.mean(t_max)))
     fingerprint = None if checkpoint is None else ckpt.fingerprint(problem)
     saver = None if checkpoint is None else (lambda state: ckpt.save(checkpoint, state, fingerprint))
-    opt = SLPOptimizer(shell, F, space, limit, zeta, opts, progress=step, checkpoint=saver, units=problem.units)
+
+    def setup(model, notes):
+        """Bounds, variables, shell and optimizer on the mid-surface of ``model``."""
+        t_min, t_max = thickness_bounds(problem, model, opts, notes)
+        labels, vertex_patch = _classify(regions, model, t_max, notes)
+        space = design_space(model.points, F, vertex_patch, t_min, t_max, cotangent_weights(model.points, F))
+        if only_thicken and correction is not None and correction.alpha is not None:
+            space.alpha_floor, space.beta_floor = correction.alpha.copy(), correction.beta.copy()
+        step(f"{space.n_patches} patches, {space.n_transitional} vertices with their own thickness; "
+             f"t_min {fmt_length(t_min, problem.units, 3)}, t_max {fmt_length(t_max.min(), problem.units, 3)} to "
+             f"{fmt_length(t_max.max(), problem.units, 3)}, limit {fmt_stress(limit)}")
+        shell = ShellThicknessModel(model.points, F, E, nu, constrained, loads, problem.solver)
+        if stress_factor is not None:
+            shell.stress_factor = np.asarray(stress_factor, dtype=np.float64).copy()
+        zeta = (opts.smoothness * problem.length_to_si if opts.smoothness is not None
+                else 0.02 * float(np.mean(t_max)))
+        opt = SLPOptimizer(shell, F, space, limit, zeta, opts, progress=step, checkpoint=saver, units=problem.units)
+        # Paper 003 §4.2: the design at t_max must carry the load, else no thickness can.
+        return labels, vertex_patch, space, shell, zeta, opt, opt.evaluate(space.alpha_max(), space.beta_max())
+
+    t0 = time.perf_counter()
+    labels, vertex_patch, space, shell, zeta, opt, top = setup(model, notes)
+    bound = {"relieved": False}
+    if top.max_ratio > 1 + 1e-3 and opts.relieve_bounds and correction is None:
+        # Paper 003 §6: a sharp concavity caps the wall below what the load needs; smooth the
+        # mid-surface there (locally) so that it allows a thicker wall, and try again.
+        relieved, report = relieve_bounds(problem, model, opts, space, top.state.vm, limit, step)
+        bound.update(report)
+        if relieved is not None:
+            trial_notes: list[str] = []
+            trial = setup(relieved, trial_notes)
+            bound["max_stress_ratio_at_t_max"] = [top.max_ratio, trial[-1].max_ratio]
+            bound["vertices_raised"] = int(np.count_nonzero(trial[2].t_max > space.t_max * 1.01))
+            if trial[-1].max_ratio < top.max_ratio:
+                model, notes = relieved, notes + trial_notes
+                labels, vertex_patch, space, shell, zeta, opt, top = trial
+                bound["relieved"] = True
+                initial = analyze_model(problem, model)
+                step(f"t_max relieved: {bound['vertices_moved']} vertices smoothed (largest move "
+                     f"{fmt_length(bound['max_move'], problem.units, 3)}), {bound['vertices_raised']} allow a "
+                     f"thicker wall; at t_max von Mises {top.max_ratio:.3g} x the limit")
+    bound.update(bound_summary(model.domain.V, space.t_max, problem, opts, model.domain.diagonal))
+    timings["bounds"] = time.perf_counter() - t0
+    V_mesh = model.domain.V
 
     method = {"status": "infeasible", "iterations": 0, "mode": opts.mode, "patches": space.n_patches,
               "transitional_vertices": space.n_transitional,
               "variables": space.n_patches + space.n_transitional,
-              "max_stress_limit": limit, "min_thickness": t_min,
-              "max_thickness": [float(t_max.min()), float(t_max.max())], "smoothness": zeta,
-              "alternate": opts.alternate, "load_cases": cases}
-    # Paper 003 §4.2: the design at t_max must carry the load, else no thickness can.
-    top = opt.evaluate(space.alpha_max(), space.beta_max())
+              "max_stress_limit": limit, "min_thickness": space.t_min,
+              "max_thickness": [float(space.t_max.min()), float(space.t_max.max())], "smoothness": zeta,
+              "thickness_bound": bound, "alternate": opts.alternate, "load_cases": cases}
+    t_min = space.t_min
     if top.max_ratio > 1 + 1e-3:
         over = (top.state.vm.max(axis=(0, 2)) > limit)
         where = _region_text(V_mesh, F, over, problem.units)
@@ -246,8 +342,10 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
         raise InfeasibleDesign(
             f"{file}: optimize.max_stress: the limit {fmt_stress(limit)} cannot be met even at the largest "
             f"thickness (t_max): von Mises reaches {fmt_stress(top.max_ratio * limit)} "
-            f"({top.max_ratio:.3g} x the limit) over {where}; raise max_thickness or max_stress, or "
-            "spread the load", result)
+            f"({top.max_ratio:.3g} x the limit) over {where}"
+            + (f" (after smoothing the mid-surface there: {bound['max_stress_ratio_at_t_max'][0]:.3g} x before)"
+               if bound["relieved"] else "")
+            + "; raise max_thickness or max_stress, or spread the load", result)
 
     resume_state = (ckpt.resume_state(checkpoint, fingerprint, notes, step, RESUME_KEYS)
                     if resume and checkpoint is not None else None)
@@ -275,6 +373,7 @@ def optimize(problem, progress=None, checkpoint: Path | None = None, resume: boo
     out = _finish(problem, model, initial, space, res.alpha, res.beta, labels, vertex_patch, res.history,
                   method, notes, timings, t_start, step, limit, state=res.state)
     out.stress_factor = shell.stress_factor.copy()
+    out.surface = model.domain.V.copy() if bound["relieved"] else (None if correction is None else correction.surface)
     return out
 
 
@@ -338,7 +437,8 @@ def _finish(problem, model, initial, space, alpha, beta, labels, vertex_patch, h
                    "volume_saved_fraction": 1.0 - m1["volume"] / m0["volume"],
                    "max_stress_ratio": m1["max_von_mises"] / limit,
                    "thickness_range": [float(t_v.min()), float(t_v.max())],
-                   "thickness_gradient_norm": thickness_gradient_norm(model.points, model.elements, t_v)})
+                   "thickness_gradient_norm": thickness_gradient_norm(model.points, model.elements, t_v),
+                   "smoothness_ratio": smoothness_ratio(space, t_v, method["smoothness"])})
     return ThicknessResult(t_v, initial, final, method.get("start", {}), history, method, Vs, Fs, info,
                            final_model, labels, vertex_patch, timings, notes + list(final.notes),
                            np.asarray(alpha), np.asarray(beta))
