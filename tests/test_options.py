@@ -30,7 +30,8 @@ OLD_DEFAULTS = {
                       aggregation_p=12.0, direct_limit=1500, verify=True,
                       correction_rounds=4,    # issue 22: new, the correction loop's rounds
                       fair_creases=False,     # issue 22: new, off (the mid-surface as given)
-                      relieve_bounds=True),   # issue 25: new, on (exit 3 before where a concavity capped t_max)
+                      relieve_bounds=True,    # issue 25: new, on (exit 3 before where a concavity capped t_max)
+                      smooth_mma=True),       # issue 25: new, on (MMA phases ignored eq. 13's rows before)
     "reinforce": dict(max_stress=None, safety_factor=1.0, cell_size=None, field="optimal", field_thickness=None,
                       max_height=None, min_height=None, min_width=None, shell_thickness=None, volume_model="exact",
                       diagonal="short", max_iterations=30, tolerance=1e-3, verify=True,
@@ -132,8 +133,8 @@ BAD = [
     # unknown keys
     ("thickness", "speed = 3", "optimize.speed: unknown option of method 'thickness' (known: aggregate_clusters, "
      "aggregation_p, alternate, correction_rounds, crease_angle, direct_limit, exact_constraints, fair_creases, max_iterations, max_stress, "
-     "max_thickness, min_thickness, mode, patches, relieve_bounds, safety_factor, smoothness, tolerance, transition_rings, "
-     "verify)"),
+     "max_thickness, min_thickness, mode, patches, relieve_bounds, safety_factor, smooth_mma, smoothness, tolerance, "
+     "transition_rings, verify)"),
     ("reinforce", "ribs = 3", "optimize.ribs: unknown option of method 'reinforce' (known: cell_size, correction_rounds, "
      "diagonal, field, field_thickness, iterations, max_height, max_iterations, max_stress, min_height, min_width, "
      "rib_side, safety_factor, shell_thickness, step_size, tolerance, verify, volume_model)"),

@@ -131,6 +131,10 @@ def test_impossible_limit_exits_3_and_writes_best_design(tmp_path, capsys):
     assert "cannot be met even at the largest thickness" in err and "triangles within" in err
     result = json.loads((tmp_path / "out" / "result.json").read_text())
     assert result["method"]["status"] == "infeasible" and "error" in result
+    # a flat plate: nothing caps t_max but t^d, so there is nothing to smooth (issue 25 item 5)
+    bound = result["method"]["thickness_bound"]
+    assert not bound["relieved"] and bound["vertices_capped"] == 0 and bound["vertices_below_cap"] == 0
+    assert bound["lowest"] == pytest.approx(bound["cap"])
     assert (tmp_path / "out" / "thickened.stl").is_file()
 
 
@@ -308,7 +312,7 @@ def test_smoothness_rows_hold_at_the_end_of_an_mma_phase():
     # Eq. 13's |t_i - sum_j lambda_j t_j| <= zeta in a joint (MMA) phase too (issue 25 item 6): the
     # stepped cantilever above with zeta = 0.1 mm. Measured: without the smoothness projection of the
     # MMA step the rows reached 5.67 zeta at the end (gradient norm 0.0474); with it 1.000 zeta
-    # (0.0335), for 0.8 % more volume. Tolerance: the LP's (HiGHS) feasibility, 1e-6 relative.
+    # (0.0318), for 0.6 % more volume. Tolerance: the LP's (HiGHS) feasibility, 1e-6 relative.
     from stressform.methods.thickness.optimizer import smoothness_ratio
     from stressform.methods.thickness.pipeline import thickness_gradient_norm
 
@@ -322,6 +326,10 @@ def test_smoothness_rows_hold_at_the_end_of_an_mma_phase():
     assert max(h["smoothness_ratio"] for h in joint) <= 1 + 1e-6
     assert smoothness_ratio(space, res.t_vertex, zeta) <= 1 + 1e-6
     assert thickness_gradient_norm(V, F, res.t_vertex) < 0.040
+    # smooth_mma = false: the MMA phases as before, the rows far from held (5.67 zeta measured)
+    rough = SLPOptimizer(model, F, space, 30e6, zeta, ThicknessOptions(direct_limit=n_t - 1, max_iterations=40,
+                                                                      smooth_mma=False))
+    assert smoothness_ratio(space, rough.run(0.8 * space.alpha_max(), 0.8 * space.beta_max()).t_vertex, zeta) > 3
     uniform = 0.1 * 0.02 * np.sqrt(6 * 10.0 * 0.1 / (0.02 * 30e6))
     assert (space.vertex_volume @ res.t_vertex) / uniform < 0.95
 

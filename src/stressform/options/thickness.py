@@ -42,6 +42,9 @@ class ThicknessOptions(MethodOptions):
         "no segmentation)")
     smoothness: AutoNumber = length_field(
         None, gt=0, description="slack ζ of the smoothness constraints (eq. 5); `\"auto\"`: 0.02 × mean t_max")
+    smooth_mma: Flag = Field(
+        True, description="hold the smoothness rows (eq. 13) in MMA phases too: each MMA step is followed by the "
+        "least-volume LP that meets them and MMA's stress rows; `false`: MMA phases without them")
     alternate: Flag = Field(
         True, description="the alternating scheme of eqs. 12–13; `false` optimizes all variables at once")
     max_iterations: Integer = Field(60, ge=1, description="SLP iterations in all")

@@ -273,24 +273,26 @@ class SLPOptimizer:
             return alpha, z
         return z[:s.n_patches], z[s.n_patches:]
 
-    def _smooth_projection(self, M, c: np.ndarray, z: np.ndarray, z_max: np.ndarray, cost: np.ndarray
-                           ) -> tuple[np.ndarray, float]:
-        """Eq. 13's smoothness rows ``|t_i - sum_j lambda_j t_j| <= zeta`` on an MMA iterate ``z``.
+    def _smooth_projection(self, M, c: np.ndarray, z: np.ndarray, z_new: np.ndarray, z_max: np.ndarray,
+                           cost: np.ndarray, r: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, float]:
+        """Eq. 13's smoothness rows ``|t_i - sum_j lambda_j t_j| <= zeta`` on an MMA step ``z -> z_new``.
 
         MMA's subproblem takes a few dense constraint rows (the aggregated stress measures), not one
-        sparse row per transitional vertex, so an MMA step is made smooth afterwards: the least
-        volume added by thickening only (``z <= z' <= z_max``) that meets every row, one sparse LP
-        (:func:`linear_step`, elastic where the caps leave no way). Only thickening keeps the stress
-        rows MMA met (a thicker wall is stiffer; the next solve measures it). Returns ``z'`` and
-        the largest smoothness slack used (in units of the reference thickness; 0: all rows met)."""
+        sparse row per transitional vertex, so the step is made smooth afterwards by one sparse LP
+        (:func:`linear_step`): the least volume ``z'`` with every variable between the lower of ``z``
+        and ``z_new`` and ``z_max`` (a variable may fall back towards ``z`` or thicken further, never
+        thin below both), the smoothness rows, and MMA's linearized stress rows ``r + J (z' - z) <= 1``
+        (so that falling back does not give up what MMA thickened for). All rows are elastic.
+        Returns ``z'`` and the largest smoothness slack used (units of the reference thickness; 0:
+        all rows met)."""
         L = (self.space.smooth_rows @ M).tocsr()
-        l0 = self.space.smooth_rows @ (M @ z + c)
+        l0 = self.space.smooth_rows @ (M @ z_new + c)
         if not len(l0) or np.max(np.abs(l0)) <= self.zeta:
-            return z, 0.0
+            return z_new, 0.0
         zeta = np.full(L.shape[0], self.zeta)
-        lp = linear_step(cost, np.zeros((0, len(z))), np.zeros(0), np.zeros(len(z)), np.maximum(z_max - z, 0.0),
+        lp = linear_step(cost, J, r + J @ (z_new - z), np.minimum(z - z_new, 0.0), np.maximum(z_max - z_new, 0.0),
                          self.t_ref, L, l0, -zeta, zeta)
-        return np.minimum(z + np.maximum(lp.dz, 0.0), z_max), lp.smooth_slack
+        return np.clip(z_new + lp.dz, np.minimum(z, z_new), z_max), lp.smooth_slack
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, alpha: np.ndarray, beta: np.ndarray) -> Iterate:
@@ -539,8 +541,9 @@ class SLPOptimizer:
                 # decays once they do not (the aggregation is then exact at convergence)
                 z_new, elastic = mma.step(z, cost, r_rows * (1.0 + self.margin), J * (1.0 + self.margin), move)
                 smooth_slack = 0.0
-                if smooth and self.space.n_transitional:
-                    z_new, smooth_slack = self._smooth_projection(M, c, np.clip(z_new, z_min, z_max), z_max, cost)
+                if smooth and self.space.n_transitional and self.opt.smooth_mma:
+                    z_new, smooth_slack = self._smooth_projection(M, c, z, np.clip(z_new, z_min, z_max), z_max, cost,
+                                                                  r_rows * (1.0 + self.margin), J * (1.0 + self.margin))
                 step = LinearStepInfo(elastic, smooth_slack, time.perf_counter() - t1)
                 method += "+mma"
             else:
