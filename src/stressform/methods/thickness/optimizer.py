@@ -155,6 +155,13 @@ def design_space(V: np.ndarray, F: np.ndarray, vertex_patch: np.ndarray, t_min: 
                        vertex_volume, smooth_rows)
 
 
+def smoothness_ratio(space: DesignSpace, t_v: np.ndarray, zeta: float) -> float:
+    """Largest ``|t_i - sum_j lambda_j t_j| / zeta`` over ``space``'s transitional vertices
+    (eq. 13's rows; at most 1 where they all hold), for the vertex thickness ``t_v (n,)`` (m)."""
+    rows = space.smooth_rows @ np.asarray(t_v, float)
+    return float(np.max(np.abs(rows), initial=0.0) / zeta)
+
+
 def _reach(J: np.ndarray, z: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Largest increase of each linearized row inside the box [lo, hi] (k,), with thinning steps
     (dz < 0) measured by the reciprocal approximation ``J dz z / (z + dz)`` -- exact for a stress
@@ -265,6 +272,27 @@ class SLPOptimizer:
         if phase == "transition":
             return alpha, z
         return z[:s.n_patches], z[s.n_patches:]
+
+    def _smooth_projection(self, M, c: np.ndarray, z: np.ndarray, z_new: np.ndarray, z_max: np.ndarray,
+                           cost: np.ndarray, r: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, float]:
+        """Eq. 13's smoothness rows ``|t_i - sum_j lambda_j t_j| <= zeta`` on an MMA step ``z -> z_new``.
+
+        MMA's subproblem takes a few dense constraint rows (the aggregated stress measures), not one
+        sparse row per transitional vertex, so the step is made smooth afterwards by one sparse LP
+        (:func:`linear_step`): the least volume ``z'`` with every variable between the lower of ``z``
+        and ``z_new`` and ``z_max`` (a variable may fall back towards ``z`` or thicken further, never
+        thin below both), the smoothness rows, and MMA's linearized stress rows ``r + J (z' - z) <= 1``
+        (so that falling back does not give up what MMA thickened for). All rows are elastic.
+        Returns ``z'`` and the largest smoothness slack used (units of the reference thickness; 0:
+        all rows met)."""
+        L = (self.space.smooth_rows @ M).tocsr()
+        l0 = self.space.smooth_rows @ (M @ z_new + c)
+        if not len(l0) or np.max(np.abs(l0)) <= self.zeta:
+            return z_new, 0.0
+        zeta = np.full(L.shape[0], self.zeta)
+        lp = linear_step(cost, J, r + J @ (z_new - z), np.minimum(z - z_new, 0.0), np.maximum(z_max - z_new, 0.0),
+                         self.t_ref, L, l0, -zeta, zeta)
+        return np.clip(z_new + lp.dz, np.minimum(z, z_new), z_max), lp.smooth_slack
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, alpha: np.ndarray, beta: np.ndarray) -> Iterate:
@@ -512,7 +540,11 @@ class SLPOptimizer:
                 # aims below the limit by a margin that grows while its iterates overshoot and
                 # decays once they do not (the aggregation is then exact at convergence)
                 z_new, elastic = mma.step(z, cost, r_rows * (1.0 + self.margin), J * (1.0 + self.margin), move)
-                step = LinearStepInfo(elastic, 0.0, time.perf_counter() - t1)
+                smooth_slack = 0.0
+                if smooth and self.space.n_transitional and self.opt.smooth_mma:
+                    z_new, smooth_slack = self._smooth_projection(M, c, z, np.clip(z_new, z_min, z_max), z_max, cost,
+                                                                  r_rows * (1.0 + self.margin), J * (1.0 + self.margin))
+                step = LinearStepInfo(elastic, smooth_slack, time.perf_counter() - t1)
                 method += "+mma"
             else:
                 lp = linear_step(cost, J, r_rows, lo, hi, self.t_ref, L, l0,
@@ -550,6 +582,8 @@ class SLPOptimizer:
                      "volume_change": change, "move_limit": mu, "lp_rows": int(len(r_rows)),
                      "variables": int(len(z)), "sensitivities": method,
                      "stress_slack": step.stress_slack, "smooth_slack": step.smooth_slack,
+                     "smoothness_ratio": smoothness_ratio(self.space, self.space.vertex_thickness(cur.alpha, cur.beta),
+                                                          self.zeta),
                      "lp_seconds": step.seconds, "seconds": time.perf_counter() - t0,
                      "linearize_seconds": t_sens - step.seconds}
             self.history.append(entry)
