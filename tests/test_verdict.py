@@ -236,6 +236,8 @@ class _ScriptedWorkflow:
         from stressform.workflow.base import Check
 
         ratio = self.ratios[design[-1]].pop(0)
+        if ratio is None:                # the check could not run (a truss's mesh over its limit)
+            return Check(None, notes=["P2 check of the truss skipped: about 900,000 tetrahedra (limit 800,000)"])
         analysis = SimpleNamespace(stress_zone={"regular_at": np.array([0.0, 0.0, ratio])})
         return Check(SimpleNamespace(metrics={"max_von_mises_regular": ratio * self.limit, "volume": 1.0},
                                      analysis=analysis))
@@ -265,3 +267,23 @@ def test_a_stalled_correction_gets_one_repair_from_the_best_round(tmp_path, repa
         assert wf.repaired_from == [] and design == start
     # each round records where its regular maximum was (the check's stress_zone)
     assert [r["stress_at"][2] for r in rounds] == pytest.approx(ratios)
+
+
+def test_a_round_whose_check_cannot_run_says_why(tmp_path):
+    """A corrected design whose check does not run (truss-bar-torsion's round 3 on the graded mesh:
+    over the tet limit) ends the loop with round 1 kept, and its entry says why (the check's note),
+    instead of a row of nulls."""
+    from stressform.workflow import _correction_loop
+
+    problem = load_problem(plate_problem(tmp_path, "[verdict]\nmax_stress = 10e6\n"))
+    wf = _ScriptedWorkflow([None], [])
+    wf.limit, _ = stress_limit(problem)
+    wf.ratios["initial"] = [1.30]
+    said = []
+    rounds = []
+    design, _ = _correction_loop(wf, problem, ["initial"], wf.verify(problem, ["initial"], None), rounds, {},
+                                 said.append)
+    assert [r["stress_ratio"] for r in rounds] == [pytest.approx(1.30), None]
+    assert rounds[0]["kept"] and design == ["initial"]
+    assert "about 900,000 tetrahedra" in rounds[1]["unchecked"]
+    assert any("round 2: not checked (P2 check of the truss skipped" in m for m in said)

@@ -185,6 +185,10 @@ def _correction_loop(wf, problem, design, check, rounds: list, timings: dict, pr
         entry = {"round": k, "max_von_mises_regular": value, "stress_ratio": ratio,
                  "stress_at": np.asarray(zone["regular_at"]).tolist() if zone else None,
                  "volume": check.part.metrics.get("volume") if checked else None}
+        if not checked and k > 1:        # say why this round's design has no figure (e.g. its mesh too large)
+            entry["unchecked"] = "; ".join(check.notes) if check is not None and check.notes else \
+                "the solid check did not run"
+            progress(f"correction round {k}: not checked ({entry['unchecked']})")
         rounds.append(entry)
         if ratio is not None and (best is None or ratio < best[2]["stress_ratio"]):
             best = (design, check, entry)
