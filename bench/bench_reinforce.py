@@ -52,6 +52,18 @@ PAPER_STEPS = {"shelf": (0.5, 60), "bowl": (0.2, 32), "pipe": (0.2, 82), "beetle
 STEP_CASES = ("shelf", "bowl", "pipe")
 
 
+def publish(results: str, title: str, head: str, rows: list[str], machine: str = "") -> str:
+    """Print a markdown section ``## title, <UTC stamp> (<host>, 2 cores, <machine>)`` with the table
+    ``head`` + ``rows`` and append it to bench/results/<results>; returns its text."""
+    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    text = (f"\n## {title}, {stamp} ({platform.node() or 'vm'}, 2 cores, {machine or 'Python ' + platform.python_version()})"
+            f"\n\n{head}\n" + "\n".join(rows) + "\n")
+    print(text)
+    with open(HERE / "results" / results, "a") as fh:
+        fh.write(text)
+    return text
+
+
 def step_variants(example: str) -> list[tuple[str, dict]]:
     """(label, extra [optimize] keys) of the --steps study for ``example``."""
     s, k = PAPER_STEPS.get(example, (0.5, 50))
@@ -148,20 +160,15 @@ def main(argv: list[str]) -> None:
             "inflation s | verify s | total s | max block σ/σ0 | blocks mm³ (exact) | blocks mm³ (convex run) | "
             "convex / exact | printed mm³ | checked / printed volume | c_eq / c | stress ratio (uniform / part) | "
             "peak RSS GB |\n" + "|---" * 19 + "|")
-    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    text = (f"\n## `stressform run` on the reinforce examples, {stamp} ({platform.node() or 'vm'}, 2 cores, "
-            f"Python {platform.python_version()})\n\n{head}\n" + "\n".join(rows) + "\n")
-    print(text)
-    with open(HERE / "results" / "reinforce.md", "a") as fh:
-        fh.write(text)
+    publish("reinforce.md", "`stressform run` on the reinforce examples", head, rows)
 
 
 def steps_study(cases: list[str]) -> None:
     """Part 3: Table 1's s and k against the undamped loop (module docstring)."""
     rows = []
     for name in cases:
-        base = None
-        for label, extra in step_variants(name):
+        base = None                          # the undamped variant's volume (the first one)
+        for i, (label, extra) in enumerate(step_variants(name)):
             r = _child(name, "exact", extra)
             if r.get("rc") != 0:
                 rows.append(f"| {name} | {label} | failed ({r.get('rc')}: {r.get('err', '')}) |" + " |" * 5)
@@ -169,18 +176,15 @@ def steps_study(cases: list[str]) -> None:
                 continue
             me, t = r["result"]["method"], r["result"]["timings"]
             vol = me["volume_blocks"]
-            base = vol if base is None else base
-            rows.append(f"| {name} | {label} | {vol * 1e9:,.1f} | {vol / base:.3f} | {me['max_stress_ratio']:.4f} | "
+            base = vol if i == 0 else base
+            ratio = f"{vol / base:.3f}" if base else "–"
+            rows.append(f"| {name} | {label} | {vol * 1e9:,.1f} | {ratio} | {me['max_stress_ratio']:.4f} | "
                         f"{me['iterations']} + {me['repair_iterations']} | {t.get('method_optimization', 0):.1f} |")
             print(rows[-1], flush=True)
     head = ("| case | variant | blocks mm³ (model, repaired) | / undamped | max block σ/σ0 | local steps + repair | "
             "optimization s |\n" + "|---" * 7 + "|")
-    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    text = (f"\n## Table 1's step size s and iteration count k against the undamped loop, {stamp} "
-            f"({platform.node() or 'vm'}, 2 cores; method's model, no verification)\n\n{head}\n" + "\n".join(rows) + "\n")
-    print(text)
-    with open(HERE / "results" / "reinforce.md", "a") as fh:
-        fh.write(text)
+    publish("reinforce.md", "Table 1's step size s and iteration count k against the undamped loop", head, rows,
+            "method's model, no verification")
 
 
 if __name__ == "__main__":

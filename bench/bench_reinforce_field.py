@@ -24,14 +24,14 @@ same salience.
 from __future__ import annotations
 
 import json
-import platform
 import resource
 import subprocess
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
 from pathlib import Path
+
+from bench_reinforce import publish   # the results section: stamp, table, append
 
 HERE = Path(__file__).resolve().parent
 EXAMPLES = HERE.parent / "src" / "stressform" / "examples"
@@ -190,13 +190,8 @@ def times_main(argv: list[str]) -> None:
             "coarse cone s | transfer s | coarse total s | coarse iterations | coarse volume m³ | volume diff | "
             "direction diff deg (line) | line diff, zone 3 deg | cross diff deg | same zone | same salience | "
             "peak RSS GB |\n" + "|---" * 19 + "|")
-    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    text = (f"\n## Field times: Michell field on a coarsened mesh ({max_triangles:,} triangles) vs the full solve, "
-            f"{stamp} ({platform.node() or 'vm'}, 2 cores, Python {platform.python_version()})\n\n{head}\n"
-            + "\n".join(rows) + "\n")
-    print(text)
-    with open(HERE / "results" / "field.md", "a") as fh:
-        fh.write(text)
+    publish("field.md", f"Field times: Michell field on a coarsened mesh ({max_triangles:,} triangles) vs the full "
+            "solve", head, rows)
 
 
 def main(argv: list[str]) -> None:
@@ -232,12 +227,7 @@ def main(argv: list[str]) -> None:
     head = ("| case | triangles | cone iterations | cone s | status | completion s | layout s | total s | cells | quads | "
             "mean dev. deg | median edge/H | T-junctions | area error | singular vertices | dev. from guide deg | "
             "peak RSS GB |\n" + "|---" * 17 + "|")
-    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    text = (f"\n## `stressform field` end to end, {stamp} ({platform.node() or 'vm'}, 2 cores, "
-            f"Python {platform.python_version()})\n\n{head}\n" + "\n".join(rows) + "\n")
-    print(text)
-    with open(HERE / "results" / "field.md", "a") as fh:
-        fh.write(text)
+    publish("field.md", "`stressform field` end to end", head, rows)
 
 
 if __name__ == "__main__":

@@ -130,10 +130,10 @@ def float32_printable(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndar
     V32 = V.astype(np.float32)
     toward = np.where(V >= V32.astype(np.float64), np.float32(np.inf), np.float32(-np.inf))
     moved = np.zeros(len(V), dtype=bool)
-    for _ in range(FLOAT32_SEPARATION_ROUNDS):
+    for rounds in range(FLOAT32_SEPARATION_ROUNDS + 1):
         _, inverse, counts = np.unique(V32, axis=0, return_inverse=True, return_counts=True)
-        inverse = inverse.ravel()
-        if counts.max(initial=1) == 1:
+        inverse = inverse.ravel()                # the last one is the point of each vertex a reader welds
+        if counts.max(initial=1) == 1 or rounds == FLOAT32_SEPARATION_ROUNDS:
             break
         # the j-th vertex (by index) of each group sharing a point moves j float32 steps: a
         # boolean's pinch leaves up to ~15 vertices at one float64 point, all moving the same way
@@ -145,7 +145,7 @@ def float32_printable(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndar
             go = rank >= step
             V32[go] = np.nextafter(V32[go], toward[go])
         moved |= rank > 0
-    welded = np.unique(V32, axis=0, return_inverse=True)[1].ravel()[F]     # what a reader's weld gives
+    welded = inverse[F]                          # the faces as a reader's weld gives them
     collapsed = (welded[:, 0] == welded[:, 1]) | (welded[:, 1] == welded[:, 2]) | (welded[:, 0] == welded[:, 2])
     return V32.astype(np.float64), F, {"separated": int(moved.sum()),
                                        "watertight": bool(not collapsed.any() and is_watertight(welded))}
